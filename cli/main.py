@@ -401,7 +401,25 @@ import numpy as np  # noqa: E402  (used by commands; kept out of click's import 
 
 
 def main():
-    cli(prog_name="clrestir")
+    # standalone_mode=False: click's usage errors come back as exceptions, so they can
+    # be printed as the one-line "clrestir: error: ..." every other bad input gets
+    # (click's own format is a three-line usage block).
+    try:
+        rv = cli.main(prog_name="clrestir", standalone_mode=False)
+    except click.UsageError as err:
+        if type(err).__name__ == "NoArgsIsHelpError" and err.ctx is not None:
+            click.echo(err.ctx.get_help())  # a bare `clrestir`: the help is the answer
+            sys.exit(err.exit_code)
+        where = err.ctx.command_path if err.ctx is not None else "clrestir"
+        msg = err.format_message().rstrip(".")
+        click.echo(f"clrestir: error: {where}: {msg}; see `{where} --help`", err=True)
+        sys.exit(err.exit_code)
+    except click.ClickException as err:
+        _fail(err.format_message(), err.exit_code)
+    except click.Abort:
+        click.echo("clrestir: interrupted; no output written", err=True)
+        sys.exit(130)
+    sys.exit(rv if isinstance(rv, int) else 0)
 
 
 if __name__ == "__main__":

@@ -31,8 +31,10 @@ def _one_line_error(p, *words):
     assert p.returncode == 2, (p.returncode, p.stderr)
     assert "Traceback" not in p.stderr, p.stderr
     lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
-    errs = [ln for ln in lines if ln.startswith("clrestir: error:") or ln.startswith("Error:")]
+    errs = [ln for ln in lines if ln.startswith("clrestir: error:")]
     assert len(errs) == 1, p.stderr
+    # nothing else but informational notes (no usage block, no "Try --help" line)
+    assert not [ln for ln in lines if ln.startswith(("Usage:", "Try ", "Error:"))], p.stderr
     for w in words:
         assert w in errs[0], (w, errs[0])
     return errs[0]
@@ -51,6 +53,8 @@ def _outputs(folder: Path):
     (["--temporal-cap", "-1"], ["temporal-cap"]),
     (["--resolution", "0x8"], ["resolution"]),
     (["--resolution", "axb"], ["resolution"]),
+    (["--mis", "foo"], ["--mis", "foo", "pairwise"]),
+    (["--no-such-option"], ["--no-such-option"]),
 ])
 def test_cli_bad_value_one_line_exit_2_no_output(tmp_path, args, words):
     out = tmp_path / "img.exr"
