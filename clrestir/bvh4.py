@@ -5,8 +5,11 @@ traversal (``kernels/scene/bvh4.h``) slab-tests all four with float4 ops. The co
 is greedy by surface area: a node starts from a BVH2 node's two children and
 repeatedly opens (replaces by its two children) the inner child with the largest
 surface area until it has four children or only leaves. Leaves are the BVH2's leaves
-unchanged, so the BVH-ordered ``Triangle`` array (``bvh.triangles``) is shared, and
-triangle indices returned by ``trace4`` are the same as ``bvh.trace``'s.
+unchanged or, with ``merge_leaves`` (the passes use ``MERGE_LEAVES``), whole BVH2
+subtrees of up to that many triangles, which fill the 4-wide triangle test; either
+way a leaf is a range of the BVH-ordered ``Triangle`` array (``bvh.triangles``),
+which is shared, and triangle indices returned by ``trace4`` are the same as
+``bvh.trace``'s.
 
 The collapse is vectorised per BVH4 level (all nodes of one level at once).
 
@@ -30,6 +33,10 @@ from . import bvh as B
 from . import layout
 
 BVH4_NODE = layout.BVH4_NODE.dtype  # the one definition, shared with kernels/scene/bvh4.h
+
+#: ``merge_leaves`` for the render passes' BVH4 (``pipeline.SceneData``): BVH2
+#: subtrees of at most 4 triangles become one leaf, one 4-wide triangle test.
+MERGE_LEAVES = 4
 
 
 @dataclass
@@ -55,12 +62,67 @@ def _area(lo, hi):
     return 2.0 * (d[..., 0] * d[..., 1] + d[..., 1] * d[..., 2] + d[..., 2] * d[..., 0])
 
 
-def collapse(bvh: B.Bvh) -> Bvh4:
-    """BVH4 from a BVH2 (greedy: open the largest-area inner child, up to 4 children)."""
+def _bvh2_levels(cref):
+    """Inner BVH2 nodes level by level from the root (children have larger indices)."""
+    levels, cur = [], np.zeros(1, np.int64)
+    while len(cur):
+        levels.append(cur)
+        c = cref[cur].ravel()
+        cur = c[c >= 0]
+    return levels
+
+
+def merge_small_subtrees(cref, ccnt, max_tris):
+    """Child references of the BVH2 with every inner child whose subtree holds at most
+    ``max_tris`` triangles replaced by one leaf over the subtree's triangles.
+
+    The merged leaf is ``(~first, count)``, so only a subtree whose triangles form one
+    contiguous range in BVH order is merged (the build keeps small subtrees
+    contiguous; larger ones need not be). Returns new (cref, ccnt); the dropped
+    subtrees are simply no longer referenced.
+    """
+    n2 = len(cref)
+    sub_first = np.zeros(n2, np.int64)
+    sub_cnt = np.zeros(n2, np.int64)
+    contiguous = np.zeros(n2, bool)
+    big = np.iinfo(np.int64).max // 2
+    for lv in reversed(_bvh2_levels(cref)):
+        r, c = cref[lv], ccnt[lv]
+        inner = r >= 0
+        rr = np.where(inner, r, 0)
+        first = np.where(inner, sub_first[rr], ~r)
+        cnt = np.where(inner, sub_cnt[rr], c)
+        ok = np.where(inner, contiguous[rr], True).all(1)
+        first = np.where(cnt > 0, first, big)  # an empty leaf has no range
+        lo = first.min(1)
+        tot = cnt.sum(1)
+        hi = np.where(cnt > 0, first + cnt, 0).max(1)
+        sub_first[lv], sub_cnt[lv] = np.where(tot > 0, lo, 0), tot
+        contiguous[lv] = ok & (hi - lo == tot) & (tot > 0)
+    rr = np.where(cref >= 0, cref, 0)
+    small = (cref >= 0) & (sub_cnt[rr] <= max_tris) & contiguous[rr]
+    cref = np.where(small, ~sub_first[rr], cref)
+    ccnt = np.where(small, sub_cnt[rr], ccnt)
+    return cref, ccnt
+
+
+def wide_levels(bvh: B.Bvh, width: int, merge_leaves: int = 0):
+    """Greedy collapse of a BVH2 into ``width``-wide nodes, level by level.
+
+    Each wide node starts from a BVH2 node's two children and repeatedly opens (replaces
+    by its two children) the inner child with the largest surface area until it has
+    ``width`` children or only leaves. Returns a list, root level first, of
+    ``(ref, cnt, lo, hi)`` with shapes (M, width), (M, width), (M, width, 3) x 2: BVH2
+    child references (>= 0 an inner BVH2 node, the next level's nodes in row-major
+    order; < 0 a leaf ~first), leaf counts and boxes (empty lanes: ref -1, count 0,
+    +inf/-inf box). ``merge_leaves`` as in ``collapse``.
+    """
     nd = bvh.nodes
     # Children of every BVH2 node: (N2, 2) references, counts, boxes (N2, 2, 3), areas.
     cref = np.stack([nd["left"], nd["right"]], 1).astype(np.int64)
     ccnt = np.stack([nd["left_count"], nd["right_count"]], 1).astype(np.int64)
+    if merge_leaves > 0:
+        cref, ccnt = merge_small_subtrees(cref, ccnt, merge_leaves)
     clo = np.stack([nd["lmin"][:, :3], nd["rmin"][:, :3]], 1).astype(np.float32)
     chi = np.stack([nd["lmax"][:, :3], nd["rmax"][:, :3]], 1).astype(np.float32)
     empty = (cref < 0) & (ccnt == 0)  # an empty leaf (root of < 2 triangles)
@@ -68,19 +130,19 @@ def collapse(bvh: B.Bvh) -> Bvh4:
     chi[empty] = -np.inf
     carea = np.where(cref >= 0, _area(clo, chi), -1.0)
 
-    levels = []  # per level: (ref, cnt, lo, hi) of shape (M, 4[, 3])
-    cur = np.zeros(1, np.int64)  # BVH2 nodes that become the BVH4 nodes of this level
+    levels = []
+    cur = np.zeros(1, np.int64)  # BVH2 nodes that become the wide nodes of this level
     while len(cur):
         m = len(cur)
         rows = np.arange(m)
-        ref = np.full((m, 4), -1, np.int64)
-        cnt = np.zeros((m, 4), np.int64)
-        lo = np.full((m, 4, 3), np.inf, np.float32)
-        hi = np.full((m, 4, 3), -np.inf, np.float32)
-        area = np.full((m, 4), -1.0)
+        ref = np.full((m, width), -1, np.int64)
+        cnt = np.zeros((m, width), np.int64)
+        lo = np.full((m, width, 3), np.inf, np.float32)
+        hi = np.full((m, width, 3), -np.inf, np.float32)
+        area = np.full((m, width), -1.0)
         ref[:, :2], cnt[:, :2], lo[:, :2], hi[:, :2], area[:, :2] = cref[cur], ccnt[cur], clo[cur], chi[cur], carea[cur]
         fill = np.full(m, 2)
-        for _ in range(2):  # 2 -> 3 -> 4 children
+        for _ in range(width - 2):  # 2 -> 3 -> ... -> width children
             a = np.where(ref >= 0, area, -np.inf)
             j = np.argmax(a, 1)
             has = ref[rows, j] >= 0
@@ -92,22 +154,42 @@ def collapse(bvh: B.Bvh) -> Bvh4:
         levels.append((ref, cnt, lo, hi))
         inner = ref >= 0
         cur = ref[inner]  # row-major: the next level's nodes in this order
+    return levels
 
+
+def pack_levels(levels, dtype) -> np.ndarray:
+    """Wide nodes of ``dtype`` (fields bounds, child, count; lane i = child i) from
+    ``wide_levels``, level after level: child >= 0 the wide node index, < 0 a leaf
+    ~first, -1 with count 0 an empty lane."""
+    width = levels[0][0].shape[1]
     total = sum(len(lv[0]) for lv in levels)
-    nodes = np.zeros(total, BVH4_NODE)
+    nodes = np.zeros(total, dtype)
     base = 0
     for ref, cnt, lo, hi in levels:
         m = len(ref)
         inner = ref >= 0
-        idx = base + m + np.cumsum(inner.ravel()).reshape(m, 4) - 1
+        idx = base + m + np.cumsum(inner.ravel()).reshape(m, width) - 1
         out = nodes[base:base + m]
-        out["child"] = np.where(inner, idx, np.where(cnt > 0, ref, -1)).astype(np.int32)
-        out["count"] = np.where(inner, 0, cnt).astype(np.uint32)
-        out["bounds"][:, 0:3, :] = lo.transpose(0, 2, 1)
-        out["bounds"][:, 3:6, :] = hi.transpose(0, 2, 1)
+        out["child"] = np.where(inner, idx, np.where(cnt > 0, ref, -1)).astype(np.int32).reshape(out["child"].shape)
+        out["count"] = np.where(inner, 0, cnt).astype(np.uint32).reshape(out["count"].shape)
+        b = out["bounds"].reshape(m, 6, width)
+        b[:, 0:3, :] = lo.transpose(0, 2, 1)
+        b[:, 3:6, :] = hi.transpose(0, 2, 1)
+        out["bounds"] = b.reshape(out["bounds"].shape)
         nodes[base:base + m] = out
         base += m
-    return Bvh4(nodes, bvh.order, len(levels), bvh)
+    return nodes
+
+
+def collapse(bvh: B.Bvh, merge_leaves: int = 0) -> Bvh4:
+    """BVH4 from a BVH2 (greedy: open the largest-area inner child, up to 4 children).
+
+    merge_leaves : if > 0, first make every BVH2 subtree of at most this many
+        triangles one leaf (``merge_small_subtrees``), so that leaves fill the 4-wide
+        triangle test; 0 keeps the BVH2's leaves unchanged.
+    """
+    levels = wide_levels(bvh, 4, merge_leaves)
+    return Bvh4(pack_levels(levels, BVH4_NODE), bvh.order, len(levels), bvh)
 
 
 def build_bvh4(v0, v1, v2, **kw) -> Bvh4:

@@ -133,6 +133,23 @@ BVH4_NODE = _s(
     ("count", "uint4", "leaf triangle count, 0 for an inner or empty lane"),
 )
 
+BVH8_NODE = _s(
+    "Bvh8Node",
+    "BVH8 node (kernels/scene/bvh8.h; 256 bytes, read there as float8/int8 lanes): lane i "
+    "of every 8-vector is child i. An empty lane has child -1, count 0 and an empty box.",
+    ("bounds", "float4", "children's min x, min y, min z, max x, max y, max z, two float4 (lanes 0-3, 4-7) each", 12),
+    ("child", "int4", ">= 0 inner node index, < 0 a leaf as ~first Triangle4 block (lanes 0-3, 4-7)", 2),
+    ("count", "uint4", "leaf Triangle4 block count, 0 for an inner or empty lane (lanes 0-3, 4-7)", 2),
+)
+
+TRIANGLE4 = _s(
+    "Triangle4",
+    "Four leaf triangles of a BVH8 (kernels/scene/bvh8.h) as vector lanes, for the 4-wide "
+    "watertight test without a transpose. Lanes not in use repeat lane 0 and have id -1.",
+    ("p", "float4", "p[3 * v + a]: coordinate a (x, y, z) of vertex v (0, 1, 2) of the four triangles", 9),
+    ("id", "int4", "BVH-order triangle index of each lane (as in Triangle), -1 for an unused lane"),
+)
+
 # --------------------------------------------------------------------------------------
 # Materials and lights
 MATERIAL = _s(
@@ -256,6 +273,8 @@ STRUCTS: tuple[Struct, ...] = (
     TRIANGLE_SHADING,
     BVH_NODE,
     BVH4_NODE,
+    BVH8_NODE,
+    TRIANGLE4,
     MATERIAL,
     LIGHT,
     ALIAS_ENTRY,

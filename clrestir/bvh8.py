@@ -1,0 +1,135 @@
+"""BVH8: a BVH2 from ``clrestir.bvh.build_bvh`` collapsed into 8-wide nodes.
+
+The collapse is ``clrestir.bvh4``'s (greedy by surface area, ``wide_levels``) with 8
+children per node; by default every BVH2 subtree of at most 4 triangles first becomes
+one leaf (``bvh4.merge_small_subtrees``), which fills the 4-wide triangle test.
+A leaf's triangles are stored as ``Triangle4`` blocks (four triangles as vector
+lanes, ``leaf_blocks``), so the 4-wide watertight test reads them without a
+transpose; each lane carries its triangle's index in the BVH2's BVH order, so
+triangle indices returned by ``trace8`` are the same as ``bvh.trace``'s. The
+traversal (``kernels/scene/bvh8.h``) slab-tests the eight children with one float8
+operation per plane.
+
+Node format (``BVH8_NODE``, 256 bytes), lane i = child i, read as 8-vectors:
+    bounds[0..5] : min x, min y, min z, max x, max y, max z of the eight children
+                   (each two float4: lanes 0-3, 4-7)
+    child        : >= 0 inner BVH8 node index, < 0 a leaf as ~first Triangle4 block
+    count        : leaf block count (>= 1); 0 for an inner child. An empty lane has
+                   child = -1, count = 0 and an empty box (+inf min, -inf max).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pyopencl as cl
+
+from . import bvh as B
+from . import bvh4 as B4
+from . import layout
+
+BVH8_NODE = layout.BVH8_NODE.dtype
+TRIANGLE4 = layout.TRIANGLE4.dtype
+
+#: BVH2 subtrees of at most this many triangles become one leaf (one 4-wide test).
+MERGE_LEAVES = 4
+
+
+@dataclass
+class Bvh8:
+    """A collapsed BVH8.
+
+    nodes : ``BVH8_NODE`` array, node 0 is the root; leaf lanes index ``leaf_first``.
+    leaf_first, leaf_count : (B,) per Triangle4 block, its first BVH-order triangle
+        and how many (1..4) of its lanes are used; ``leaf_blocks`` fills the blocks.
+    order : the BVH2's triangle permutation (BVH triangle i is input ``order[i]``).
+    depth : node levels on the longest root-to-leaf path; the traversal stack needs
+        at most 7 * (depth - 1) slots.
+    bvh2 : the source BVH2.
+    """
+
+    nodes: np.ndarray
+    leaf_first: np.ndarray
+    leaf_count: np.ndarray
+    order: np.ndarray
+    depth: int
+    bvh2: B.Bvh
+
+    def lanes(self):
+        """(child, count, lo, hi) per node and lane: (N, 8), (N, 8), (N, 8, 3) x 2."""
+        n = len(self.nodes)
+        b = self.nodes["bounds"].reshape(n, 6, 8)
+        return (self.nodes["child"].reshape(n, 8), self.nodes["count"].reshape(n, 8).astype(np.int64),
+                b[:, 0:3, :].transpose(0, 2, 1), b[:, 3:6, :].transpose(0, 2, 1))
+
+
+def collapse8(bvh: B.Bvh, merge_leaves: int = MERGE_LEAVES) -> Bvh8:
+    """BVH8 from a BVH2 (greedy by area, up to 8 children; see the module doc)."""
+    levels = B4.wide_levels(bvh, 8, merge_leaves)
+    nodes = B4.pack_levels(levels, BVH8_NODE)
+    n = len(nodes)
+    child = nodes["child"].reshape(n, 8).astype(np.int64)
+    count = nodes["count"].reshape(n, 8).astype(np.int64)
+    leaf = (child < 0) & (count > 0)
+    # Blocks in node and lane order (a node's leaves side by side), ceil(count / 4)
+    # blocks per leaf over its triangles ~child .. ~child + count.
+    first, cnt = ~child[leaf], count[leaf]
+    nb = (cnt + 3) // 4
+    start = np.cumsum(nb) - nb
+    rep = np.repeat(np.arange(len(nb)), nb)
+    k = np.arange(len(rep)) - start[rep]  # block number within its leaf
+    leaf_first = first[rep] + 4 * k
+    leaf_count = np.minimum(cnt[rep] - 4 * k, 4)
+    child[leaf] = ~start
+    count[leaf] = nb
+    nodes["child"] = child.astype(np.int32).reshape(nodes["child"].shape)
+    nodes["count"] = count.astype(np.uint32).reshape(nodes["count"].shape)
+    return Bvh8(nodes, leaf_first, leaf_count, bvh.order, len(levels), bvh)
+
+
+def leaf_blocks(b8: Bvh8, v0, v1, v2) -> np.ndarray:
+    """The ``Triangle4`` blocks of ``b8`` for input triangles (v0, v1, v2)."""
+    nb = len(b8.leaf_first)
+    out = np.zeros(max(nb, 1), TRIANGLE4)
+    if nb == 0:
+        out["id"] = -1
+        return out
+    lane = np.arange(4)
+    used = lane[None, :] < b8.leaf_count[:, None]
+    ids = np.where(used, b8.leaf_first[:, None] + lane, -1)
+    src = b8.order[np.where(used, ids, b8.leaf_first[:, None])]  # (B, 4) input triangles; unused repeat lane 0
+    verts = np.stack([np.asarray(v, np.float32)[src] for v in (v0, v1, v2)], 1)  # (B, 3 vertices, 4 lanes, 3 axes)
+    out["p"] = verts.transpose(0, 1, 3, 2).reshape(nb, 9, 4)
+    out["id"] = ids
+    return out
+
+
+def build_bvh8(v0, v1, v2, **kw) -> Bvh8:
+    """``collapse8(bvh.build_bvh(v0, v1, v2, **kw))``."""
+    return collapse8(B.build_bvh(v0, v1, v2, **kw))
+
+
+class DeviceBvh8:
+    """BVH8 nodes and leaf blocks uploaded to a device (read-only); ``tris_buf``
+    holds the ``Triangle4`` blocks, the leaf triangles the traversal reads."""
+
+    closest_kernel = ("passes/trace8_closest.cl", "trace8_closest")
+    occluded_kernel = ("passes/trace8_occluded.cl", "trace8_occluded")
+
+    def __init__(self, device, b8: Bvh8, v0, v1, v2):
+        mf = cl.mem_flags
+        self.bvh8 = b8
+        self.tris = leaf_blocks(b8, v0, v1, v2)
+        self.nodes_buf = cl.Buffer(device.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=b8.nodes)
+        self.tris_buf = cl.Buffer(device.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=self.tris)
+
+
+def trace8(device, dbvh: DeviceBvh8, origins, dirs, tmax, *, defines=None, return_errors=False):
+    """Closest hits through the BVH8; same contract as ``bvh.trace`` (which it is)."""
+    return B.trace(device, dbvh, origins, dirs, tmax, defines=defines, return_errors=return_errors)
+
+
+def occluded8(device, dbvh: DeviceBvh8, origins, dirs, tmax, *, defines=None, return_errors=False):
+    """Any hit through the BVH8; same contract as ``bvh.occluded`` (which it is)."""
+    return B.occluded(device, dbvh, origins, dirs, tmax, defines=defines, return_errors=return_errors)

@@ -1,0 +1,275 @@
+/* BVH8 traversal over Bvh8Node/Triangle4 buffers built by clrestir/bvh8.py: closest
+ * hit and any hit with the semantics of bvh_intersect / bvh_occluded
+ * (kernels/scene/bvh.h). The leaf test bvh8_triangle4 does the arithmetic of
+ * bvh_triangle4 on the same values, so a ray hits the same triangles at the same t.
+ * Only the visiting order differs: of two triangles hit at exactly the same t, either
+ * may be reported. Stack overflows are counted in errors[CLR_ERR_STACK_OVERFLOW],
+ * once per ray.
+ *
+ * PoCL runs one ray per work-item as scalar code (the data-dependent loop is not
+ * vectorised across work-items), so the width comes from the node: the eight
+ * children's slabs are tested with one float8 operation per plane (one AVX
+ * instruction), the hit children are ordered by a branch-free sorting network on
+ * int8 keys, and each child's index is read back from the node (already in L1). */
+#ifndef CLR_BVH8_H
+#define CLR_BVH8_H
+
+#include "clr_layout.h"
+#include "scene/bvh.h"
+
+/* Bvh8Node: clrestir/layout.py BVH8_NODE, read as float8 b[0..5] = min x, y, z,
+ * max x, y, z lanes, b[6] = child (int8), b[7] = count (uint8). */
+
+/* A node pushes up to 7 children: the host tree keeps 7 * (depth - 1) below this for
+ * the meshes used so far; tests override it to force overflows. On overflow a child
+ * is dropped (a hit returned is still a real hit, maybe not the closest). */
+#ifndef CLR_BVH8_TRAVERSAL_STACK
+#define CLR_BVH8_TRAVERSAL_STACK CLR_BVH_STACK_SIZE
+#endif
+
+/* One layer of compare-exchanges: each lane meets lane P of k; lanes in M keep the
+ * larger key, the others the smaller (bitwise blend: no select on 8-vectors). */
+#define CLR8_CX(K, P, M)                                                                                               \
+    {                                                                                                                  \
+        int8 p_ = (K).P, m_ = (int8)M;                                                                                 \
+        (K) = (min((K), p_) & ~m_) | (max((K), p_) & m_);                                                              \
+    }
+
+/* Sort eight int keys ascending: Batcher's odd-even merge network, 19 comparators in
+ * six layers, branch-free. */
+inline int8 bvh8_sort8(int8 k)
+{
+    CLR8_CX(k, s10325476, (0, -1, 0, -1, 0, -1, 0, -1));
+    CLR8_CX(k, s23016745, (0, 0, -1, -1, 0, 0, -1, -1));
+    CLR8_CX(k, s02134657, (0, 0, -1, 0, 0, 0, -1, 0));
+    CLR8_CX(k, s45670123, (0, 0, 0, 0, -1, -1, -1, -1));
+    CLR8_CX(k, s01452367, (0, 0, 0, 0, -1, -1, 0, 0));
+    CLR8_CX(k, s02143657, (0, 0, -1, 0, -1, 0, -1, 0));
+    return k;
+}
+#undef CLR8_CX
+
+/* Per-ray constants of the leaf test: BvhRay, the permuted axes (kx, ky, kz) =
+ * (kz + 1, kz + 2, kz) mod 3 as in bvh_permute, and the origin's coordinates on them. */
+typedef struct {
+    BvhRay r;
+    int kx, ky;
+    float ox, oy, oz;
+} Bvh8Ray;
+
+/* bvh_triangle4 on a Triangle4 block: the four triangles are already lanes, and the
+ * permuted coordinates are read at offsets picked per ray instead of selected, so
+ * every lane computes exactly bvh_triangle4's values (p - org per coordinate, then
+ * the same expressions in the same order, FP_CONTRACT off, the same fp64 retry).
+ * Lanes with id < 0 are unused. Returns the mask of lanes hit in (0, tmax). */
+inline int4 bvh8_triangle4(Bvh8Ray q, __global const Triangle4* restrict blk, float tmax, float4* tt_out,
+                           float4* det_out, float4* v_out, float4* w_out)
+{
+#pragma OPENCL FP_CONTRACT OFF
+    __global const float4* p = blk->p;
+    BvhRay r = q.r;
+    float4 PZ0 = p[r.kz] - q.oz, PZ1 = p[3 + r.kz] - q.oz, PZ2 = p[6 + r.kz] - q.oz;
+    float4 ax = (p[q.kx] - q.ox) - r.sx * PZ0;
+    float4 bx = (p[3 + q.kx] - q.ox) - r.sx * PZ1;
+    float4 cx = (p[6 + q.kx] - q.ox) - r.sx * PZ2;
+    float4 ay = (p[q.ky] - q.oy) - r.sy * PZ0;
+    float4 by = (p[3 + q.ky] - q.oy) - r.sy * PZ1;
+    float4 cy = (p[6 + q.ky] - q.oy) - r.sy * PZ2;
+    float4 U = cx * by - cy * bx;
+    float4 V = ax * cy - ay * cx;
+    float4 W = bx * ay - by * ax;
+    int4 valid = blk->id >= 0;
+#ifdef cl_khr_fp64
+    int4 zero = (U == 0.0f) | (V == 0.0f) | (W == 0.0f);
+    if (any(zero & valid)) {
+        double4 dax = convert_double4(ax), dbx = convert_double4(bx), dcx = convert_double4(cx);
+        double4 day = convert_double4(ay), dby = convert_double4(by), dcy = convert_double4(cy);
+        U = select(U, convert_float4(dcx * dby - dcy * dbx), zero);
+        V = select(V, convert_float4(dax * dcy - day * dcx), zero);
+        W = select(W, convert_float4(dbx * day - dby * dax), zero);
+    }
+#endif
+    valid &= ~(((U < 0.0f) | (V < 0.0f) | (W < 0.0f)) & ((U > 0.0f) | (V > 0.0f) | (W > 0.0f)));
+    float4 det = U + V + W;
+    valid &= det != 0.0f;
+    float4 tt = U * (r.sz * PZ0) + V * (r.sz * PZ1) + W * (r.sz * PZ2);
+    float4 s = select((float4)(1.0f), (float4)(-1.0f), det < 0.0f);
+    valid &= (tt * s > 0.0f) & (tt * s < tmax * fabs(det));
+    *tt_out = tt;
+    *det_out = det;
+    *v_out = V;
+    *w_out = W;
+    return valid;
+}
+
+/* Number of set (-1) lanes of a mask. */
+inline int bvh8_count(int8 m)
+{
+    int4 a = m.lo + m.hi;
+    int2 b = a.lo + a.hi;
+    return -(b.x + b.y);
+}
+
+__attribute__((flatten)) inline bool bvh8_traverse(__global const Bvh8Node* restrict nodes, __global const Triangle4* restrict blocks,
+                          float3 org, float3 dir, float tmax, bool any_hit, Hit* hit, __global uint* errors)
+{
+    Bvh8Ray q;
+    q.r = bvh_ray_setup(dir);
+    q.kx = q.r.kz == 2 ? 0 : q.r.kz + 1;
+    q.ky = q.r.kz == 0 ? 2 : q.r.kz - 1;
+    float3 op = bvh_permute(org, q.r.kz);
+    q.ox = op.x;
+    q.oy = op.y;
+    q.oz = op.z;
+    float3 inv = 1.0f / dir;
+    float8 ox = (float8)(org.x), oy = (float8)(org.y), oz = (float8)(org.z);
+    float8 ix = (float8)(inv.x), iy = (float8)(inv.y), iz = (float8)(inv.z);
+    /* near / far plane of each axis by the sign of dir (-0 counts as negative, as in
+     * bvh_box2): float8 offsets into the node (bounds 0 .. 5) */
+    int nx = signbit(dir.x) ? 3 : 0, ny = signbit(dir.y) ? 4 : 1, nz = signbit(dir.z) ? 5 : 2;
+    int fx = nx ^ 3, fy = ((ny - 1) ^ 3) + 1, fz = ((nz - 2) ^ 3) + 2;
+    int stack[CLR_BVH8_TRAVERSAL_STACK];
+    float stack_t[CLR_BVH8_TRAVERSAL_STACK];
+    int sp = 0;
+    bool overflow = false;
+    float best = tmax;
+    int found = -1;
+    float fb1 = 0.0f, fb2 = 0.0f;
+    int node = 0;
+    for (;;) {
+        __global const float8* b = (__global const float8*)(nodes + node);
+        /* slab test of the eight children, same arithmetic and NaN rule as bvh_box2:
+         * ordered comparisons skip a NaN lane (origin on the slab plane of a
+         * parallel axis), and far is scaled by 1 + 2*gamma(3). An empty lane's box
+         * (+inf min, -inf max) gives near = +inf > far = -inf: never hit. */
+        float8 tnx = (b[nx] - ox) * ix, tfx = (b[fx] - ox) * ix;
+        float8 tny = (b[ny] - oy) * iy, tfy = (b[fy] - oy) * iy;
+        float8 tnz = (b[nz] - oz) * iz, tfz = (b[fz] - oz) * iz;
+        float8 tn = (float8)(0.0f), tf = (float8)(best);
+        tn = tnx > tn ? tnx : tn;
+        tf = tfx < tf ? tfx : tf;
+        tn = tny > tn ? tny : tn;
+        tf = tfy < tf ? tfy : tf;
+        tn = tnz > tn ? tnz : tn;
+        tf = tfz < tf ? tfz : tf;
+        int8 h = tn <= tf * 1.00000036f;
+        int next = -1;
+        float next_t = 0.0f;
+        if (any(h)) {
+            __global const int* child = (__global const int*)(b + 6);
+            __global const uint* count = (__global const uint*)(b + 7);
+            /* keys: entry distance (>= 0, so its bits order as ints) with the lane in
+             * the three low bits (t rounded down by <= 7 ulps: culling stays
+             * conservative); missed lanes are INT_MAX and sort last */
+            int8 key = select((int8)(INT_MAX), (as_int8(tn) & (int8)(~7)) | (int8)(0, 1, 2, 3, 4, 5, 6, 7), h);
+            int ni = bvh8_count(h & (as_int8(b[6]) >= 0)); /* inner children hit */
+            key = bvh8_sort8(key);
+            /* inner children after the nearest go to stack slots sp + ni - 2 down to
+             * sp, so that the nearer is popped first */
+            int k = 0;
+            for (;;) {
+                int kj = key.s0;
+                if (kj == INT_MAX)
+                    break;
+                key = key.s12345670;
+                key.s7 = INT_MAX;
+                int lane = kj & 7;
+                float tc = as_float(kj & ~7);
+                int c = child[lane];
+                if (c >= 0) {
+                    if (k == 0) {
+                        next = c;
+                        next_t = tc;
+                    } else {
+                        int pos = sp + ni - 1 - k;
+                        if (pos < CLR_BVH8_TRAVERSAL_STACK) {
+                            stack[pos] = c;
+                            stack_t[pos] = tc;
+                        } else {
+                            overflow = true;
+                        }
+                    }
+                    ++k;
+                    continue;
+                }
+                if (tc > best)
+                    continue;
+                __global const Triangle4* blk = blocks + ~c;
+                uint nb = count[lane];
+                for (uint i = 0; i < nb; ++i) {
+                    float4 tt, det, vv, ww;
+                    int4 m = bvh8_triangle4(q, blk + i, best, &tt, &det, &vv, &ww);
+                    if (!any(m))
+                        continue;
+#define CLR8_ACCEPT(L)                                                                                              \
+    if (m.L && tt.L * (det.L < 0.0f ? -1.0f : 1.0f) < best * fabs(det.L)) {                                            \
+        float invd = 1.0f / det.L;                                                                                     \
+        best = tt.L * invd;                                                                                            \
+        fb1 = vv.L * invd;                                                                                             \
+        fb2 = ww.L * invd;                                                                                             \
+        found = blk[i].id.L;                                                                                           \
+        if (any_hit)                                                                                                   \
+            goto done;                                                                                                 \
+    }
+                    CLR8_ACCEPT(x)
+                    CLR8_ACCEPT(y)
+                    CLR8_ACCEPT(z)
+                    CLR8_ACCEPT(w)
+#undef CLR8_ACCEPT
+                }
+            }
+            if (ni > 1)
+                sp = min(sp + ni - 1, CLR_BVH8_TRAVERSAL_STACK);
+            if (next_t > best)
+                next = -1;
+        }
+        if (next >= 0) {
+            node = next;
+            continue;
+        }
+        node = -1;
+        while (sp > 0) {
+            --sp;
+            if (stack_t[sp] <= best) {
+                node = stack[sp];
+                break;
+            }
+        }
+        if (node < 0)
+            break;
+    }
+done:
+    if (overflow)
+        atomic_inc(&errors[CLR_ERR_STACK_OVERFLOW]);
+    hit->t = best;
+    hit->b1 = fb1;
+    hit->b2 = fb2;
+    hit->triangle = found;
+    return found >= 0;
+}
+
+/* Closest hit with t in (0, tmax). */
+inline bool bvh8_intersect(__global const Bvh8Node* nodes, __global const Triangle4* tris, float3 origin, float3 dir,
+                           float tmax, Hit* hit, __global uint* errors)
+{
+    return bvh8_traverse(nodes, tris, origin, dir, tmax, false, hit, errors);
+}
+
+/* Any hit with t in (0, tmax). */
+inline bool bvh8_occluded(__global const Bvh8Node* nodes, __global const Triangle4* tris, float3 origin, float3 dir,
+                          float tmax, __global uint* errors)
+{
+    Hit h;
+    return bvh8_traverse(nodes, tris, origin, dir, tmax, true, &h, errors);
+}
+
+/* 1 if the segment between surface points p and q is unoccluded (see bvh_visible). */
+inline bool bvh8_visible(__global const Bvh8Node* nodes, __global const Triangle4* tris, float3 p, float3 np,
+                         float3 q, float3 nq, __global uint* errors)
+{
+    float3 o, d;
+    bvh_visible_segment(p, np, q, nq, &o, &d);
+    return !bvh8_occluded(nodes, tris, o, d, 1.0f, errors);
+}
+
+#endif
