@@ -16,6 +16,7 @@ costed); "sah-full" is the earlier, slower build.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -356,11 +357,54 @@ def _seg_reduce(ufunc, x, key, size, fill):
     return out
 
 
+def _take_rows(src, idx, out=None):
+    """``src[:, idx]`` row by row into ``out`` (contiguous rows). idx: intp, in range
+    by construction; ``mode="clip"`` spares numpy the copy of out it makes to undo a
+    failed "raise" gather (~4x faster)."""
+    if out is None:
+        out = np.empty((src.shape[0], len(idx)), src.dtype)
+    for j in range(src.shape[0]):
+        np.take(src[j], idx, out=out[j], mode="clip")
+    return out
+
+
+def _gather_lanes(fs, s0, c, W, sentinel):
+    """(rows, W, len(s0)) array: lane i of range j is column s0[j] + i of fs, or the
+    sentinel column for i >= c[j]. Gathered in blocks of ranges whose sources
+    (~32 k columns) stay in cache: a transposing gather of the whole level at once
+    misses the cache on every lane (~3x slower)."""
+    out = np.empty((fs.shape[0], W, len(s0)), fs.dtype)
+    lane = np.arange(W)[:, None]
+    bs = max(1, 32768 // W)
+    for j0 in range(0, len(s0), bs):
+        j1 = j0 + bs
+        at = np.where(lane < c[j0:j1], s0[j0:j1] + lane, sentinel)
+        for r in range(fs.shape[0]):
+            out[r, :, j0:j1] = np.take(fs[r], at, mode="clip")
+    return out
+
+
 def _area_f32(lo, hi, wide):
     """Surface area of boxes as lanes (3, ...), float32 unless ``wide`` (scene
-    extents whose squares could overflow float32), where float64."""
-    d = np.maximum(hi - lo, 0.0, dtype=np.float64 if wide else np.float32)
-    return 2 * (d[0] * d[1] + d[1] * d[2] + d[2] * d[0])
+    extents whose squares could overflow float32), where float64. (In place on one
+    temporary: 2 (d0 d1 + d1 d2 + d2 d0), rounded as written.)"""
+    d = np.subtract(hi, lo, dtype=np.float64 if wide else np.float32)
+    np.maximum(d, 0, out=d)
+    a = d[0] * d[1]
+    a += np.multiply(d[1], d[2], out=d[1])
+    a += np.multiply(d[2], d[0], out=d[2])
+    a *= 2
+    return a
+
+
+@functools.lru_cache(maxsize=None)
+def _tie_table(W):
+    """(W - 1, W + 1) float32 factors 1 + 1e-6 |2 (j + 1) - c| / c on the cost of cut j
+    of a range of c triangles: among equal costs, argmin finds the most balanced cut."""
+    jj = np.arange(W - 1)[:, None]
+    c = np.arange(W + 1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return (1 + 1e-6 * np.abs(2 * (jj + 1) - c) / c).astype(np.float32)
 
 
 def _build_fast(v0, v1, v2, max_leaf, max_sah_depth):
@@ -368,10 +412,11 @@ def _build_fast(v0, v1, v2, max_leaf, max_sah_depth):
 
     The working set is one (7, n) uint32 array (rows: box min xyz, box max xyz as
     float32 bits, triangle id), contiguous per segment (= node being built); leaf
-    triangles leave it. Per level: centroid bounds, bin counts and bin bounds per
-    (segment, bin) by ``ufunc.at`` on keys segment * bins + bin (ascending, so
-    cache-friendly), prefix/suffix scans over (segment, bin) arrays, then a stable
-    two-way partition of every segment by one gather (``np.take``). Centroids are
+    triangles leave it. Per level: centroid bounds by ``reduceat`` over the segments,
+    bin counts and bin bounds per (segment, bin) by ``bincount`` / ``ufunc.at`` on
+    keys bin * segments + segment, prefix/suffix scans over (bin, segment) arrays,
+    then a stable two-way partition of every segment by one gather (``np.take``).
+    Per-segment values reach the elements by ``np.repeat``. Centroids are
     kept doubled (min + max) so they need no storage. Segments of <= FAST_FINISH
     triangles (in builds of >= FAST_FINISH_MIN_TRIS) leave the working set and are
     finished by ``_finish_small`` after the loop.
@@ -401,10 +446,10 @@ def _build_fast(v0, v1, v2, max_leaf, max_sah_depth):
         small = seg_count <= small_k
         if small.any():
             # segments of <= small_k triangles leave for _finish_small (after this loop)
-            e_small = small[np.repeat(np.arange(len(seg_count)), seg_count)]
-            deferred.append((data[:, e_small], seg_count[small], seg_parent[small], seg_side[small], level))
+            e_small = np.repeat(small, seg_count)
+            deferred.append((_take_rows(data, np.flatnonzero(e_small)), seg_count[small], seg_parent[small], seg_side[small], level))
             big = ~small
-            data = data[:, ~e_small]
+            data = _take_rows(data, np.flatnonzero(~e_small))
             spare = None
             seg_count, seg_parent, seg_side = seg_count[big], seg_parent[big], seg_side[big]
             seg_start = np.cumsum(seg_count) - seg_count
@@ -413,7 +458,6 @@ def _build_fast(v0, v1, v2, max_leaf, max_sah_depth):
         S = len(seg_start)
         n = data.shape[1]
         f = data.view(np.float32)
-        seg = np.repeat(np.arange(S, dtype=np.int32), seg_count)
         bin_f = [None] * 3
         use_sah = (seg_count > 1) & (level < max_sah_depth)
         B = int(np.clip(np.ceil(n / S / FAST_BIN_DIV), 4, SAH_BINS))
@@ -422,18 +466,21 @@ def _build_fast(v0, v1, v2, max_leaf, max_sah_depth):
             stride = np.where(sampled, -(-seg_count // SAH_SAMPLE), 1)
             s_count = -(-seg_count // stride)
             s_start = np.cumsum(s_count) - s_count
-            sseg = np.repeat(np.arange(S, dtype=np.int32), s_count)
-            sidx = seg_start[sseg] + (np.arange(len(sseg)) - s_start[sseg]) * stride[sseg]
-            sf = np.take(f[:6], sidx, axis=1)
+            # sample i of segment s: seg_start[s] + (i - s_start[s]) * stride[s]
+            sidx = np.repeat(seg_start - s_start * stride, s_count) + np.arange(s_start[-1] + s_count[-1]) * np.repeat(stride, s_count)
+            sf = _take_rows(f[:6], sidx)
             # exact node bounds from every triangle (few segments here: reduceat is cheap)
             bmin = np.minimum.reduceat(f[0:3], seg_start, axis=1)
             bmax = np.maximum.reduceat(f[3:6], seg_start, axis=1)
         else:
-            s_count, sseg, sf, sidx = seg_count, seg, f[:6], None
+            s_count, s_start, sf, sidx = seg_count, seg_start, f[:6], None
             bmin = bmax = None
+        sseg = np.repeat(np.arange(S, dtype=np.int32), s_count)
+        # per-segment values reach the elements by np.repeat (segments are contiguous):
+        # several times faster than gathering by a segment-index array
         c2 = sf[0:3] + sf[3:6]
-        cmin = _seg_reduce(np.minimum, c2, sseg, S, np.inf)
-        cmax = _seg_reduce(np.maximum, c2, sseg, S, -np.inf)
+        cmin = np.minimum.reduceat(c2, s_start, axis=1)
+        cmax = np.maximum.reduceat(c2, s_start, axis=1)
         weight = seg_count / s_count  # sample -> segment counts
 
         best_cost = np.full(S, np.inf)
@@ -446,7 +493,7 @@ def _build_fast(v0, v1, v2, max_leaf, max_sah_depth):
             ok = ext > 0
             scale = np.where(ok, np.float32(B) / np.where(ok, ext, 1), 0).astype(np.float32)
             scales[axis] = scale
-            bf = (c2[axis] - cmin[axis][sseg]) * scale[sseg]
+            bf = (c2[axis] - np.repeat(cmin[axis], s_count)) * np.repeat(scale, s_count)
             if sidx is None:
                 bin_f[axis] = bf  # reused by the partition
             b = bf.astype(np.int32)
@@ -491,10 +538,10 @@ def _build_fast(v0, v1, v2, max_leaf, max_sah_depth):
 
         leaf_count = np.where(is_leaf, seg_count, 0)
         leaf_first = leaf_base + np.cumsum(leaf_count) - leaf_count
-        if is_leaf.any():
-            e = np.flatnonzero(is_leaf[seg])
-            se = seg[e]
-            order[leaf_first[se] + (e - seg_start[se])] = data[6, e].view(np.int32)
+        any_leaf = bool(is_leaf.any())
+        if any_leaf:
+            e = np.flatnonzero(np.repeat(is_leaf, seg_count))
+            order[e + np.repeat((leaf_first - seg_start)[is_leaf], seg_count[is_leaf])] = data[6, e].view(np.int32)
         leaf_base += int(leaf_count.sum())
 
         inner = ~is_leaf
@@ -525,29 +572,33 @@ def _build_fast(v0, v1, v2, max_leaf, max_sah_depth):
                 continue
             bf = bin_f[axis]
             if bf is None:
-                bf = (f[axis] + f[axis + 3] - cmin[axis][seg]) * scales[axis][seg]
-            goes_left |= bf < np.where(on, best_k + 1, -np.inf).astype(np.float32)[seg]
+                bf = (f[axis] + f[axis + 3] - np.repeat(cmin[axis], seg_count)) * np.repeat(scales[axis], seg_count)
+            goes_left |= bf < np.repeat(np.where(on, best_k + 1, -np.inf).astype(np.float32), seg_count)
         if half_split.any():
-            hs = half_split[seg]
-            pos = np.arange(n) - seg_start[seg]
-            goes_left[hs] = (pos < (seg_count // 2)[seg])[hs]
-        inner_e = inner[seg]
-        L = np.flatnonzero(goes_left & inner_e)
-        R = np.flatnonzero(~goes_left & inner_e)
-        left_n = np.bincount(seg[L], minlength=S)
+            hs = np.repeat(half_split, seg_count)
+            pos = np.arange(n) - np.repeat(seg_start, seg_count)
+            goes_left[hs] = (pos < np.repeat(seg_count // 2, seg_count))[hs]
+        if any_leaf:
+            inner_e = np.repeat(inner, seg_count)
+            L = np.flatnonzero(goes_left & inner_e)
+            R = np.flatnonzero(~goes_left & inner_e)
+        else:
+            L = np.flatnonzero(goes_left)
+            R = np.flatnonzero(~goes_left)
+        left_n = np.diff(np.searchsorted(L, seg_start), append=len(L))
         right_n = np.where(inner, seg_count - left_n, 0)
         r_before = np.cumsum(right_n) - right_n
         l_incl = np.cumsum(left_n)
-        gidx = np.empty(len(L) + len(R), np.int32)
-        gidx[np.arange(len(L)) + r_before[seg[L]]] = L
-        gidx[np.arange(len(R)) + l_incl[seg[R]]] = R
+        # new order: per segment its left triangles, then its right ones (stable)
+        gidx = np.empty(len(L) + len(R), np.intp)
+        gidx[np.arange(len(L)) + np.repeat(r_before, left_n)] = L
+        gidx[np.arange(len(R)) + np.repeat(l_incl, right_n)] = R
         # row by row into a reused buffer (contiguous rows; a fresh 28 MB array each
         # level would be page-faulted in anew)
         m = len(gidx)
         if spare is None or spare.base is data.base:
             spare = np.empty((7, n_tris), np.uint32)
-        for j in range(7):
-            np.take(data[j], gidx, out=spare[j, :m])
+        _take_rows(data, gidx, spare[:, :m])
         data, spare = spare[:, :m], data
 
         li, ri = left_n[inner], right_n[inner]
@@ -579,6 +630,19 @@ def _write_children(nf, ni, nu, seg_parent, seg_side, bmin, bmax, child_ref, chi
         nf[p, o:o + 3], nf[p, o + 4:o + 7] = bmin[m], bmax[m]
         ni[p, 16 + side] = child_ref[m]
         nu[p, 18 + side] = child_cnt[m]
+
+
+def _write_sibling_rows(nf, ni, nu, p0, bmin, bmax, child_ref, child_cnt):
+    """Child records of nodes p0, p0 + 1, ... whose left / right children are the
+    segments 0, 2, 4, ... / 1, 3, 5, ... (bmin, bmax as lanes (3, segments))."""
+    k = len(child_ref) // 2
+    rows = slice(p0, p0 + k)
+    for side in (0, 1):
+        o = 8 * side
+        nf[rows, o:o + 3] = bmin[:, side::2].T
+        nf[rows, o + 4:o + 7] = bmax[:, side::2].T
+        ni[rows, 16 + side] = child_ref[side::2]
+        nu[rows, 18 + side] = child_cnt[side::2]
 
 
 def _finish_small(deferred, nodes, nf, ni, nu, order, n_nodes, leaf_base, max_leaf, max_sah_depth, wide):
@@ -619,12 +683,15 @@ def _finish_small(deferred, nodes, nf, ni, nu, order, n_nodes, leaf_base, max_le
         code |= _spread21(q) << (2 - rank[a][seg]).astype(np.uint64)
     perm = np.argsort(code)
     fs = np.empty((6, m + 1), np.float32)  # sorted boxes and a sentinel (empty box) last
-    for r in range(6):
-        np.take(f[r], perm, out=fs[r, :m])
+    _take_rows(f[:6], perm, fs[:, :m])
     fs[0:3, m], fs[3:6, m] = np.inf, -np.inf
     pos = np.arange(m + 1)  # position in the ranges -> column of fs (m: the sentinel)
     depth = 0
+    first = True
     while len(cnt):
+        # this level's child records, in range order, written after the level
+        lv_bmin, lv_bmax = np.empty((3, len(cnt)), np.float32), np.empty((3, len(cnt)), np.float32)
+        lv_ref, lv_cnt = np.empty(len(cnt), np.int32), np.empty(len(cnt), np.uint32)
         width = np.ones(len(cnt), np.int64)
         while (width < cnt).any():
             width = np.where(width < cnt, 2 * width, width)
@@ -634,14 +701,16 @@ def _finish_small(deferred, nodes, nf, ni, nu, order, n_nodes, leaf_base, max_le
             c, s0, lv = cnt[sel], start[sel], lvl[sel]
             Sb = len(sel)
             lane = np.arange(W)[:, None]
-            valid = lane < c
-            at = np.where(valid, s0 + lane, m)
-            g = np.take(pos, at)  # (W, Sb): columns of fs
-            box = np.empty((6,) + g.shape, np.float32)
+            if FINISH_RESORT:
+                valid = lane < c
+                at = np.where(valid, s0 + lane, m)
+                g = np.take(pos, at, mode="clip")  # (W, Sb): columns of fs
+                box = np.empty((6,) + g.shape, np.float32)
+            else:
+                box = _gather_lanes(fs, s0, c, W, m)
             if FINISH_RESORT and W >= FINISH_RESORT:
                 # re-sort each range by centroid along its box's longest axis
-                for r in range(6):
-                    np.take(fs[r], g, out=box[r])
+                _take_rows(fs, g, box)
                 e = box[3:6].max(axis=1) - box[0:3].min(axis=1)
                 ax = np.argmax(e, axis=0)
                 with np.errstate(invalid="ignore"):
@@ -650,8 +719,8 @@ def _finish_small(deferred, nodes, nf, ni, nu, order, n_nodes, leaf_base, max_le
                 o = np.argsort(ca.T, axis=1).T  # NaN (padding) last
                 g = np.take_along_axis(g, o, axis=0)
                 pos[at[valid]] = g[valid]
-            for r in range(6):
-                np.take(fs[r], g, out=box[r])
+            if FINISH_RESORT:
+                _take_rows(fs, g, box)
             lo, hi = box[0:3], box[3:6]
             if W > 1:
                 # prefix and suffix unions along the lanes, one (Sb,) row op per lane
@@ -666,9 +735,11 @@ def _finish_small(deferred, nodes, nf, ni, nu, order, n_nodes, leaf_base, max_le
                 jj = np.arange(W - 1)[:, None]
                 n_l = (jj + 1).astype(np.float32)
                 n_r = c.astype(np.float32) - n_l
-                cost = _area_f32(pl[:, :-1], ph[:, :-1], wide) * n_l + _area_f32(ql[:, 1:], qh[:, 1:], wide) * n_r
+                cost = _area_f32(pl[:, :-1], ph[:, :-1], wide)
+                cost *= n_l
+                cost += _area_f32(ql[:, 1:], qh[:, 1:], wide) * n_r
                 # ties (e.g. coincident triangles) go to the most balanced cut
-                cost *= (1 + 1e-6 * np.abs(2 * (jj + 1) - c) / c).astype(np.float32)
+                cost *= np.take(_tie_table(W), c, axis=1, mode="clip")
                 cost[n_r <= 0] = np.inf
                 capped = lv >= max_sah_depth
                 if capped.any():  # depth cap: halve by count
@@ -695,9 +766,9 @@ def _finish_small(deferred, nodes, nf, ni, nu, order, n_nodes, leaf_base, max_le
                 r["right"], r["right_count"] = ~0, 0
                 order[leaf_base:leaf_base + m] = np.take(fd[6], perm).view(np.int32)
                 return 1, -1
-            child_ref = np.where(is_leaf, ~(leaf_base + s0), idx).astype(np.int32)
-            child_cnt = np.where(is_leaf, c, 0).astype(np.uint32)
-            _write_children(nf, ni, nu, p, side[sel], bmin.T, bmax.T, child_ref, child_cnt)
+            lv_ref[sel] = np.where(is_leaf, ~(leaf_base + s0), idx)
+            lv_cnt[sel] = np.where(is_leaf, c, 0)
+            lv_bmin[:, sel], lv_bmax[:, sel] = bmin, bmax
             n_nodes += n_inner
             if n_inner:
                 depth = max(depth, int(lv[inner].max()) + 1)
@@ -707,6 +778,13 @@ def _finish_small(deferred, nodes, nf, ni, nu, order, n_nodes, leaf_base, max_le
                 new_par.append(np.repeat(idx[inner], 2))
                 new_side.append(np.tile(np.array([0, 1]), n_inner))
                 new_lvl.append(np.repeat(lv[inner] + 1, 2))
+        if first:  # the deferred segments: parents anywhere in the big build's nodes
+            _write_children(nf, ni, nu, par, side, lv_bmin.T, lv_bmax.T, lv_ref, lv_cnt)
+            first = False
+        else:
+            # ranges 2i, 2i + 1 are the children of node par[0] + i (numbered in
+            # order by the last level): whole rows, no scattered writes
+            _write_sibling_rows(nf, ni, nu, int(par[0]), lv_bmin, lv_bmax, lv_ref, lv_cnt)
         if not new_cnt:
             break
         start, cnt, par, side, lvl = (np.concatenate(x) for x in (new_start, new_cnt, new_par, new_side, new_lvl))

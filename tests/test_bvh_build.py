@@ -1,0 +1,93 @@
+"""Host BVH build at scale (clrestir.bvh.build_bvh, method "sah"): the same input gives
+the same tree, and its SAH cost stays within 10 % of the full binned-SAH build's on
+~50 k-triangle meshes. (tests/test_bvh.py tests small and degenerate inputs and the
+traversal; benchmarks/bench_build.py times 100 k and 1 M triangles.)"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from clrestir import bvh as B
+
+N_TRIS = 50_000
+
+
+def uv_sphere(n_tris):
+    """Closed UV sphere with a bumpy radius, ~n_tris triangles (as bench_build's)."""
+    k = max(4, int(round(np.sqrt(n_tris / 4.0))))
+    th, ph = np.meshgrid(np.linspace(0.0, np.pi, k + 1), np.linspace(0.0, 2.0 * np.pi, 2 * k + 1), indexing="ij")
+    r = 1.0 + 0.12 * np.sin(5 * th) * np.cos(7 * ph) + 0.04 * np.sin(23 * th + 3 * ph)
+    xyz = np.stack([r * np.sin(th) * np.cos(ph), r * np.sin(th) * np.sin(ph), r * np.cos(th)], -1)
+    xyz[:, -1] = xyz[:, 0]
+    v = xyz.reshape(-1, 3).astype(np.float32)
+    i, j = np.meshgrid(np.arange(k), np.arange(2 * k), indexing="ij")
+    a = (i * (2 * k + 1) + j).ravel()
+    b, c, d = a + 2 * k + 1, a + 2 * k + 2, a + 1
+    f = np.concatenate([np.stack([a, b, c], 1)[i.ravel() < k - 1], np.stack([a, c, d], 1)[i.ravel() > 0]])
+    return v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+
+
+def random_soup(n_tris, seed=1):
+    """Centres uniform in the unit cube, vertices jittered by ~n^(-1/3) (as bench_build's)."""
+    rng = np.random.default_rng(seed)
+    c = rng.random((n_tris, 3))
+    size = n_tris ** (-1.0 / 3.0)
+    return tuple((c + size * rng.standard_normal((n_tris, 3))).astype(np.float32) for _ in range(3))
+
+
+MESHES = {"sphere": uv_sphere, "soup": random_soup}
+
+
+@pytest.fixture(scope="module", params=list(MESHES))
+def mesh(request):
+    return MESHES[request.param](N_TRIS)
+
+
+def check_tree(bvh, v0, v1, v2, max_leaf=4):
+    """Vectorised validity: a tree rooted at node 0 (every other node the child of
+    exactly one node), every triangle in exactly one leaf of <= max_leaf triangles,
+    every leaf box holding its triangles and every child box holding its node's."""
+    nodes, n = bvh.nodes, len(v0)
+    assert np.array_equal(np.sort(bvh.order), np.arange(n))
+    lo = np.minimum(np.minimum(v0, v1), v2)[bvh.order]
+    hi = np.maximum(np.maximum(v0, v1), v2)[bvh.order]
+    ref = np.concatenate([nodes["left"], nodes["right"]])
+    cnt = np.concatenate([nodes["left_count"], nodes["right_count"]]).astype(np.int64)
+    bmin = np.concatenate([nodes["lmin"][:, :3], nodes["rmin"][:, :3]])
+    bmax = np.concatenate([nodes["lmax"][:, :3], nodes["rmax"][:, :3]])
+    leaf = ref < 0
+    inner = ref[~leaf]
+    assert np.array_equal(np.sort(inner), np.arange(1, len(nodes))), "each node but the root has one parent"
+    first, k = ~ref[leaf], cnt[leaf]
+    assert (k >= 1).all() and (k <= max_leaf).all()
+    covered = np.zeros(n + 1, np.int64)
+    np.add.at(covered, first, 1)
+    np.add.at(covered, first + k, -1)
+    assert (np.cumsum(covered)[:n] == 1).all(), "every triangle in exactly one leaf"
+    tri_leaf = np.repeat(np.arange(len(k)), k)
+    tri = np.repeat(first - (np.cumsum(k) - k), k) + np.arange(k.sum())  # leaf triangles, leaf by leaf
+    assert (lo[tri] >= bmin[leaf][tri_leaf]).all() and (hi[tri] <= bmax[leaf][tri_leaf]).all()
+    # a child's own two boxes lie inside the box its parent keeps for it
+    c_lo = np.minimum(nodes["lmin"][inner, :3], nodes["rmin"][inner, :3])
+    c_hi = np.maximum(nodes["lmax"][inner, :3], nodes["rmax"][inner, :3])
+    assert (c_lo >= bmin[~leaf]).all() and (c_hi <= bmax[~leaf]).all()
+
+
+def test_build_is_deterministic(mesh):
+    """Two builds of the same input (fresh copies of it) give byte-identical trees."""
+    a = B.build_bvh(*mesh)
+    b = B.build_bvh(*(np.array(x, copy=True) for x in mesh))
+    assert np.array_equal(a.nodes.view(np.uint8), b.nodes.view(np.uint8))
+    assert np.array_equal(a.order, b.order)
+    assert a.sah_cost == b.sah_cost and a.depth == b.depth
+
+
+def test_sah_within_10_percent_of_full_build(mesh):
+    """method "sah" is valid and costs at most 1.10x the full binned-SAH build; the
+    object-median build, for scale, costs more than that (the bound discriminates)."""
+    fast = B.build_bvh(*mesh)
+    check_tree(fast, *mesh)
+    full = B.build_bvh(*mesh, method="sah-full")
+    assert fast.sah_cost <= 1.10 * full.sah_cost, (fast.sah_cost, full.sah_cost)
+    assert B.build_bvh(*mesh, method="median").sah_cost > 1.10 * full.sah_cost
