@@ -27,7 +27,7 @@ import pyopencl as cl
 
 from . import bvh as B
 from . import bvh4 as B4
-from . import layout
+from . import layout, program
 
 BVH8_NODE = layout.BVH8_NODE.dtype
 TRIANGLE4 = layout.TRIANGLE4.dtype
@@ -120,17 +120,72 @@ class DeviceBvh8:
 
     def __init__(self, device, b8: Bvh8, v0, v1, v2):
         mf = cl.mem_flags
+        self.device = device
         self.bvh8 = b8
         self.tris = leaf_blocks(b8, v0, v1, v2)
         self.nodes_buf = cl.Buffer(device.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=b8.nodes)
         self.tris_buf = cl.Buffer(device.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=self.tris)
+        self._kernels = {}
+
+    def kernel(self, which, defines=None):
+        """The trace8 kernel ``which`` ("closest" / "occluded"), built once per defines."""
+        key = (which, tuple(sorted((defines or {}).items())))
+        k = self._kernels.get(key)
+        if k is None:
+            path, name = self.closest_kernel if which == "closest" else self.occluded_kernel
+            k = self._kernels[key] = program.build(self.device, [path], defines or {}).kernel(name)
+        return k
+
+
+def _launch8(device, dbvh: DeviceBvh8, which, origins, dirs, tmax, defines, outs):
+    """Run a trace8 kernel on rays as given: float32 (N, 3) origins and dirs are used
+    in place (no repacking: the buffers wrap the host arrays) and a scalar tmax is
+    passed once (stride 0). Returns (host outputs of dtypes ``outs``, errors)."""
+    o = np.ascontiguousarray(np.asarray(origins, np.float32).reshape(-1, 3))
+    d = np.ascontiguousarray(np.asarray(dirs, np.float32).reshape(-1, 3))
+    if len(o) != len(d):
+        raise ValueError("origins and dirs must have the same length")
+    n = len(o)
+    t = np.asarray(tmax, np.float32)
+    stride = 0 if t.size == 1 else 1
+    t = np.ascontiguousarray(t.reshape(1) if stride == 0 else np.broadcast_to(t, (n,)))
+    mf = cl.mem_flags
+    ctx, q = device.context, device.queue
+    errors = np.zeros(layout.CONSTANTS["CLR_ERR_COUNT"], np.uint32)
+    host_outs = [np.empty(n, dt) for dt in outs]
+    if n == 0:
+        return host_outs, errors
+    k = dbvh.kernel(which, defines)
+    err_buf = cl.Buffer(ctx, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=errors)
+    ins = [cl.Buffer(ctx, mf.READ_ONLY | mf.USE_HOST_PTR, hostbuf=x) for x in (o, d, t)]
+    out_bufs = [cl.Buffer(ctx, mf.WRITE_ONLY, h.nbytes) for h in host_outs]
+    gsize = (n + B.TRACE_LOCAL_SIZE - 1) // B.TRACE_LOCAL_SIZE * B.TRACE_LOCAL_SIZE
+    k(q, (gsize,), (B.TRACE_LOCAL_SIZE,), dbvh.nodes_buf, dbvh.tris_buf, *ins, err_buf, *out_bufs,
+      np.uint32(stride), np.uint32(n))
+    for h, b in zip(host_outs, out_bufs):
+        cl.enqueue_copy(q, h, b, is_blocking=False)
+    cl.enqueue_copy(q, errors, err_buf)
+    q.finish()
+    return host_outs, errors
+
+
+def _checked(res, errors, return_errors):
+    if return_errors:
+        return res, errors
+    if errors.any():
+        raise B.TraversalError(errors)
+    return res
 
 
 def trace8(device, dbvh: DeviceBvh8, origins, dirs, tmax, *, defines=None, return_errors=False):
-    """Closest hits through the BVH8; same contract as ``bvh.trace`` (which it is)."""
-    return B.trace(device, dbvh, origins, dirs, tmax, defines=defines, return_errors=return_errors)
+    """Closest hits through the BVH8; same contract as ``bvh.trace``: returns
+    ``(t, triangle, b1, b2)`` (t inf and triangle -1 on a miss, BVH-order indices)."""
+    (t, b1, b2, tri), errors = _launch8(device, dbvh, "closest", origins, dirs, tmax, defines,
+                                        [np.float32, np.float32, np.float32, np.int32])
+    return _checked((t, tri, b1, b2), errors, return_errors)
 
 
 def occluded8(device, dbvh: DeviceBvh8, origins, dirs, tmax, *, defines=None, return_errors=False):
-    """Any hit through the BVH8; same contract as ``bvh.occluded`` (which it is)."""
-    return B.occluded(device, dbvh, origins, dirs, tmax, defines=defines, return_errors=return_errors)
+    """Any hit through the BVH8; same contract as ``bvh.occluded``."""
+    (occ,), errors = _launch8(device, dbvh, "occluded", origins, dirs, tmax, defines, [np.uint8])
+    return _checked(occ.view(bool), errors, return_errors)
