@@ -175,7 +175,10 @@ __attribute__((flatten)) inline bool bvh8_traverse(__global const Bvh8Node* rest
         int8 h = tn <= tf * 1.00000036f;
         int next = -1;
         float next_t = 0.0f;
-        if (any(h)) {
+        /* a lane count, not any(): PoCL turns any() on an int8 into four branches
+         * (1.05-1.11x) */
+        int nh = bvh8_count(h);
+        if (nh > 0) {
             __global const int* child = (__global const int*)(b + 6);
             __global const uint* count = (__global const uint*)(b + 7);
             /* keys: entry distance (>= 0, so its bits order as ints) with the lane in
@@ -183,7 +186,7 @@ __attribute__((flatten)) inline bool bvh8_traverse(__global const Bvh8Node* rest
              * conservative); missed lanes are INT_MAX and sort last */
             int8 key = select((int8)(INT_MAX), (as_int8(tn) & (int8)(~7)) | (int8)(0, 1, 2, 3, 4, 5, 6, 7), h);
             int ni = bvh8_count(h & (as_int8(b[6]) >= 0)); /* inner children hit */
-            if (bvh8_count(h) > 1) {
+            if (nh > 1) {
                 key = bvh8_sort8(key);
             } else { /* the most common case: one child hit, no sort (1.01-1.04x) */
                 int4 k4 = min(key.lo, key.hi);
