@@ -17,6 +17,8 @@ costed); "sah-full" is the earlier, slower build.
 from __future__ import annotations
 
 import functools
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -416,10 +418,17 @@ def _build_fast(v0, v1, v2, max_leaf, max_sah_depth):
     bin counts and bin bounds per (segment, bin) by ``bincount`` / ``ufunc.at`` on
     keys bin * segments + segment, prefix/suffix scans over (bin, segment) arrays,
     then a stable two-way partition of every segment by one gather (``np.take``).
-    Per-segment values reach the elements by ``np.repeat``. Centroids are
-    kept doubled (min + max) so they need no storage. Segments of <= FAST_FINISH
-    triangles (in builds of >= FAST_FINISH_MIN_TRIS) leave the working set and are
-    finished by ``_finish_small`` after the loop.
+    Centroids are kept doubled (min + max) so they need no storage. Segments of
+    <= FAST_FINISH triangles (in builds of >= FAST_FINISH_MIN_TRIS) leave the working
+    set and are finished by ``_finish_small`` after the loop.
+
+    Builds of >= PARALLEL_MIN_TRIS triangles run the first PARALLEL_SPLIT_LEVEL levels
+    once, then the two halves of the remaining segments (contiguous, about equal
+    triangle counts) as independent ``_Forest`` builds, on two threads where there
+    are two cores: numpy releases the GIL in the array operations that make up most
+    of the time (not in ``ufunc.at``), so this uses the second core. The halves are
+    fixed by the input, never by the thread count or timing, so the tree is the same
+    on one thread or two.
     """
     n_tris = len(v0)
     data = np.empty((7, n_tris), np.uint32)
@@ -429,193 +438,310 @@ def _build_fast(v0, v1, v2, max_leaf, max_sah_depth):
     data[6] = np.arange(n_tris, dtype=np.uint32)
     wide = bool(np.max(f[3:6].max(axis=1) - f[0:3].min(axis=1)) > 1e15)
 
+    # a binary tree over n_tris triangles has < n_tris inner nodes; so does every
+    # reservation below (see _build_halves)
     nodes = layout.BVH_NODE.zeros(max(n_tris, 1))
     assert nodes.dtype.itemsize == 80 and nodes.dtype.fields["left"][1] == 64
-    nf = nodes.view(np.float32).reshape(-1, 20)  # lmin 0:4, lmax 4:8, rmin 8:12, rmax 12:16
-    ni, nu = nf.view(np.int32), nf.view(np.uint32)  # left 16, right 17, counts 18, 19
     order = np.empty(n_tris, np.int32)
-    seg_start = np.zeros(1, np.int64)
-    seg_count = np.array([n_tris], np.int64)
-    seg_parent = np.full(1, -1, np.int64)  # node index of the parent, -1 for the root
-    seg_side = np.zeros(1, np.int64)  # 0: parent's left child, 1: right
-    n_nodes = leaf_base = level = 0
     small_k = max(FAST_FINISH, max_leaf) if n_tris >= FAST_FINISH_MIN_TRIS else 0
-    deferred = []  # (data columns, counts, parents, sides, level) of small segments
-    spare = None
-    while True:
-        small = seg_count <= small_k
-        if small.any():
-            # segments of <= small_k triangles leave for _finish_small (after this loop)
-            e_small = np.repeat(small, seg_count)
-            deferred.append((_take_rows(data, np.flatnonzero(e_small)), seg_count[small], seg_parent[small], seg_side[small], level))
-            big = ~small
-            data = _take_rows(data, np.flatnonzero(~e_small))
-            spare = None
-            seg_count, seg_parent, seg_side = seg_count[big], seg_parent[big], seg_side[big]
-            seg_start = np.cumsum(seg_count) - seg_count
-            if not len(seg_count):
-                break
-        S = len(seg_start)
-        n = data.shape[1]
-        f = data.view(np.float32)
-        bin_f = [None] * 3
-        use_sah = (seg_count > 1) & (level < max_sah_depth)
-        B = int(np.clip(np.ceil(n / S / FAST_BIN_DIV), 4, SAH_BINS))
-        sampled = use_sah & (seg_count > SAH_SAMPLE)
-        if sampled.any():
-            stride = np.where(sampled, -(-seg_count // SAH_SAMPLE), 1)
-            s_count = -(-seg_count // stride)
-            s_start = np.cumsum(s_count) - s_count
-            # sample i of segment s: seg_start[s] + (i - s_start[s]) * stride[s]
-            sidx = np.repeat(seg_start - s_start * stride, s_count) + np.arange(s_start[-1] + s_count[-1]) * np.repeat(stride, s_count)
-            sf = _take_rows(f[:6], sidx)
-            # exact node bounds from every triangle (few segments here: reduceat is cheap)
-            bmin = np.minimum.reduceat(f[0:3], seg_start, axis=1)
-            bmax = np.maximum.reduceat(f[3:6], seg_start, axis=1)
-        else:
-            s_count, s_start, sf, sidx = seg_count, seg_start, f[:6], None
-            bmin = bmax = None
-        sseg = np.repeat(np.arange(S, dtype=np.int32), s_count)
-        # per-segment values reach the elements by np.repeat (segments are contiguous):
-        # several times faster than gathering by a segment-index array
-        c2 = sf[0:3] + sf[3:6]
-        cmin = np.minimum.reduceat(c2, s_start, axis=1)
-        cmax = np.maximum.reduceat(c2, s_start, axis=1)
-        weight = seg_count / s_count  # sample -> segment counts
-
-        best_cost = np.full(S, np.inf)
-        best_axis = np.zeros(S, np.int64)
-        best_k = np.zeros(S, np.int64)
-        scales = np.zeros((3, S), np.float32)
-        s_cnt_f = s_count.astype(np.float32)
-        for axis in range(3):
-            ext = cmax[axis] - cmin[axis]
-            ok = ext > 0
-            scale = np.where(ok, np.float32(B) / np.where(ok, ext, 1), 0).astype(np.float32)
-            scales[axis] = scale
-            bf = (c2[axis] - np.repeat(cmin[axis], s_count)) * np.repeat(scale, s_count)
-            if sidx is None:
-                bin_f[axis] = bf  # reused by the partition
-            b = bf.astype(np.int32)
-            np.minimum(b, B - 1, out=b)
-            # bin-major (B, S) layout: the scans over bins below are then elementwise
-            # operations on contiguous (S,) rows
-            key = b * np.int32(S) + sseg
-            cnt = np.bincount(key, minlength=S * B).reshape(B, S).astype(np.float32)
-            lo = _seg_reduce(np.minimum, sf[0:3], key, S * B, np.inf).reshape(3, B, S)
-            hi = _seg_reduce(np.maximum, sf[3:6], key, S * B, -np.inf).reshape(3, B, S)
-            slo, shi = lo.copy(), hi.copy()
-            for j in range(1, B):  # in place: prefix unions, bins 0..j
-                np.minimum(lo[:, j - 1], lo[:, j], out=lo[:, j])
-                np.maximum(hi[:, j - 1], hi[:, j], out=hi[:, j])
-                np.add(cnt[j - 1], cnt[j], out=cnt[j])
-            if bmin is None and axis == 0:
-                bmin, bmax = lo[:, B - 1].copy(), hi[:, B - 1].copy()
-            for j in range(B - 2, -1, -1):
-                np.minimum(slo[:, j + 1], slo[:, j], out=slo[:, j])
-                np.maximum(shi[:, j + 1], shi[:, j], out=shi[:, j])
-            n_l = cnt[:-1]
-            n_r = s_cnt_f - n_l
-            cost = _area_f32(lo[:, :-1], hi[:, :-1], wide) * n_l
-            cost += _area_f32(slo[:, 1:], shi[:, 1:], wide) * n_r
-            cost[(n_l == 0) | (n_r == 0)] = np.inf
-            cost[:, ~(use_sah & ok)] = np.inf
-            k = np.argmin(cost, axis=0)
-            c = cost[k, np.arange(S)] * weight
-            better = c < best_cost
-            best_cost = np.where(better, c, best_cost)
-            best_axis = np.where(better, axis, best_axis)
-            best_k = np.where(better, k, best_k)
-        bmin, bmax = bmin.T, bmax.T  # (S, 3)
-        area = _area(bmin, bmax)
-
-        # -- leaf or split (as in the full build) --------------------------------------
-        split_cost = SAH_TRAVERSAL * area + SAH_INTERSECT * best_cost
-        leaf_cheaper = SAH_INTERSECT * seg_count * area <= split_cost
-        is_leaf = (seg_count <= 1) | ((seg_count <= max_leaf) & leaf_cheaper)
-        sah_split = ~is_leaf & np.isfinite(best_cost)
-        half_split = ~is_leaf & ~sah_split
-
-        leaf_count = np.where(is_leaf, seg_count, 0)
-        leaf_first = leaf_base + np.cumsum(leaf_count) - leaf_count
-        any_leaf = bool(is_leaf.any())
-        if any_leaf:
-            e = np.flatnonzero(np.repeat(is_leaf, seg_count))
-            order[e + np.repeat((leaf_first - seg_start)[is_leaf], seg_count[is_leaf])] = data[6, e].view(np.int32)
-        leaf_base += int(leaf_count.sum())
-
-        inner = ~is_leaf
-        n_inner = int(inner.sum())
-        inner_index = np.full(S, -1, np.int64)
-        inner_index[inner] = n_nodes + np.arange(n_inner)
-        if level == 0 and is_leaf[0]:
-            r = nodes[0]
-            r["lmin"][:3], r["lmax"][:3] = bmin[0], bmax[0]
-            r["left"], r["left_count"] = ~0, seg_count[0]
-            r["right"], r["right_count"] = ~0, 0
-            return nodes[:1], order, 1
-        child_ref = np.where(is_leaf, ~leaf_first, inner_index).astype(np.int32)
-        child_cnt = np.where(is_leaf, seg_count, 0).astype(np.uint32)
-        _write_children(nf, ni, nu, seg_parent, seg_side, bmin, bmax, child_ref, child_cnt)
-        n_nodes += n_inner
-        if n_inner == 0:
-            break
-        level += 1
-
-        # -- partition: per element side, then one stable gather ------------------------
-        # goes left iff the (unclipped) bin index along the best axis is <= k: the
-        # costing expression exactly (float bin value < k + 1)
-        goes_left = np.zeros(n, bool)
-        for axis in range(3):
-            on = sah_split & (best_axis == axis)
-            if not on.any():
-                continue
-            bf = bin_f[axis]
-            if bf is None:
-                bf = (f[axis] + f[axis + 3] - np.repeat(cmin[axis], seg_count)) * np.repeat(scales[axis], seg_count)
-            goes_left |= bf < np.repeat(np.where(on, best_k + 1, -np.inf).astype(np.float32), seg_count)
-        if half_split.any():
-            hs = np.repeat(half_split, seg_count)
-            pos = np.arange(n) - np.repeat(seg_start, seg_count)
-            goes_left[hs] = (pos < np.repeat(seg_count // 2, seg_count))[hs]
-        if any_leaf:
-            inner_e = np.repeat(inner, seg_count)
-            L = np.flatnonzero(goes_left & inner_e)
-            R = np.flatnonzero(~goes_left & inner_e)
-        else:
-            L = np.flatnonzero(goes_left)
-            R = np.flatnonzero(~goes_left)
-        left_n = np.diff(np.searchsorted(L, seg_start), append=len(L))
-        right_n = np.where(inner, seg_count - left_n, 0)
-        r_before = np.cumsum(right_n) - right_n
-        l_incl = np.cumsum(left_n)
-        # new order: per segment its left triangles, then its right ones (stable)
-        gidx = np.empty(len(L) + len(R), np.intp)
-        gidx[np.arange(len(L)) + np.repeat(r_before, left_n)] = L
-        gidx[np.arange(len(R)) + np.repeat(l_incl, right_n)] = R
-        # row by row into a reused buffer (contiguous rows; a fresh 28 MB array each
-        # level would be page-faulted in anew)
-        m = len(gidx)
-        if spare is None or spare.base is data.base:
-            spare = np.empty((7, n_tris), np.uint32)
-        _take_rows(data, gidx, spare[:, :m])
-        data, spare = spare[:, :m], data
-
-        li, ri = left_n[inner], right_n[inner]
-        base = np.cumsum(li + ri) - (li + ri)
-        seg_start = np.stack([base, base + li], axis=1).ravel()
-        seg_count = np.stack([li, ri], axis=1).ravel()
-        seg_parent = np.repeat(inner_index[inner], 2)
-        seg_side = np.tile(np.array([0, 1]), n_inner)
-        if (seg_count == 0).any():  # cannot happen: every split has both sides non-empty
-            raise AssertionError("BVH build produced an empty child")
-    depth = level
-    if deferred:
-        n_nodes, fdepth = _finish_small(deferred, nodes, nf, ni, nu, order, n_nodes, leaf_base, max_leaf, max_sah_depth, wide)
-        if fdepth < 0:  # the root itself was a leaf
-            return nodes[:1], order, 1
-        depth = max(depth, fdepth)
+    out = _Out(nodes, order, max_leaf, max_sah_depth, wide, small_k)
+    top = _Forest(out, data, np.array([n_tris], np.int64), np.full(1, -1, np.int64), np.zeros(1, np.int64), 0, 0, 0)
+    split = n_tris >= PARALLEL_MIN_TRIS
+    top.run(stop_level=PARALLEL_SPLIT_LEVEL if split else None)
+    if top.root_leaf:
+        return nodes[:1], order, 1
+    depth = top.finish()
+    if top.root_leaf:
+        return nodes[:1], order, 1
+    n_nodes = top.n_nodes
+    if len(top.seg_count):  # stopped at PARALLEL_SPLIT_LEVEL with segments left
+        n_nodes, d = _build_halves(out, top)
+        depth = max(depth, d)
     return nodes[:n_nodes], order, depth
+
+
+#: Builds of at least this many triangles split into two halves after
+#: PARALLEL_SPLIT_LEVEL levels (see _build_fast); the halves run on two threads
+#: where os.cpu_count() >= 2 and BUILD_THREADS allows.
+PARALLEL_MIN_TRIS = 32768
+PARALLEL_SPLIT_LEVEL = 2
+#: Threads for the halves (1: one after the other; the tree is the same).
+BUILD_THREADS = 2
+
+
+@dataclass
+class _Out:
+    """What every _Forest of one build writes into (rows / positions of its own)."""
+
+    nodes: np.ndarray
+    order: np.ndarray
+    max_leaf: int
+    max_sah_depth: int
+    wide: bool
+    small_k: int
+
+    def __post_init__(self):
+        self.nf = self.nodes.view(np.float32).reshape(-1, 20)  # lmin 0:4, lmax 4:8, rmin 8:12, rmax 12:16
+        self.ni, self.nu = self.nf.view(np.int32), self.nf.view(np.uint32)  # left 16, right 17, counts 18, 19
+
+
+def _build_halves(out, top):
+    """Finish the segments ``top`` stopped at as two independent forests: segments
+    [0, k) and [k, S), k balancing their triangle counts. Half A numbers its nodes
+    from top.n_nodes, half B from A's base + (A's triangles - A's segments), more
+    than A can use; B's rows then move down to follow A's and its references are
+    shifted by the gap. Returns (node count, depth)."""
+    cnt = top.seg_count
+    cs = np.cumsum(cnt)
+    k = int(np.argmin(np.abs(2 * cs[:-1] - cs[-1]))) + 1 if len(cnt) > 1 else 1
+    m_a = int(cs[k - 1])
+    a = _Forest(out, top.data[:, :m_a], cnt[:k], top.seg_parent[:k], top.seg_side[:k], top.level, top.n_nodes, top.leaf_base)
+    if k == len(cnt):
+        a.run()
+        return a.n_nodes, a.finish()
+    b_base = top.n_nodes + m_a - k
+    b = _Forest(out, top.data[:, m_a:], cnt[k:], top.seg_parent[k:], top.seg_side[k:], top.level, b_base, top.leaf_base + m_a)
+    top.data = None
+
+    def build(forest):
+        forest.run()
+        return forest.finish()
+
+    threads = max(1, min(BUILD_THREADS, os.cpu_count() or 1))
+    if threads > 1:
+        with ThreadPoolExecutor(max_workers=1) as ex:
+            fb = ex.submit(build, b)
+            da = build(a)
+            db = fb.result()
+    else:
+        da, db = build(a), build(b)
+    gap = b_base - a.n_nodes
+    n_b = b.n_nodes - b_base
+    if gap and n_b:
+        nf, ni = out.nf, out.ni
+        refs = ni[b_base:b.n_nodes, 16:18]
+        refs[refs >= 0] -= gap  # B's inner references: all to B's own nodes
+        nf[a.n_nodes:a.n_nodes + n_b] = nf[b_base:b.n_nodes]
+        p, s = b.root_parent, b.root_side  # B's root records, in top's nodes
+        r = ni[p, 16 + s]
+        ni[p, 16 + s] = np.where(r >= 0, r - gap, r)
+    return a.n_nodes + n_b, max(da, db)
+
+
+class _Forest:
+    """Subtrees over the segments of a working set, built level by level: the body
+    of the "sah" build. Its nodes are numbered from ``n_nodes`` up and its leaves
+    take triangle positions from ``leaf_base`` up; it writes only those rows of
+    ``out.nodes`` / ``out.order``, and the child records of its segments' parents."""
+
+    def __init__(self, out, data, seg_count, seg_parent, seg_side, level, n_nodes, leaf_base):
+        self.out = out
+        self.data = data
+        self.seg_count, self.seg_parent, self.seg_side = seg_count, seg_parent, seg_side
+        self.root_parent, self.root_side = seg_parent, seg_side
+        self.level, self.n_nodes, self.leaf_base = level, n_nodes, leaf_base
+        self.deferred = []  # (data columns, counts, parents, sides, level) of small segments
+        self.root_leaf = False
+
+    def run(self, stop_level=None):
+        """Split segments level by level until all are leaves or deferred (or the
+        level reaches stop_level; then the open segments stay in self.seg_*)."""
+        out = self.out
+        nf, ni, nu, order = out.nf, out.ni, out.nu, out.order
+        max_leaf, max_sah_depth, wide, small_k = out.max_leaf, out.max_sah_depth, out.wide, out.small_k
+        data, seg_count, seg_parent, seg_side = self.data, self.seg_count, self.seg_parent, self.seg_side
+        level, n_nodes, leaf_base = self.level, self.n_nodes, self.leaf_base
+        seg_start = np.cumsum(seg_count) - seg_count
+        spare = None
+        while len(seg_count) and level != stop_level:
+            small = seg_count <= small_k
+            if small.any():
+                # segments of <= small_k triangles leave for _finish_small (after this loop)
+                e_small = np.repeat(small, seg_count)
+                self.deferred.append((_take_rows(data, np.flatnonzero(e_small)), seg_count[small], seg_parent[small], seg_side[small], level))
+                big = ~small
+                data = _take_rows(data, np.flatnonzero(~e_small))
+                spare = None
+                seg_count, seg_parent, seg_side = seg_count[big], seg_parent[big], seg_side[big]
+                seg_start = np.cumsum(seg_count) - seg_count
+                if not len(seg_count):
+                    break
+            S = len(seg_start)
+            n = data.shape[1]
+            f = data.view(np.float32)
+            # per-segment values reach the elements by np.take(x, seg_e): np.repeat
+            # would be a little faster, but holds the GIL
+            seg_e = np.repeat(np.arange(S), seg_count)
+            bin_f = [None] * 3
+            use_sah = (seg_count > 1) & (level < max_sah_depth)
+            B = int(np.clip(np.ceil(n / S / FAST_BIN_DIV), 4, SAH_BINS))
+            sampled = use_sah & (seg_count > SAH_SAMPLE)
+            if sampled.any():
+                stride = np.where(sampled, -(-seg_count // SAH_SAMPLE), 1)
+                s_count = -(-seg_count // stride)
+                s_start = np.cumsum(s_count) - s_count
+                sseg = np.repeat(np.arange(S), s_count)
+                # sample i of segment s: seg_start[s] + (i - s_start[s]) * stride[s]
+                sidx = np.take(seg_start - s_start * stride, sseg) + np.arange(len(sseg)) * np.take(stride, sseg)
+                sf = _take_rows(f[:6], sidx)
+                # exact node bounds from every triangle (few segments here: reduceat is cheap)
+                bmin = np.minimum.reduceat(f[0:3], seg_start, axis=1)
+                bmax = np.maximum.reduceat(f[3:6], seg_start, axis=1)
+            else:
+                s_count, s_start, sf, sidx, sseg = seg_count, seg_start, f[:6], None, seg_e
+                bmin = bmax = None
+            c2 = sf[0:3] + sf[3:6]
+            cmin = np.minimum.reduceat(c2, s_start, axis=1)
+            cmax = np.maximum.reduceat(c2, s_start, axis=1)
+            weight = seg_count / s_count  # sample -> segment counts
+
+            best_cost = np.full(S, np.inf)
+            best_axis = np.zeros(S, np.int64)
+            best_k = np.zeros(S, np.int64)
+            scales = np.zeros((3, S), np.float32)
+            s_cnt_f = s_count.astype(np.float32)
+            for axis in range(3):
+                ext = cmax[axis] - cmin[axis]
+                ok = ext > 0
+                scale = np.where(ok, np.float32(B) / np.where(ok, ext, 1), 0).astype(np.float32)
+                scales[axis] = scale
+                bf = (c2[axis] - np.take(cmin[axis], sseg, mode="clip")) * np.take(scale, sseg, mode="clip")
+                if sidx is None:
+                    bin_f[axis] = bf  # reused by the partition
+                b = bf.astype(np.intp)
+                np.minimum(b, B - 1, out=b)
+                # bin-major (B, S) layout: the scans over bins below are then elementwise
+                # operations on contiguous (S,) rows
+                key = b * S + sseg
+                cnt = np.bincount(key, minlength=S * B).reshape(B, S).astype(np.float32)
+                lo = _seg_reduce(np.minimum, sf[0:3], key, S * B, np.inf).reshape(3, B, S)
+                hi = _seg_reduce(np.maximum, sf[3:6], key, S * B, -np.inf).reshape(3, B, S)
+                slo, shi = lo.copy(), hi.copy()
+                for j in range(1, B):  # in place: prefix unions, bins 0..j
+                    np.minimum(lo[:, j - 1], lo[:, j], out=lo[:, j])
+                    np.maximum(hi[:, j - 1], hi[:, j], out=hi[:, j])
+                    np.add(cnt[j - 1], cnt[j], out=cnt[j])
+                if bmin is None and axis == 0:
+                    bmin, bmax = lo[:, B - 1].copy(), hi[:, B - 1].copy()
+                for j in range(B - 2, -1, -1):
+                    np.minimum(slo[:, j + 1], slo[:, j], out=slo[:, j])
+                    np.maximum(shi[:, j + 1], shi[:, j], out=shi[:, j])
+                n_l = cnt[:-1]
+                n_r = s_cnt_f - n_l
+                cost = _area_f32(lo[:, :-1], hi[:, :-1], wide) * n_l
+                cost += _area_f32(slo[:, 1:], shi[:, 1:], wide) * n_r
+                cost[(n_l == 0) | (n_r == 0)] = np.inf
+                cost[:, ~(use_sah & ok)] = np.inf
+                k = np.argmin(cost, axis=0)
+                c = cost[k, np.arange(S)] * weight
+                better = c < best_cost
+                best_cost = np.where(better, c, best_cost)
+                best_axis = np.where(better, axis, best_axis)
+                best_k = np.where(better, k, best_k)
+            bmin, bmax = bmin.T, bmax.T  # (S, 3)
+            area = _area(bmin, bmax)
+
+            # -- leaf or split (as in the full build) --------------------------------------
+            split_cost = SAH_TRAVERSAL * area + SAH_INTERSECT * best_cost
+            leaf_cheaper = SAH_INTERSECT * seg_count * area <= split_cost
+            is_leaf = (seg_count <= 1) | ((seg_count <= max_leaf) & leaf_cheaper)
+            sah_split = ~is_leaf & np.isfinite(best_cost)
+            half_split = ~is_leaf & ~sah_split
+
+            leaf_count = np.where(is_leaf, seg_count, 0)
+            leaf_first = leaf_base + np.cumsum(leaf_count) - leaf_count
+            any_leaf = bool(is_leaf.any())
+            if any_leaf:
+                e = np.flatnonzero(np.take(is_leaf, seg_e))
+                order[e + np.take(leaf_first - seg_start, seg_e[e])] = data[6, e].view(np.int32)
+            leaf_base += int(leaf_count.sum())
+
+            inner = ~is_leaf
+            n_inner = int(inner.sum())
+            inner_index = np.full(S, -1, np.int64)
+            inner_index[inner] = n_nodes + np.arange(n_inner)
+            if level == 0 and is_leaf[0]:
+                r = out.nodes[0]
+                r["lmin"][:3], r["lmax"][:3] = bmin[0], bmax[0]
+                r["left"], r["left_count"] = ~0, seg_count[0]
+                r["right"], r["right_count"] = ~0, 0
+                self.root_leaf = True
+                return
+            child_ref = np.where(is_leaf, ~leaf_first, inner_index).astype(np.int32)
+            child_cnt = np.where(is_leaf, seg_count, 0).astype(np.uint32)
+            _write_children(nf, ni, nu, seg_parent, seg_side, bmin, bmax, child_ref, child_cnt)
+            n_nodes += n_inner
+            level += 1
+            if n_inner == 0:
+                seg_count = seg_count[:0]
+                break
+
+            # -- partition: per element side, then one stable gather ------------------------
+            # goes left iff the (unclipped) bin index along the best axis is <= k: the
+            # costing expression exactly (float bin value < k + 1)
+            goes_left = np.zeros(n, bool)
+            for axis in range(3):
+                on = sah_split & (best_axis == axis)
+                if not on.any():
+                    continue
+                bf = bin_f[axis]
+                if bf is None:
+                    bf = (f[axis] + f[axis + 3] - np.take(cmin[axis], seg_e, mode="clip")) * np.take(scales[axis], seg_e, mode="clip")
+                goes_left |= bf < np.take(np.where(on, best_k + 1, -np.inf).astype(np.float32), seg_e, mode="clip")
+            if half_split.any():
+                hs = np.take(half_split, seg_e, mode="clip")
+                pos = np.arange(n) - np.take(seg_start, seg_e, mode="clip")
+                goes_left[hs] = (pos < np.take(seg_count // 2, seg_e, mode="clip"))[hs]
+            if any_leaf:
+                inner_e = np.take(inner, seg_e, mode="clip")
+                L = np.flatnonzero(goes_left & inner_e)
+                R = np.flatnonzero(~goes_left & inner_e)
+            else:
+                L = np.flatnonzero(goes_left)
+                R = np.flatnonzero(~goes_left)
+            left_n = np.diff(np.searchsorted(L, seg_start), append=len(L))
+            right_n = np.where(inner, seg_count - left_n, 0)
+            r_before = np.cumsum(right_n) - right_n
+            l_incl = np.cumsum(left_n)
+            # new order: per segment its left triangles, then its right ones (stable)
+            gidx = np.empty(len(L) + len(R), np.intp)
+            gidx[np.arange(len(L)) + np.take(r_before, seg_e[L], mode="clip")] = L
+            gidx[np.arange(len(R)) + np.take(l_incl, seg_e[R], mode="clip")] = R
+            # row by row into a reused buffer (contiguous rows; a fresh 28 MB array each
+            # level would be page-faulted in anew)
+            m = len(gidx)
+            if spare is None or spare.base is data.base:
+                spare = np.empty((7, n), np.uint32)
+            _take_rows(data, gidx, spare[:, :m])
+            data, spare = spare[:, :m], data
+
+            li, ri = left_n[inner], right_n[inner]
+            base = np.cumsum(li + ri) - (li + ri)
+            seg_start = np.stack([base, base + li], axis=1).ravel()
+            seg_count = np.stack([li, ri], axis=1).ravel()
+            seg_parent = np.repeat(inner_index[inner], 2)
+            seg_side = np.tile(np.array([0, 1]), n_inner)
+            if (seg_count == 0).any():  # cannot happen: every split has both sides non-empty
+                raise AssertionError("BVH build produced an empty child")
+        self.data, self.seg_count, self.seg_parent, self.seg_side = data, seg_count, seg_parent, seg_side
+        self.level, self.n_nodes, self.leaf_base = level, n_nodes, leaf_base
+
+    def finish(self):
+        """Subtrees of the deferred segments (``_finish_small``), after the open
+        segments' triangles' positions if run stopped early: those follow its
+        leaves. Returns the depth so far."""
+        depth = self.level
+        if self.deferred:
+            m = sum(d[0].shape[1] for d in self.deferred)
+            out = self.out
+            self.n_nodes, fdepth = _finish_small(self.deferred, out.nodes, out.nf, out.ni, out.nu, out.order, self.n_nodes,
+                                                 self.leaf_base, out.max_leaf, out.max_sah_depth, out.wide)
+            self.deferred = []
+            self.leaf_base += m
+            if fdepth < 0:  # the root itself was a leaf
+                self.root_leaf = True
+            depth = max(depth, fdepth)
+        return depth
 
 
 def _write_children(nf, ni, nu, seg_parent, seg_side, bmin, bmax, child_ref, child_cnt):

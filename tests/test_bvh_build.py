@@ -83,6 +83,21 @@ def test_build_is_deterministic(mesh):
     assert a.sah_cost == b.sah_cost and a.depth == b.depth
 
 
+def test_threaded_build_matches_one_thread(mesh, monkeypatch):
+    """The halves of a large build (_build_halves) run on two threads or one after
+    the other: the same tree either way (nothing depends on timing)."""
+    assert N_TRIS >= B.PARALLEL_MIN_TRIS  # the split path is taken
+    monkeypatch.setattr(B, "BUILD_THREADS", 1)
+    one = B.build_bvh(*mesh)
+    monkeypatch.setattr(B, "BUILD_THREADS", 2)
+    monkeypatch.setattr(B.os, "cpu_count", lambda: 2)  # two threads even on one core
+    for _ in range(2):
+        two = B.build_bvh(*mesh)
+        assert np.array_equal(one.nodes.view(np.uint8), two.nodes.view(np.uint8))
+        assert np.array_equal(one.order, two.order)
+    check_tree(two, *mesh)
+
+
 def test_sah_within_10_percent_of_full_build(mesh):
     """method "sah" is valid and costs at most 1.10x the full binned-SAH build; the
     object-median build, for scale, costs more than that (the bound discriminates)."""
