@@ -14,8 +14,10 @@ Node format (``BVH8_NODE``, 256 bytes), lane i = child i, read as 8-vectors:
     bounds[0..5] : min x, min y, min z, max x, max y, max z of the eight children
                    (each two float4: lanes 0-3, 4-7)
     child        : >= 0 inner BVH8 node index, < 0 a leaf as ~first Triangle4 block
-    count        : leaf block count (>= 1); 0 for an inner child. An empty lane has
-                   child = -1, count = 0 and an empty box (+inf min, -inf max).
+    count        : leaf: block count (>= 1). Inner: a prefetch hint, (first leaf block
+                   of that child << 4) | min(its leaf block count, 15) (a node's leaf
+                   blocks are contiguous). An empty lane has child = -1, count = 0
+                   and an empty box (+inf min, -inf max).
 """
 
 from __future__ import annotations
@@ -84,6 +86,16 @@ def collapse8(bvh: B.Bvh, merge_leaves: int = MERGE_LEAVES) -> Bvh8:
     leaf_count = np.minimum(cnt[rep] - 4 * k, 4)
     child[leaf] = ~start
     count[leaf] = nb
+    # Inner lanes: where the child node's own leaf blocks lie (they are contiguous),
+    # a prefetch hint (first block << 4) | min(block count, 15).
+    first_block = np.where(leaf, child, np.iinfo(np.int64).min).max(1)  # ~start of a node's first leaf
+    nblocks = np.where(leaf, count, 0).sum(1)
+    first_block = np.where(nblocks > 0, ~first_block, 0)
+    if len(leaf_first) >= 1 << 28:
+        raise ValueError("too many leaf blocks for the 28-bit prefetch hint")
+    inner = child >= 0
+    cc = np.where(inner, child, 0)
+    count[inner] = ((first_block[cc] << 4) | np.minimum(nblocks[cc], 15))[inner]
     nodes["child"] = child.astype(np.int32).reshape(nodes["child"].shape)
     nodes["count"] = count.astype(np.uint32).reshape(nodes["count"].shape)
     return Bvh8(nodes, leaf_first, leaf_count, bvh.order, len(levels), bvh)

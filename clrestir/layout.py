@@ -139,7 +139,8 @@ BVH8_NODE = _s(
     "of every 8-vector is child i. An empty lane has child -1, count 0 and an empty box.",
     ("bounds", "float4", "children's min x, min y, min z, max x, max y, max z, two float4 (lanes 0-3, 4-7) each", 12),
     ("child", "int4", ">= 0 inner node index, < 0 a leaf as ~first Triangle4 block (lanes 0-3, 4-7)", 2),
-    ("count", "uint4", "leaf Triangle4 block count, 0 for an inner or empty lane (lanes 0-3, 4-7)", 2),
+    ("count", "uint4", "leaf: Triangle4 block count; inner: prefetch hint (first leaf block of the child << 4) | "
+     "min(its leaf block count, 15); empty: 0 (lanes 0-3, 4-7)", 2),
 )
 
 TRIANGLE4 = _s(

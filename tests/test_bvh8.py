@@ -64,6 +64,18 @@ def _check_structure8(bvh, b8, dbvh, v0, v1, v2):
     cover = np.concatenate([np.arange(s, s + k) for s, k in zip(starts, nbs)]) if len(starts) else np.zeros(0)
     assert np.array_equal(np.sort(cover), np.arange(len(b8.leaf_first)))
 
+    # inner lanes: prefetch hint (first leaf block of the child << 4) | min(its blocks, 15)
+    inner = child >= 0
+    for a, c in zip(*np.nonzero(inner)):
+        sub = child[child[a, c]], count[child[a, c]]
+        own = (sub[0] < 0) & (sub[1] > 0)
+        nb = int(sub[1][own].sum())
+        first = int((~sub[0][own]).min()) if nb else 0
+        assert count[a, c] == (first << 4) | min(nb, 15)
+        if nb:
+            assert np.array_equal(np.sort(np.concatenate([np.arange(~x, ~x + k) for x, k in zip(sub[0][own], sub[1][own])])),
+                                  np.arange(first, first + nb))  # a node's leaf blocks are contiguous
+
     def leaf_tris(a, c):
         blk = np.arange(~child[a, c], ~child[a, c] + count[a, c])
         return tv[ids[blk][used[blk]]]

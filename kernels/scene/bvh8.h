@@ -30,7 +30,7 @@
 /* Prefetch of a child node's four cache lines when it is pushed or picked next, so
  * that the loads of the nodes of the next levels overlap (PoCL's prefetch() builtin
  * is a no-op; clang's __builtin_prefetch emits prefetcht0). 1 M triangles, random
- * rays: 1.26x; elsewhere 1.0-1.1x. */
+ * rays: 1.26x; elsewhere 1.0-1.1x. A Triangle4 block is 160 bytes: three lines. */
 #if defined(__has_builtin)
 #if __has_builtin(__builtin_prefetch)
 #define CLR8_PREFETCH_NODE(P)                                                                                          \
@@ -41,10 +41,18 @@
         __builtin_prefetch(p_ + 128);                                                                                  \
         __builtin_prefetch(p_ + 192);                                                                                  \
     }
+#define CLR8_PREFETCH_BLOCK(P)                                                                                         \
+    {                                                                                                                  \
+        __global const char* p_ = (__global const char*)(P);                                                           \
+        __builtin_prefetch(p_);                                                                                        \
+        __builtin_prefetch(p_ + 64);                                                                                   \
+        __builtin_prefetch(p_ + 128);                                                                                  \
+    }
 #endif
 #endif
 #ifndef CLR8_PREFETCH_NODE
 #define CLR8_PREFETCH_NODE(P)
+#define CLR8_PREFETCH_BLOCK(P)
 #endif
 
 /* One layer of compare-exchanges: each lane meets lane P of k; lanes in M keep the
@@ -211,6 +219,14 @@ __attribute__((flatten)) inline bool bvh8_traverse(__global const Bvh8Node* rest
                     if (k == 0) {
                         next = c;
                         next_t = tc;
+                        /* and the first (up to 4) leaf blocks of the child picked,
+                         * from the lane's hint, so that their misses overlap the
+                         * node's (1 M triangles: 1.06-1.23x; 99 k random 1.12x) */
+                        uint hint = count[lane];
+                        __global const Triangle4* pb = blocks + (hint >> 4);
+                        uint nbp = min(hint & 15u, 4u);
+                        for (uint i = 0; i < nbp; ++i)
+                            CLR8_PREFETCH_BLOCK(pb + i)
                     } else {
                         int pos = sp + ni - 1 - k;
                         if (pos < CLR_BVH8_TRAVERSAL_STACK) {
