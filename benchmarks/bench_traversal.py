@@ -4,13 +4,16 @@ Takes a procedural closed mesh (a displaced UV sphere, ~100 k and ~1 M triangles
 and four ray sets: primary (coherent pinhole camera rays), random (uniform origins in
 the bounds, uniform directions), one-bounce (cosine rays from the primary hits) and
 occlusion (shadow segments from the primary hits to points on an area light).
-Prints, per mesh, rays/s of clrestir (``clrestir.bvh.trace``/``occluded``, all
-device cores) and of Embree through ``embreex`` driven from two Python threads, with
-the ratio clrestir / Embree, plus the build times. Both sides see the same float32
-rays in the same process run.
+Prints, per mesh, rays/s of clrestir (all device cores; ``--tree`` picks the tracer:
+``bvh8`` = ``clrestir.bvh8.trace8``/``occluded8``, the default and fastest, ``bvh4``
+= the render passes' tree, ``bvh2`` = ``clrestir.bvh.trace``/``occluded``) and of
+Embree through ``embreex`` driven from two Python threads, with the ratio clrestir /
+Embree, plus the build times (BVH2 build, plus the collapse for bvh4/bvh8). Both
+sides see the same float32 rays in the same process run.
 
     python benchmarks/bench_traversal.py            # 100 k and 1 M triangles
     python benchmarks/bench_traversal.py --quick    # 100 k only, fewer rays
+    python benchmarks/bench_traversal.py --tree bvh2
 """
 
 from __future__ import annotations
@@ -22,6 +25,8 @@ import time
 import numpy as np
 
 from clrestir import bvh as B
+from clrestir import bvh4 as B4
+from clrestir import bvh8 as B8
 from clrestir.device import get_device
 
 
@@ -138,6 +143,7 @@ def main(argv=None):
     ap.add_argument("--res", type=int, help="camera resolution; every set has res^2 rays (default 512)")
     ap.add_argument("--repeats", type=int, help="timed repeats per measurement, best kept (default 2)")
     ap.add_argument("--method", default="sah", help="clrestir build method (build_bvh method=)")
+    ap.add_argument("--tree", default="bvh8", choices=("bvh8", "bvh4", "bvh2"), help="clrestir tracer (default bvh8)")
     args = ap.parse_args(argv)
     sizes = args.sizes or ([100_000] if args.quick else [100_000, 1_000_000])
     res = args.res or (256 if args.quick else 512)
@@ -147,7 +153,7 @@ def main(argv=None):
     from importlib.metadata import version
 
     device = get_device()
-    print(f"clrestir on {device.device.name.strip() if hasattr(device, 'device') else device}; "
+    print(f"clrestir ({args.tree}) on {device.device.name.strip() if hasattr(device, 'device') else device}; "
           f"Embree via embreex {version('embreex')} ({embreex.__name__}), 2 Python threads")
     rows = []
     rng = np.random.default_rng(1)
@@ -156,14 +162,24 @@ def main(argv=None):
         n_tri = len(v0)
         t_build, bvh = best_of(lambda: B.build_bvh(v0, v1, v2, method=args.method), 1)
         dbvh = B.DeviceBvh(device, bvh, v0, v1, v2)
+        trace, occluded, dtree = B.trace, B.occluded, dbvh
+        if args.tree == "bvh8":
+            t_col, tree = best_of(lambda: B8.collapse8(bvh), 1)
+            trace, occluded, dtree = B8.trace8, B8.occluded8, B8.DeviceBvh8(device, tree, v0, v1, v2)
+        elif args.tree == "bvh4":
+            t_col, tree = best_of(lambda: B4.collapse(bvh, merge_leaves=B4.MERGE_LEAVES), 1)
+            trace, occluded, dtree = B4.trace4, B4.occluded4, B4.DeviceBvh4(device, tree, v0, v1, v2)
+        else:
+            t_col = 0.0
         emb = Embree(v0, v1, v2)
-        rows.append((f"{n_tri / 1e3:.0f}k", "build [s]", t_build, emb.build_s, f"SAH {bvh.sah_cost:.1f}"))
+        rows.append((f"{n_tri / 1e3:.0f}k", "build [s]", t_build + t_col, emb.build_s,
+                     f"SAH {bvh.sah_cost:.1f}" + (f", collapse {t_col:.3f} s" if args.tree != "bvh2" else "")))
         sets = ray_sets(rng, v0, v1, v2, res, device, dbvh)
         for name, (o, d, tmax, kind) in sets.items():
             if kind == "closest":
-                fn = lambda: B.trace(device, dbvh, o, d, tmax)[1] >= 0
+                fn = lambda: trace(device, dtree, o, d, tmax)[1] >= 0
             else:
-                fn = lambda: B.occluded(device, dbvh, o, d, tmax)
+                fn = lambda: occluded(device, dtree, o, d, tmax)
             fn()  # warm-up: program build
             t_ours, hit_ours = best_of(fn, repeats)
             t_emb, hit_emb = best_of(lambda: emb.run(o, d, tmax, kind), repeats)

@@ -25,7 +25,7 @@ import pyopencl as cl
 
 from . import layout, program
 from .bvh import build_bvh
-from .bvh4 import collapse
+from .bvh4 import MERGE_LEAVES, collapse
 from .device import Device, get_device
 from .errors import ClrestirError
 from .lights import build_lights, light_kinds_mask
@@ -95,9 +95,10 @@ class SceneData:
             raise ClrestirError(f"{scene.source or 'scene'}: no triangles")
         t0 = time.perf_counter()
         self.bvh = build_bvh(tri[:, 0], tri[:, 1], tri[:, 2])
-        # The passes traverse a 4-wide tree collapsed from the binary SAH build
-        # (same leaves, same triangle order; 1.15-1.3x faster, benchmarks/bench_bvh4.py).
-        self.bvh4 = collapse(self.bvh)
+        # The passes traverse a 4-wide tree collapsed from the binary SAH build (same
+        # triangle order; leaves: BVH2 subtrees of <= MERGE_LEAVES triangles;
+        # benchmarks/bench_bvh4.py).
+        self.bvh4 = collapse(self.bvh, merge_leaves=MERGE_LEAVES)
         self.bvh_build_s = time.perf_counter() - t0
         order = self.bvh.order
         tri = tri[order]
@@ -145,7 +146,7 @@ class SceneData:
         if len(emissive):
             lb = build_bvh(tri[emissive, 0], tri[emissive, 1], tri[emissive, 2])
             sel = emissive[lb.order]
-            light_nodes, light_tris = collapse(lb).nodes, tris[sel]
+            light_nodes, light_tris = collapse(lb, merge_leaves=MERGE_LEAVES).nodes, tris[sel]
             light_tri_light = tri_light[sel].astype(np.int32)
         else:
             # never traversed: without triangle lights the BSDF candidates are compiled out
