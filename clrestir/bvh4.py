@@ -78,8 +78,9 @@ def merge_small_subtrees(cref, ccnt, max_tris):
 
     The merged leaf is ``(~first, count)``, so only a subtree whose triangles form one
     contiguous range in BVH order is merged (the build keeps small subtrees
-    contiguous; larger ones need not be). Returns new (cref, ccnt); the dropped
-    subtrees are simply no longer referenced.
+    contiguous; larger ones need not be). Returns new (cref, ccnt, csrc): csrc is the
+    BVH2 node a merged leaf replaces (-1 for the BVH2's own leaves and inner
+    children); the dropped subtrees are simply no longer referenced.
     """
     n2 = len(cref)
     sub_first = np.zeros(n2, np.int64)
@@ -101,17 +102,22 @@ def merge_small_subtrees(cref, ccnt, max_tris):
         contiguous[lv] = ok & (hi - lo == tot) & (tot > 0)
     rr = np.where(cref >= 0, cref, 0)
     small = (cref >= 0) & (sub_cnt[rr] <= max_tris) & contiguous[rr]
+    csrc = np.where(small, cref, -1)
     cref = np.where(small, ~sub_first[rr], cref)
     ccnt = np.where(small, sub_cnt[rr], ccnt)
-    return cref, ccnt
+    return cref, ccnt, csrc
 
 
-def wide_levels(bvh: B.Bvh, width: int, merge_leaves: int = 0):
+def wide_levels(bvh: B.Bvh, width: int, merge_leaves: int = 0, refill: bool = False):
     """Greedy collapse of a BVH2 into ``width``-wide nodes, level by level.
 
     Each wide node starts from a BVH2 node's two children and repeatedly opens (replaces
     by its two children) the inner child with the largest surface area until it has
-    ``width`` children or only leaves. Returns a list, root level first, of
+    ``width`` children or only leaves. With ``refill`` (and ``merge_leaves``), lanes
+    still empty then are filled by opening merged leaves again, largest area first,
+    into the BVH2 subtree's children (smaller leaves in the same node: the node's
+    8-wide test costs the same, its leaves' tests less). Returns a list, root level
+    first, of
     ``(ref, cnt, lo, hi)`` with shapes (M, width), (M, width), (M, width, 3) x 2: BVH2
     child references (>= 0 an inner BVH2 node, the next level's nodes in row-major
     order; < 0 a leaf ~first), leaf counts and boxes (empty lanes: ref -1, count 0,
@@ -121,14 +127,17 @@ def wide_levels(bvh: B.Bvh, width: int, merge_leaves: int = 0):
     # Children of every BVH2 node: (N2, 2) references, counts, boxes (N2, 2, 3), areas.
     cref = np.stack([nd["left"], nd["right"]], 1).astype(np.int64)
     ccnt = np.stack([nd["left_count"], nd["right_count"]], 1).astype(np.int64)
+    csrc = np.full(cref.shape, -1, np.int64)
     if merge_leaves > 0:
-        cref, ccnt = merge_small_subtrees(cref, ccnt, merge_leaves)
+        cref, ccnt, csrc = merge_small_subtrees(cref, ccnt, merge_leaves)
+    if not refill:
+        csrc[:] = -1
     clo = np.stack([nd["lmin"][:, :3], nd["rmin"][:, :3]], 1).astype(np.float32)
     chi = np.stack([nd["lmax"][:, :3], nd["rmax"][:, :3]], 1).astype(np.float32)
     empty = (cref < 0) & (ccnt == 0)  # an empty leaf (root of < 2 triangles)
     clo[empty] = np.inf
     chi[empty] = -np.inf
-    carea = np.where(cref >= 0, _area(clo, chi), -1.0)
+    carea = np.where((cref >= 0) | (csrc >= 0), _area(clo, chi), -1.0)
 
     levels = []
     cur = np.zeros(1, np.int64)  # BVH2 nodes that become the wide nodes of this level
@@ -140,16 +149,25 @@ def wide_levels(bvh: B.Bvh, width: int, merge_leaves: int = 0):
         lo = np.full((m, width, 3), np.inf, np.float32)
         hi = np.full((m, width, 3), -np.inf, np.float32)
         area = np.full((m, width), -1.0)
+        src = np.full((m, width), -1, np.int64)
         ref[:, :2], cnt[:, :2], lo[:, :2], hi[:, :2], area[:, :2] = cref[cur], ccnt[cur], clo[cur], chi[cur], carea[cur]
+        src[:, :2] = csrc[cur]
         fill = np.full(m, 2)
         for _ in range(width - 2):  # 2 -> 3 -> ... -> width children
             a = np.where(ref >= 0, area, -np.inf)
             j = np.argmax(a, 1)
-            has = ref[rows, j] >= 0
+            has_inner = ref[rows, j] >= 0
+            # no inner child left: a merged leaf to open again (refill)
+            al = np.where((ref < 0) & (src >= 0), area, -np.inf)
+            jl = np.argmax(al, 1)
+            j = np.where(has_inner, j, jl)
+            has = has_inner | (src[rows, jl] >= 0) & (ref[rows, jl] < 0)
             r, jj, f = rows[has], j[has], fill[has]
-            n = ref[r, jj]
+            n = np.where(has_inner[has], ref[r, jj], src[r, jj])
             ref[r, f], cnt[r, f], lo[r, f], hi[r, f], area[r, f] = cref[n, 1], ccnt[n, 1], clo[n, 1], chi[n, 1], carea[n, 1]
+            src[r, f] = csrc[n, 1]
             ref[r, jj], cnt[r, jj], lo[r, jj], hi[r, jj], area[r, jj] = cref[n, 0], ccnt[n, 0], clo[n, 0], chi[n, 0], carea[n, 0]
+            src[r, jj] = csrc[n, 0]
             fill[has] += 1
         levels.append((ref, cnt, lo, hi))
         inner = ref >= 0

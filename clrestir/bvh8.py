@@ -1,9 +1,10 @@
 """BVH8: a BVH2 from ``clrestir.bvh.build_bvh`` collapsed into 8-wide nodes.
 
 The collapse is ``clrestir.bvh4``'s (greedy by surface area, ``wide_levels``) with 8
-children per node; by default every BVH2 subtree of at most ``MERGE_LEAVES`` triangles first becomes
-one leaf (``bvh4.merge_small_subtrees``), which fills the 4-wide triangle test.
-A leaf's triangles are stored as ``Triangle4`` blocks (four triangles as vector
+children per node; by default every BVH2 subtree of at most ``MERGE_LEAVES``
+triangles first becomes one leaf (``bvh4.merge_small_subtrees``), which fills the
+4-wide triangle test, and lanes left empty are refilled by opening merged leaves
+again. A leaf's triangles are stored as ``Triangle4`` blocks (four triangles as vector
 lanes, ``leaf_blocks``), so the 4-wide watertight test reads them without a
 transpose; each lane carries its triangle's index in the BVH2's BVH order, so
 triangle indices returned by ``trace8`` are the same as ``bvh.trace``'s. The
@@ -34,9 +35,12 @@ from . import layout, program
 BVH8_NODE = layout.BVH8_NODE.dtype
 TRIANGLE4 = layout.TRIANGLE4.dtype
 
-#: BVH2 subtrees of at most this many triangles become one leaf (one or two
-#: Triangle4 blocks): 8 is 1.0-1.09x faster than 4 (99 k triangles), fewer, fuller nodes.
-MERGE_LEAVES = 8
+#: BVH2 subtrees of at most this many triangles become one leaf (up to four
+#: Triangle4 blocks), and a node's lanes left empty are refilled by opening its
+#: largest merged leaves again (``bvh4.wide_levels(refill=True)``): fewer, fuller
+#: nodes. 99 k triangles: merging 8 is 1.0-1.09x faster than 4; 16 with refill
+#: 1.01-1.06x faster than 8 without (1 M: 1.02-1.06x).
+MERGE_LEAVES = 16
 
 
 @dataclass
@@ -67,9 +71,10 @@ class Bvh8:
                 b[:, 0:3, :].transpose(0, 2, 1), b[:, 3:6, :].transpose(0, 2, 1))
 
 
-def collapse8(bvh: B.Bvh, merge_leaves: int = MERGE_LEAVES) -> Bvh8:
-    """BVH8 from a BVH2 (greedy by area, up to 8 children; see the module doc)."""
-    levels = B4.wide_levels(bvh, 8, merge_leaves)
+def collapse8(bvh: B.Bvh, merge_leaves: int = MERGE_LEAVES, refill: bool = True) -> Bvh8:
+    """BVH8 from a BVH2 (greedy by area, up to 8 children; see the module doc);
+    ``refill`` as in ``bvh4.wide_levels``."""
+    levels = B4.wide_levels(bvh, 8, merge_leaves, refill)
     nodes = B4.pack_levels(levels, BVH8_NODE)
     n = len(nodes)
     child = nodes["child"].reshape(n, 8).astype(np.int64)

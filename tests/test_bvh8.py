@@ -131,8 +131,8 @@ def _wide(device, v0, v1, v2, which, **kw):
     v0, v1, v2 = (np.asarray(x, np.float32) for x in (v0, v1, v2))
     bvh = B.build_bvh(v0, v1, v2, **kw)
     d2 = B.DeviceBvh(device, bvh, v0, v1, v2)
-    if which == "bvh8":
-        b8 = B8.collapse8(bvh)
+    if which.startswith("bvh8"):
+        b8 = B8.collapse8(bvh) if which == "bvh8" else B8.collapse8(bvh, merge_leaves=4, refill=False)
         dw = B8.DeviceBvh8(device, b8, v0, v1, v2)
         return (bvh, b8, d2, lambda o, d, t: B8.trace8(device, dw, o, d, t),
                 lambda o, d, t: B8.occluded8(device, dw, o, d, t), lambda: _check_structure8(bvh, b8, dw, v0, v1, v2))
@@ -142,7 +142,7 @@ def _wide(device, v0, v1, v2, which, **kw):
             lambda o, d, t: B4.occluded4(device, dw, o, d, t), lambda: _check_structure4_merged(bvh, b4, v0, v1, v2, 4))
 
 
-WIDE = ["bvh8", "bvh4m"]
+WIDE = ["bvh8", "bvh8-merge4", "bvh4m"]
 
 
 @pytest.mark.parametrize("which", WIDE)
