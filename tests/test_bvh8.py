@@ -237,3 +237,18 @@ def test_bvh8_stack_overflow_is_counted(device):
         B8.occluded8(device, d8, o, d, np.inf, defines=tiny)
     with pytest.raises(B.TraversalError):
         B8.trace8(device, d8, o, d, np.inf, defines=tiny)
+
+
+def test_bvh8_portable_lane_mask_same_hits(device):
+    """The non-AVX lane mask (CLR_BVH8_PORTABLE) traverses identically."""
+    rng = np.random.default_rng(47)
+    v0, v1, v2 = soup(rng, 3000, 0.03)
+    bvh, b8, d2, d8 = _both(device, v0, v1, v2)
+    o, d = rng.random((3000, 3)), random_dirs(rng, 3000)
+    port = {"CLR_BVH8_PORTABLE": 1}
+    a = B8.trace8(device, d8, o, d, np.inf)
+    b = B8.trace8(device, d8, o, d, np.inf, defines=port)
+    for x, y in zip(a, b):
+        assert np.array_equal(x, y)
+    tm = rng.uniform(0.01, 0.5, len(o))
+    assert np.array_equal(B8.occluded8(device, d8, o, d, tm), B8.occluded8(device, d8, o, d, tm, defines=port))

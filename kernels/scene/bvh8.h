@@ -130,12 +130,19 @@ inline int4 bvh8_triangle4(Bvh8Ray q, __global const Triangle4* restrict blk, fl
     return valid;
 }
 
-/* Number of set (-1) lanes of a mask. */
-inline int bvh8_count(int8 m)
+/* Bit i set where lane i of m is negative (a set mask lane or a leaf's ~index):
+ * one vmovmskps with AVX, else (or with CLR_BVH8_PORTABLE, tests) a portable
+ * reduction. */
+inline uint bvh8_bits(int8 m)
 {
-    int4 a = m.lo + m.hi;
-    int2 b = a.lo + a.hi;
-    return -(b.x + b.y);
+#if defined(__AVX__) && !defined(CLR_BVH8_PORTABLE)
+    return (uint)__builtin_ia32_movmskps256(as_float8(m));
+#else
+    int8 b = (m >> 31) & (int8)(1, 2, 4, 8, 16, 32, 64, 128);
+    int4 a = b.lo | b.hi;
+    int2 c = a.lo | a.hi;
+    return (uint)(c.x | c.y);
+#endif
 }
 
 __attribute__((flatten)) inline bool bvh8_traverse(__global const Bvh8Node* restrict nodes, __global const Triangle4* restrict blocks,
@@ -183,23 +190,22 @@ __attribute__((flatten)) inline bool bvh8_traverse(__global const Bvh8Node* rest
         int8 h = tn <= tf * 1.00000036f;
         int next = -1;
         float next_t = 0.0f;
-        /* a lane count, not any(): PoCL turns any() on an int8 into four branches
-         * (1.05-1.11x) */
-        int nh = bvh8_count(h);
-        if (nh > 0) {
+        /* a lane mask, not any(): PoCL turns any() on an int8 into four branches
+         * (a lane count instead: 1.05-1.11x; this mask and popcount: 1.04-1.07x more) */
+        uint hm = bvh8_bits(h);
+        if (hm != 0) {
+            int nh = popcount(hm);
             __global const int* child = (__global const int*)(b + 6);
             __global const uint* count = (__global const uint*)(b + 7);
             /* keys: entry distance (>= 0, so its bits order as ints) with the lane in
              * the three low bits (t rounded down by <= 7 ulps: culling stays
              * conservative); missed lanes are INT_MAX and sort last */
             int8 key = select((int8)(INT_MAX), (as_int8(tn) & (int8)(~7)) | (int8)(0, 1, 2, 3, 4, 5, 6, 7), h);
-            int ni = bvh8_count(h & (as_int8(b[6]) >= 0)); /* inner children hit */
+            int ni = popcount(hm & ~bvh8_bits(as_int8(b[6]))); /* inner children hit */
             if (nh > 1) {
                 key = bvh8_sort8(key);
             } else { /* the most common case: one child hit, no sort (1.01-1.04x) */
-                int4 k4 = min(key.lo, key.hi);
-                int2 k2 = min(k4.lo, k4.hi);
-                key.s0 = min(k2.x, k2.y);
+                key = shuffle(key, (uint8)(31 - clz(hm)));
                 key.s1 = INT_MAX;
             }
             /* inner children after the nearest go to stack slots sp + ni - 2 down to
