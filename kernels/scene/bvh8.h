@@ -85,6 +85,33 @@ typedef struct {
     float ox, oy, oz;
 } Bvh8Ray;
 
+/* Bit i set where lane i of m is negative (a set mask lane or a leaf's ~index):
+ * one vmovmskps with AVX, else (or with CLR_BVH8_PORTABLE, tests) a portable
+ * reduction. */
+inline uint bvh8_bits(int8 m)
+{
+#if defined(__AVX__) && !defined(CLR_BVH8_PORTABLE)
+    return (uint)__builtin_ia32_movmskps256(as_float8(m));
+#else
+    int8 b = (m >> 31) & (int8)(1, 2, 4, 8, 16, 32, 64, 128);
+    int4 a = b.lo | b.hi;
+    int2 c = a.lo | a.hi;
+    return (uint)(c.x | c.y);
+#endif
+}
+
+/* The same for an int4 (vmovmskps on xmm): the triangle test's any()s. */
+inline uint bvh8_bits4(int4 m)
+{
+#if defined(__SSE__) && !defined(CLR_BVH8_PORTABLE)
+    return (uint)__builtin_ia32_movmskps(as_float4(m));
+#else
+    int4 b = (m >> 31) & (int4)(1, 2, 4, 8);
+    int2 c = b.lo | b.hi;
+    return (uint)(c.x | c.y);
+#endif
+}
+
 /* bvh_triangle4 on a Triangle4 block: the four triangles are already lanes, and the
  * permuted coordinates are read at offsets picked per ray instead of selected, so
  * every lane computes exactly bvh_triangle4's values (p - org per coordinate, then
@@ -109,7 +136,7 @@ inline int4 bvh8_triangle4(Bvh8Ray q, __global const Triangle4* restrict blk, fl
     int4 valid = blk->id >= 0;
 #ifdef cl_khr_fp64
     int4 zero = (U == 0.0f) | (V == 0.0f) | (W == 0.0f);
-    if (any(zero & valid)) {
+    if (bvh8_bits4(zero & valid)) {
         double4 dax = convert_double4(ax), dbx = convert_double4(bx), dcx = convert_double4(cx);
         double4 day = convert_double4(ay), dby = convert_double4(by), dcy = convert_double4(cy);
         U = select(U, convert_float4(dcx * dby - dcy * dbx), zero);
@@ -128,21 +155,6 @@ inline int4 bvh8_triangle4(Bvh8Ray q, __global const Triangle4* restrict blk, fl
     *v_out = V;
     *w_out = W;
     return valid;
-}
-
-/* Bit i set where lane i of m is negative (a set mask lane or a leaf's ~index):
- * one vmovmskps with AVX, else (or with CLR_BVH8_PORTABLE, tests) a portable
- * reduction. */
-inline uint bvh8_bits(int8 m)
-{
-#if defined(__AVX__) && !defined(CLR_BVH8_PORTABLE)
-    return (uint)__builtin_ia32_movmskps256(as_float8(m));
-#else
-    int8 b = (m >> 31) & (int8)(1, 2, 4, 8, 16, 32, 64, 128);
-    int4 a = b.lo | b.hi;
-    int2 c = a.lo | a.hi;
-    return (uint)(c.x | c.y);
-#endif
 }
 
 __attribute__((flatten)) inline bool bvh8_traverse(__global const Bvh8Node* restrict nodes, __global const Triangle4* restrict blocks,
@@ -252,7 +264,7 @@ __attribute__((flatten)) inline bool bvh8_traverse(__global const Bvh8Node* rest
                 for (uint i = 0; i < nb; ++i) {
                     float4 tt, det, vv, ww;
                     int4 m = bvh8_triangle4(q, blk + i, best, &tt, &det, &vv, &ww);
-                    if (!any(m))
+                    if (!bvh8_bits4(m))
                         continue;
 #define CLR8_ACCEPT(L)                                                                                              \
     if (m.L && tt.L * (det.L < 0.0f ? -1.0f : 1.0f) < best * fabs(det.L)) {                                            \
