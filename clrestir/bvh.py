@@ -81,10 +81,13 @@ def sah_cost(nodes: np.ndarray) -> float:
     lcount, rcount = nodes["left_count"].astype(np.float64), nodes["right_count"].astype(np.float64)
     lleaf, rleaf = nodes["left"] < 0, nodes["right"] < 0
     # An empty leaf (count 0, only in a root over < 2 triangles) has no bounds.
-    lmin = np.where((lleaf & (lcount == 0))[:, None], rmin, lmin)
-    lmax = np.where((lleaf & (lcount == 0))[:, None], rmax, lmax)
-    rmin = np.where((rleaf & (rcount == 0))[:, None], lmin, rmin)
-    rmax = np.where((rleaf & (rcount == 0))[:, None], lmax, rmax)
+    l_empty, r_empty = lleaf & (lcount == 0), rleaf & (rcount == 0)
+    if l_empty.any():
+        lmin = np.where(l_empty[:, None], rmin, lmin)
+        lmax = np.where(l_empty[:, None], rmax, lmax)
+    if r_empty.any():
+        rmin = np.where(r_empty[:, None], lmin, rmin)
+        rmax = np.where(r_empty[:, None], lmax, rmax)
     inner_area = _area(np.minimum(lmin, rmin), np.maximum(lmax, rmax))
     root_area = inner_area[0]
     leaf = np.sum(np.where(lleaf, _area(lmin, lmax) * lcount, 0.0)) + np.sum(
@@ -423,12 +426,14 @@ def _build_fast(v0, v1, v2, max_leaf, max_sah_depth):
     set and are finished by ``_finish_small`` after the loop.
 
     Builds of >= PARALLEL_MIN_TRIS triangles run the first PARALLEL_SPLIT_LEVEL levels
-    once, then the two halves of the remaining segments (contiguous, about equal
-    triangle counts) as independent ``_Forest`` builds, on two threads where there
-    are two cores: numpy releases the GIL in the array operations that make up most
-    of the time (not in ``ufunc.at``), so this uses the second core. The halves are
-    fixed by the input, never by the thread count or timing, so the tree is the same
-    on one thread or two.
+    once, then BUILD_PARTS parts of the remaining segments (contiguous, about equal
+    triangle counts) as independent ``_Forest`` builds (``_build_parts``), on two
+    threads where there are two cores: numpy releases the GIL in the array operations
+    that make up most of the time (not in ``ufunc.at`` or ``np.repeat``), so this
+    uses the second core; smaller working sets also stay in cache better (one thread
+    builds 1 M triangles ~1.2x faster in 4 parts than in one). The parts are fixed by
+    the input, never by the thread count or timing, so the tree is the same on one
+    thread or two.
     """
     n_tris = len(v0)
     data = np.empty((7, n_tris), np.uint32)
@@ -439,7 +444,7 @@ def _build_fast(v0, v1, v2, max_leaf, max_sah_depth):
     wide = bool(np.max(f[3:6].max(axis=1) - f[0:3].min(axis=1)) > 1e15)
 
     # a binary tree over n_tris triangles has < n_tris inner nodes; so does every
-    # reservation below (see _build_halves)
+    # reservation below (see _build_parts)
     nodes = layout.BVH_NODE.zeros(max(n_tris, 1))
     assert nodes.dtype.itemsize == 80 and nodes.dtype.fields["left"][1] == 64
     order = np.empty(n_tris, np.int32)
@@ -455,17 +460,20 @@ def _build_fast(v0, v1, v2, max_leaf, max_sah_depth):
         return nodes[:1], order, 1
     n_nodes = top.n_nodes
     if len(top.seg_count):  # stopped at PARALLEL_SPLIT_LEVEL with segments left
-        n_nodes, d = _build_halves(out, top)
+        n_nodes, d = _build_parts(out, top, BUILD_PARTS)
         depth = max(depth, d)
     return nodes[:n_nodes], order, depth
 
 
-#: Builds of at least this many triangles split into two halves after
-#: PARALLEL_SPLIT_LEVEL levels (see _build_fast); the halves run on two threads
-#: where os.cpu_count() >= 2 and BUILD_THREADS allows.
-PARALLEL_MIN_TRIS = 32768
-PARALLEL_SPLIT_LEVEL = 2
-#: Threads for the halves (1: one after the other; the tree is the same).
+#: Builds of at least this many triangles split into BUILD_PARTS parts after
+#: PARALLEL_SPLIT_LEVEL levels (see _build_fast); the parts run on BUILD_THREADS
+#: threads, at most os.cpu_count(). (At 100 k triangles neither the parts nor the
+#: threads pay for their per-level overhead.)
+PARALLEL_MIN_TRIS = 1 << 18
+PARALLEL_SPLIT_LEVEL = 3
+BUILD_PARTS = 4
+#: Threads for the parts (1: one after the other; the tree is the same). Two: the
+#: machines we build on have two cores; numpy's GIL-free work does not scale further.
 BUILD_THREADS = 2
 
 
@@ -485,47 +493,51 @@ class _Out:
         self.ni, self.nu = self.nf.view(np.int32), self.nf.view(np.uint32)  # left 16, right 17, counts 18, 19
 
 
-def _build_halves(out, top):
-    """Finish the segments ``top`` stopped at as two independent forests: segments
-    [0, k) and [k, S), k balancing their triangle counts. Half A numbers its nodes
-    from top.n_nodes, half B from A's base + (A's triangles - A's segments), more
-    than A can use; B's rows then move down to follow A's and its references are
-    shifted by the gap. Returns (node count, depth)."""
-    cnt = top.seg_count
-    cs = np.cumsum(cnt)
-    k = int(np.argmin(np.abs(2 * cs[:-1] - cs[-1]))) + 1 if len(cnt) > 1 else 1
-    m_a = int(cs[k - 1])
-    a = _Forest(out, top.data[:, :m_a], cnt[:k], top.seg_parent[:k], top.seg_side[:k], top.level, top.n_nodes, top.leaf_base)
-    if k == len(cnt):
-        a.run()
-        return a.n_nodes, a.finish()
-    b_base = top.n_nodes + m_a - k
-    b = _Forest(out, top.data[:, m_a:], cnt[k:], top.seg_parent[k:], top.seg_side[k:], top.level, b_base, top.leaf_base + m_a)
+def _build_parts(out, top, n_parts):
+    """Finish the segments ``top`` stopped at as ``n_parts`` independent forests of
+    contiguous segments, cut where the running triangle count is nearest to i / n_parts
+    of the total. Part i numbers its nodes from the end of the space reserved for
+    part i - 1 (its triangles - its segments: more inner nodes than it can have);
+    afterwards each part's rows move down to follow the previous part's, and its
+    references (inside, and its roots' records in top's nodes) shift by the gap.
+    Returns (node count, depth)."""
+    cnt, par, side = top.seg_count, top.seg_parent, top.seg_side
+    cs = np.concatenate([[0], np.cumsum(cnt)])
+    S = len(cnt)
+    cuts = np.searchsorted(cs, cs[-1] * np.arange(1, n_parts) / n_parts)
+    cuts = np.unique(np.clip(cuts, 1, S - 1)) if S > 1 else np.zeros(0, np.int64)
+    bounds = [0, *cuts.tolist(), S]
+    parts = []
+    base, leaf = top.n_nodes, top.leaf_base
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        e0, e1 = int(cs[a]), int(cs[b])
+        parts.append(_Forest(out, top.data[:, e0:e1], cnt[a:b], par[a:b], side[a:b], top.level, base, leaf))
+        base += (e1 - e0) - (b - a)
+        leaf += e1 - e0
     top.data = None
 
     def build(forest):
         forest.run()
         return forest.finish()
 
-    threads = max(1, min(BUILD_THREADS, os.cpu_count() or 1))
+    threads = max(1, min(BUILD_THREADS, os.cpu_count() or 1, len(parts)))
     if threads > 1:
-        with ThreadPoolExecutor(max_workers=1) as ex:
-            fb = ex.submit(build, b)
-            da = build(a)
-            db = fb.result()
+        with ThreadPoolExecutor(max_workers=threads) as ex:
+            depths = list(ex.map(build, parts))
     else:
-        da, db = build(a), build(b)
-    gap = b_base - a.n_nodes
-    n_b = b.n_nodes - b_base
-    if gap and n_b:
-        nf, ni = out.nf, out.ni
-        refs = ni[b_base:b.n_nodes, 16:18]
-        refs[refs >= 0] -= gap  # B's inner references: all to B's own nodes
-        nf[a.n_nodes:a.n_nodes + n_b] = nf[b_base:b.n_nodes]
-        p, s = b.root_parent, b.root_side  # B's root records, in top's nodes
-        r = ni[p, 16 + s]
-        ni[p, 16 + s] = np.where(r >= 0, r - gap, r)
-    return a.n_nodes + n_b, max(da, db)
+        depths = [build(p) for p in parts]
+    nf, ni = out.nf, out.ni
+    end = parts[0].n_nodes
+    for p in parts[1:]:
+        gap, n_p = p.base - end, p.n_nodes - p.base
+        if gap and n_p:
+            refs = ni[p.base:p.n_nodes, 16:18]
+            refs[refs >= 0] -= gap  # inner references: all to the part's own nodes
+            nf[end:end + n_p] = nf[p.base:p.n_nodes]
+            r = ni[p.root_parent, 16 + p.root_side]  # its roots' records, in top's nodes
+            ni[p.root_parent, 16 + p.root_side] = np.where(r >= 0, r - gap, r)
+        end += n_p
+    return end, max(depths)
 
 
 class _Forest:
@@ -540,6 +552,7 @@ class _Forest:
         self.seg_count, self.seg_parent, self.seg_side = seg_count, seg_parent, seg_side
         self.root_parent, self.root_side = seg_parent, seg_side
         self.level, self.n_nodes, self.leaf_base = level, n_nodes, leaf_base
+        self.base = n_nodes
         self.deferred = []  # (data columns, counts, parents, sides, level) of small segments
         self.root_leaf = False
 

@@ -84,9 +84,9 @@ def test_build_is_deterministic(mesh):
 
 
 def test_threaded_build_matches_one_thread(mesh, monkeypatch):
-    """The halves of a large build (_build_halves) run on two threads or one after
+    """The parts of a large build (_build_parts) run on two threads or one after
     the other: the same tree either way (nothing depends on timing)."""
-    assert N_TRIS >= B.PARALLEL_MIN_TRIS  # the split path is taken
+    monkeypatch.setattr(B, "PARALLEL_MIN_TRIS", 0)  # the split path at 50 k triangles too
     monkeypatch.setattr(B, "BUILD_THREADS", 1)
     one = B.build_bvh(*mesh)
     monkeypatch.setattr(B, "BUILD_THREADS", 2)
