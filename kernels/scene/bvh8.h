@@ -9,8 +9,9 @@
  * PoCL runs one ray per work-item as scalar code (the data-dependent loop is not
  * vectorised across work-items), so the width comes from the node: the eight
  * children's slabs are tested with one float8 operation per plane (one AVX
- * instruction), the hit children are ordered by a branch-free sorting network on
- * int8 keys, and each child's index is read back from the node (already in L1). */
+ * instruction), the hit children of a closest-hit ray are ordered by a branch-free
+ * sorting network on int8 keys (an any-hit ray takes them in lane order), and each
+ * child's index is read back from the node (already in L1). */
 #ifndef CLR_BVH8_H
 #define CLR_BVH8_H
 
@@ -205,7 +206,61 @@ __attribute__((flatten)) inline bool bvh8_traverse(__global const Bvh8Node* rest
         /* a lane mask, not any(): PoCL turns any() on an int8 into four branches
          * (a lane count instead: 1.05-1.11x; this mask and popcount: 1.04-1.07x more) */
         uint hm = bvh8_bits(h);
-        if (hm != 0) {
+        if (any_hit && hm != 0) {
+            /* any hit ends the ray, so no order is needed (no keys, no sort:
+             * 1.16-1.19x): the leaves hit are tested first, then the first inner
+             * child hit is next (prefetched with its leaf blocks) and the others
+             * are pushed, all in lane order (bits of the masks) */
+            __global const int* child = (__global const int*)(b + 6);
+            __global const uint* count = (__global const uint*)(b + 7);
+            uint lm = hm & bvh8_bits(as_int8(b[6]));
+            uint im = hm & ~lm;
+            while (lm) {
+                int lane = 31 - clz(lm & (0u - lm));
+                lm &= lm - 1u;
+                __global const Triangle4* blk = blocks + ~child[lane];
+                uint nb = count[lane];
+                for (uint i = 0; i < nb; ++i) {
+                    float4 tt, det, vv, ww;
+                    uint mb = bvh8_bits4(bvh8_triangle4(q, blk + i, best, &tt, &det, &vv, &ww));
+                    if (mb) {
+                        int l = 31 - clz(mb & (0u - mb));
+                        float4 inv4 = 1.0f / det;
+                        float4 t4 = tt * inv4, v4 = vv * inv4, w4 = ww * inv4;
+                        best = l == 0 ? t4.x : (l == 1 ? t4.y : (l == 2 ? t4.z : t4.w));
+                        fb1 = l == 0 ? v4.x : (l == 1 ? v4.y : (l == 2 ? v4.z : v4.w));
+                        fb2 = l == 0 ? w4.x : (l == 1 ? w4.y : (l == 2 ? w4.z : w4.w));
+                        int4 id = blk[i].id;
+                        found = l == 0 ? id.x : (l == 1 ? id.y : (l == 2 ? id.z : id.w));
+                        goto done;
+                    }
+                }
+            }
+            if (im) {
+                int lane = 31 - clz(im & (0u - im));
+                im &= im - 1u;
+                next = child[lane];
+                CLR8_PREFETCH_NODE(nodes + next)
+                uint hint = count[lane];
+                __global const Triangle4* pb = blocks + (hint >> 4);
+                uint nbp = min(hint & 15u, 4u);
+                for (uint i = 0; i < nbp; ++i)
+                    CLR8_PREFETCH_BLOCK(pb + i)
+                while (im) {
+                    lane = 31 - clz(im & (0u - im));
+                    im &= im - 1u;
+                    int c = child[lane];
+                    CLR8_PREFETCH_NODE(nodes + c)
+                    if (sp < CLR_BVH8_TRAVERSAL_STACK) {
+                        stack[sp] = c;
+                        stack_t[sp] = 0.0f;
+                        ++sp;
+                    } else {
+                        overflow = true;
+                    }
+                }
+            }
+        } else if (hm != 0) {
             int nh = popcount(hm);
             __global const int* child = (__global const int*)(b + 6);
             __global const uint* count = (__global const uint*)(b + 7);
