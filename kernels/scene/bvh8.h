@@ -158,6 +158,48 @@ inline int4 bvh8_triangle4(Bvh8Ray q, __global const Triangle4* restrict blk, fl
     return valid;
 }
 
+/* Visit child node C next: prefetch it and the first (up to 4) of its own leaf
+ * blocks, from the lane's hint HINT, so that their misses overlap the node's
+ * (1 M triangles: 1.06-1.23x; 99 k random 1.12x). */
+#define CLR8_PICK(C, HINT)                                                                                             \
+    {                                                                                                                  \
+        next = (C);                                                                                                    \
+        CLR8_PREFETCH_NODE(nodes + next)                                                                               \
+        uint hint_ = (HINT);                                                                                           \
+        __global const Triangle4* pb_ = blocks + (hint_ >> 4);                                                         \
+        uint np_ = min(hint_ & 15u, 4u);                                                                               \
+        for (uint i_ = 0; i_ < np_; ++i_)                                                                              \
+            CLR8_PREFETCH_BLOCK(pb_ + i_)                                                                              \
+    }
+
+/* Closest hit among the NB Triangle4 blocks at BLK: lanes accepted one by one against
+ * best in lane order (bvh_traverse's CLR_ACCEPT, so ties within a block go as in the
+ * reference); updates best, fb1, fb2, found of bvh8_traverse. A macro: the same code
+ * as an inline function with pointer outputs ran 10-15 % slower. */
+#define CLR8_LEAF_CLOSEST(BLK, NB)                                                                                     \
+    {                                                                                                                  \
+        __global const Triangle4* blk_ = (BLK);                                                                        \
+        uint nb_ = (NB);                                                                                               \
+        for (uint i_ = 0; i_ < nb_; ++i_) {                                                                            \
+            float4 tt, det, vv, ww;                                                                                    \
+            int4 m = bvh8_triangle4(q, blk_ + i_, best, &tt, &det, &vv, &ww);                                          \
+            if (!bvh8_bits4(m))                                                                                        \
+                continue;                                                                                              \
+            CLR8_ACCEPT(x)                                                                                             \
+            CLR8_ACCEPT(y)                                                                                             \
+            CLR8_ACCEPT(z)                                                                                             \
+            CLR8_ACCEPT(w)                                                                                             \
+        }                                                                                                              \
+    }
+#define CLR8_ACCEPT(L)                                                                                                 \
+    if (m.L && tt.L * (det.L < 0.0f ? -1.0f : 1.0f) < best * fabs(det.L)) {                                            \
+        float invd = 1.0f / det.L;                                                                                     \
+        best = tt.L * invd;                                                                                            \
+        fb1 = vv.L * invd;                                                                                             \
+        fb2 = ww.L * invd;                                                                                             \
+        found = blk_[i_].id.L;                                                                                         \
+    }
+
 __attribute__((flatten)) inline bool bvh8_traverse(__global const Bvh8Node* restrict nodes, __global const Triangle4* restrict blocks,
                           float3 org, float3 dir, float tmax, bool any_hit, Hit* hit, __global uint* errors)
 {
@@ -239,13 +281,7 @@ __attribute__((flatten)) inline bool bvh8_traverse(__global const Bvh8Node* rest
             if (im) {
                 int lane = 31 - clz(im & (0u - im));
                 im &= im - 1u;
-                next = child[lane];
-                CLR8_PREFETCH_NODE(nodes + next)
-                uint hint = count[lane];
-                __global const Triangle4* pb = blocks + (hint >> 4);
-                uint nbp = min(hint & 15u, 4u);
-                for (uint i = 0; i < nbp; ++i)
-                    CLR8_PREFETCH_BLOCK(pb + i)
+                CLR8_PICK(child[lane], count[lane])
                 while (im) {
                     lane = 31 - clz(im & (0u - im));
                     im &= im - 1u;
@@ -260,6 +296,17 @@ __attribute__((flatten)) inline bool bvh8_traverse(__global const Bvh8Node* rest
                     }
                 }
             }
+        } else if (hm != 0 && (hm & (hm - 1u)) == 0) {
+            /* the most common case, one child hit: no keys (1.02-1.06x) */
+            int lane = 31 - clz(hm);
+            __global const int* child = (__global const int*)(b + 6);
+            __global const uint* count = (__global const uint*)(b + 7);
+            int c = child[lane];
+            if (c >= 0) {
+                CLR8_PICK(c, count[lane])
+            } else {
+                CLR8_LEAF_CLOSEST(blocks + ~c, count[lane])
+            }
         } else if (hm != 0) {
             int nh = popcount(hm);
             __global const int* child = (__global const int*)(b + 6);
@@ -269,12 +316,7 @@ __attribute__((flatten)) inline bool bvh8_traverse(__global const Bvh8Node* rest
              * conservative); missed lanes are INT_MAX and sort last */
             int8 key = select((int8)(INT_MAX), (as_int8(tn) & (int8)(~7)) | (int8)(0, 1, 2, 3, 4, 5, 6, 7), h);
             int ni = popcount(hm & ~bvh8_bits(as_int8(b[6]))); /* inner children hit */
-            if (nh > 1) {
-                key = bvh8_sort8(key);
-            } else { /* the most common case: one child hit, no sort (1.01-1.04x) */
-                key = shuffle(key, (uint8)(31 - clz(hm)));
-                key.s1 = INT_MAX;
-            }
+            key = bvh8_sort8(key);
             /* inner children after the nearest go to stack slots sp + ni - 2 down to
              * sp, so that the nearer is popped first */
             int k = 0;
@@ -288,19 +330,11 @@ __attribute__((flatten)) inline bool bvh8_traverse(__global const Bvh8Node* rest
                 float tc = as_float(kj & ~7);
                 int c = child[lane];
                 if (c >= 0) {
-                    CLR8_PREFETCH_NODE(nodes + c)
                     if (k == 0) {
-                        next = c;
+                        CLR8_PICK(c, count[lane])
                         next_t = tc;
-                        /* and the first (up to 4) leaf blocks of the child picked,
-                         * from the lane's hint, so that their misses overlap the
-                         * node's (1 M triangles: 1.06-1.23x; 99 k random 1.12x) */
-                        uint hint = count[lane];
-                        __global const Triangle4* pb = blocks + (hint >> 4);
-                        uint nbp = min(hint & 15u, 4u);
-                        for (uint i = 0; i < nbp; ++i)
-                            CLR8_PREFETCH_BLOCK(pb + i)
                     } else {
+                        CLR8_PREFETCH_NODE(nodes + c)
                         int pos = sp + ni - 1 - k;
                         if (pos < CLR_BVH8_TRAVERSAL_STACK) {
                             stack[pos] = c;
@@ -314,29 +348,7 @@ __attribute__((flatten)) inline bool bvh8_traverse(__global const Bvh8Node* rest
                 }
                 if (tc > best)
                     continue;
-                __global const Triangle4* blk = blocks + ~c;
-                uint nb = count[lane];
-                for (uint i = 0; i < nb; ++i) {
-                    float4 tt, det, vv, ww;
-                    int4 m = bvh8_triangle4(q, blk + i, best, &tt, &det, &vv, &ww);
-                    if (!bvh8_bits4(m))
-                        continue;
-#define CLR8_ACCEPT(L)                                                                                              \
-    if (m.L && tt.L * (det.L < 0.0f ? -1.0f : 1.0f) < best * fabs(det.L)) {                                            \
-        float invd = 1.0f / det.L;                                                                                     \
-        best = tt.L * invd;                                                                                            \
-        fb1 = vv.L * invd;                                                                                             \
-        fb2 = ww.L * invd;                                                                                             \
-        found = blk[i].id.L;                                                                                           \
-        if (any_hit)                                                                                                   \
-            goto done;                                                                                                 \
-    }
-                    CLR8_ACCEPT(x)
-                    CLR8_ACCEPT(y)
-                    CLR8_ACCEPT(z)
-                    CLR8_ACCEPT(w)
-#undef CLR8_ACCEPT
-                }
+                CLR8_LEAF_CLOSEST(blocks + ~c, count[lane])
             }
             if (ni > 1)
                 sp = min(sp + ni - 1, CLR_BVH8_TRAVERSAL_STACK);
@@ -359,6 +371,9 @@ __attribute__((flatten)) inline bool bvh8_traverse(__global const Bvh8Node* rest
             break;
     }
 done:
+#undef CLR8_ACCEPT
+#undef CLR8_LEAF_CLOSEST
+#undef CLR8_PICK
     if (overflow)
         atomic_inc(&errors[CLR_ERR_STACK_OVERFLOW]);
     hit->t = best;
