@@ -6,6 +6,7 @@ soup (centres uniform in the unit cube, vertices jittered by ~n^(-1/3)), at
 
     python benchmarks/bench_build.py                          # sah and sah-full, 100 k and 1 M
     python benchmarks/bench_build.py --methods sah --sizes 100000
+    python benchmarks/bench_build.py --methods sah --threads 1   # the large builds' parts on one thread
 """
 
 from __future__ import annotations
@@ -39,7 +40,9 @@ def main(argv=None):
     ap.add_argument("--methods", nargs="*", default=["sah", "sah-full"])
     ap.add_argument("--meshes", nargs="*", default=list(MESHES))
     ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--threads", type=int, default=B.BUILD_THREADS, help="bvh.BUILD_THREADS (the tree is the same)")
     args = ap.parse_args(argv)
+    B.BUILD_THREADS = args.threads
     print(f"{'mesh':>7} {'tris':>8} {'method':>9} {'build [s]':>10} {'SAH':>8} {'depth':>6}")
     for mesh in args.meshes:
         for size in args.sizes:

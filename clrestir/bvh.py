@@ -132,7 +132,7 @@ def build_bvh(v0, v1, v2, max_leaf: int = 4, method: str = "sah", max_sah_depth:
         many becomes a leaf when SAH says the leaf is cheaper than its best split.
     method : ``"sah"`` (binned SAH over all three axes, default: ``_build_fast``,
         ~4 % above "sah-full" in SAH cost at 1 M triangles, 4-7 % at 100 k, for
-        ~3x less build time), ``"sah-full"`` (the
+        ~4x (100 k) to ~7x (1 M, two cores) less build time), ``"sah-full"`` (the
         previous full binned-SAH build, kept for comparison), ``"morton"`` (SAH over Morton-sorted ranges, see
         ``_build_morton``; experimental: ~16 % higher SAH cost than "sah" and, as
         measured so far, not yet faster at 1 M triangles) or
