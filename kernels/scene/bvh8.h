@@ -21,11 +21,13 @@
 /* Bvh8Node: clrestir/layout.py BVH8_NODE, read as float8 b[0..5] = min x, y, z,
  * max x, y, z lanes, b[6] = child (int8), b[7] = count (uint8). */
 
-/* A node pushes up to 7 children: the host tree keeps 7 * (depth - 1) below this for
- * the meshes used so far; tests override it to force overflows. On overflow a child
- * is dropped (a hit returned is still a real hit, maybe not the closest). */
+/* A node pushes up to 7 children, so 7 * (depth - 1) slots always suffice
+ * (clrestir.bvh8.Bvh8.depth: 7 at 100 k triangles, 9 at 1 M, i.e. 56 < 2 *
+ * CLR_BVH_STACK_SIZE = 128; rays rarely need a third of that). Tests override it to
+ * force overflows. On overflow a child is dropped (a hit returned is still a real
+ * hit, maybe not the closest) and the ray is counted. */
 #ifndef CLR_BVH8_TRAVERSAL_STACK
-#define CLR_BVH8_TRAVERSAL_STACK CLR_BVH_STACK_SIZE
+#define CLR_BVH8_TRAVERSAL_STACK (2 * CLR_BVH_STACK_SIZE)
 #endif
 
 /* Prefetch of a child node's four cache lines when it is pushed or picked next, so
