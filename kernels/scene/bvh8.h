@@ -318,7 +318,15 @@ __attribute__((flatten)) inline bool bvh8_traverse(__global const Bvh8Node* rest
              * conservative); missed lanes are INT_MAX and sort last */
             int8 key = select((int8)(INT_MAX), (as_int8(tn) & (int8)(~7)) | (int8)(0, 1, 2, 3, 4, 5, 6, 7), h);
             int ni = popcount(hm & ~bvh8_bits(as_int8(b[6]))); /* inner children hit */
-            key = bvh8_sort8(key);
+            if (nh == 2) { /* two keys: their min and max, no network (1.02x) */
+                int ka = shuffle(key, (uint8)(31 - clz(hm & (0u - hm)))).s0;
+                int kb = shuffle(key, (uint8)(31 - clz(hm))).s0;
+                key.s0 = min(ka, kb);
+                key.s1 = max(ka, kb);
+                key.s2 = INT_MAX;
+            } else {
+                key = bvh8_sort8(key);
+            }
             /* inner children after the nearest go to stack slots sp + ni - 2 down to
              * sp, so that the nearer is popped first */
             int k = 0;
