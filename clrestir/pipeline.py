@@ -26,6 +26,7 @@ import pyopencl as cl
 from . import layout, program
 from .bvh import build_bvh
 from .bvh4 import MERGE_LEAVES, collapse
+from .bvh8 import collapse8, leaf_blocks
 from .device import Device, get_device
 from .errors import ClrestirError
 from .lights import build_lights, light_kinds_mask
@@ -95,10 +96,12 @@ class SceneData:
             raise ClrestirError(f"{scene.source or 'scene'}: no triangles")
         t0 = time.perf_counter()
         self.bvh = build_bvh(tri[:, 0], tri[:, 1], tri[:, 2])
-        # The passes traverse a 4-wide tree collapsed from the binary SAH build (same
-        # triangle order; leaves: BVH2 subtrees of <= MERGE_LEAVES triangles;
-        # benchmarks/bench_bvh4.py).
+        # The passes traverse an 8-wide tree collapsed from the binary SAH build (same
+        # triangle order; leaves as Triangle4 blocks; benchmarks/bench_bvh4.py), the
+        # mutation pass a 4-wide one (tests/test_mutation*.py drive it with BVH4 buffers).
         self.bvh4 = collapse(self.bvh, merge_leaves=MERGE_LEAVES)
+        self.bvh8 = collapse8(self.bvh)
+        blocks = leaf_blocks(self.bvh8, tri[:, 0], tri[:, 1], tri[:, 2])
         self.bvh_build_s = time.perf_counter() - t0
         order = self.bvh.order
         tri = tri[order]
@@ -146,11 +149,15 @@ class SceneData:
         if len(emissive):
             lb = build_bvh(tri[emissive, 0], tri[emissive, 1], tri[emissive, 2])
             sel = emissive[lb.order]
-            light_nodes, light_tris = collapse(lb, merge_leaves=MERGE_LEAVES).nodes, tris[sel]
+            lb8 = collapse8(lb)
+            light_nodes = lb8.nodes
+            light_blocks = leaf_blocks(lb8, tri[emissive, 0], tri[emissive, 1], tri[emissive, 2])
             light_tri_light = tri_light[sel].astype(np.int32)
         else:
             # never traversed: without triangle lights the BSDF candidates are compiled out
-            light_nodes, light_tris = layout.BVH4_NODE.zeros(1), layout.TRIANGLE.zeros(1)
+            e = np.zeros((0, 3), np.float32)
+            lb8 = collapse8(build_bvh(e, e, e))
+            light_nodes, light_blocks = lb8.nodes, leaf_blocks(lb8, e, e, e)
             light_tri_light = np.full(1, -1, np.int32)
 
         # Features from the materials triangles actually use: a scene file may define
@@ -178,13 +185,15 @@ class SceneData:
                 cl.Buffer(ctx, MF.READ_ONLY, 16))
 
         self.nodes = up(self.bvh4.nodes)
+        self.nodes8 = up(self.bvh8.nodes)
+        self.blocks = up(blocks)
         self.tris = up(tris)
         self.shading = up(shading)
         self.materials = up(mats)
         self.lights = up(lights if len(lights) else layout.LIGHT.zeros(1))
         self.alias = up(alias if len(alias) else layout.ALIAS_ENTRY.zeros(1))
         self.light_nodes = up(light_nodes)
-        self.light_tris = up(light_tris)
+        self.light_blocks = up(light_blocks)
         self.light_tri_light = up(light_tri_light)
 
     def _buf(self, a):
@@ -349,7 +358,8 @@ class Renderer:
     # ----------------------------------------------------------------- passes
     def _gbuffer(self, surf):
         d = self.data
-        return self._launch("gbuffer", self.pixels, d.nodes, d.tris, d.shading, d.materials, *d.texture_args, surf)
+        return self._launch("gbuffer", self.pixels, d.nodes8, d.blocks, d.tris, d.shading, d.materials, *d.texture_args,
+                            surf)
 
     def _mutate(self, surf, res, events):
         s = self.settings
@@ -375,7 +385,7 @@ class Renderer:
         ev = {}
         ev["gbuffer"] = self._gbuffer(self.surfaces[cur])
         ev["initial"] = self._launch(
-            "initial_candidates", n_items, d.nodes, d.tris, d.light_nodes, d.light_tris, d.light_tri_light,
+            "initial_candidates", n_items, d.nodes8, d.blocks, d.light_nodes, d.light_blocks, d.light_tri_light,
             d.lights, d.alias, self.surfaces[cur], self.work,
         )
         if s.mutation_placement == "before-temporal":
@@ -393,7 +403,7 @@ class Renderer:
         if s.mutation_placement == "after-spatial":
             self._mutate(self.surfaces[cur], self.final[cur], ev)
         ev["shade"] = self._launch(
-            "shade", self.pixels, d.nodes, d.tris, d.lights, d.alias, self.surfaces[cur], self.final[cur], self.image
+            "shade", self.pixels, d.nodes8, d.blocks, d.lights, d.alias, self.surfaces[cur], self.final[cur], self.image
         )
         img = np.empty((self.pixels, 4), np.float32)
         cl.enqueue_copy(q, img, self.image)
@@ -478,7 +488,7 @@ class Renderer:
         while done < spp:
             n = min(batch, spp - done)
             self._write_params(frame, seed=seed, frame=launch, spp=n)
-            self._launch("reference", self.pixels, d.nodes, d.tris, d.shading, d.lights, d.alias,
+            self._launch("reference", self.pixels, d.nodes8, d.blocks, d.shading, d.lights, d.alias,
                          self.surfaces[0], sum_buf, sq_buf)
             done += n
             launch += 1

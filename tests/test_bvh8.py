@@ -73,8 +73,8 @@ def _check_structure8(bvh, b8, dbvh, v0, v1, v2):
         first = int((~sub[0][own]).min()) if nb else 0
         assert count[a, c] == (first << 4) | min(nb, 15)
         if nb:
-            assert np.array_equal(np.sort(np.concatenate([np.arange(~x, ~x + k) for x, k in zip(sub[0][own], sub[1][own])])),
-                                  np.arange(first, first + nb))  # a node's leaf blocks are contiguous
+            mine = np.concatenate([np.arange(~x, ~x + k) for x, k in zip(sub[0][own], sub[1][own])])
+            assert np.array_equal(np.sort(mine), np.arange(first, first + nb))  # a node's leaf blocks are contiguous
 
     def leaf_tris(a, c):
         blk = np.arange(~child[a, c], ~child[a, c] + count[a, c])

@@ -2,11 +2,12 @@
  * G-buffer with motion vectors to the previous frame's camera. */
 #include "clr_layout.h"
 #include "common/math.h"
-#include "scene/bvh4.h"
+#include "scene/bvh8.h"
 #include "scene/camera.h"
 #include "scene/surface.h"
 
-CLR_PASS_KERNEL void gbuffer(__global const Bvh4Node* nodes, __global const Triangle* tris,
+CLR_PASS_KERNEL void gbuffer(__global const Bvh8Node* nodes, __global const Triangle4* blocks,
+                      __global const Triangle* tris,
                       __global const TriangleShading* shading, __global const Material* materials CLR_TEXTURE_ARGS,
                       __global Surface* surfaces, __global uint* errors, __global const FrameParams* params)
 {
@@ -18,7 +19,7 @@ CLR_PASS_KERNEL void gbuffer(__global const Bvh4Node* nodes, __global const Tria
     float3 org = params->cam_origin.xyz, fwd = params->cam_forward.xyz;
     float3 dir = camera_ray(fwd, params->cam_right.xyz, params->cam_up.xyz, px, py, w, h);
     Hit hit;
-    if (!bvh4_intersect(nodes, tris, org, dir, INFINITY, &hit, errors)) {
+    if (!bvh8_intersect(nodes, blocks, org, dir, INFINITY, &hit, errors)) {
         surfaces[pixel] = surface_miss();
         return;
     }

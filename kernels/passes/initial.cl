@@ -17,12 +17,12 @@
 #include "clr_layout.h"
 #include "common/math.h"
 #include "common/rng.h"
-#include "scene/bvh4.h"
+#include "scene/bvh8.h"
 #include "restir/reservoir.h"
 #include "restir/target.h"
 
-CLR_PASS_KERNEL void initial_candidates(__global const Bvh4Node* nodes, __global const Triangle* tris,
-                                 __global const Bvh4Node* light_nodes, __global const Triangle* light_tris,
+CLR_PASS_KERNEL void initial_candidates(__global const Bvh8Node* nodes, __global const Triangle4* blocks,
+                                 __global const Bvh8Node* light_nodes, __global const Triangle4* light_blocks,
                                  __global const int* light_tri_light, __global const Light* lights,
                                  __global const AliasEntry* alias, __global const Surface* surfaces,
                                  __global Reservoir* reservoirs, __global uint* errors,
@@ -63,7 +63,7 @@ CLR_PASS_KERNEL void initial_candidates(__global const Bvh4Node* nodes, __global
         if (!(pdf_w > 0.0f) || dot(wi, sp.ng) <= 0.0f)
             continue;
         Hit hit;
-        if (!bvh4_intersect(light_nodes, light_tris, ray_offset(sp.p, sp.ng), wi, INFINITY, &hit, errors))
+        if (!bvh8_intersect(light_nodes, light_blocks, ray_offset(sp.p, sp.ng), wi, INFINITY, &hit, errors))
             continue;
         int light = light_tri_light[hit.triangle];
         if (light < 0)
@@ -79,7 +79,7 @@ CLR_PASS_KERNEL void initial_candidates(__global const Bvh4Node* nodes, __global
     reservoir_finalize(&r);
     if (params->visibility_reuse && r.light >= 0) {
         LightPoint lp = light_at(lights, alias, r.light, r.u, r.v);
-        if (!bvh4_visible(nodes, tris, sp.p, sp.ng, lp.position, lp.normal, errors)) {
+        if (!bvh8_visible(nodes, blocks, sp.p, sp.ng, lp.position, lp.normal, errors)) {
             r.ucw = 0.0f; /* f(Y) = 0 for this pixel, so E[f(Y) W] is unchanged */
             r.light = -1;
             r.target = 0.0f;

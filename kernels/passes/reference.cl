@@ -9,10 +9,10 @@
 #include "clr_layout.h"
 #include "common/math.h"
 #include "common/rng.h"
-#include "scene/bvh4.h"
+#include "scene/bvh8.h"
 #include "restir/target.h"
 
-CLR_PASS_KERNEL void reference(__global const Bvh4Node* nodes, __global const Triangle* tris,
+CLR_PASS_KERNEL void reference(__global const Bvh8Node* nodes, __global const Triangle4* blocks,
                         __global const TriangleShading* shading, __global const Light* lights,
                         __global const AliasEntry* alias, __global const Surface* surfaces,
                         __global float4* sum, __global float4* sum_sq, __global uint* errors,
@@ -32,7 +32,8 @@ CLR_PASS_KERNEL void reference(__global const Bvh4Node* nodes, __global const Tr
             LightPoint lp = light_sample(lights, alias, params->light_count, rng_next3(&rng));
             float3 f = target_rgb(sp, lights, lp);
             float den = lp.pdf + bsdf_pdf_area(sp, lp);
-            if (clr_max3(f) > 0.0f && den > 0.0f && bvh4_visible(nodes, tris, sp.p, sp.ng, lp.position, lp.normal, errors))
+            if (clr_max3(f) > 0.0f && den > 0.0f &&
+                bvh8_visible(nodes, blocks, sp.p, sp.ng, lp.position, lp.normal, errors))
                 L += f / den;
 #if CLR_LIGHT_KINDS & 1
             /* BSDF strategy: only emissive triangles can be hit */
@@ -40,7 +41,7 @@ CLR_PASS_KERNEL void reference(__global const Bvh4Node* nodes, __global const Tr
             float3 wi = bsdf_sample(sp.m, sp.ns, sp.wo, rng_next3(&rng), &pdf_w);
             Hit hit;
             if (pdf_w > 0.0f && dot(wi, sp.ng) > 0.0f &&
-                bvh4_intersect(nodes, tris, ray_offset(sp.p, sp.ng), wi, INFINITY, &hit, errors)) {
+                bvh8_intersect(nodes, blocks, ray_offset(sp.p, sp.ng), wi, INFINITY, &hit, errors)) {
                 int light = shading[hit.triangle].light;
                 if (light >= 0) {
                     float2 uv = triangle_unwarp(hit.b1, hit.b2);

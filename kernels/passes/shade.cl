@@ -4,12 +4,12 @@
  * Non-finite results are replaced by 0 and counted. */
 #include "clr_layout.h"
 #include "common/math.h"
-#include "scene/bvh4.h"
+#include "scene/bvh8.h"
 #include "restir/reservoir.h"
 #include "restir/target.h"
 
-CLR_PASS_KERNEL void shade(__global const Bvh4Node* nodes, __global const Triangle* tris, __global const Light* lights,
-                    __global const AliasEntry* alias, __global const Surface* surfaces,
+CLR_PASS_KERNEL void shade(__global const Bvh8Node* nodes, __global const Triangle4* blocks,
+                    __global const Light* lights, __global const AliasEntry* alias, __global const Surface* surfaces,
                     __global const Reservoir* reservoirs, __global float4* image, __global uint* errors,
                     __global const FrameParams* params)
 {
@@ -27,7 +27,7 @@ CLR_PASS_KERNEL void shade(__global const Bvh4Node* nodes, __global const Triang
                 continue;
             LightPoint lp = light_at(lights, alias, r.light, r.u, r.v);
             float3 f = target_rgb(sp, lights, lp);
-            if (clr_max3(f) > 0.0f && bvh4_visible(nodes, tris, sp.p, sp.ng, lp.position, lp.normal, errors))
+            if (clr_max3(f) > 0.0f && bvh8_visible(nodes, blocks, sp.p, sp.ng, lp.position, lp.normal, errors))
                 sum += f * r.ucw;
         }
         L += sum / (float)params->samples_per_pixel;

@@ -202,8 +202,10 @@ inline int4 bvh8_triangle4(Bvh8Ray q, __global const Triangle4* restrict blk, fl
         found = blk_[i_].id.L;                                                                                         \
     }
 
-__attribute__((flatten)) inline bool bvh8_traverse(__global const Bvh8Node* restrict nodes, __global const Triangle4* restrict blocks,
-                          float3 org, float3 dir, float tmax, bool any_hit, Hit* hit, __global uint* errors)
+__attribute__((flatten)) inline bool bvh8_traverse(__global const Bvh8Node* restrict nodes,
+                                                   __global const Triangle4* restrict blocks, float3 org,
+                                                   float3 dir, float tmax, bool any_hit, Hit* hit,
+                                                   __global uint* errors)
 {
     Bvh8Ray q;
     q.r = bvh_ray_setup(dir);
