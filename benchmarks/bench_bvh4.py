@@ -5,8 +5,8 @@ sphere of ~100 k and ~1 M triangles; primary, random, one-bounce and occlusion r
 Per set, the tracers run interleaved ``--repeats`` times in one process and the
 median time of each is kept (end to end: ray upload, kernel, read-back); prints rays/s
 and the ratios BVH4/BVH2, BVH4/Embree and BVH8/Embree, and checks that BVH2, BVH4 and
-BVH8 report the same hits. BVH4 is the tree the render passes use
-(``pipeline.SceneData``: ``bvh4.collapse`` with its ``merge_leaves``).
+BVH8 report the same hits. The render passes traverse the BVH8, the mutation pass the
+BVH4 (``pipeline.SceneData``: ``bvh4.collapse`` with its ``merge_leaves``).
 
     python benchmarks/bench_bvh4.py              # 100 k and 1 M triangles
     python benchmarks/bench_bvh4.py --quick      # 100 k, 256^2 rays
@@ -45,7 +45,7 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=5, help="interleaved timed repeats, median kept (default 5)")
     ap.add_argument("--sets", nargs="*", help="ray sets to run (default all)")
     ap.add_argument("--merge4", type=int, default=B4.MERGE_LEAVES,
-                    help="BVH4 merge_leaves (default bvh4.MERGE_LEAVES, the passes' setting)")
+                    help="BVH4 merge_leaves (default bvh4.MERGE_LEAVES, the mutation pass's setting)")
     args = ap.parse_args(argv)
     sizes = args.sizes or ([100_000] if args.quick else [100_000, 1_000_000])
     res = args.res or (256 if args.quick else 512)

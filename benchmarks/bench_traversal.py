@@ -6,7 +6,7 @@ the bounds, uniform directions), one-bounce (cosine rays from the primary hits) 
 occlusion (shadow segments from the primary hits to points on an area light).
 Prints, per mesh, rays/s of clrestir (all device cores; ``--tree`` picks the tracer:
 ``bvh8`` = ``clrestir.bvh8.trace8``/``occluded8``, the default and fastest, ``bvh4``
-= the render passes' tree, ``bvh2`` = ``clrestir.bvh.trace``/``occluded``) and of
+= the mutation pass's tree, ``bvh2`` = ``clrestir.bvh.trace``/``occluded``) and of
 Embree through ``embreex`` driven from two Python threads, with the ratio clrestir /
 Embree, plus the build times (BVH2 build, plus the collapse for bvh4/bvh8). Both
 sides see the same float32 rays in the same process run.
