@@ -25,7 +25,6 @@ import pyopencl as cl
 
 from . import layout, program
 from .bvh import build_bvh
-from .bvh4 import MERGE_LEAVES, collapse
 from .bvh8 import collapse8, leaf_blocks
 from .device import Device, get_device
 from .errors import ClrestirError
@@ -97,9 +96,7 @@ class SceneData:
         t0 = time.perf_counter()
         self.bvh = build_bvh(tri[:, 0], tri[:, 1], tri[:, 2])
         # The passes traverse an 8-wide tree collapsed from the binary SAH build (same
-        # triangle order; leaves as Triangle4 blocks; benchmarks/bench_bvh4.py), the
-        # mutation pass a 4-wide one (tests/test_mutation*.py drive it with BVH4 buffers).
-        self.bvh4 = collapse(self.bvh, merge_leaves=MERGE_LEAVES)
+        # triangle order; leaves as Triangle4 blocks; benchmarks/bench_bvh4.py).
         self.bvh8 = collapse8(self.bvh)
         blocks = leaf_blocks(self.bvh8, tri[:, 0], tri[:, 1], tri[:, 2])
         self.bvh_build_s = time.perf_counter() - t0
@@ -184,7 +181,6 @@ class SceneData:
             return cl.Buffer(ctx, MF.READ_ONLY | MF.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(a)) if a.nbytes else (
                 cl.Buffer(ctx, MF.READ_ONLY, 16))
 
-        self.nodes = up(self.bvh4.nodes)
         self.nodes8 = up(self.bvh8.nodes)
         self.blocks = up(blocks)
         self.tris = up(tris)
@@ -369,7 +365,7 @@ class Renderer:
             raise ClrestirError("mutations requested but the mutation kernel (kernels/passes/mutate.cl) is missing")
         d = self.data
         events["mutation"] = self._launch(
-            "mutate", self.pixels * s.samples_per_pixel, d.nodes, d.tris, d.lights, d.alias, surf, res, self._mut_stats
+            "mutate", self.pixels * s.samples_per_pixel, d.nodes8, d.blocks, d.lights, d.alias, surf, res, self._mut_stats
         )
 
     def render_frame(self) -> FrameResult:

@@ -18,7 +18,7 @@ from scipy import stats
 
 from clrestir import layout, program
 from clrestir.bvh import build_bvh
-from clrestir.bvh4 import collapse
+from clrestir.bvh8 import collapse8, leaf_blocks
 from clrestir.lights import build_lights
 from clrestir.scene.model import Material
 from stat_tools import chi2_gof, integrate_cells, sidak, z_test
@@ -141,13 +141,11 @@ class Toy:
         self.lights, self.alias, _ = build_lights(t32[:, 0], t32[:, 1], t32[:, 2], np.arange(3), mats, [])
         assert len(self.lights) == 3
         np.testing.assert_allclose(self.lights["area"], AREAS, rtol=1e-5)
-        bvh = build_bvh(t32[:, 0], t32[:, 1], t32[:, 2])
-        tris = layout.TRIANGLE.zeros(3)
-        for k in range(3):
-            tris[f"v{k}"] = layout.pack_float4(t32[bvh.order, k])
+        b8 = collapse8(build_bvh(t32[:, 0], t32[:, 1], t32[:, 2]))
         ctx = device.context
         up = lambda a: cl.Buffer(ctx, MF.READ_ONLY | MF.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(a))  # noqa: E731
-        self.bufs = [up(collapse(bvh).nodes), up(tris), up(self.lights), up(self.alias)]  # passes use BVH4
+        # the passes' tree: BVH8 nodes and Triangle4 leaf blocks
+        self.bufs = [up(b8.nodes), up(leaf_blocks(b8, t32[:, 0], t32[:, 1], t32[:, 2])), up(self.lights), up(self.alias)]
         # Built like the pipeline, but with the Lambert-only BSDF (no CLR_GGX define).
         self.kernel = program.build(device, ["passes/mutate.cl"], {"CLR_LIGHT_KINDS": 1}).kernel("mutate")
         self.errors = cl.Buffer(ctx, MF.READ_WRITE, 4 * C["CLR_ERR_COUNT"])

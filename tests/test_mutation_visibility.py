@@ -13,9 +13,8 @@ import pytest
 from scipy import stats
 
 import test_mutation as tm
-from clrestir import layout
 from clrestir.bvh import build_bvh
-from clrestir.bvh4 import collapse
+from clrestir.bvh8 import collapse8, leaf_blocks
 
 ALPHA = 0.01
 N = 100_000
@@ -59,13 +58,10 @@ class BlockedToy(tm.Toy):
     def __init__(self, device):
         super().__init__(device)
         tri = np.concatenate([tm.TRIS, BLOCKER[None]]).astype(np.float32)
-        bvh = build_bvh(tri[:, 0], tri[:, 1], tri[:, 2])
-        tris = layout.TRIANGLE.zeros(len(tri))
-        for k in range(3):
-            tris[f"v{k}"] = layout.pack_float4(tri[bvh.order, k])
+        b8 = collapse8(build_bvh(tri[:, 0], tri[:, 1], tri[:, 2]))
         up = lambda a: cl.Buffer(device.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,  # noqa: E731
                                  hostbuf=np.ascontiguousarray(a))
-        self.bufs = [up(collapse(bvh).nodes), up(tris), self.bufs[2], self.bufs[3]]
+        self.bufs = [up(b8.nodes), up(leaf_blocks(b8, tri[:, 0], tri[:, 1], tri[:, 2])), self.bufs[2], self.bufs[3]]
 
 
 def _homogeneity(a, b):

@@ -11,7 +11,7 @@
 #include "common/rng.h"
 #include "restir/mutation.h"
 
-CLR_PASS_KERNEL void mutate(__global const Bvh4Node* nodes, __global const Triangle* tris, __global const Light* lights,
+CLR_PASS_KERNEL void mutate(__global const Bvh8Node* nodes, __global const Triangle4* tris, __global const Light* lights,
                      __global const AliasEntry* alias, __global const Surface* surfaces,
                      __global Reservoir* reservoirs, __global uint* stats, __global uint* errors,
                      __global const FrameParams* params)

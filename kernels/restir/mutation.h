@@ -69,7 +69,7 @@
 #include "clr_layout.h"
 #include "common/math.h"
 #include "common/rng.h"
-#include "scene/bvh4.h"
+#include "scene/bvh8.h"
 #include "scene/lights.h"
 #include "restir/reservoir.h"
 #include "restir/target.h"
@@ -155,7 +155,7 @@ inline float2 mutation_walk_offset(uint step_kernel, float step, float2 q)
 /* Apply cfg.steps MH steps to reservoir *r at shading point sp. Counts proposals and
  * acceptances into *proposals / *accepts (private counters). nodes/tris are read
  * only when cfg.visibility is set. Leaves *r untouched when W = 0 or p-hat(X) = 0. */
-inline void mutation_run(Reservoir* r, ShadingPoint sp, __global const Bvh4Node* nodes, __global const Triangle* tris,
+inline void mutation_run(Reservoir* r, ShadingPoint sp, __global const Bvh8Node* nodes, __global const Triangle4* tris,
                          __global const Light* lights, __global const AliasEntry* alias, MutationConfig cfg,
                          Rng* rng, uint* proposals, uint* accepts, __global uint* errors)
 {
@@ -171,7 +171,7 @@ inline void mutation_run(Reservoir* r, ShadingPoint sp, __global const Bvh4Node*
     float tx = r->target;
     if (!(tx > 0.0f) || !clr_finite(tx))
         return;
-    if (cfg.visibility && !bvh4_visible(nodes, tris, sp.p, sp.ng, x.position, x.normal, errors))
+    if (cfg.visibility && !bvh8_visible(nodes, tris, sp.p, sp.ng, x.position, x.normal, errors))
         return; /* X outside supp p-hat_V: leave it (see the header) */
     uint ntri = mutation_triangle_lights(lights, cfg.light_count);
     float w = r->ucw;
@@ -221,7 +221,7 @@ inline void mutation_run(Reservoir* r, ShadingPoint sp, __global const Bvh4Node*
             continue; /* p-hat(y) = 0 or non-finite: reject (ratio = +Inf accepts) */
         if (!(c.y < ratio)) /* accept with probability min(1, ratio); c.y in [0, 1) */
             continue;
-        if (cfg.visibility && !bvh4_visible(nodes, tris, sp.p, sp.ng, y.position, y.normal, errors))
+        if (cfg.visibility && !bvh8_visible(nodes, tris, sp.p, sp.ng, y.position, y.normal, errors))
             continue; /* p-hat_V(y) = 0 */
         /* S(1): W' = W p-hat(X) / p-hat(Y), both per unit area (counting for punctual) */
         float w_new = w * (tx / ty);
