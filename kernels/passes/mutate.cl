@@ -3,7 +3,7 @@
  * leave p-hat invariant, with W updated by S(1); see restir/mutation.h for the moves,
  * their acceptance ratios and the unbiasedness proof. In place on `reservoirs`
  * (reads only its own item). Adds (proposals, accepts) to stats[0], stats[1] with
- * one atomic_add each per work item.
+ * one atomic_add each per work-group.
  * One work item per (pixel, sample): item = sample * pixels + pixel; random numbers
  * are per (pixel, sample, frame), never frame-global. */
 #include "clr_layout.h"
@@ -11,15 +11,17 @@
 #include "common/rng.h"
 #include "restir/mutation.h"
 
-CLR_PASS_KERNEL void mutate(__global const Bvh8Node* nodes, __global const Triangle4* tris, __global const Light* lights,
-                     __global const AliasEntry* alias, __global const Surface* surfaces,
-                     __global Reservoir* reservoirs, __global uint* stats, __global uint* errors,
-                     __global const FrameParams* params)
+/* One (pixel, sample) item; adds its MH proposals and acceptances to *proposals,
+ * *accepts. */
+inline void mutate_item(__global const Bvh8Node* nodes, __global const Triangle4* tris, __global const Light* lights,
+                        __global const AliasEntry* alias, __global const Surface* surfaces,
+                        __global Reservoir* reservoirs, __global uint* errors, __global const FrameParams* params,
+                        uint* proposals, uint* accepts)
 {
     SampleItem it;
     if (!sample_item(params, &it))
         return;
-    uint item = it.item, pixel = it.pixel, sample = it.sample, pixels = it.pixels;
+    uint item = it.item, pixel = it.pixel, sample = it.sample;
     ShadingPoint sp = shading_point(&surfaces[pixel], params->cam_origin.xyz);
     if (!sp.valid)
         return;
@@ -27,11 +29,34 @@ CLR_PASS_KERNEL void mutate(__global const Bvh8Node* nodes, __global const Trian
     if (r.light < 0 || !(r.ucw > 0.0f))
         return;
     Rng rng = rng_init_sub(params->seed, pixel, params->frame, CLR_PASS_MUTATION, sample);
-    uint proposals = 0u, accepts = 0u;
-    mutation_run(&r, sp, nodes, tris, lights, alias, mutation_config(params), &rng, &proposals, &accepts, errors);
+    mutation_run(&r, sp, nodes, tris, lights, alias, mutation_config(params), &rng, proposals, accepts, errors);
     reservoirs[item] = r;
-    if (proposals)
-        atomic_add(&stats[0], proposals);
-    if (accepts)
-        atomic_add(&stats[1], accepts);
+}
+
+CLR_PASS_KERNEL void mutate(__global const Bvh8Node* nodes, __global const Triangle4* tris, __global const Light* lights,
+                     __global const AliasEntry* alias, __global const Surface* surfaces,
+                     __global Reservoir* reservoirs, __global uint* stats, __global uint* errors,
+                     __global const FrameParams* params)
+{
+    uint proposals = 0u, accepts = 0u;
+    mutate_item(nodes, tris, lights, alias, surfaces, reservoirs, errors, params, &proposals, &accepts);
+    /* Counts summed per work-group, one atomic pair per group: an atomic per item on
+     * the same two words cost ~20 % of this pass on a 2-core CPU (cache-line
+     * ping-pong). Every item reaches the barrier (no early return above). */
+    __local uint wg_props[CLR_LOCAL_SIZE], wg_accs[CLR_LOCAL_SIZE];
+    uint lid = (uint)get_local_id(0);
+    wg_props[lid] = proposals;
+    wg_accs[lid] = accepts;
+    barrier(CLK_LOCAL_MEM_FENCE);
+    if (lid == 0u) {
+        uint p = 0u, a = 0u;
+        for (uint i = 0u; i < (uint)CLR_LOCAL_SIZE; ++i) {
+            p += wg_props[i];
+            a += wg_accs[i];
+        }
+        if (p)
+            atomic_add(&stats[0], p);
+        if (a)
+            atomic_add(&stats[1], a);
+    }
 }
