@@ -58,8 +58,10 @@ class Bvh4:
 
 
 def _area(lo, hi):
-    d = np.maximum(hi.astype(np.float64) - lo, 0.0)
-    d = np.where(np.isfinite(d), d, 0.0)
+    """Surface areas (float64) of boxes (..., 3); empty or non-finite extents count 0."""
+    d = np.subtract(hi, lo, dtype=np.float64)  # float32 -> float64, then the difference
+    np.maximum(d, 0.0, out=d)
+    d[~np.isfinite(d)] = 0.0
     return 2.0 * (d[..., 0] * d[..., 1] + d[..., 1] * d[..., 2] + d[..., 2] * d[..., 0])
 
 
@@ -73,6 +75,46 @@ def _bvh2_levels(cref):
     return levels
 
 
+_EMPTY_FIRST = np.iinfo(np.int64).max // 2  # first of an empty range (neutral for min)
+_SPLIT = -(1 << 62)  # first of a non-contiguous subtree: every ancestor is non-contiguous too
+
+
+def _subtrees(cref, ccnt):
+    """Per BVH2 node, its subtree's triangles as (first, count, contiguous): the
+    smallest BVH-order index, the count, and whether they are exactly
+    first .. first + count - 1 (count > 0). ``first`` is meaningful only where
+    contiguous.
+
+    Bottom-up over the BVH2 levels. A subtree is contiguous iff its children are and
+    their ranges tile [min first, max end): every value is kept as (first, end, count)
+    and a non-contiguous subtree gets first = ``_SPLIT``, which makes end - first !=
+    count for all its ancestors (their min first is ``_SPLIT`` as well).
+    """
+    n2 = len(cref)
+    leaf = cref < 0
+    # Values of every child slot: inner children by node index, leaves (and empty
+    # leaves: an empty range) in extra slots n2 + 2 * node + side.
+    slot = np.where(leaf, n2 + np.arange(2 * n2, dtype=np.int64).reshape(n2, 2), cref)
+    first = np.empty(3 * n2, np.int64)
+    end = np.empty(3 * n2, np.int64)
+    count = np.empty(3 * n2, np.int64)
+    has = ccnt > 0
+    first[n2:] = np.where(has, ~cref, _EMPTY_FIRST).ravel()
+    end[n2:] = np.where(has, ~cref + ccnt, 0).ravel()
+    count[n2:] = ccnt.ravel()
+    for lv in reversed(_bvh2_levels(cref)):
+        s = slot[lv]
+        f, e, c = first[s], end[s], count[s]
+        f = np.minimum(f[:, 0], f[:, 1])
+        e = np.maximum(e[:, 0], e[:, 1])
+        c = c[:, 0] + c[:, 1]
+        first[lv] = np.where((e - f == c) & (c > 0), f, _SPLIT)
+        end[lv] = e
+        count[lv] = c
+    first, end, count = first[:n2], end[:n2], count[:n2]
+    return first, count, (end - first == count) & (count > 0)
+
+
 def merge_small_subtrees(cref, ccnt, max_tris):
     """Child references of the BVH2 with every inner child whose subtree holds at most
     ``max_tris`` triangles replaced by one leaf over the subtree's triangles.
@@ -83,30 +125,57 @@ def merge_small_subtrees(cref, ccnt, max_tris):
     BVH2 node a merged leaf replaces (-1 for the BVH2's own leaves and inner
     children); the dropped subtrees are simply no longer referenced.
     """
-    n2 = len(cref)
-    sub_first = np.zeros(n2, np.int64)
-    sub_cnt = np.zeros(n2, np.int64)
-    contiguous = np.zeros(n2, bool)
-    big = np.iinfo(np.int64).max // 2
-    for lv in reversed(_bvh2_levels(cref)):
-        r, c = cref[lv], ccnt[lv]
-        inner = r >= 0
-        rr = np.where(inner, r, 0)
-        first = np.where(inner, sub_first[rr], ~r)
-        cnt = np.where(inner, sub_cnt[rr], c)
-        ok = np.where(inner, contiguous[rr], True).all(1)
-        first = np.where(cnt > 0, first, big)  # an empty leaf has no range
-        lo = first.min(1)
-        tot = cnt.sum(1)
-        hi = np.where(cnt > 0, first + cnt, 0).max(1)
-        sub_first[lv], sub_cnt[lv] = np.where(tot > 0, lo, 0), tot
-        contiguous[lv] = ok & (hi - lo == tot) & (tot > 0)
+    sub_first, sub_cnt, contiguous = _subtrees(cref, ccnt)
     rr = np.where(cref >= 0, cref, 0)
     small = (cref >= 0) & (sub_cnt[rr] <= max_tris) & contiguous[rr]
     csrc = np.where(small, cref, -1)
     cref = np.where(small, ~sub_first[rr], cref)
     ccnt = np.where(small, sub_cnt[rr], ccnt)
     return cref, ccnt, csrc
+
+
+class _Children:
+    """The two children of BVH2 nodes, as ``wide_levels`` sees them (merged leaves
+    applied), gathered on demand for the nodes the collapse opens."""
+
+    def __init__(self, bvh: B.Bvh, merge_leaves: int, refill: bool):
+        self.nd = nd = bvh.nodes
+        self.merge = merge_leaves > 0
+        self.refill = refill
+        if self.merge:
+            cref = np.stack([nd["left"], nd["right"]], 1).astype(np.int64)
+            ccnt = np.stack([nd["left_count"], nd["right_count"]], 1).astype(np.int64)
+            first, count, contiguous = _subtrees(cref, ccnt)
+            self.sub_first, self.sub_cnt = first, count
+            self.mergeable = contiguous & (count <= merge_leaves)
+
+    def __call__(self, n):
+        """(ref, cnt, src, lo, hi, key_inner, key_leaf) of nodes n's children, (k, 2)
+        and (k, 2, 3): key_inner is the area of an inner child (-inf otherwise),
+        key_leaf that of a merged leaf that may be opened again (refill)."""
+        rec = self.nd[n]
+        ref = np.stack([rec["left"], rec["right"]], 1).astype(np.int64)
+        cnt = np.stack([rec["left_count"], rec["right_count"]], 1).astype(np.int64)
+        lo = np.stack([rec["lmin"][:, :3], rec["rmin"][:, :3]], 1)
+        hi = np.stack([rec["lmax"][:, :3], rec["rmax"][:, :3]], 1)
+        if self.merge:
+            inner = ref >= 0
+            rr = np.where(inner, ref, 0)
+            small = inner & self.mergeable[rr]
+            src = np.where(small, ref, -1) if self.refill else np.full(ref.shape, -1, np.int64)
+            cnt = np.where(small, self.sub_cnt[rr], cnt)
+            ref = np.where(small, ~self.sub_first[rr], ref)
+        else:
+            src = np.full(ref.shape, -1, np.int64)
+        empty = (ref < 0) & (cnt == 0)  # an empty leaf (root of < 2 triangles)
+        if empty.any():
+            lo[empty] = np.inf
+            hi[empty] = -np.inf
+        area = _area(lo, hi)
+        inner = ref >= 0
+        key_inner = np.where(inner, area, -np.inf)
+        key_leaf = np.where(~inner & (src >= 0), area, -np.inf)
+        return ref, cnt, src, lo, hi, key_inner, key_leaf
 
 
 def wide_levels(bvh: B.Bvh, width: int, merge_leaves: int = 0, refill: bool = False):
@@ -123,56 +192,47 @@ def wide_levels(bvh: B.Bvh, width: int, merge_leaves: int = 0, refill: bool = Fa
     child references (>= 0 an inner BVH2 node, the next level's nodes in row-major
     order; < 0 a leaf ~first), leaf counts and boxes (empty lanes: ref -1, count 0,
     +inf/-inf box). ``merge_leaves`` as in ``collapse``.
-    """
-    nd = bvh.nodes
-    # Children of every BVH2 node: (N2, 2) references, counts, boxes (N2, 2, 3), areas.
-    cref = np.stack([nd["left"], nd["right"]], 1).astype(np.int64)
-    ccnt = np.stack([nd["left_count"], nd["right_count"]], 1).astype(np.int64)
-    csrc = np.full(cref.shape, -1, np.int64)
-    if merge_leaves > 0:
-        cref, ccnt, csrc = merge_small_subtrees(cref, ccnt, merge_leaves)
-    if not refill:
-        csrc[:] = -1
-    clo = np.stack([nd["lmin"][:, :3], nd["rmin"][:, :3]], 1).astype(np.float32)
-    chi = np.stack([nd["lmax"][:, :3], nd["rmax"][:, :3]], 1).astype(np.float32)
-    empty = (cref < 0) & (ccnt == 0)  # an empty leaf (root of < 2 triangles)
-    clo[empty] = np.inf
-    chi[empty] = -np.inf
-    carea = np.where((cref >= 0) | (csrc >= 0), _area(clo, chi), -1.0)
 
+    Ties between equal areas go to the lowest lane (``argmax``). Areas are float64
+    (``_area``); children are gathered only for the BVH2 nodes that are opened.
+    """
+    children = _Children(bvh, merge_leaves, refill)
     levels = []
     cur = np.zeros(1, np.int64)  # BVH2 nodes that become the wide nodes of this level
     while len(cur):
         m = len(cur)
-        rows = np.arange(m)
         ref = np.full((m, width), -1, np.int64)
         cnt = np.zeros((m, width), np.int64)
         lo = np.full((m, width, 3), np.inf, np.float32)
         hi = np.full((m, width, 3), -np.inf, np.float32)
-        area = np.full((m, width), -1.0)
         src = np.full((m, width), -1, np.int64)
-        ref[:, :2], cnt[:, :2], lo[:, :2], hi[:, :2], area[:, :2] = cref[cur], ccnt[cur], clo[cur], chi[cur], carea[cur]
-        src[:, :2] = csrc[cur]
-        fill = np.full(m, 2)
-        for _ in range(width - 2):  # 2 -> 3 -> ... -> width children
-            a = np.where(ref >= 0, area, -np.inf)
-            j = np.argmax(a, 1)
-            has_inner = ref[rows, j] >= 0
-            # no inner child left: a merged leaf to open again (refill)
-            al = np.where((ref < 0) & (src >= 0), area, -np.inf)
-            jl = np.argmax(al, 1)
-            j = np.where(has_inner, j, jl)
-            has = has_inner | (src[rows, jl] >= 0) & (ref[rows, jl] < 0)
-            r, jj, f = rows[has], j[has], fill[has]
-            n = np.where(has_inner[has], ref[r, jj], src[r, jj])
-            ref[r, f], cnt[r, f], lo[r, f], hi[r, f], area[r, f] = cref[n, 1], ccnt[n, 1], clo[n, 1], chi[n, 1], carea[n, 1]
-            src[r, f] = csrc[n, 1]
-            ref[r, jj], cnt[r, jj], lo[r, jj], hi[r, jj], area[r, jj] = cref[n, 0], ccnt[n, 0], clo[n, 0], chi[n, 0], carea[n, 0]
-            src[r, jj] = csrc[n, 0]
-            fill[has] += 1
+        kin = np.full((m, width), -np.inf)  # area of an inner lane, else -inf
+        klf = np.full((m, width), -np.inf)  # area of a merged leaf lane (refill), else -inf
+        arrays = (ref, cnt, src, lo, hi, kin, klf)
+        for a, c in zip(arrays, children(cur)):
+            a[:, :2] = c
+        # Rows still growing all have the same fill: a row without a lane to open
+        # never gets one (nothing in it changes).
+        act = np.arange(m)
+        for f in range(2, width):  # 2 -> 3 -> ... -> width children
+            ki, kl = kin[act], klf[act]
+            j = np.argmax(ki, 1)
+            has_inner = ki[np.arange(len(act)), j] > -np.inf
+            jl = np.argmax(kl, 1)
+            has = has_inner | (kl[np.arange(len(act)), jl] > -np.inf)
+            if not has.all():
+                act, j, jl, has_inner = act[has], j[has], jl[has], has_inner[has]
+            if not len(act):
+                break
+            jj = np.where(has_inner, j, jl)
+            n = np.where(has_inner, ref[act, jj], src[act, jj])
+            ch = children(n)
+            for a, c in zip(arrays, ch):
+                a[act, f] = c[:, 1]
+            for a, c in zip(arrays, ch):
+                a[act, jj] = c[:, 0]
         levels.append((ref, cnt, lo, hi))
-        inner = ref >= 0
-        cur = ref[inner]  # row-major: the next level's nodes in this order
+        cur = ref[ref >= 0]  # row-major: the next level's nodes in this order
     return levels
 
 

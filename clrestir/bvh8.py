@@ -109,18 +109,34 @@ def collapse8(bvh: B.Bvh, merge_leaves: int = MERGE_LEAVES, refill: bool = True)
 def leaf_blocks(b8: Bvh8, v0, v1, v2) -> np.ndarray:
     """The ``Triangle4`` blocks of ``b8`` for input triangles (v0, v1, v2)."""
     nb = len(b8.leaf_first)
-    out = np.zeros(max(nb, 1), TRIANGLE4)
     if nb == 0:
+        out = np.zeros(1, TRIANGLE4)
         out["id"] = -1
         return out
-    lane = np.arange(4)
-    used = lane[None, :] < b8.leaf_count[:, None]
-    ids = np.where(used, b8.leaf_first[:, None] + lane, -1)
-    src = b8.order[np.where(used, ids, b8.leaf_first[:, None])]  # (B, 4) input triangles; unused repeat lane 0
-    verts = np.stack([np.asarray(v, np.float32)[src] for v in (v0, v1, v2)], 1)  # (B, 3 vertices, 4 lanes, 3 axes)
-    out["p"] = verts.transpose(0, 1, 3, 2).reshape(nb, 9, 4)
-    out["id"] = ids
-    return out
+    # Every byte of a block is written (9 float4 + int4, no padding): the blocks are
+    # filled as a raw (B, 40) float32 buffer, then viewed as TRIANGLE4.
+    assert TRIANGLE4.itemsize == 160 and TRIANGLE4.fields["id"][1] == 144
+    raw = np.empty((nb, 40), np.float32)
+    first = b8.leaf_first.astype(np.intp, copy=False)
+    idv = raw[:, 36:].view(np.int32)
+    ids = first[:, None] + np.arange(4, dtype=np.intp)  # (B, 4) BVH-order triangles
+    idv[...] = ids
+    src = np.take(b8.order, ids, mode="clip").astype(np.intp, copy=False)  # (B, 4) input triangles
+    part = np.flatnonzero(b8.leaf_count < 4)  # blocks with unused lanes: id -1, lane 0's triangle
+    if len(part):
+        unused = np.arange(4) >= b8.leaf_count[part, None]
+        idv[part] = np.where(unused, -1, idv[part])
+        src[part] = np.where(unused, src[part, :1], src[part])
+    p = raw[:, :36].reshape(nb, 3, 3, 4)  # (block, vertex, axis, lane)
+    g = np.empty((nb, 4, 3), np.float32)
+    for k, v in enumerate((v0, v1, v2)):
+        v = np.asarray(v)
+        if v.dtype == np.float32 and v.ndim == 2 and v.shape[1] == 3:
+            np.take(v, src, axis=0, out=g, mode="clip")
+        else:  # gathered, then cast: the same values as casting first
+            g[...] = v.reshape(-1, 3)[src]
+        p[:, k] = g.transpose(0, 2, 1)
+    return raw.view(TRIANGLE4).reshape(nb)
 
 
 def build_bvh8(v0, v1, v2, **kw) -> Bvh8:

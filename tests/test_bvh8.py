@@ -252,3 +252,46 @@ def test_bvh8_portable_lane_mask_same_hits(device):
         assert np.array_equal(x, y)
     tm = rng.uniform(0.01, 0.5, len(o))
     assert np.array_equal(B8.occluded8(device, d8, o, d, tm), B8.occluded8(device, d8, o, d, tm, defines=port))
+
+
+def _merge_reference(cref, ccnt, max_tris):
+    """merge_small_subtrees by recursion: a subtree's triangle set, merged if it has at
+    most max_tris triangles forming one range and every inner descendant's does too."""
+    sets = {}
+
+    def tris(n):
+        if n not in sets:
+            out, ok = [], True
+            for r, c in zip(cref[n], ccnt[n]):
+                if r >= 0:
+                    t, o = tris(r)
+                    out += t
+                    ok &= o
+                else:
+                    out += list(range(~r, ~r + c))
+            ok &= bool(out) and max(out) - min(out) + 1 == len(out)
+            sets[n] = (out, ok)
+        return sets[n]
+
+    ref, cnt, src = cref.copy(), ccnt.copy(), np.full(cref.shape, -1, np.int64)
+    for n, s in zip(*np.nonzero(cref >= 0)):
+        t, ok = tris(cref[n, s])
+        if ok and len(t) <= max_tris:
+            ref[n, s], cnt[n, s], src[n, s] = ~min(t), len(t), cref[n, s]
+    return ref, cnt, src
+
+
+def test_merge_small_subtrees_matches_recursion():
+    # node 1 holds triangles {0, 2}, node 2 {1, 3}: the root's set is one range, but
+    # its children's are not, so nothing is merged
+    cref = np.array([[1, 2], [~0, ~2], [~1, ~3]], np.int64)
+    ccnt = np.array([[0, 0], [1, 1], [1, 1]], np.int64)
+    for got, want in zip(B4.merge_small_subtrees(cref, ccnt, 16), (cref, ccnt, np.full((3, 2), -1))):
+        assert np.array_equal(got, want)
+    v0, v1, v2 = soup(np.random.default_rng(11), 3000)
+    nd = B.build_bvh(v0, v1, v2).nodes
+    cref = np.stack([nd["left"], nd["right"]], 1).astype(np.int64)
+    ccnt = np.stack([nd["left_count"], nd["right_count"]], 1).astype(np.int64)
+    for m in (4, 16):
+        for got, want in zip(B4.merge_small_subtrees(cref, ccnt, m), _merge_reference(cref, ccnt, m)):
+            assert np.array_equal(got, want)
