@@ -5,7 +5,7 @@ traversal (``kernels/scene/bvh4.h``) slab-tests all four with float4 ops. The co
 is greedy by surface area: a node starts from a BVH2 node's two children and
 repeatedly opens (replaces by its two children) the inner child with the largest
 surface area until it has four children or only leaves. Leaves are the BVH2's leaves
-unchanged or, with ``merge_leaves`` (the mutation pass uses ``MERGE_LEAVES``), whole BVH2
+unchanged or, with ``merge_leaves`` (``MERGE_LEAVES`` is measured best), whole BVH2
 subtrees of up to that many triangles, which fill the 4-wide triangle test; either
 way a leaf is a range of the BVH-ordered ``Triangle`` array (``bvh.triangles``),
 which is shared, and triangle indices returned by ``trace4`` are the same as
@@ -34,9 +34,10 @@ from . import layout
 
 BVH4_NODE = layout.BVH4_NODE.dtype  # the one definition, shared with kernels/scene/bvh4.h
 
-#: ``merge_leaves`` for the BVH4 of the mutation pass (``pipeline.SceneData``; the other
-#: passes traverse the BVH8, ``clrestir.bvh8``): BVH2
-#: subtrees of at most 4 triangles become one leaf, one 4-wide triangle test.
+#: ``merge_leaves`` measured best for the BVH4 (benchmarks/README.md; no render pass
+#: uses the BVH4 now, they traverse the BVH8 of ``clrestir.bvh8``, which reuses this
+#: module's collapse): BVH2 subtrees of at most 4 triangles become one leaf, one
+#: 4-wide triangle test.
 MERGE_LEAVES = 4
 
 
