@@ -94,13 +94,15 @@ class SceneData:
         if tri.shape[0] == 0:
             raise ClrestirError(f"{scene.source or 'scene'}: no triangles")
         t0 = time.perf_counter()
-        self.bvh = build_bvh(tri[:, 0], tri[:, 1], tri[:, 2])
+        # Host trees are locals: once uploaded only the device copies are used (PoCL's
+        # CPU buffers are host memory too, so keeping both doubled the scene's footprint).
+        bvh = build_bvh(tri[:, 0], tri[:, 1], tri[:, 2])
         # The passes traverse an 8-wide tree collapsed from the binary SAH build (same
         # triangle order; leaves as Triangle4 blocks; benchmarks/bench_bvh4.py).
-        self.bvh8 = collapse8(self.bvh)
-        blocks = leaf_blocks(self.bvh8, tri[:, 0], tri[:, 1], tri[:, 2])
+        bvh8 = collapse8(bvh)
+        blocks = leaf_blocks(bvh8, tri[:, 0], tri[:, 1], tri[:, 2])
         self.bvh_build_s = time.perf_counter() - t0
-        order = self.bvh.order
+        order = bvh.order
         tri = tri[order]
         mat_ids = scene.material_ids[order].astype(np.int32)
         idx = scene.indices[order]
@@ -108,7 +110,6 @@ class SceneData:
 
         tris = layout.TRIANGLE.zeros(len(tri))
         tris["v0"], tris["v1"], tris["v2"] = (layout.pack_float4(tri[:, i]) for i in range(3))
-        self.tris_host = tris
 
         shading = layout.TRIANGLE_SHADING.zeros(len(tri))
         if scene.normals is not None:
@@ -181,7 +182,7 @@ class SceneData:
             return cl.Buffer(ctx, MF.READ_ONLY | MF.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(a)) if a.nbytes else (
                 cl.Buffer(ctx, MF.READ_ONLY, 16))
 
-        self.nodes8 = up(self.bvh8.nodes)
+        self.nodes8 = up(bvh8.nodes)
         self.blocks = up(blocks)
         self.tris = up(tris)
         self.shading = up(shading)
