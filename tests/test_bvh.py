@@ -68,6 +68,18 @@ def box(n: int, lo=(-1.0, -1.0, -1.0), hi=(1.0, 1.0, 1.0)):
     return lo + np.array(verts, float) / n * (hi - lo), np.array(faces)
 
 
+def closed_mesh_interior(rng, mesh: str, n: int):
+    """The closed mesh "icosphere" (level 3) or "box" (6 x 6 quads a face) and n ray
+    origins strictly inside it: (vertices, faces, origins (n, 3))."""
+    if mesh == "icosphere":
+        v, f = icosphere(3, 2.0, (0.3, -0.2, 5.0))
+        o = (0.3, -0.2, 5.0) + random_dirs(rng, n) * rng.uniform(0, 1.8, (n, 1))
+    else:
+        v, f = box(6, (-1.0, -2.0, 3.0), (2.0, 1.0, 4.0))
+        o = rng.uniform((-0.99, -1.99, 3.01), (1.99, 0.99, 3.99), (n, 3))
+    return v, f, o
+
+
 def soup(rng, n, size=0.08):
     c = rng.random((n, 3))
     return [c + size * rng.standard_normal((n, 3)) for _ in range(3)]
@@ -81,6 +93,20 @@ def tri_arrays(v, f):
 def random_dirs(rng, n):
     d = rng.standard_normal((n, 3))
     return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def edge_targets(rng, v, f):
+    """Points on a mesh's vertices and edges (every vertex, a random point and the
+    midpoint of every edge; float32 as the device sees them), the mesh's centre and
+    the unit directions from it: (targets (T, 3), center (3,), out (T, 3))."""
+    vf = v.astype(np.float32)
+    e = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1), axis=0)
+    s = rng.random((len(e), 1)).astype(np.float32)
+    targets = np.concatenate([vf, vf[e[:, 0]] * (1 - s) + vf[e[:, 1]] * s, 0.5 * (vf[e[:, 0]] + vf[e[:, 1]])])
+    center = vf.mean(axis=0)
+    out = targets - center
+    out /= np.linalg.norm(out, axis=1, keepdims=True)
+    return targets, center, out
 
 
 # ---------------------------------------------------------------------------------
@@ -366,12 +392,7 @@ def test_bvh_degenerate_and_coincident_inputs_trace(device):
 @pytest.mark.parametrize("mesh", ["icosphere", "box"])
 def test_bvh_closed_mesh_interior_rays_all_hit(device, mesh):
     rng = np.random.default_rng(13)
-    if mesh == "icosphere":
-        v, f = icosphere(3, 2.0, (0.3, -0.2, 5.0))
-        o = (0.3, -0.2, 5.0) + random_dirs(rng, 2000) * rng.uniform(0, 1.8, (2000, 1))
-    else:
-        v, f = box(6, (-1.0, -2.0, 3.0), (2.0, 1.0, 4.0))
-        o = rng.uniform((-0.99, -1.99, 3.01), (1.99, 0.99, 3.99), (2000, 3))
+    v, f, o = closed_mesh_interior(rng, mesh, 2000)
     check_against_oracle(device, *tri_arrays(v, f), o, random_dirs(rng, 2000), require_all_hit=True)
 
 
@@ -381,13 +402,7 @@ def test_bvh_rays_at_shared_edges_and_vertices_hit(device, mesh):
     rng = np.random.default_rng(17)
     v, f = icosphere(2, 1.5, (1.0, 2.0, -3.0)) if mesh == "icosphere" else box(4, (-1, -1, -1), (1, 1, 1))
     v0, v1, v2 = tri_arrays(v, f)
-    vf = v.astype(np.float32)
-    e = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1), axis=0)
-    s = rng.random((len(e), 1)).astype(np.float32)
-    targets = np.concatenate([vf, vf[e[:, 0]] * (1 - s) + vf[e[:, 1]] * s, 0.5 * (vf[e[:, 0]] + vf[e[:, 1]])])
-    center = vf.mean(axis=0)
-    out = targets - center
-    out /= np.linalg.norm(out, axis=1, keepdims=True)
+    targets, center, out = edge_targets(rng, v, f)
     # Outward normals of the faces that contain each target (the meshes are convex).
     fv = v[f].astype(float)
     fn = np.cross(fv[:, 1] - fv[:, 0], fv[:, 2] - fv[:, 0])
