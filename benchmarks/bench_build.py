@@ -19,16 +19,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path[:0] = [str(Path(__file__).resolve().parent), str(Path(__file__).resolve().parents[1])]
-from bench_traversal import displaced_sphere  # noqa: E402
 
 from clrestir import bvh as B  # noqa: E402
-
-
-def random_soup(n_tris: int, seed: int = 1):
-    rng = np.random.default_rng(seed)
-    c = rng.random((n_tris, 3))
-    size = n_tris ** (-1.0 / 3.0)
-    return tuple((c + size * rng.standard_normal((n_tris, 3))).astype(np.float32) for _ in range(3))
+from clrestir.scene.benchmark_meshes import displaced_sphere, random_soup  # noqa: E402
 
 
 MESHES = {"sphere": displaced_sphere, "soup": random_soup}

@@ -23,7 +23,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_traversal import Embree, displaced_sphere, ray_sets  # noqa: E402
+from bench_traversal import Embree, ray_sets  # noqa: E402
+from clrestir.scene.benchmark_meshes import displaced_sphere  # noqa: E402
 
 from clrestir import bvh as B  # noqa: E402
 from clrestir import bvh4 as B4  # noqa: E402

@@ -9,34 +9,12 @@ import numpy as np
 import pytest
 
 from clrestir import bvh as B
+from clrestir.scene.benchmark_meshes import displaced_sphere, random_soup
 
 N_TRIS = 50_000
 
 
-def uv_sphere(n_tris):
-    """Closed UV sphere with a bumpy radius, ~n_tris triangles (as bench_build's)."""
-    k = max(4, int(round(np.sqrt(n_tris / 4.0))))
-    th, ph = np.meshgrid(np.linspace(0.0, np.pi, k + 1), np.linspace(0.0, 2.0 * np.pi, 2 * k + 1), indexing="ij")
-    r = 1.0 + 0.12 * np.sin(5 * th) * np.cos(7 * ph) + 0.04 * np.sin(23 * th + 3 * ph)
-    xyz = np.stack([r * np.sin(th) * np.cos(ph), r * np.sin(th) * np.sin(ph), r * np.cos(th)], -1)
-    xyz[:, -1] = xyz[:, 0]
-    v = xyz.reshape(-1, 3).astype(np.float32)
-    i, j = np.meshgrid(np.arange(k), np.arange(2 * k), indexing="ij")
-    a = (i * (2 * k + 1) + j).ravel()
-    b, c, d = a + 2 * k + 1, a + 2 * k + 2, a + 1
-    f = np.concatenate([np.stack([a, b, c], 1)[i.ravel() < k - 1], np.stack([a, c, d], 1)[i.ravel() > 0]])
-    return v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
-
-
-def random_soup(n_tris, seed=1):
-    """Centres uniform in the unit cube, vertices jittered by ~n^(-1/3) (as bench_build's)."""
-    rng = np.random.default_rng(seed)
-    c = rng.random((n_tris, 3))
-    size = n_tris ** (-1.0 / 3.0)
-    return tuple((c + size * rng.standard_normal((n_tris, 3))).astype(np.float32) for _ in range(3))
-
-
-MESHES = {"sphere": uv_sphere, "soup": random_soup}
+MESHES = {"sphere": displaced_sphere, "soup": random_soup}  # the benchmarks' meshes
 
 
 @pytest.fixture(scope="module", params=list(MESHES))
