@@ -26,12 +26,14 @@ def atomic_path(path: Path, suffix: str):
     if not os.access(folder, os.W_OK):
         raise ClrestirError(f"{path}: output folder {folder} is not writable")
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=folder)
-    os.close(fd)
-    # mkstemp creates 0600; give the final file the permissions open() would.
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)
+    # Everything after mkstemp is inside the try: a Ctrl-C (KeyboardInterrupt) can land
+    # on any line, and the temporary file must not outlive it (tests/test_cli.py).
     try:
+        os.close(fd)
+        # mkstemp creates 0600; give the final file the permissions open() would.
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
         yield Path(tmp)
         os.replace(tmp, path)
     except BaseException:
