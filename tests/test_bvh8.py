@@ -15,12 +15,12 @@ from test_bvh_wide import build
 
 
 def test_bvh8_portable_lane_mask_same_hits(device):
-    """The non-AVX lane mask (CLR_BVH8_PORTABLE) traverses identically."""
+    """The non-AVX lane mask (CLR_BVH_PORTABLE_MASKS) traverses identically."""
     rng = np.random.default_rng(47)
     v0, v1, v2 = soup(rng, 3000, 0.03)
     bvh, b8, d2, d8 = build(device, v0, v1, v2, "bvh8")
     o, d = rng.random((3000, 3)), random_dirs(rng, 3000)
-    port = {"CLR_BVH8_PORTABLE": 1}
+    port = {"CLR_BVH_PORTABLE_MASKS": 1}
     a = B8.trace8(device, d8, o, d, np.inf)
     b = B8.trace8(device, d8, o, d, np.inf, defines=port)
     for x, y in zip(a, b):

@@ -105,6 +105,60 @@ inline bool bvh_triangle(BvhRay r, float4 org, float4 p0, float4 p1, float4 p2, 
     return true;
 }
 
+/* Bit i set where lane i of m is negative (a set mask lane): one vmovmskps with SSE,
+ * else (or with CLR_BVH_PORTABLE_MASKS, tests) a portable reduction. PoCL lowers
+ * any() on a vector to one branch per lane. */
+inline uint bvh_lane_bits4(int4 m)
+{
+#if defined(__SSE__) && !defined(CLR_BVH_PORTABLE_MASKS)
+    return (uint)__builtin_ia32_movmskps(as_float4(m));
+#else
+    int4 b = (m >> 31) & (int4)(1, 2, 4, 8);
+    int2 c = b.lo | b.hi;
+    return (uint)(c.x | c.y);
+#endif
+}
+
+/* The per-lane arithmetic of the watertight test (bvh_triangle's, in the same order),
+ * shared by the leaf tests of every tree width (bvh_triangle4 here, bvh8_triangle4):
+ * from the sheared, permuted vertex coordinates of four triangles relative to the
+ * origin (ax, ay of vertex a, ..., and PZ0..PZ2 their unsheared kz coordinates) to the
+ * mask of lanes in `valid` hit in (0, tmax), with t*det, det, and the edge functions
+ * V, W (the barycentrics times det). FP_CONTRACT off as in bvh_triangle. */
+__attribute__((always_inline)) inline int4 bvh_edges4(BvhRay r, float4 ax, float4 bx, float4 cx, float4 ay,
+                                                      float4 by, float4 cy, float4 PZ0, float4 PZ1, float4 PZ2,
+                                                      int4 valid, float tmax, float4* tt_out, float4* det_out,
+                                                      float4* v_out, float4* w_out)
+{
+#pragma OPENCL FP_CONTRACT OFF
+    float4 U = cx * by - cy * bx;
+    float4 V = ax * cy - ay * cx;
+    float4 W = bx * ay - by * ax;
+#ifdef cl_khr_fp64
+    /* As in bvh_triangle: a lane with an edge function of exactly 0 is recomputed in
+     * double (that lane only, so the others keep their float values). */
+    int4 zero = (U == 0.0f) | (V == 0.0f) | (W == 0.0f);
+    if (bvh_lane_bits4(zero & valid)) {
+        double4 dax = convert_double4(ax), dbx = convert_double4(bx), dcx = convert_double4(cx);
+        double4 day = convert_double4(ay), dby = convert_double4(by), dcy = convert_double4(cy);
+        U = select(U, convert_float4(dcx * dby - dcy * dbx), zero);
+        V = select(V, convert_float4(dax * dcy - day * dcx), zero);
+        W = select(W, convert_float4(dbx * day - dby * dax), zero);
+    }
+#endif
+    valid &= ~(((U < 0.0f) | (V < 0.0f) | (W < 0.0f)) & ((U > 0.0f) | (V > 0.0f) | (W > 0.0f)));
+    float4 det = U + V + W;
+    valid &= det != 0.0f;
+    float4 tt = U * (r.sz * PZ0) + V * (r.sz * PZ1) + W * (r.sz * PZ2);
+    float4 s = select((float4)(1.0f), (float4)(-1.0f), det < 0.0f);
+    valid &= (tt * s > 0.0f) & (tt * s < tmax * fabs(det));
+    *tt_out = tt;
+    *det_out = det;
+    *v_out = V;
+    *w_out = W;
+    return valid;
+}
+
 /* The watertight test of bvh_triangle on up to four triangles of a leaf at once,
  * one per vector lane: tris[first .. first+cnt), cnt in 1..4 (lanes >= cnt repeat
  * the first triangle and are masked). Every lane does exactly bvh_triangle's
@@ -142,33 +196,8 @@ inline int4 bvh_triangle4(BvhRay r, float4 org, __global const Triangle* restric
     float4 ay = (kz == 0 ? Z0 : (kz == 1 ? X0 : Y0)) - r.sy * PZ0;
     float4 by = (kz == 0 ? Z1 : (kz == 1 ? X1 : Y1)) - r.sy * PZ1;
     float4 cy = (kz == 0 ? Z2 : (kz == 1 ? X2 : Y2)) - r.sy * PZ2;
-    float4 U = cx * by - cy * bx;
-    float4 V = ax * cy - ay * cx;
-    float4 W = bx * ay - by * ax;
     int4 valid = (int4)(0, 1, 2, 3) < (int4)(cnt);
-#ifdef cl_khr_fp64
-    /* As in bvh_triangle: a lane with an edge function of exactly 0 is recomputed in
-     * double (that lane only, so the others keep their float values). */
-    int4 zero = (U == 0.0f) | (V == 0.0f) | (W == 0.0f);
-    if (any(zero & valid)) {
-        double4 dax = convert_double4(ax), dbx = convert_double4(bx), dcx = convert_double4(cx);
-        double4 day = convert_double4(ay), dby = convert_double4(by), dcy = convert_double4(cy);
-        U = select(U, convert_float4(dcx * dby - dcy * dbx), zero);
-        V = select(V, convert_float4(dax * dcy - day * dcx), zero);
-        W = select(W, convert_float4(dbx * day - dby * dax), zero);
-    }
-#endif
-    valid &= ~(((U < 0.0f) | (V < 0.0f) | (W < 0.0f)) & ((U > 0.0f) | (V > 0.0f) | (W > 0.0f)));
-    float4 det = U + V + W;
-    valid &= det != 0.0f;
-    float4 tt = U * (r.sz * PZ0) + V * (r.sz * PZ1) + W * (r.sz * PZ2);
-    float4 s = select((float4)(1.0f), (float4)(-1.0f), det < 0.0f);
-    valid &= (tt * s > 0.0f) & (tt * s < tmax * fabs(det));
-    *tt_out = tt;
-    *det_out = det;
-    *v_out = V;
-    *w_out = W;
-    return valid;
+    return bvh_edges4(r, ax, bx, cx, ay, by, cy, PZ0, PZ1, PZ2, valid, tmax, tt_out, det_out, v_out, w_out);
 }
 
 /* Slab test of both children of a node at once (lanes 0-3 left, 4-7 right; w unused)

@@ -89,11 +89,11 @@ typedef struct {
 } Bvh8Ray;
 
 /* Bit i set where lane i of m is negative (a set mask lane or a leaf's ~index):
- * one vmovmskps with AVX, else (or with CLR_BVH8_PORTABLE, tests) a portable
+ * one vmovmskps with AVX, else (or with CLR_BVH_PORTABLE_MASKS, tests) a portable
  * reduction. */
 inline uint bvh8_bits(int8 m)
 {
-#if defined(__AVX__) && !defined(CLR_BVH8_PORTABLE)
+#if defined(__AVX__) && !defined(CLR_BVH_PORTABLE_MASKS)
     return (uint)__builtin_ia32_movmskps256(as_float8(m));
 #else
     int8 b = (m >> 31) & (int8)(1, 2, 4, 8, 16, 32, 64, 128);
@@ -103,23 +103,12 @@ inline uint bvh8_bits(int8 m)
 #endif
 }
 
-/* The same for an int4 (vmovmskps on xmm): the triangle test's any()s. */
-inline uint bvh8_bits4(int4 m)
-{
-#if defined(__SSE__) && !defined(CLR_BVH8_PORTABLE)
-    return (uint)__builtin_ia32_movmskps(as_float4(m));
-#else
-    int4 b = (m >> 31) & (int4)(1, 2, 4, 8);
-    int2 c = b.lo | b.hi;
-    return (uint)(c.x | c.y);
-#endif
-}
-
 /* bvh_triangle4 on a Triangle4 block: the four triangles are already lanes, and the
  * permuted coordinates are read at offsets picked per ray instead of selected, so
  * every lane computes exactly bvh_triangle4's values (p - org per coordinate, then
  * the same expressions in the same order, FP_CONTRACT off, the same fp64 retry).
- * Lanes with id < 0 are unused. Returns the mask of lanes hit in (0, tmax). */
+ * Lanes with id < 0 are unused; the edge test itself is bvh.h's bvh_edges4. Returns
+ * the mask of lanes hit in (0, tmax). */
 inline int4 bvh8_triangle4(Bvh8Ray q, __global const Triangle4* restrict blk, float tmax, float4* tt_out,
                            float4* det_out, float4* v_out, float4* w_out)
 {
@@ -133,31 +122,8 @@ inline int4 bvh8_triangle4(Bvh8Ray q, __global const Triangle4* restrict blk, fl
     float4 ay = (p[q.ky] - q.oy) - r.sy * PZ0;
     float4 by = (p[3 + q.ky] - q.oy) - r.sy * PZ1;
     float4 cy = (p[6 + q.ky] - q.oy) - r.sy * PZ2;
-    float4 U = cx * by - cy * bx;
-    float4 V = ax * cy - ay * cx;
-    float4 W = bx * ay - by * ax;
     int4 valid = blk->id >= 0;
-#ifdef cl_khr_fp64
-    int4 zero = (U == 0.0f) | (V == 0.0f) | (W == 0.0f);
-    if (bvh8_bits4(zero & valid)) {
-        double4 dax = convert_double4(ax), dbx = convert_double4(bx), dcx = convert_double4(cx);
-        double4 day = convert_double4(ay), dby = convert_double4(by), dcy = convert_double4(cy);
-        U = select(U, convert_float4(dcx * dby - dcy * dbx), zero);
-        V = select(V, convert_float4(dax * dcy - day * dcx), zero);
-        W = select(W, convert_float4(dbx * day - dby * dax), zero);
-    }
-#endif
-    valid &= ~(((U < 0.0f) | (V < 0.0f) | (W < 0.0f)) & ((U > 0.0f) | (V > 0.0f) | (W > 0.0f)));
-    float4 det = U + V + W;
-    valid &= det != 0.0f;
-    float4 tt = U * (r.sz * PZ0) + V * (r.sz * PZ1) + W * (r.sz * PZ2);
-    float4 s = select((float4)(1.0f), (float4)(-1.0f), det < 0.0f);
-    valid &= (tt * s > 0.0f) & (tt * s < tmax * fabs(det));
-    *tt_out = tt;
-    *det_out = det;
-    *v_out = V;
-    *w_out = W;
-    return valid;
+    return bvh_edges4(r, ax, bx, cx, ay, by, cy, PZ0, PZ1, PZ2, valid, tmax, tt_out, det_out, v_out, w_out);
 }
 
 /* Visit child node C next: prefetch it and the first (up to 4) of its own leaf
@@ -185,7 +151,7 @@ inline int4 bvh8_triangle4(Bvh8Ray q, __global const Triangle4* restrict blk, fl
         for (uint i_ = 0; i_ < nb_; ++i_) {                                                                            \
             float4 tt, det, vv, ww;                                                                                    \
             int4 m = bvh8_triangle4(q, blk_ + i_, best, &tt, &det, &vv, &ww);                                          \
-            if (!bvh8_bits4(m))                                                                                        \
+            if (!bvh_lane_bits4(m))                                                                                        \
                 continue;                                                                                              \
             CLR8_ACCEPT(x)                                                                                             \
             CLR8_ACCEPT(y)                                                                                             \
@@ -268,7 +234,7 @@ __attribute__((flatten)) inline bool bvh8_traverse(__global const Bvh8Node* rest
                 uint nb = count[lane];
                 for (uint i = 0; i < nb; ++i) {
                     float4 tt, det, vv, ww;
-                    uint mb = bvh8_bits4(bvh8_triangle4(q, blk + i, best, &tt, &det, &vv, &ww));
+                    uint mb = bvh_lane_bits4(bvh8_triangle4(q, blk + i, best, &tt, &det, &vv, &ww));
                     if (mb) {
                         int l = 31 - clz(mb & (0u - mb));
                         float4 inv4 = 1.0f / det;
