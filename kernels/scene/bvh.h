@@ -26,6 +26,19 @@ typedef struct {
     int triangle; /* BVH-order index, -1 for no hit */
 } Hit;
 
+/* The end of every traversal (all tree widths): count a stack overflow once per ray
+ * and write the closest hit; returns whether there is one. */
+inline bool bvh_hit_out(Hit* hit, float t, float b1, float b2, int triangle, bool overflow, __global uint* errors)
+{
+    if (overflow)
+        atomic_inc(&errors[CLR_ERR_STACK_OVERFLOW]);
+    hit->t = t;
+    hit->b1 = b1;
+    hit->b2 = b2;
+    hit->triangle = triangle;
+    return triangle >= 0;
+}
+
 /* Per-ray constants of the watertight test (Woop, Benthin, Wald, JCGT 2013): the
  * axis kz where |dir| is largest becomes z, (kx, ky) = (kz+1, kz+2) mod 3; the shear
  * (sx, sy, sz) maps dir to (0, 0, 1). The paper also swaps kx and ky when dir[kz] < 0
@@ -329,13 +342,7 @@ inline bool bvh_traverse(__global const BvhNode* restrict nodes, __global const 
             break;
     }
 done:
-    if (overflow)
-        atomic_inc(&errors[CLR_ERR_STACK_OVERFLOW]);
-    hit->t = best;
-    hit->b1 = fb1;
-    hit->b2 = fb2;
-    hit->triangle = found;
-    return found >= 0;
+    return bvh_hit_out(hit, best, fb1, fb2, found, overflow, errors);
 }
 
 /* Closest hit with t in (0, tmax). */

@@ -179,13 +179,7 @@ inline bool bvh4_traverse(__global const Bvh4Node* restrict nodes, __global cons
             break;
     }
 done:
-    if (overflow)
-        atomic_inc(&errors[CLR_ERR_STACK_OVERFLOW]);
-    hit->t = best;
-    hit->b1 = fb1;
-    hit->b2 = fb2;
-    hit->triangle = found;
-    return found >= 0;
+    return bvh_hit_out(hit, best, fb1, fb2, found, overflow, errors);
 }
 
 /* Closest hit with t in (0, tmax). */
