@@ -5,10 +5,10 @@ and four ray sets: primary (coherent pinhole camera rays), random (uniform origi
 the bounds, uniform directions), one-bounce (cosine rays from the primary hits) and
 occlusion (shadow segments from the primary hits to points on an area light).
 Prints, per mesh, rays/s of clrestir (all device cores; ``--tree`` picks the tracer:
-``bvh8`` = ``clrestir.bvh8.trace8``/``occluded8``, the default and fastest, ``bvh4``
-= the mutation pass's tree, ``bvh2`` = ``clrestir.bvh.trace``/``occluded``) and of
+``bvh8`` = ``clrestir.bvh8.trace8``/``occluded8``, the render passes' tree, the
+default and fastest, ``bvh2`` = ``clrestir.bvh.trace``/``occluded``) and of
 Embree through ``embreex`` driven from two Python threads, with the ratio clrestir /
-Embree, plus the build times (BVH2 build, plus the collapse for bvh4/bvh8). Both
+Embree, plus the build times (BVH2 build, plus the collapse for bvh8). Both
 sides see the same float32 rays in the same process run.
 
     python benchmarks/bench_traversal.py            # 100 k and 1 M triangles
@@ -25,7 +25,6 @@ import time
 import numpy as np
 
 from clrestir import bvh as B
-from clrestir import bvh4 as B4
 from clrestir import bvh8 as B8
 from clrestir.device import get_device
 from clrestir.scene.benchmark_meshes import displaced_sphere
@@ -126,7 +125,7 @@ def main(argv=None):
     ap.add_argument("--res", type=int, help="camera resolution; every set has res^2 rays (default 512)")
     ap.add_argument("--repeats", type=int, help="timed repeats per measurement, best kept (default 2)")
     ap.add_argument("--method", default="sah", help="clrestir build method (build_bvh method=)")
-    ap.add_argument("--tree", default="bvh8", choices=("bvh8", "bvh4", "bvh2"), help="clrestir tracer (default bvh8)")
+    ap.add_argument("--tree", default="bvh8", choices=("bvh8", "bvh2"), help="clrestir tracer (default bvh8)")
     args = ap.parse_args(argv)
     sizes = args.sizes or ([100_000] if args.quick else [100_000, 1_000_000])
     res = args.res or (256 if args.quick else 512)
@@ -149,9 +148,6 @@ def main(argv=None):
         if args.tree == "bvh8":
             t_col, tree = best_of(lambda: B8.collapse8(bvh), 1)
             trace, occluded, dtree = B8.trace8, B8.occluded8, B8.DeviceBvh8(device, tree, v0, v1, v2)
-        elif args.tree == "bvh4":
-            t_col, tree = best_of(lambda: B4.collapse(bvh, merge_leaves=B4.MERGE_LEAVES), 1)
-            trace, occluded, dtree = B4.trace4, B4.occluded4, B4.DeviceBvh4(device, tree, v0, v1, v2)
         else:
             t_col = 0.0
         emb = Embree(v0, v1, v2)

@@ -1087,7 +1087,7 @@ class DeviceBvh:
     """Nodes and BVH-ordered triangles uploaded to a device (read-only buffers).
 
     ``closest_kernel`` / ``occluded_kernel`` name the pass kernels ``trace`` and
-    ``occluded`` launch for this tree type (clrestir.bvh4.DeviceBvh4 names its own).
+    ``occluded`` launch for this tree type (clrestir.bvh8.DeviceBvh8 names its own).
     """
 
     closest_kernel = ("passes/trace_closest.cl", "trace_closest")

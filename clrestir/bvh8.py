@@ -1,10 +1,10 @@
 """BVH8: a BVH2 from ``clrestir.bvh.build_bvh`` collapsed into 8-wide nodes.
 
-The collapse is ``clrestir.bvh4``'s (greedy by surface area, ``wide_levels``) with 8
-children per node; by default every BVH2 subtree of at most ``MERGE_LEAVES``
-triangles first becomes one leaf (``bvh4.merge_small_subtrees``), which fills the
-4-wide triangle test, and lanes left empty are refilled by opening merged leaves
-again. A leaf's triangles are stored as ``Triangle4`` blocks (four triangles as vector
+The collapse is ``clrestir.bvh_collapse``'s (greedy by surface area,
+``wide_levels``) with 8 children per node; by default every BVH2 subtree of at most
+``MERGE_LEAVES`` triangles first becomes one leaf
+(``bvh_collapse.merge_small_subtrees``), which fills the 4-wide triangle test, and
+lanes left empty are refilled by opening merged leaves again. A leaf's triangles are stored as ``Triangle4`` blocks (four triangles as vector
 lanes, ``leaf_blocks``), so the 4-wide watertight test reads them without a
 transpose; each lane carries its triangle's index in the BVH2's BVH order, so
 triangle indices returned by ``trace8`` are the same as ``bvh.trace``'s. The
@@ -29,7 +29,7 @@ import numpy as np
 import pyopencl as cl
 
 from . import bvh as B
-from . import bvh4 as B4
+from . import bvh_collapse as BC
 from . import layout, program
 
 BVH8_NODE = layout.BVH8_NODE.dtype
@@ -37,7 +37,7 @@ TRIANGLE4 = layout.TRIANGLE4.dtype
 
 #: BVH2 subtrees of at most this many triangles become one leaf (up to four
 #: Triangle4 blocks), and a node's lanes left empty are refilled by opening its
-#: largest merged leaves again (``bvh4.wide_levels(refill=True)``): fewer, fuller
+#: largest merged leaves again (``bvh_collapse.wide_levels(refill=True)``): fewer, fuller
 #: nodes. 99 k triangles: merging 8 is 1.0-1.09x faster than 4; 16 with refill
 #: 1.01-1.06x faster than 8 without (1 M: 1.02-1.06x).
 MERGE_LEAVES = 16
@@ -73,9 +73,9 @@ class Bvh8:
 
 def collapse8(bvh: B.Bvh, merge_leaves: int = MERGE_LEAVES, refill: bool = True) -> Bvh8:
     """BVH8 from a BVH2 (greedy by area, up to 8 children; see the module doc);
-    ``refill`` as in ``bvh4.wide_levels``."""
-    levels = B4.wide_levels(bvh, 8, merge_leaves, refill)
-    nodes = B4.pack_levels(levels, BVH8_NODE)
+    ``refill`` as in ``bvh_collapse.wide_levels``."""
+    levels = BC.wide_levels(bvh, 8, merge_leaves, refill)
+    nodes = BC.pack_levels(levels, BVH8_NODE)
     n = len(nodes)
     child = nodes["child"].reshape(n, 8).astype(np.int64)
     count = nodes["count"].reshape(n, 8).astype(np.int64)

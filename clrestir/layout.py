@@ -124,15 +124,6 @@ BVH_NODE = _s(
     ("right_count", "uint", "triangles in the right leaf (0 for an inner child)"),
 )
 
-BVH4_NODE = _s(
-    "Bvh4Node",
-    "BVH4 node (prototype traversal, kernels/scene/bvh4.h; 128 bytes); lane i of every "
-    "vector is child i. An empty lane has child -1, count 0 and an empty box.",
-    ("bounds", "float4", "children's min x, min y, min z, max x, max y, max z, one float4 each", 6),
-    ("child", "int4", ">= 0 inner node index, < 0 a leaf as ~first_triangle"),
-    ("count", "uint4", "leaf triangle count, 0 for an inner or empty lane"),
-)
-
 BVH8_NODE = _s(
     "Bvh8Node",
     "BVH8 node (kernels/scene/bvh8.h; 256 bytes, read there as float8/int8 lanes): lane i "
@@ -273,7 +264,6 @@ STRUCTS: tuple[Struct, ...] = (
     TRIANGLE,
     TRIANGLE_SHADING,
     BVH_NODE,
-    BVH4_NODE,
     BVH8_NODE,
     TRIANGLE4,
     MATERIAL,

@@ -98,7 +98,7 @@ class SceneData:
         # CPU buffers are host memory too, so keeping both doubled the scene's footprint).
         bvh = build_bvh(tri[:, 0], tri[:, 1], tri[:, 2])
         # The passes traverse an 8-wide tree collapsed from the binary SAH build (same
-        # triangle order; leaves as Triangle4 blocks; benchmarks/bench_bvh4.py).
+        # triangle order; leaves as Triangle4 blocks; benchmarks/bench_bvh8.py).
         bvh8 = collapse8(bvh)
         blocks = leaf_blocks(bvh8, tri[:, 0], tri[:, 1], tri[:, 2])
         self.bvh_build_s = time.perf_counter() - t0

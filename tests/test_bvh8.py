@@ -1,14 +1,14 @@
 """BVH8 specifics (clrestir/bvh8.py, kernels/scene/bvh8.h): the portable lane mask
-traverses like the AVX one; bvh4.merge_small_subtrees (the leaf merge both collapses
-use) against a recursive reference. The checks shared with the BVH4 (structure,
-hits and occlusion against the BVH2, stack overflow) are in tests/test_bvh_wide.py."""
+traverses like the AVX one; bvh_collapse.merge_small_subtrees (the collapse's leaf
+merge) against a recursive reference. The parametrized checks (structure, hits and
+occlusion against the BVH2, stack overflow) are in tests/test_bvh_wide.py."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from clrestir import bvh as B
-from clrestir import bvh4 as B4
+from clrestir import bvh_collapse as BC
 from clrestir import bvh8 as B8
 from test_bvh import random_dirs, soup
 from test_bvh_wide import build
@@ -61,12 +61,12 @@ def test_merge_small_subtrees_matches_recursion():
     # its children's are not, so nothing is merged
     cref = np.array([[1, 2], [~0, ~2], [~1, ~3]], np.int64)
     ccnt = np.array([[0, 0], [1, 1], [1, 1]], np.int64)
-    for got, want in zip(B4.merge_small_subtrees(cref, ccnt, 16), (cref, ccnt, np.full((3, 2), -1))):
+    for got, want in zip(BC.merge_small_subtrees(cref, ccnt, 16), (cref, ccnt, np.full((3, 2), -1))):
         assert np.array_equal(got, want)
     v0, v1, v2 = soup(np.random.default_rng(11), 3000)
     nd = B.build_bvh(v0, v1, v2).nodes
     cref = np.stack([nd["left"], nd["right"]], 1).astype(np.int64)
     ccnt = np.stack([nd["left_count"], nd["right_count"]], 1).astype(np.int64)
     for m in (4, 16):
-        for got, want in zip(B4.merge_small_subtrees(cref, ccnt, m), _merge_reference(cref, ccnt, m)):
+        for got, want in zip(BC.merge_small_subtrees(cref, ccnt, m), _merge_reference(cref, ccnt, m)):
             assert np.array_equal(got, want)

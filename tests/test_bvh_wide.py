@@ -1,9 +1,10 @@
 """Wide BVHs against the BVH2 traversal (bvh.trace / bvh.occluded), one test per
-property, parametrized over the tree kind (TREES): the BVH4 (clrestir/bvh4.py,
-kernels/scene/bvh4.h), the BVH8 (clrestir/bvh8.py, kernels/scene/bvh8.h), the BVH8
-with leaves merged into one Triangle4 block per four triangles without refill, and the
-BVH4 with merged leaves (bvh4.collapse(merge_leaves=4)). The collapse keeps every
-triangle and bounds its subtrees; closest hits and occlusion agree ray by ray."""
+property, parametrized over the tree kind (TREES): the BVH8 (clrestir/bvh8.py,
+kernels/scene/bvh8.h) as the renderer builds it, the BVH8 with leaves merged into one
+Triangle4 block per four triangles without refill, and the BVH8 with the BVH2's leaves
+unchanged (merge_leaves=0; the collapse of clrestir/bvh_collapse.py without merging).
+The collapse keeps every triangle and bounds its subtrees; closest hits and occlusion
+agree ray by ray. (The 4-wide BVH4 these tests also covered was retired.)"""
 
 from __future__ import annotations
 
@@ -15,7 +16,6 @@ import numpy as np
 import pytest
 
 from clrestir import bvh as B
-from clrestir import bvh4 as B4
 from clrestir import bvh8 as B8
 from clrestir import layout
 from test_bvh import closed_mesh_interior, edge_targets, random_dirs, soup, tri_arrays
@@ -44,49 +44,23 @@ def _check_lanes(child, count, lo, hi, leaf_tris):
     assert (child[empty] == -1).all() and (lo[empty] == np.inf).all() and (hi[empty] == -np.inf).all()
 
 
-def _lanes4(b4):
-    nodes = b4.nodes
-    child, count = nodes["child"], nodes["count"].astype(np.int64)
-    lo = nodes["bounds"][:, 0:3, :].transpose(0, 2, 1)  # (N, 4, 3)
-    hi = nodes["bounds"][:, 3:6, :].transpose(0, 2, 1)
-    return child, count, lo, hi
-
-
-def _check_structure4(bvh, b4, dbvh, v0, v1, v2):
-    """BVH4 without merged leaves: its leaves are exactly the BVH2's."""
-    assert b4.nodes.dtype.itemsize == 128
-    child, count, lo, hi = _lanes4(b4)
-    leaf = (child < 0) & (count > 0)
-    # leaves are exactly the BVH2's leaves: they tile [0, N) in the BVH2's triangle order
-    l2 = np.concatenate([np.stack([~b["left"], b["left_count"]], 1)[b["left"] < 0] for b in [bvh.nodes]] +
-                        [np.stack([~bvh.nodes["right"], bvh.nodes["right_count"]], 1)[bvh.nodes["right"] < 0]])
-    l2 = l2[l2[:, 1] > 0]
-    l4 = np.stack([~child[leaf], count[leaf]], 1)
-    assert np.array_equal(np.unique(l2, axis=0), np.unique(l4, axis=0)) and len(l4) == len(l2)
-    assert np.array_equal(b4.order, bvh.order)
-    tv = np.stack([v0, v1, v2], 1)[bvh.order].astype(np.float32)  # (N, 3, 3) in BVH order
-    _check_lanes(child, count, lo, hi, lambda a, c: tv[~child[a, c]:~child[a, c] + count[a, c]])
-    assert b4.depth <= bvh.depth
-    assert len(b4.nodes) < len(bvh.nodes) or len(bvh.nodes) == 1
-
-
-def _check_structure4_merged(bvh, b4, dbvh, v0, v1, v2, merge=4):
-    child, count, lo, hi = _lanes4(b4)
-    leaf = (child < 0) & (count > 0)
-    # leaves are contiguous ranges that tile [0, N): BVH2 leaves or merged subtrees
-    l4 = np.stack([~child[leaf], count[leaf]], 1)
-    l4 = l4[np.argsort(l4[:, 0])]
+def _check_leaf_ranges(bvh, first, count, merge):
+    """Leaves (first, count) in BVH order tile [0, N), and each is a BVH2 leaf or a
+    merged BVH2 subtree of at most ``merge`` triangles (merge 0: exactly the BVH2's
+    leaves)."""
+    l8 = np.stack([first, count], 1)
+    l8 = l8[np.argsort(l8[:, 0])]
     n_tri = len(bvh.order)
     if n_tri:
-        assert l4[0, 0] == 0 and np.array_equal(l4[1:, 0], l4[:-1, 0] + l4[:-1, 1]) and l4[-1].sum() == n_tri
+        assert l8[0, 0] == 0 and np.array_equal(l8[1:, 0], l8[:-1, 0] + l8[:-1, 1]) and l8[-1].sum() == n_tri
     l2 = {(~int(a), int(k)) for a, k in zip(np.r_[bvh.nodes["left"], bvh.nodes["right"]],
                                             np.r_[bvh.nodes["left_count"], bvh.nodes["right_count"]]) if a < 0 and k}
-    assert all((int(a), int(k)) in l2 or k <= merge for a, k in l4)
-    tv = np.stack([v0, v1, v2], 1)[bvh.order].astype(np.float32)
-    _check_lanes(child, count, lo, hi, lambda a, c: tv[~child[a, c]:~child[a, c] + count[a, c]])
+    assert all((int(a), int(k)) in l2 or k <= merge for a, k in l8)
+    if merge == 0:
+        assert len(l8) == len(l2)
 
 
-def _check_structure8(bvh, b8, dbvh, v0, v1, v2):
+def _check_structure8(bvh, b8, dbvh, v0, v1, v2, merge=B8.MERGE_LEAVES):
     nodes = b8.nodes
     assert nodes.dtype.itemsize == 256 and layout.TRIANGLE4.dtype.itemsize == 160
     child, count, lo, hi = b8.lanes()
@@ -107,6 +81,13 @@ def _check_structure8(bvh, b8, dbvh, v0, v1, v2):
     starts, nbs = ~child[leaf], count[leaf]
     cover = np.concatenate([np.arange(s, s + k) for s, k in zip(starts, nbs)]) if len(starts) else np.zeros(0)
     assert np.array_equal(np.sort(cover), np.arange(len(b8.leaf_first)))
+    # a leaf's blocks hold its triangle range in order, four per block but the last
+    for s, k in zip(starts, nbs):
+        f, c = b8.leaf_first[s:s + k], b8.leaf_count[s:s + k]
+        assert np.array_equal(f, f[0] + 4 * np.arange(k)) and (c[:-1] == 4).all() and 1 <= c[-1] <= 4
+    n_leaf = np.array([b8.leaf_count[s:s + k].sum() for s, k in zip(starts, nbs)], np.int64)
+    _check_leaf_ranges(bvh, b8.leaf_first[starts], n_leaf, merge)
+    assert np.array_equal(b8.order, bvh.order)
 
     # inner lanes: prefetch hint (first leaf block of the child << 4) | min(its blocks, 15)
     inner = child >= 0
@@ -144,15 +125,14 @@ class Tree:
     min_depth: int  # the stack-overflow soup's tree is deeper than this
 
 
-_BVH4 = dict(device_bvh=B4.DeviceBvh4, trace=B4.trace4, occluded=B4.occluded4,
-             stack_define="CLR_BVH4_TRAVERSAL_STACK", min_depth=3)
-_BVH8 = dict(device_bvh=B8.DeviceBvh8, trace=B8.trace8, occluded=B8.occluded8, check=_check_structure8,
+_BVH8 = dict(device_bvh=B8.DeviceBvh8, trace=B8.trace8, occluded=B8.occluded8,
              stack_define="CLR_BVH8_TRAVERSAL_STACK", min_depth=2)
 TREES = {
-    "bvh4": Tree(collapse=B4.collapse, check=_check_structure4, **_BVH4),
-    "bvh8": Tree(collapse=B8.collapse8, **_BVH8),
-    "bvh8-merge4": Tree(collapse=partial(B8.collapse8, merge_leaves=4, refill=False), **_BVH8),
-    "bvh4m": Tree(collapse=partial(B4.collapse, merge_leaves=4), check=_check_structure4_merged, **_BVH4),
+    "bvh8": Tree(collapse=B8.collapse8, check=_check_structure8, **_BVH8),
+    "bvh8-merge4": Tree(collapse=partial(B8.collapse8, merge_leaves=4, refill=False),
+                        check=partial(_check_structure8, merge=4), **_BVH8),
+    "bvh8-bvh2-leaves": Tree(collapse=partial(B8.collapse8, merge_leaves=0, refill=False),
+                             check=partial(_check_structure8, merge=0), **_BVH8),
 }
 WIDE = list(TREES)
 
@@ -261,7 +241,7 @@ def test_wide_closed_mesh_interior_and_edge_rays(device, mesh, kind):
     assert (i >= 0).all(), "a ray slipped between triangles"
 
 
-@pytest.mark.parametrize("kind", ["bvh4", "bvh8"])
+@pytest.mark.parametrize("kind", ["bvh8"])
 def test_wide_stack_overflow_is_counted(device, kind):
     tr = TREES[kind]
     rng = np.random.default_rng(43)

@@ -1,15 +1,16 @@
-"""BVH2 vs BVH4 (clrestir/bvh4.py) vs BVH8 (clrestir/bvh8.py) vs Embree traversal throughput.
+"""BVH2 (clrestir/bvh.py) vs BVH8 (clrestir/bvh8.py) vs Embree traversal throughput.
 
 Same meshes and ray sets as bench_traversal.py (imported from it): a displaced UV
 sphere of ~100 k and ~1 M triangles; primary, random, one-bounce and occlusion rays.
 Per set, the tracers run interleaved ``--repeats`` times in one process and the
 median time of each is kept (end to end: ray upload, kernel, read-back); prints rays/s
-and the ratios BVH4/BVH2, BVH4/Embree and BVH8/Embree, and checks that BVH2, BVH4 and
-BVH8 report the same hits. The render passes traverse the BVH8, the mutation pass the
-BVH4 (``pipeline.SceneData``: ``bvh4.collapse`` with its ``merge_leaves``).
+and the ratios BVH8/BVH2, BVH2/Embree and BVH8/Embree, and checks that BVH2 and BVH8
+report the same hits. The render passes traverse the BVH8 (``pipeline.SceneData``:
+``bvh8.collapse8`` with its defaults). (Until the BVH4 was retired this was
+bench_bvh4.py, with a BVH4 column.)
 
-    python benchmarks/bench_bvh4.py              # 100 k and 1 M triangles
-    python benchmarks/bench_bvh4.py --quick      # 100 k, 256^2 rays
+    python benchmarks/bench_bvh8.py              # 100 k and 1 M triangles
+    python benchmarks/bench_bvh8.py --quick      # 100 k, 256^2 rays
 """
 
 from __future__ import annotations
@@ -27,7 +28,6 @@ from bench_traversal import Embree, ray_sets  # noqa: E402
 from clrestir.scene.benchmark_meshes import displaced_sphere  # noqa: E402
 
 from clrestir import bvh as B  # noqa: E402
-from clrestir import bvh4 as B4  # noqa: E402
 from clrestir import bvh8 as B8  # noqa: E402
 from clrestir.device import get_device  # noqa: E402
 
@@ -45,8 +45,6 @@ def main(argv=None):
     ap.add_argument("--res", type=int, help="camera resolution; every set has res^2 rays (default 512)")
     ap.add_argument("--repeats", type=int, default=5, help="interleaved timed repeats, median kept (default 5)")
     ap.add_argument("--sets", nargs="*", help="ray sets to run (default all)")
-    ap.add_argument("--merge4", type=int, default=B4.MERGE_LEAVES,
-                    help="BVH4 merge_leaves (default bvh4.MERGE_LEAVES, the mutation pass's setting)")
     args = ap.parse_args(argv)
     sizes = args.sizes or ([100_000] if args.quick else [100_000, 1_000_000])
     res = args.res or (256 if args.quick else 512)
@@ -58,14 +56,11 @@ def main(argv=None):
         v0, v1, v2 = displaced_sphere(size)
         tag = f"{len(v0) / 1e3:.0f}k"
         bvh = B.build_bvh(v0, v1, v2)
-        t_col, b4 = _timed(lambda: B4.collapse(bvh, merge_leaves=args.merge4))
         t_col8, b8 = _timed(lambda: B8.collapse8(bvh))
         d2 = B.DeviceBvh(device, bvh, v0, v1, v2)
-        d4 = B4.DeviceBvh4(device, b4, v0, v1, v2)
         d8 = B8.DeviceBvh8(device, b8, v0, v1, v2)
         emb = Embree(v0, v1, v2)
         print(f"{tag}: BVH2 {len(bvh.nodes)} nodes depth {bvh.depth} SAH {bvh.sah_cost:.1f}; "
-              f"BVH4 {len(b4.nodes)} nodes depth {b4.depth} SAH4 {B4.sah_cost4(b4):.1f}; collapse {t_col:.3f} s; "
               f"BVH8 {len(b8.nodes)} nodes depth {b8.depth}, {len(b8.leaf_first)} leaf blocks; collapse {t_col8:.3f} s",
               flush=True)
         sets = ray_sets(rng, v0, v1, v2, res, device, d2)
@@ -74,36 +69,33 @@ def main(argv=None):
                 continue
             if kind == "closest":
                 f2 = lambda: B.trace(device, d2, o, d, tmax)
-                f4 = lambda: B4.trace4(device, d4, o, d, tmax)
                 f8 = lambda: B8.trace8(device, d8, o, d, tmax)
             else:
                 f2 = lambda: B.occluded(device, d2, o, d, tmax)
-                f4 = lambda: B4.occluded4(device, d4, o, d, tmax)
                 f8 = lambda: B8.occluded8(device, d8, o, d, tmax)
             fe = lambda: emb.run(o, d, tmax, kind)
-            r2, r4, r8 = f2(), f4(), f8()  # warm-up (program builds) and hit check
+            r2, r8 = f2(), f8()  # warm-up (program builds) and hit check
             if kind == "closest":
-                same4 = np.mean((r2[1] == r4[1]) | (r2[0] == r4[0]))
                 same8 = np.mean((r2[1] == r8[1]) | (r2[0] == r8[0]))
                 hit = r2[1] >= 0
             else:
-                same4, same8 = np.mean(r2 == r4), np.mean(r2 == r8)
+                same8 = np.mean(r2 == r8)
                 hit = r2
             fe()
-            times = {"bvh2": [], "bvh4": [], "bvh8": [], "embree": []}
+            times = {"bvh2": [], "bvh8": [], "embree": []}
             for _ in range(args.repeats):
-                for key, fn in (("bvh2", f2), ("bvh4", f4), ("bvh8", f8), ("embree", fe)):
+                for key, fn in (("bvh2", f2), ("bvh8", f8), ("embree", fe)):
                     times[key].append(_timed(fn)[0])
             rate = {k: len(o) / np.median(v) / 1e6 for k, v in times.items()}
-            rows.append((tag, name, rate["bvh2"], rate["bvh4"], rate["bvh8"], rate["embree"],
-                         f"{len(o)} rays, hit {hit.mean():.2f}, bvh2==bvh4 {same4:.5f}, bvh2==bvh8 {same8:.5f}"))
-            print(f"  {name:<11} BVH2 {rate['bvh2']:.3f}  BVH4 {rate['bvh4']:.3f}  BVH8 {rate['bvh8']:.3f}  "
+            rows.append((tag, name, rate["bvh2"], rate["bvh8"], rate["embree"],
+                         f"{len(o)} rays, hit {hit.mean():.2f}, bvh2==bvh8 {same8:.5f}"))
+            print(f"  {name:<11} BVH2 {rate['bvh2']:.3f}  BVH8 {rate['bvh8']:.3f}  "
                   f"Embree {rate['embree']:.3f} Mrays/s", flush=True)
 
-    print(f"\n{'mesh':>6} {'rays':<11} {'BVH2':>8} {'BVH4':>8} {'BVH8':>8} {'Embree':>8} {'4/2':>6} {'4/E':>6} "
+    print(f"\n{'mesh':>6} {'rays':<11} {'BVH2':>8} {'BVH8':>8} {'Embree':>8} {'8/2':>6} {'2/E':>6} "
           f"{'8/E':>6}  notes   (Mrays/s, medians)")
-    for tag, name, r2, r4, r8, re, note in rows:
-        print(f"{tag:>6} {name:<11} {r2:>8.3f} {r4:>8.3f} {r8:>8.3f} {re:>8.3f} {r4 / r2:>6.2f} {r4 / re:>6.2f} "
+    for tag, name, r2, r8, re, note in rows:
+        print(f"{tag:>6} {name:<11} {r2:>8.3f} {r8:>8.3f} {re:>8.3f} {r8 / r2:>6.2f} {r2 / re:>6.2f} "
               f"{r8 / re:>6.2f}  {note}")
 
 

@@ -1,61 +1,23 @@
-"""BVH4 prototype: a BVH2 from ``clrestir.bvh.build_bvh`` collapsed into 4-wide nodes.
+"""Collapse a binary BVH into an N-wide one (used by ``clrestir.bvh8``, width 8).
 
-Each 4-wide node stores its (up to) four children's boxes as SoA float4 lanes, so the
-traversal (``kernels/scene/bvh4.h``) slab-tests all four with float4 ops. The collapse
-is greedy by surface area: a node starts from a BVH2 node's two children and
-repeatedly opens (replaces by its two children) the inner child with the largest
-surface area until it has four children or only leaves. Leaves are the BVH2's leaves
-unchanged or, with ``merge_leaves`` (``MERGE_LEAVES`` is measured best), whole BVH2
-subtrees of up to that many triangles, which fill the 4-wide triangle test; either
-way a leaf is a range of the BVH-ordered ``Triangle`` array (``bvh.triangles``),
-which is shared, and triangle indices returned by ``trace4`` are the same as
-``bvh.trace``'s.
+A BVH2 from ``clrestir.bvh.build_bvh`` becomes ``width``-wide nodes, greedy by
+surface area (``wide_levels``): a wide node starts from a BVH2 node's two children
+and repeatedly opens (replaces by its two children) the inner child with the largest
+surface area until it has ``width`` children or only leaves. Leaves are the BVH2's
+leaves unchanged or, with ``merge_leaves``, whole BVH2 subtrees of up to that many
+triangles (``merge_small_subtrees``); either way a leaf is a range of the BVH-ordered
+triangles, so triangle indices are the BVH2's. ``pack_levels`` writes the levels as
+SoA node records (fields bounds, child, count; lane i = child i).
 
-The collapse is vectorised per BVH4 level (all nodes of one level at once).
-
-Node format (``BVH4_NODE``, 128 bytes), lane i = child i:
-    bounds[0..2] : min x, min y, min z of the four children (float4 each)
-    bounds[3..5] : max x, max y, max z
-    child        : int4, >= 0 inner BVH4 node index, < 0 a leaf as ~first_triangle
-    count        : uint4, leaf triangle count; 0 for an inner child. An empty lane has
-                   child = -1, count = 0 and an empty box (+inf min, -inf max).
-Defined once in ``clrestir/layout.py`` (``BVH4_NODE``).
+The collapse is vectorised per wide level (all nodes of one level at once). It was
+written for the 4-wide prototype (``clrestir/bvh4.py``, retired in favour of the BVH8).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
-import pyopencl as cl
 
 from . import bvh as B
-from . import layout
-
-BVH4_NODE = layout.BVH4_NODE.dtype  # the one definition, shared with kernels/scene/bvh4.h
-
-#: ``merge_leaves`` measured best for the BVH4 (benchmarks/README.md; no render pass
-#: uses the BVH4 now, they traverse the BVH8 of ``clrestir.bvh8``, which reuses this
-#: module's collapse): BVH2 subtrees of at most 4 triangles become one leaf, one
-#: 4-wide triangle test.
-MERGE_LEAVES = 4
-
-
-@dataclass
-class Bvh4:
-    """A collapsed BVH4.
-
-    nodes : ``BVH4_NODE`` array, node 0 is the root.
-    order : the BVH2's triangle permutation (BVH triangle i is input ``order[i]``).
-    depth : node levels on the longest root-to-leaf path; the traversal stack needs
-        at most 3 * (depth - 1) slots.
-    bvh2 : the source BVH2.
-    """
-
-    nodes: np.ndarray
-    order: np.ndarray
-    depth: int
-    bvh2: B.Bvh
 
 
 def _area(lo, hi):
@@ -187,12 +149,13 @@ def wide_levels(bvh: B.Bvh, width: int, merge_leaves: int = 0, refill: bool = Fa
     ``width`` children or only leaves. With ``refill`` (and ``merge_leaves``), lanes
     still empty then are filled by opening merged leaves again, largest area first,
     into the BVH2 subtree's children (smaller leaves in the same node: the node's
-    8-wide test costs the same, its leaves' tests less). Returns a list, root level
+    wide test costs the same, its leaves' tests less). Returns a list, root level
     first, of
     ``(ref, cnt, lo, hi)`` with shapes (M, width), (M, width), (M, width, 3) x 2: BVH2
     child references (>= 0 an inner BVH2 node, the next level's nodes in row-major
     order; < 0 a leaf ~first), leaf counts and boxes (empty lanes: ref -1, count 0,
-    +inf/-inf box). ``merge_leaves`` as in ``collapse``.
+    +inf/-inf box). ``merge_leaves``: if > 0, every BVH2 subtree of at most this many
+    triangles is first one leaf (``merge_small_subtrees``); 0 keeps the BVH2's leaves.
 
     Ties between equal areas go to the lowest lane (``argmax``). Areas are float64
     (``_area``); children are gathered only for the BVH2 nodes that are opened.
@@ -259,58 +222,3 @@ def pack_levels(levels, dtype) -> np.ndarray:
         nodes[base:base + m] = out
         base += m
     return nodes
-
-
-def collapse(bvh: B.Bvh, merge_leaves: int = 0) -> Bvh4:
-    """BVH4 from a BVH2 (greedy: open the largest-area inner child, up to 4 children).
-
-    merge_leaves : if > 0, first make every BVH2 subtree of at most this many
-        triangles one leaf (``merge_small_subtrees``), so that leaves fill the 4-wide
-        triangle test; 0 keeps the BVH2's leaves unchanged.
-    """
-    levels = wide_levels(bvh, 4, merge_leaves)
-    return Bvh4(pack_levels(levels, BVH4_NODE), bvh.order, len(levels), bvh)
-
-
-def build_bvh4(v0, v1, v2, **kw) -> Bvh4:
-    """``collapse(bvh.build_bvh(v0, v1, v2, **kw))``."""
-    return collapse(B.build_bvh(v0, v1, v2, **kw))
-
-
-def sah_cost4(b4: Bvh4) -> float:
-    """SAH cost (one unit per 4-wide node visit and per triangle), relative to the root."""
-    nodes = b4.nodes
-    lo = nodes["bounds"][:, 0:3, :].transpose(0, 2, 1)
-    hi = nodes["bounds"][:, 3:6, :].transpose(0, 2, 1)
-    a = _area(lo, hi)  # (N, 4); 0 for empty lanes
-    node_area = _area(lo.min(1), hi.max(1))
-    root = node_area[0]
-    if root <= 0:
-        return float("nan")
-    return float((node_area.sum() + (a * nodes["count"]).sum()) / root)
-
-
-class DeviceBvh4:
-    """BVH4 nodes and BVH-ordered triangles uploaded to a device (read-only)."""
-
-    closest_kernel = ("passes/trace4_closest.cl", "trace4_closest")
-    occluded_kernel = ("passes/trace4_occluded.cl", "trace4_occluded")
-
-    def __init__(self, device, b4: Bvh4, v0, v1, v2):
-        mf = cl.mem_flags
-        self.bvh4 = b4
-        self.tris = B.triangles(v0, v1, v2, b4.order)
-        if len(self.tris) == 0:
-            self.tris = layout.TRIANGLE.zeros(1)
-        self.nodes_buf = cl.Buffer(device.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=b4.nodes)
-        self.tris_buf = cl.Buffer(device.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=self.tris)
-
-
-def trace4(device, dbvh: DeviceBvh4, origins, dirs, tmax, *, defines=None, return_errors=False):
-    """Closest hits through the BVH4; same contract as ``bvh.trace`` (which it is)."""
-    return B.trace(device, dbvh, origins, dirs, tmax, defines=defines, return_errors=return_errors)
-
-
-def occluded4(device, dbvh: DeviceBvh4, origins, dirs, tmax, *, defines=None, return_errors=False):
-    """Any hit through the BVH4; same contract as ``bvh.occluded`` (which it is)."""
-    return B.occluded(device, dbvh, origins, dirs, tmax, defines=defines, return_errors=return_errors)
