@@ -10,7 +10,7 @@ triangles, so triangle indices are the BVH2's. ``pack_levels`` writes the levels
 SoA node records (fields bounds, child, count; lane i = child i).
 
 The collapse is vectorised per wide level (all nodes of one level at once). It was
-written for the 4-wide prototype (``clrestir/bvh4.py``, retired in favour of the BVH8).
+written for the 4-wide prototype (``clrestir/bvh4.py``, retired in favour of the BVH8 in 75a8753).
 """
 
 from __future__ import annotations
