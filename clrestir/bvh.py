@@ -107,6 +107,15 @@ def _bins_for(avg_count: float) -> int:
     return int(np.clip(np.ceil(avg_count), 4, SAH_BINS))
 
 
+def _write_root_leaf(nodes, lo, hi, count) -> None:
+    """A root over <= max_leaf triangles: one node, the left child a leaf of ``count``
+    triangles starting at 0 with box [lo, hi], the right child empty."""
+    r = nodes[0]
+    r["lmin"][:3], r["lmax"][:3] = lo, hi
+    r["left"], r["left_count"] = ~0, count
+    r["right"], r["right_count"] = ~0, 0
+
+
 def _write_child_records(nodes, seg_parent, seg_side, lo, hi, child_ref, child_cnt) -> None:
     """Write each segment's bounds and child reference into its parent's left or right
     half (seg_side 0 / 1); segments without a parent (the root) are skipped."""
@@ -257,10 +266,7 @@ def build_bvh(v0, v1, v2, max_leaf: int = 4, method: str = "sah", max_sah_depth:
             # A root over <= max_leaf triangles: one node, left leaf, right empty.
             root_is_leaf = True
             n_nodes = 1
-            r = nodes[0]
-            r["lmin"][:3], r["lmax"][:3] = bmin[0], bmax[0]
-            r["left"], r["left_count"] = ~0, seg_count[0]
-            r["right"], r["right_count"] = ~0, 0
+            _write_root_leaf(nodes, bmin[0], bmax[0], seg_count[0])
             break
         child_ref = np.where(is_leaf, ~leaf_first, inner_index).astype(np.int32)
         child_cnt = np.where(is_leaf, seg_count, 0).astype(np.uint32)
@@ -899,10 +905,7 @@ def _finish_small(deferred, nodes, nf, ni, nu, order, n_nodes, leaf_base, max_le
             idx[inner] = n_nodes + np.arange(n_inner)
             p = par[sel]
             if (p < 0).any() and is_leaf[p < 0].all():  # the root is a leaf
-                r = nodes[0]
-                r["lmin"][:3], r["lmax"][:3] = bmin[:, 0], bmax[:, 0]
-                r["left"], r["left_count"] = ~0, c[0]
-                r["right"], r["right_count"] = ~0, 0
+                _write_root_leaf(nodes, bmin[:, 0], bmax[:, 0], c[0])
                 order[leaf_base:leaf_base + m] = np.take(fd[6], perm).view(np.int32)
                 return 1, -1
             lv_ref[sel] = np.where(is_leaf, ~(leaf_base + s0), idx)
@@ -1047,10 +1050,7 @@ def _build_morton(v0, v1, v2, max_leaf, max_sah_depth):
         inner_index[~is_leaf] = n_nodes + np.arange(n_inner)
         if level == 0 and is_leaf[0]:
             nodes = nodes[:1]
-            r = nodes[0]
-            r["lmin"][:3], r["lmax"][:3] = seg_lo[0], seg_hi[0]
-            r["left"], r["left_count"] = ~0, seg_count[0]
-            r["right"], r["right_count"] = ~0, 0
+            _write_root_leaf(nodes, seg_lo[0], seg_hi[0], seg_count[0])
             return nodes, order, 1
         child_ref = np.where(is_leaf, ~s, inner_index).astype(np.int32)
         child_cnt = np.where(is_leaf, seg_count, 0).astype(np.uint32)

@@ -208,6 +208,29 @@ def _check_structure(bvh, v0, v1, v2):
     assert (covered == 1).all(), "every triangle in exactly one leaf"
 
 
+def build_case(case, rng):
+    """Triangle arrays (float32) of a named build-test input: "soup", "icosphere",
+    "box", "coincident" (500 copies of one triangle), "wide" (extents whose squared
+    areas overflow float32), "one" and "few" (1 and 7 triangles)."""
+    if case == "soup":
+        v = soup(rng, 5000, 0.02)
+    elif case == "icosphere":
+        v = tri_arrays(*icosphere(4))
+    elif case == "box":
+        v = tri_arrays(*box(12))
+    elif case == "coincident":
+        v = [np.repeat(x[:1], 500, axis=0) for x in soup(rng, 1)]
+    elif case == "wide":
+        v = [x * 1e18 for x in soup(rng, 2000, 0.05)]
+    elif case == "one":
+        v = soup(rng, 1)
+    elif case == "few":
+        v = soup(rng, 7)
+    else:
+        raise ValueError(case)
+    return [np.asarray(x, np.float32) for x in v]
+
+
 @pytest.mark.parametrize("case", ["soup", "one", "coincident", "degenerate", "icosphere"])
 def test_bvh_build_structure(case):
     rng = np.random.default_rng(7)
@@ -266,18 +289,7 @@ def test_bvh_fast_build_matches_full_sah(monkeypatch, case, sample):
     (SAH_SAMPLE lowered so that several levels are sampled)."""
     if sample is not None:
         monkeypatch.setattr(B, "SAH_SAMPLE", sample)
-    rng = np.random.default_rng(43)
-    if case == "soup":
-        v = soup(rng, 5000, 0.02)
-    elif case == "icosphere":
-        v = tri_arrays(*icosphere(4))
-    elif case == "box":
-        v = tri_arrays(*box(12))
-    elif case == "coincident":
-        v = [np.repeat(x[:1], 500, axis=0) for x in soup(rng, 1)]
-    else:  # extents whose squared areas overflow float32
-        v = [x * 1e18 for x in soup(rng, 2000, 0.05)]
-    v = [np.asarray(x, np.float32) for x in v]
+    v = build_case(case, np.random.default_rng(43))
     fast = B.build_bvh(*v)
     _check_structure(fast, *v)
     assert 1 <= fast.depth < layout.CONSTANTS["CLR_BVH_STACK_SIZE"]
@@ -295,22 +307,7 @@ def test_bvh_fast_build_small_node_finisher(monkeypatch, case, finish):
     monkeypatch.setattr(B, "FAST_FINISH_MIN_TRIS", 0)
     monkeypatch.setattr(B, "FAST_FINISH", finish)
     monkeypatch.setattr(B, "SAH_SAMPLE", 64)
-    rng = np.random.default_rng(45)
-    if case == "soup":
-        v = soup(rng, 5000, 0.02)
-    elif case == "icosphere":
-        v = tri_arrays(*icosphere(4))
-    elif case == "box":
-        v = tri_arrays(*box(12))
-    elif case == "coincident":
-        v = [np.repeat(x[:1], 500, axis=0) for x in soup(rng, 1)]
-    elif case == "wide":
-        v = [x * 1e18 for x in soup(rng, 2000, 0.05)]
-    elif case == "one":
-        v = soup(rng, 1)
-    else:
-        v = soup(rng, 7)
-    v = [np.asarray(x, np.float32) for x in v]
+    v = build_case(case, np.random.default_rng(45))
     fast = B.build_bvh(*v)
     _check_structure(fast, *v)
     assert 1 <= fast.depth < layout.CONSTANTS["CLR_BVH_STACK_SIZE"]
