@@ -132,45 +132,73 @@ inline uint bvh_lane_bits4(int4 m)
 #endif
 }
 
-/* The per-lane arithmetic of the watertight test (bvh_triangle's, in the same order),
- * shared by the leaf tests of every tree width (bvh_triangle4 here, bvh8_triangle4):
- * from the sheared, permuted vertex coordinates of four triangles relative to the
- * origin (ax, ay of vertex a, ..., and PZ0..PZ2 their unsheared kz coordinates) to the
- * mask of lanes in `valid` hit in (0, tmax), with t*det, det, and the edge functions
- * V, W (the barycentrics times det). FP_CONTRACT off as in bvh_triangle. */
-__attribute__((always_inline)) inline int4 bvh_edges4(BvhRay r, float4 ax, float4 bx, float4 cx, float4 ay,
-                                                      float4 by, float4 cy, float4 PZ0, float4 PZ1, float4 PZ2,
-                                                      int4 valid, float tmax, float4* tt_out, float4* det_out,
-                                                      float4* v_out, float4* w_out)
+/* Bit i set where lane i of m is negative (a set mask lane or a leaf's ~index):
+ * one vmovmskps with AVX, else (or with CLR_BVH_PORTABLE_MASKS, tests) a portable
+ * reduction. */
+inline uint bvh_lane_bits8(int8 m)
 {
-#pragma OPENCL FP_CONTRACT OFF
-    float4 U = cx * by - cy * bx;
-    float4 V = ax * cy - ay * cx;
-    float4 W = bx * ay - by * ax;
-#ifdef cl_khr_fp64
-    /* As in bvh_triangle: a lane with an edge function of exactly 0 is recomputed in
-     * double (that lane only, so the others keep their float values). */
-    int4 zero = (U == 0.0f) | (V == 0.0f) | (W == 0.0f);
-    if (bvh_lane_bits4(zero & valid)) {
-        double4 dax = convert_double4(ax), dbx = convert_double4(bx), dcx = convert_double4(cx);
-        double4 day = convert_double4(ay), dby = convert_double4(by), dcy = convert_double4(cy);
-        U = select(U, convert_float4(dcx * dby - dcy * dbx), zero);
-        V = select(V, convert_float4(dax * dcy - day * dcx), zero);
-        W = select(W, convert_float4(dbx * day - dby * dax), zero);
-    }
+#if defined(__AVX__) && !defined(CLR_BVH_PORTABLE_MASKS)
+    return (uint)__builtin_ia32_movmskps256(as_float8(m));
+#else
+    int8 b = (m >> 31) & (int8)(1, 2, 4, 8, 16, 32, 64, 128);
+    int4 a = b.lo | b.hi;
+    int2 c = a.lo | a.hi;
+    return (uint)(c.x | c.y);
 #endif
-    valid &= ~(((U < 0.0f) | (V < 0.0f) | (W < 0.0f)) & ((U > 0.0f) | (V > 0.0f) | (W > 0.0f)));
-    float4 det = U + V + W;
-    valid &= det != 0.0f;
-    float4 tt = U * (r.sz * PZ0) + V * (r.sz * PZ1) + W * (r.sz * PZ2);
-    float4 s = select((float4)(1.0f), (float4)(-1.0f), det < 0.0f);
-    valid &= (tt * s > 0.0f) & (tt * s < tmax * fabs(det));
-    *tt_out = tt;
-    *det_out = det;
-    *v_out = V;
-    *w_out = W;
-    return valid;
 }
+
+/* The per-lane arithmetic of the watertight test (bvh_triangle's, in the same order),
+ * shared by the leaf tests of every tree width (bvh_triangle4 here, bvh8_triangle8
+ * in bvh8.h): from the sheared, permuted vertex coordinates of N = 4 or 8 triangles
+ * relative to the origin (ax, ay of vertex a, ..., and PZ0..PZ2 their unsheared kz
+ * coordinates) to the mask of lanes in `valid` hit in (0, tmax), with t*det, det,
+ * and the edge functions V, W (the barycentrics times det). FP_CONTRACT off as in
+ * bvh_triangle. One body for both widths (a macro: OpenCL C has no templates), so
+ * each lane of either does exactly the same operations. */
+#ifdef cl_khr_fp64
+/* As in bvh_triangle: a lane with an edge function of exactly 0 is recomputed in
+ * double (that lane only, so the others keep their float values). */
+#define CLR_BVH_EDGES_FP64(N)                                                                                          \
+    int##N zero = (U == 0.0f) | (V == 0.0f) | (W == 0.0f);                                                             \
+    if (bvh_lane_bits##N(zero & valid)) {                                                                              \
+        double##N dax = convert_double##N(ax), dbx = convert_double##N(bx), dcx = convert_double##N(cx);               \
+        double##N day = convert_double##N(ay), dby = convert_double##N(by), dcy = convert_double##N(cy);               \
+        U = select(U, convert_float##N(dcx * dby - dcy * dbx), zero);                                                  \
+        V = select(V, convert_float##N(dax * dcy - day * dcx), zero);                                                  \
+        W = select(W, convert_float##N(dbx * day - dby * dax), zero);                                                  \
+    }
+#else
+#define CLR_BVH_EDGES_FP64(N)
+#endif
+#define CLR_BVH_EDGES(N)                                                                                               \
+    __attribute__((always_inline)) inline int##N bvh_edges##N(                                                         \
+        BvhRay r, float##N ax, float##N bx, float##N cx, float##N ay, float##N by, float##N cy, float##N PZ0,          \
+        float##N PZ1, float##N PZ2, int##N valid, float tmax, float##N* tt_out, float##N* det_out, float##N* v_out,    \
+        float##N* w_out)                                                                                               \
+    {                                                                                                                  \
+        _Pragma("OPENCL FP_CONTRACT OFF")                                                                              \
+        float##N U = cx * by - cy * bx;                                                                                \
+        float##N V = ax * cy - ay * cx;                                                                                \
+        float##N W = bx * ay - by * ax;                                                                                \
+        CLR_BVH_EDGES_FP64(N)                                                                                          \
+        valid &= ~(((U < 0.0f) | (V < 0.0f) | (W < 0.0f)) & ((U > 0.0f) | (V > 0.0f) | (W > 0.0f)));                 \
+        float##N det = U + V + W;                                                                                      \
+        valid &= det != 0.0f;                                                                                          \
+        float##N tt = U * (r.sz * PZ0) + V * (r.sz * PZ1) + W * (r.sz * PZ2);                                         \
+        /* t*det with det's sign taken off (bvh_triangle's tt * sgn: a sign flip  */ \
+        /* is exact; lanes with det = -0 or NaN are already invalid)             */ \
+        float##N ts = as_float##N(as_int##N(tt) ^ (as_int##N(det) & (int##N)(INT_MIN)));                              \
+        valid &= (ts > 0.0f) & (ts < tmax * fabs(det));                                                                \
+        *tt_out = tt;                                                                                                  \
+        *det_out = det;                                                                                                \
+        *v_out = V;                                                                                                    \
+        *w_out = W;                                                                                                    \
+        return valid;                                                                                                  \
+    }
+CLR_BVH_EDGES(4)
+CLR_BVH_EDGES(8)
+#undef CLR_BVH_EDGES
+#undef CLR_BVH_EDGES_FP64
 
 /* The watertight test of bvh_triangle on up to four triangles of a leaf at once,
  * one per vector lane: tris[first .. first+cnt), cnt in 1..4 (lanes >= cnt repeat
@@ -302,10 +330,10 @@ inline bool bvh_traverse(__global const BvhNode* restrict nodes, __global const 
 #define CLR_ACCEPT(L)                                                                                                  \
     if (m.L && tt.L * (det.L < 0.0f ? -1.0f : 1.0f) < best * fabs(det.L)) {                                            \
         float inv = 1.0f / det.L;                                                                                      \
-        best = tt.L * inv; fb1 = vv.L * inv; fb2 = ww.L * inv;                                                          \
-        found = first + (int)i + CLR_LANE_##L;                                                                          \
-        if (any_hit)                                                                                                    \
-            goto done;                                                                                                  \
+        best = tt.L * inv; fb1 = vv.L * inv; fb2 = ww.L * inv;                                                         \
+        found = first + (int)i + CLR_LANE_##L;                                                                         \
+        if (any_hit)                                                                                                   \
+            goto done;                                                                                                 \
     }
 #define CLR_LANE_x 0
 #define CLR_LANE_y 1

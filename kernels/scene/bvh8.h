@@ -1,6 +1,6 @@
 /* BVH8 traversal over Bvh8Node/Triangle4 buffers built by clrestir/bvh8.py: closest
  * hit and any hit with the semantics of bvh_intersect / bvh_occluded
- * (kernels/scene/bvh.h). The leaf test bvh8_triangle4 does the arithmetic of
+ * (kernels/scene/bvh.h). The leaf test bvh8_triangle8 does the arithmetic of
  * bvh_triangle4 on the same values, so a ray hits the same triangles at the same t.
  * Only the visiting order differs: of two triangles hit at exactly the same t, either
  * may be reported. Stack overflows are counted in errors[CLR_ERR_STACK_OVERFLOW],
@@ -88,42 +88,34 @@ typedef struct {
     float ox, oy, oz;
 } Bvh8Ray;
 
-/* Bit i set where lane i of m is negative (a set mask lane or a leaf's ~index):
- * one vmovmskps with AVX, else (or with CLR_BVH_PORTABLE_MASKS, tests) a portable
- * reduction. */
-inline uint bvh8_bits(int8 m)
-{
-#if defined(__AVX__) && !defined(CLR_BVH_PORTABLE_MASKS)
-    return (uint)__builtin_ia32_movmskps256(as_float8(m));
-#else
-    int8 b = (m >> 31) & (int8)(1, 2, 4, 8, 16, 32, 64, 128);
-    int4 a = b.lo | b.hi;
-    int2 c = a.lo | a.hi;
-    return (uint)(c.x | c.y);
-#endif
-}
-
-/* bvh_triangle4 on a Triangle4 block: the four triangles are already lanes, and the
+/* bvh_triangle4 on two Triangle4 blocks at once, b0 in lanes 0-3 and b1 in lanes
+ * 4-7: one 8-wide operation where two 4-wide ones were, so a leaf of two blocks
+ * costs one test (99 k / 1 M triangles: one-bounce 1.04-1.14x, occlusion
+ * 1.06-1.10x, random and primary 1.0x). The triangles are already lanes, and the
  * permuted coordinates are read at offsets picked per ray instead of selected, so
  * every lane computes exactly bvh_triangle4's values (p - org per coordinate, then
  * the same expressions in the same order, FP_CONTRACT off, the same fp64 retry).
- * Lanes with id < 0 are unused; the edge test itself is bvh.h's bvh_edges4. Returns
- * the mask of lanes hit in (0, tmax). */
-inline int4 bvh8_triangle4(Bvh8Ray q, __global const Triangle4* restrict blk, float tmax, float4* tt_out,
-                           float4* det_out, float4* v_out, float4* w_out)
+ * Lanes with id < 0 are unused, and so are lanes 4-7 when two is false (b1 may
+ * then repeat b0); the edge test itself is bvh.h's bvh_edges8. Returns the mask of
+ * lanes hit in (0, tmax). */
+inline int8 bvh8_triangle8(Bvh8Ray q, __global const Triangle4* restrict b0, __global const Triangle4* restrict b1,
+                           bool two, float tmax, float8* tt_out, float8* det_out, float8* v_out, float8* w_out)
 {
 #pragma OPENCL FP_CONTRACT OFF
-    __global const float4* p = blk->p;
+    __global const float4* p = b0->p;
+    __global const float4* u = b1->p;
     BvhRay r = q.r;
-    float4 PZ0 = p[r.kz] - q.oz, PZ1 = p[3 + r.kz] - q.oz, PZ2 = p[6 + r.kz] - q.oz;
-    float4 ax = (p[q.kx] - q.ox) - r.sx * PZ0;
-    float4 bx = (p[3 + q.kx] - q.ox) - r.sx * PZ1;
-    float4 cx = (p[6 + q.kx] - q.ox) - r.sx * PZ2;
-    float4 ay = (p[q.ky] - q.oy) - r.sy * PZ0;
-    float4 by = (p[3 + q.ky] - q.oy) - r.sy * PZ1;
-    float4 cy = (p[6 + q.ky] - q.oy) - r.sy * PZ2;
-    int4 valid = blk->id >= 0;
-    return bvh_edges4(r, ax, bx, cx, ay, by, cy, PZ0, PZ1, PZ2, valid, tmax, tt_out, det_out, v_out, w_out);
+#define CLR8_P(K) ((float8)(p[K], u[K]))
+    float8 PZ0 = CLR8_P(r.kz) - q.oz, PZ1 = CLR8_P(3 + r.kz) - q.oz, PZ2 = CLR8_P(6 + r.kz) - q.oz;
+    float8 ax = (CLR8_P(q.kx) - q.ox) - r.sx * PZ0;
+    float8 bx = (CLR8_P(3 + q.kx) - q.ox) - r.sx * PZ1;
+    float8 cx = (CLR8_P(6 + q.kx) - q.ox) - r.sx * PZ2;
+    float8 ay = (CLR8_P(q.ky) - q.oy) - r.sy * PZ0;
+    float8 by = (CLR8_P(3 + q.ky) - q.oy) - r.sy * PZ1;
+    float8 cy = (CLR8_P(6 + q.ky) - q.oy) - r.sy * PZ2;
+#undef CLR8_P
+    int8 valid = (int8)(b0->id >= 0, (b1->id >= 0) & (int4)(two ? -1 : 0));
+    return bvh_edges8(r, ax, bx, cx, ay, by, cy, PZ0, PZ1, PZ2, valid, tmax, tt_out, det_out, v_out, w_out);
 }
 
 /* Visit child node C next: prefetch it and the first (up to 4) of its own leaf
@@ -140,32 +132,41 @@ inline int4 bvh8_triangle4(Bvh8Ray q, __global const Triangle4* restrict blk, fl
             CLR8_PREFETCH_BLOCK(pb_ + i_)                                                                              \
     }
 
-/* Closest hit among the NB Triangle4 blocks at BLK: lanes accepted one by one against
- * best in lane order (bvh_traverse's CLR_ACCEPT, so ties within a block go as in the
+/* Closest hit among the NB Triangle4 blocks at BLK, tested two at a time: lanes
+ * accepted one by one against best in lane order (block by block, as if tested one
+ * at a time: the second block's lanes were masked against the older best, and the
+ * accept compares them with the newer one) (bvh_traverse's CLR_ACCEPT, so ties within a block go as in the
  * reference); updates best, fb1, fb2, found of bvh8_traverse. A macro: the same code
  * as an inline function with pointer outputs ran 10-15 % slower. */
 #define CLR8_LEAF_CLOSEST(BLK, NB)                                                                                     \
     {                                                                                                                  \
         __global const Triangle4* blk_ = (BLK);                                                                        \
         uint nb_ = (NB);                                                                                               \
-        for (uint i_ = 0; i_ < nb_; ++i_) {                                                                            \
-            float4 tt, det, vv, ww;                                                                                    \
-            int4 m = bvh8_triangle4(q, blk_ + i_, best, &tt, &det, &vv, &ww);                                          \
-            if (!bvh_lane_bits4(m))                                                                                        \
+        for (uint i_ = 0; i_ < nb_; i_ += 2) {                                                                         \
+            float8 tt, det, vv, ww;                                                                                    \
+            bool two_ = i_ + 1 < nb_;                                                                                  \
+            __global const Triangle4* b1_ = blk_ + (two_ ? i_ + 1 : i_);                                               \
+            int8 m = bvh8_triangle8(q, blk_ + i_, b1_, two_, best, &tt, &det, &vv, &ww);                               \
+            if (!bvh_lane_bits8(m))                                                                                    \
                 continue;                                                                                              \
-            CLR8_ACCEPT(x)                                                                                             \
-            CLR8_ACCEPT(y)                                                                                             \
-            CLR8_ACCEPT(z)                                                                                             \
-            CLR8_ACCEPT(w)                                                                                             \
+            int4 id0_ = blk_[i_].id, id1_ = b1_->id;                                                                   \
+            CLR8_ACCEPT(s0, id0_.x)                                                                                    \
+            CLR8_ACCEPT(s1, id0_.y)                                                                                    \
+            CLR8_ACCEPT(s2, id0_.z)                                                                                    \
+            CLR8_ACCEPT(s3, id0_.w)                                                                                    \
+            CLR8_ACCEPT(s4, id1_.x)                                                                                    \
+            CLR8_ACCEPT(s5, id1_.y)                                                                                    \
+            CLR8_ACCEPT(s6, id1_.z)                                                                                    \
+            CLR8_ACCEPT(s7, id1_.w)                                                                                    \
         }                                                                                                              \
     }
-#define CLR8_ACCEPT(L)                                                                                                 \
+#define CLR8_ACCEPT(L, ID)                                                                                             \
     if (m.L && tt.L * (det.L < 0.0f ? -1.0f : 1.0f) < best * fabs(det.L)) {                                            \
         float invd = 1.0f / det.L;                                                                                     \
         best = tt.L * invd;                                                                                            \
         fb1 = vv.L * invd;                                                                                             \
         fb2 = ww.L * invd;                                                                                             \
-        found = blk_[i_].id.L;                                                                                         \
+        found = ID;                                                                                                    \
     }
 
 __attribute__((flatten)) inline bool bvh8_traverse(__global const Bvh8Node* restrict nodes,
@@ -217,7 +218,7 @@ __attribute__((flatten)) inline bool bvh8_traverse(__global const Bvh8Node* rest
         float next_t = 0.0f;
         /* a lane mask, not any(): PoCL turns any() on an int8 into four branches
          * (a lane count instead: 1.05-1.11x; this mask and popcount: 1.04-1.07x more) */
-        uint hm = bvh8_bits(h);
+        uint hm = bvh_lane_bits8(h);
         if (any_hit && hm != 0) {
             /* any hit ends the ray, so no order is needed (no keys, no sort:
              * 1.16-1.19x): the leaves hit are tested first, then the first inner
@@ -225,25 +226,31 @@ __attribute__((flatten)) inline bool bvh8_traverse(__global const Bvh8Node* rest
              * are pushed, all in lane order (bits of the masks) */
             __global const int* child = (__global const int*)(b + 6);
             __global const uint* count = (__global const uint*)(b + 7);
-            uint lm = hm & bvh8_bits(as_int8(b[6]));
+            uint lm = hm & bvh_lane_bits8(as_int8(b[6]));
             uint im = hm & ~lm;
             while (lm) {
                 int lane = 31 - clz(lm & (0u - lm));
                 lm &= lm - 1u;
                 __global const Triangle4* blk = blocks + ~child[lane];
                 uint nb = count[lane];
-                for (uint i = 0; i < nb; ++i) {
-                    float4 tt, det, vv, ww;
-                    uint mb = bvh_lane_bits4(bvh8_triangle4(q, blk + i, best, &tt, &det, &vv, &ww));
+                for (uint i = 0; i < nb; i += 2) {
+                    float8 tt, det, vv, ww;
+                    bool two = i + 1 < nb;
+                    __global const Triangle4* b1 = blk + (two ? i + 1 : i);
+                    uint mb = bvh_lane_bits8(bvh8_triangle8(q, blk + i, b1, two, best, &tt, &det, &vv, &ww));
                     if (mb) {
                         int l = 31 - clz(mb & (0u - mb));
-                        float4 inv4 = 1.0f / det;
-                        float4 t4 = tt * inv4, v4 = vv * inv4, w4 = ww * inv4;
-                        best = l == 0 ? t4.x : (l == 1 ? t4.y : (l == 2 ? t4.z : t4.w));
-                        fb1 = l == 0 ? v4.x : (l == 1 ? v4.y : (l == 2 ? v4.z : v4.w));
-                        fb2 = l == 0 ? w4.x : (l == 1 ? w4.y : (l == 2 ? w4.z : w4.w));
-                        int4 id = blk[i].id;
-                        found = l == 0 ? id.x : (l == 1 ? id.y : (l == 2 ? id.z : id.w));
+                        __global const Triangle4* bl = l < 4 ? blk + i : b1;
+                        float8 inv8 = 1.0f / det;
+                        float8 t8 = tt * inv8, v8 = vv * inv8, w8 = ww * inv8;
+                        float tmp[8];
+                        vstore8(t8, 0, tmp);
+                        best = tmp[l];
+                        vstore8(v8, 0, tmp);
+                        fb1 = tmp[l];
+                        vstore8(w8, 0, tmp);
+                        fb2 = tmp[l];
+                        found = ((__global const int*)&bl->id)[l & 3];
                         goto done;
                     }
                 }
@@ -285,7 +292,7 @@ __attribute__((flatten)) inline bool bvh8_traverse(__global const Bvh8Node* rest
              * the three low bits (t rounded down by <= 7 ulps: culling stays
              * conservative); missed lanes are INT_MAX and sort last */
             int8 key = select((int8)(INT_MAX), (as_int8(tn) & (int8)(~7)) | (int8)(0, 1, 2, 3, 4, 5, 6, 7), h);
-            int ni = popcount(hm & ~bvh8_bits(as_int8(b[6]))); /* inner children hit */
+            int ni = popcount(hm & ~bvh_lane_bits8(as_int8(b[6]))); /* inner children hit */
             if (nh == 2) { /* two keys: their min and max, no network (1.02x) */
                 int ka = shuffle(key, (uint8)(31 - clz(hm & (0u - hm)))).s0;
                 int kb = shuffle(key, (uint8)(31 - clz(hm))).s0;
