@@ -177,6 +177,17 @@ ALIAS_ENTRY = _s(
     ("pad", "uint", "padding"),
 )
 
+MUTATION_STATS = _s(
+    "MutationStats",
+    "The mutation pass's per-frame counts as 64-bit numbers in two uint words each "
+    "(OpenCL 1.2 has no portable 64-bit atomics; kernels/passes/mutate.cl carries "
+    "into the high word): 2^32 proposals are only 1024^2 pixels x 4096 mutations.",
+    ("proposals_lo", "uint", "Metropolis-Hastings proposals, low 32 bits"),
+    ("proposals_hi", "uint", "high 32 bits"),
+    ("accepts_lo", "uint", "accepted proposals, low 32 bits"),
+    ("accepts_hi", "uint", "high 32 bits"),
+)
+
 # --------------------------------------------------------------------------------------
 # Per-pixel buffers
 SURFACE = _s(
@@ -269,6 +280,7 @@ STRUCTS: tuple[Struct, ...] = (
     MATERIAL,
     LIGHT,
     ALIAS_ENTRY,
+    MUTATION_STATS,
     SURFACE,
     RESERVOIR,
     FRAME_PARAMS,
@@ -304,6 +316,13 @@ MIS_MODES = {
     "pairwise": CONSTANTS["CLR_MIS_PAIRWISE"],
     "defensive-pairwise": CONSTANTS["CLR_MIS_DEFENSIVE_PAIRWISE"],
 }
+
+
+def mutation_counts(stats: np.ndarray) -> tuple[int, int]:
+    """(proposals, accepts) as Python ints from one ``MUTATION_STATS`` record."""
+    s = stats.reshape(-1)[0]
+    return (int(s["proposals_hi"]) << 32 | int(s["proposals_lo"]),
+            int(s["accepts_hi"]) << 32 | int(s["accepts_lo"]))
 
 
 def c_header() -> str:

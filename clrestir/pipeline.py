@@ -252,7 +252,7 @@ class Renderer:
         self._params_host = layout.FRAME_PARAMS.zeros(1)
         self._params = cl.Buffer(self.device.context, MF.READ_ONLY, self._params_host.nbytes)
         self._errors = cl.Buffer(self.device.context, MF.READ_WRITE, 4 * layout.CONSTANTS["CLR_ERR_COUNT"])
-        self._mut_stats = cl.Buffer(self.device.context, MF.READ_WRITE, 8)
+        self._mut_stats = cl.Buffer(self.device.context, MF.READ_WRITE, layout.MUTATION_STATS.dtype.itemsize)
         self._alloc()
         self.frame = 0
         self.error_totals = {name: 0 for name in layout.ERRORS}
@@ -352,6 +352,11 @@ class Renderer:
             self.error_totals[k] += v
         return out
 
+    def _read_mutation_stats(self) -> np.ndarray:
+        st = layout.MUTATION_STATS.zeros(1)
+        cl.enqueue_copy(self.device.queue, st, self._mut_stats)
+        return st
+
     # ----------------------------------------------------------------- passes
     def _gbuffer(self, surf):
         d = self.data
@@ -378,7 +383,7 @@ class Renderer:
         n_items = self.pixels * s.samples_per_pixel
         self._write_params(f)
         self._clear_errors()
-        cl.enqueue_fill_buffer(q, self._mut_stats, np.uint32(0), 0, 8)
+        cl.enqueue_fill_buffer(q, self._mut_stats, np.uint32(0), 0, layout.MUTATION_STATS.dtype.itemsize)
         ev = {}
         ev["gbuffer"] = self._gbuffer(self.surfaces[cur])
         ev["initial"] = self._launch(
@@ -407,9 +412,8 @@ class Renderer:
         errors = self._read_errors()
         acc = None
         if "mutation" in ev:
-            st = np.zeros(2, np.uint32)
-            cl.enqueue_copy(q, st, self._mut_stats)
-            acc = float(st[1]) / float(st[0]) if st[0] else 0.0
+            props, accs = layout.mutation_counts(self._read_mutation_stats())
+            acc = accs / props if props else 0.0
         stage_ms = {k: (e.profile.end - e.profile.start) * 1e-6 for k, e in ev.items()}
         self.frame += 1
         return FrameResult(

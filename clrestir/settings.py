@@ -13,6 +13,9 @@ from .layout import MIS_MODES
 
 MUTATION_PLACEMENTS = ("after-temporal", "before-temporal", "after-spatial")
 STEP_KERNELS = ("gaussian", "exponential")
+#: k per reservoir sample and frame; 2^20 steps (a frame of hours at 512^2) keeps the
+#: mutation pass's per-work-group sums of 64 items within 32 bits.
+MAX_MUTATIONS = 1 << 20
 
 
 def _knob(default, help: str):
@@ -72,6 +75,9 @@ class RenderSettings:
             raise ClrestirError("initial-light-candidates + initial-bsdf-candidates must be >= 1")
         if self.mutation_independent_prob + self.mutation_hop_prob > 1.0:
             raise ClrestirError("mutation-independent-prob + mutation-hop-prob must be <= 1")
+        if self.mutations > MAX_MUTATIONS:
+            # the mutation pass sums a work-group's counts in 32 bits (64 items)
+            raise ClrestirError(f"mutations: at most {MAX_MUTATIONS} per frame, got {self.mutations}")
         if self.spatial_neighbors > 16:
             raise ClrestirError(f"spatial-neighbors: at most 16, got {self.spatial_neighbors}")
         if self.mis not in MIS_MODES:

@@ -149,14 +149,16 @@ class Toy:
         # Built like the pipeline, but with the Lambert-only BSDF (no CLR_GGX define).
         self.kernel = program.build(device, ["passes/mutate.cl"], {"CLR_LIGHT_KINDS": 1}).kernel("mutate")
         self.errors = cl.Buffer(ctx, MF.READ_WRITE, 4 * C["CLR_ERR_COUNT"])
-        self.stats = cl.Buffer(ctx, MF.READ_WRITE, 8)
+        self.stats = cl.Buffer(ctx, MF.READ_WRITE, layout.MUTATION_STATS.dtype.itemsize)
 
     def pdf_src(self, light, u, v):
         """Light sampler density at (light, u, v), area measure: pmf / A."""
         return self.alias["pmf"][light].astype(np.float64) / AREAS[light]
 
-    def run(self, light, u, v, ucw, steps, seed=1, **knobs):
-        """Mutate reservoirs (light, u, v, ucw); returns (reservoirs, acceptance rate)."""
+    def run(self, light, u, v, ucw, steps, seed=1, stats_start=(0, 0), **knobs):
+        """Mutate reservoirs (light, u, v, ucw); returns (reservoirs, acceptance rate).
+        The kernel adds to 64-bit counts starting at ``stats_start`` (proposals,
+        accepts); the raw MutationStats record is kept in ``self.last_stats``."""
         n = light.size
         ctx, q = self.device.context, self.device.queue
         surf = layout.SURFACE.zeros(n)
@@ -188,13 +190,17 @@ class Toy:
         rbuf = cl.Buffer(ctx, MF.READ_WRITE | MF.COPY_HOST_PTR, hostbuf=res)
         pbuf = cl.Buffer(ctx, MF.READ_ONLY | MF.COPY_HOST_PTR, hostbuf=p)
         cl.enqueue_fill_buffer(q, self.errors, np.uint32(0), 0, 4 * C["CLR_ERR_COUNT"])
-        cl.enqueue_fill_buffer(q, self.stats, np.uint32(0), 0, 8)
+        ms = layout.MUTATION_STATS.zeros(1)
+        for name, v0 in zip(("proposals", "accepts"), stats_start):
+            ms[f"{name}_lo"], ms[f"{name}_hi"] = v0 & 0xFFFFFFFF, v0 >> 32
+        cl.enqueue_copy(q, self.stats, ms)
         g = (n + LOCAL - 1) // LOCAL * LOCAL
         self.kernel(q, (g,), (LOCAL,), *self.bufs, sbuf, rbuf, self.stats, self.errors, pbuf)
         cl.enqueue_copy(q, res, rbuf)
-        st = np.zeros(2, np.uint32)
         err = np.zeros(C["CLR_ERR_COUNT"], np.uint32)
-        cl.enqueue_copy(q, st, self.stats)
+        cl.enqueue_copy(q, ms, self.stats)
+        self.last_stats = ms
+        st = [c - c0 for c, c0 in zip(layout.mutation_counts(ms), stats_start)]
         cl.enqueue_copy(q, err, self.errors)
         assert not err.any(), dict(zip(layout.ERRORS, err))
         if knobs.get("visibility"):
@@ -214,6 +220,24 @@ def toy(device):
 @pytest.fixture(scope="module")
 def start():
     return exact_samples(120_000, np.random.default_rng(11))
+
+
+def test_stats_counts_carry_past_32_bits(toy, start):
+    """The per-frame counts are 64-bit: started just below 2^32, the kernel's adds
+    carry into the high words and the totals stay exact. Control: the same run
+    started at 0 leaves the high words 0."""
+    light, u, v = (x[:4096] for x in start)
+    steps = 3
+    near = (1 << 32) - 5
+    _, acc = toy.run(light, u, v, np.ones(light.size, np.float32), steps, stats_start=(near, near))
+    ms = toy.last_stats[0]
+    props, accs = layout.mutation_counts(toy.last_stats)
+    assert ms["proposals_hi"] == 1 and props == near + steps * light.size, ms
+    assert accs > (1 << 32) and ms["accepts_hi"] == 1, ms
+    assert 0.0 < acc < 1.0
+    _, acc0 = toy.run(light, u, v, np.ones(light.size, np.float32), steps)
+    assert toy.last_stats[0]["proposals_hi"] == 0 and toy.last_stats[0]["accepts_hi"] == 0
+    assert acc0 == acc, "the same chains accept the same proposals whatever the counters' start"
 
 
 def _stationarity(toy, start, steps, **knobs):

@@ -58,6 +58,7 @@ def test_scene_settings_value_errors(tmp_path, shared_scenes):
         "invalid TOML": "[render\n",
         "render.resolution: must be [width, height]": "[render]\nresolution = 512\n",
         "render.frames: must be an integer >= 1": "[render]\nframes = 0\n",
+        "render.mutations: at most 1048576 per frame": "[render]\nmutations = 1048577\n",
         "materials[0].roughness: must be a finite number in [0.0, 1.0]": "[[materials]]\nname='a'\nroughness=2\n",
         "materials[0].base_color: must be a list of 3 finite numbers": "[[materials]]\nname='a'\nbase_color=[1,2]\n",
         "materials[1].name: duplicate material name 'a'": "[[materials]]\nname='a'\n[[materials]]\nname='a'\n",

@@ -2,8 +2,8 @@
  * W > 0 and p-hat(X) > 0, k = params->mutations Metropolis-Hastings steps that
  * leave p-hat invariant, with W updated by S(1); see restir/mutation.h for the moves,
  * their acceptance ratios and the unbiasedness proof. In place on `reservoirs`
- * (reads only its own item). Adds (proposals, accepts) to stats[0], stats[1] with
- * one atomic_add each per work-group.
+ * (reads only its own item). Adds its proposals and accepts to *stats (64-bit
+ * counts in two words, MutationStats) once per work-group.
  * One work item per (pixel, sample): item = sample * pixels + pixel; random numbers
  * are per (pixel, sample, frame), never frame-global. */
 #include "clr_layout.h"
@@ -33,16 +33,28 @@ inline void mutate_item(__global const Bvh8Node* nodes, __global const Triangle4
     reservoirs[item] = r;
 }
 
+/* *lo, *hi += v as one 64-bit number under concurrent adds: the adder whose add
+ * wraps the low word (old + v < old) is the one that carries, exactly once. Read only
+ * after the kernel has finished. */
+inline void clr_atomic_add64(volatile __global uint* lo, volatile __global uint* hi, uint v)
+{
+    uint old = atomic_add(lo, v);
+    if (old + v < old)
+        atomic_inc(hi);
+}
+
 CLR_PASS_KERNEL void mutate(__global const Bvh8Node* nodes, __global const Triangle4* tris, __global const Light* lights,
                      __global const AliasEntry* alias, __global const Surface* surfaces,
-                     __global Reservoir* reservoirs, __global uint* stats, __global uint* errors,
+                     __global Reservoir* reservoirs, __global MutationStats* stats, __global uint* errors,
                      __global const FrameParams* params)
 {
     uint proposals = 0u, accepts = 0u;
     mutate_item(nodes, tris, lights, alias, surfaces, reservoirs, errors, params, &proposals, &accepts);
     /* Counts summed per work-group, one atomic pair per group: an atomic per item on
      * the same two words cost ~20 % of this pass on a 2-core CPU (cache-line
-     * ping-pong). Every item reaches the barrier (no early return above). */
+     * ping-pong). Every item reaches the barrier (no early return above). A group's
+     * sum is at most CLR_LOCAL_SIZE * mutations per frame (settings cap mutations
+     * so that it fits 32 bits). */
     __local uint wg_props[CLR_LOCAL_SIZE], wg_accs[CLR_LOCAL_SIZE];
     uint lid = (uint)get_local_id(0);
     wg_props[lid] = proposals;
@@ -55,8 +67,8 @@ CLR_PASS_KERNEL void mutate(__global const Bvh8Node* nodes, __global const Trian
             a += wg_accs[i];
         }
         if (p)
-            atomic_add(&stats[0], p);
+            clr_atomic_add64(&stats->proposals_lo, &stats->proposals_hi, p);
         if (a)
-            atomic_add(&stats[1], a);
+            clr_atomic_add64(&stats->accepts_lo, &stats->accepts_hi, a);
     }
 }
