@@ -19,10 +19,16 @@ sides see the same float32 rays in the same process run.
 from __future__ import annotations
 
 import argparse
+import os
 import threading
 import time
 
-import numpy as np
+# numpy's OpenBLAS threads spin for a while after any BLAS call, and on two cores
+# they then steal time from whichever tracer runs next (seen in perf as
+# blas_thread_server); nothing timed here uses BLAS.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
 
 from clrestir import bvh as B
 from clrestir import bvh8 as B8
@@ -109,6 +115,20 @@ class Embree:
         return out >= 0
 
 
+def best_of_pair(fa, fb, repeats):
+    """Best times of fa and fb over ``repeats`` rounds, run alternately (a, b, a, b,
+    ...) so that a slow spell of this noisy machine hits both sides, not one."""
+    ta, tb, ra, rb = np.inf, np.inf, None, None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        ra = fa()
+        t1 = time.perf_counter()
+        rb = fb()
+        t2 = time.perf_counter()
+        ta, tb = min(ta, t1 - t0), min(tb, t2 - t1)
+    return (ta, ra), (tb, rb)
+
+
 def best_of(fn, repeats):
     best, res = np.inf, None
     for _ in range(repeats):
@@ -123,13 +143,14 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="100 k triangles only, 256^2 rays per set, one repeat")
     ap.add_argument("--sizes", type=int, nargs="*", help="triangle counts (default 100000 1000000)")
     ap.add_argument("--res", type=int, help="camera resolution; every set has res^2 rays (default 512)")
-    ap.add_argument("--repeats", type=int, help="timed repeats per measurement, best kept (default 2)")
+    ap.add_argument("--repeats", type=int, help="timed rounds per measurement, clrestir and Embree alternately, "
+                    "best kept (default 5)")
     ap.add_argument("--method", default="sah", help="clrestir build method (build_bvh method=)")
     ap.add_argument("--tree", default="bvh8", choices=("bvh8", "bvh2"), help="clrestir tracer (default bvh8)")
     args = ap.parse_args(argv)
     sizes = args.sizes or ([100_000] if args.quick else [100_000, 1_000_000])
     res = args.res or (256 if args.quick else 512)
-    repeats = args.repeats or (1 if args.quick else 2)
+    repeats = args.repeats or (1 if args.quick else 5)
 
     import embreex
     from importlib.metadata import version
@@ -160,8 +181,7 @@ def main(argv=None):
             else:
                 fn = lambda: occluded(device, dtree, o, d, tmax)
             fn()  # warm-up: program build
-            t_ours, hit_ours = best_of(fn, repeats)
-            t_emb, hit_emb = best_of(lambda: emb.run(o, d, tmax, kind), repeats)
+            (t_ours, hit_ours), (t_emb, hit_emb) = best_of_pair(fn, lambda: emb.run(o, d, tmax, kind), repeats)
             agree = np.mean(hit_ours == hit_emb)
             rows.append((f"{n_tri / 1e3:.0f}k", f"{name} [Mrays/s]", len(o) / t_ours / 1e6, len(o) / t_emb / 1e6,
                          f"{len(o)} rays, hit {hit_ours.mean():.2f}, agree {agree:.4f}"))
