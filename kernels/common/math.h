@@ -4,6 +4,7 @@
 #define CLR_MATH_H
 
 #include "clr_layout.h"
+#include "common/builtins.h"
 
 /* Pass kernels declare their fixed work-group size (the host launches with it). */
 #define CLR_PASS_KERNEL __kernel __attribute__((reqd_work_group_size(CLR_LOCAL_SIZE, 1, 1)))

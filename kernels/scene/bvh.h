@@ -6,6 +6,7 @@
 #define CLR_BVH_H
 
 #include "clr_layout.h"
+#include "common/builtins.h"
 
 #ifdef cl_khr_fp64
 #pragma OPENCL EXTENSION cl_khr_fp64 : enable

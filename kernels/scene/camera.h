@@ -5,6 +5,7 @@
 #define CLR_CAMERA_H
 
 #include "clr_layout.h"
+#include "common/builtins.h"
 
 inline float3 camera_ray(float3 fwd, float3 right, float3 up, float px, float py, uint w, uint h)
 {
