@@ -189,15 +189,21 @@ def _launch8(device, dbvh: DeviceBvh8, which, origins, dirs, tmax, defines, outs
     if n == 0:
         return host_outs, errors
     k = dbvh.kernel(which, defines)
-    err_buf = cl.Buffer(ctx, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=errors)
+    # Outputs and errors wrap the host arrays too, and are read back by mapping them:
+    # on a CPU device the kernel writes the arrays themselves and a map copies
+    # nothing (random rays at 99 k triangles: 1.1-1.3 ms of copies -> 0.4 ms of
+    # maps, of a 40 ms call); a GPU driver copies at the map.
+    err_buf = cl.Buffer(ctx, mf.READ_WRITE | mf.USE_HOST_PTR, hostbuf=errors)
     ins = [cl.Buffer(ctx, mf.READ_ONLY | mf.USE_HOST_PTR, hostbuf=x) for x in (o, d, t)]
-    out_bufs = [cl.Buffer(ctx, mf.WRITE_ONLY, h.nbytes) for h in host_outs]
+    out_bufs = [cl.Buffer(ctx, mf.WRITE_ONLY | mf.USE_HOST_PTR, hostbuf=h) for h in host_outs]
     gsize = (n + B.TRACE_LOCAL_SIZE - 1) // B.TRACE_LOCAL_SIZE * B.TRACE_LOCAL_SIZE
     k(q, (gsize,), (B.TRACE_LOCAL_SIZE,), dbvh.nodes_buf, dbvh.tris_buf, *ins, err_buf, *out_bufs,
       np.uint32(stride), np.uint32(n))
-    for h, b in zip(host_outs, out_bufs):
-        cl.enqueue_copy(q, h, b, is_blocking=False)
-    cl.enqueue_copy(q, errors, err_buf)
+    for h, b in zip(host_outs + [errors], out_bufs + [err_buf]):
+        m, _ = cl.enqueue_map_buffer(q, b, cl.map_flags.READ, 0, h.shape, h.dtype)
+        if m.__array_interface__["data"][0] != h.__array_interface__["data"][0]:
+            h[...] = m  # the driver mapped a copy: take the values from it
+        m.base.release(q)
     q.finish()
     return host_outs, errors
 
