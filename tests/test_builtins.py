@@ -68,6 +68,17 @@ def results(device):
     return (a, b, s, t), outs["builtins_ref"], outs["builtins_clr"]
 
 
+def test_replacements_are_in_effect_on_pocl(device):
+    """Otherwise every comparison below would compare the builtins with themselves."""
+    prog = program.build(device, [TEST_KERNELS / "builtins_probe.cl"], {})
+    out = np.zeros(1, np.int32)
+    buf = cl.Buffer(device.context, cl.mem_flags.WRITE_ONLY, 4)
+    prog.kernel("builtins_active")(device.queue, (1,), None, buf)
+    cl.enqueue_copy(device.queue, out, buf)
+    if device.is_pocl:
+        assert out[0] == 1
+
+
 def _same(x, y):
     return (x.view(np.uint32) == y.view(np.uint32)) | (np.isnan(x) & np.isnan(y))
 

@@ -23,6 +23,10 @@
  * headers define these names as macros (dot -> _cl_dot), hence the #undefs. */
 #ifndef CLR_BUILTINS_H
 #define CLR_BUILTINS_H
+/* clang extensions (overloadable, __builtin_*f): other OpenCL compilers keep the
+ * builtins, which their drivers inline anyway */
+#if defined(__clang__)
+#define CLR_BUILTINS_INLINE 1
 
 #define CLR_OVL __attribute__((overloadable, always_inline)) inline
 
@@ -111,5 +115,7 @@ CLR_OVL float8 clr_fabs(float8 x) { return as_float8(as_uint8(x) & (uint8)(0x7ff
 #define floor(x) clr_floor(x)
 #undef rint
 #define rint(x) clr_rint(x)
+
+#endif /* __clang__ */
 
 #endif

@@ -54,3 +54,13 @@ __kernel void builtins_clr(__global const float* a, __global const float* b, __g
     __global float* o = out + i * CLR_PROBE_N;
     CLR_PROBE_OPS(vload3(i, a), vload3(i, b), s[i], t[i], o)
 }
+
+/* out[0] = 1 where the header's replacements are in effect (clang-based compilers) */
+__kernel void builtins_active(__global int* out)
+{
+#ifdef CLR_BUILTINS_INLINE
+    out[0] = 1;
+#else
+    out[0] = 0;
+#endif
+}
