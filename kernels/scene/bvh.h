@@ -276,6 +276,19 @@ inline int2 bvh_box2(float8 org, float8 inv_dir, int8 neg, float8 lo, float8 hi,
     return (int2)(nl <= fl * 1.00000036f, nr <= fr * 1.00000036f);
 }
 
+/* Pop the next subtree that can still hold a closer hit than best (entries whose
+ * entry distance is beyond it are skipped): its node index, or -1 when the stack
+ * is empty. Shared by the traversals of every tree width. */
+inline int bvh_pop(const int* stack, const float* stack_t, int* sp, float best)
+{
+    while (*sp > 0) {
+        --*sp;
+        if (stack_t[*sp] <= best)
+            return stack[*sp];
+    }
+    return -1;
+}
+
 /* Shared traversal: closest-child first, leaves intersected when their parent is
  * visited, inner children on an explicit stack with their entry distance (popped
  * entries beyond the current closest hit are skipped). any_hit: stop at the first hit. */
@@ -358,15 +371,7 @@ inline bool bvh_traverse(__global const BvhNode* restrict nodes, __global const 
             node = next;
             continue;
         }
-        /* pop the next subtree that can still hold a closer hit */
-        node = -1;
-        while (sp > 0) {
-            --sp;
-            if (stack_t[sp] <= best) {
-                node = stack[sp];
-                break;
-            }
-        }
+        node = bvh_pop(stack, stack_t, &sp, best);
         if (node < 0)
             break;
     }

@@ -344,14 +344,7 @@ __attribute__((flatten)) inline bool bvh8_traverse(__global const Bvh8Node* rest
             node = next;
             continue;
         }
-        node = -1;
-        while (sp > 0) {
-            --sp;
-            if (stack_t[sp] <= best) {
-                node = stack[sp];
-                break;
-            }
-        }
+        node = bvh_pop(stack, stack_t, &sp, best);
         if (node < 0)
             break;
     }
