@@ -379,21 +379,6 @@ done:
     return bvh_hit_out(hit, best, fb1, fb2, found, overflow, errors);
 }
 
-/* Closest hit with t in (0, tmax). */
-inline bool bvh_intersect(__global const BvhNode* nodes, __global const Triangle* tris, float3 origin, float3 dir,
-                          float tmax, Hit* hit, __global uint* errors)
-{
-    return bvh_traverse(nodes, tris, origin, dir, tmax, false, hit, errors);
-}
-
-/* Any hit with t in (0, tmax). */
-inline bool bvh_occluded(__global const BvhNode* nodes, __global const Triangle* tris, float3 origin, float3 dir,
-                         float tmax, __global uint* errors)
-{
-    Hit h;
-    return bvh_traverse(nodes, tris, origin, dir, tmax, true, &h, errors);
-}
-
 /* Robust origin offset along the geometric normal n (Waechter & Binder, Ray Tracing
  * Gems ch. 6): move p by a fixed number of float ulps (scaled by n), which is
  * scale-invariant, except near the origin where ulps are tiny and a small absolute
@@ -417,8 +402,6 @@ inline float3 ray_offset(float3 p, float3 n)
     return (float3)(clr_offset_lane(p.x, n.x), clr_offset_lane(p.y, n.y), clr_offset_lane(p.z, n.z));
 }
 
-/* 1 if the segment between surface points p (normal np) and q (normal nq, may be 0
- * for a punctual light) is unoccluded; both ends offset to their own side. */
 /* The offset segment between surface points p (normal np) and q (normal nq, 0 for a
  * punctual light) used by the visibility tests: *origin + t * *dir, t in (0, 1). */
 inline void bvh_visible_segment(float3 p, float3 np, float3 q, float3 nq, float3* origin, float3* dir)
@@ -436,12 +419,34 @@ inline void bvh_visible_segment(float3 p, float3 np, float3 q, float3 nq, float3
     *dir = qo - po; /* dir spans the offset segment, so t in (0, 1) is exactly the open segment */
 }
 
-inline bool bvh_visible(__global const BvhNode* nodes, __global const Triangle* tris, float3 p, float3 np, float3 q,
-                        float3 nq, __global uint* errors)
-{
-    float3 o, d;
-    bvh_visible_segment(p, np, q, nq, &o, &d);
-    return !bvh_occluded(nodes, tris, o, d, 1.0f, errors);
-}
+/* The queries of a tree of width P (bvh: BVH2, bvh8: BVH8), on P##_traverse(nodes,
+ * tris, origin, dir, tmax, any_hit, hit, errors) over NODE / TRI buffers; one body for
+ * every width (a macro: OpenCL C has no templates):
+ *   P##_intersect(nodes, tris, origin, dir, tmax, hit, errors): closest hit with t in (0, tmax);
+ *   P##_occluded(nodes, tris, origin, dir, tmax, errors): any hit with t in (0, tmax);
+ *   P##_visible(nodes, tris, p, np, q, nq, errors): 1 if the segment between surface
+ *     points p (normal np) and q (normal nq, 0 for a punctual light) is unoccluded,
+ *     both ends offset to their own side (bvh_visible_segment). */
+#define CLR_BVH_QUERIES(P, NODE, TRI)                                                                                  \
+    inline bool P##_intersect(__global const NODE* nodes, __global const TRI* tris, float3 origin, float3 dir,         \
+                              float tmax, Hit* hit, __global uint* errors)                                             \
+    {                                                                                                                  \
+        return P##_traverse(nodes, tris, origin, dir, tmax, false, hit, errors);                                       \
+    }                                                                                                                  \
+    inline bool P##_occluded(__global const NODE* nodes, __global const TRI* tris, float3 origin, float3 dir,          \
+                             float tmax, __global uint* errors)                                                        \
+    {                                                                                                                  \
+        Hit h;                                                                                                         \
+        return P##_traverse(nodes, tris, origin, dir, tmax, true, &h, errors);                                         \
+    }                                                                                                                  \
+    inline bool P##_visible(__global const NODE* nodes, __global const TRI* tris, float3 p, float3 np, float3 q,       \
+                            float3 nq, __global uint* errors)                                                          \
+    {                                                                                                                  \
+        float3 o, d;                                                                                                   \
+        bvh_visible_segment(p, np, q, nq, &o, &d);                                                                     \
+        return !P##_occluded(nodes, tris, o, d, 1.0f, errors);                                                         \
+    }
+
+CLR_BVH_QUERIES(bvh, BvhNode, Triangle)
 
 #endif

@@ -355,28 +355,7 @@ done:
     return bvh_hit_out(hit, best, fb1, fb2, found, overflow, errors);
 }
 
-/* Closest hit with t in (0, tmax). */
-inline bool bvh8_intersect(__global const Bvh8Node* nodes, __global const Triangle4* tris, float3 origin, float3 dir,
-                           float tmax, Hit* hit, __global uint* errors)
-{
-    return bvh8_traverse(nodes, tris, origin, dir, tmax, false, hit, errors);
-}
-
-/* Any hit with t in (0, tmax). */
-inline bool bvh8_occluded(__global const Bvh8Node* nodes, __global const Triangle4* tris, float3 origin, float3 dir,
-                          float tmax, __global uint* errors)
-{
-    Hit h;
-    return bvh8_traverse(nodes, tris, origin, dir, tmax, true, &h, errors);
-}
-
-/* 1 if the segment between surface points p and q is unoccluded (see bvh_visible). */
-inline bool bvh8_visible(__global const Bvh8Node* nodes, __global const Triangle4* tris, float3 p, float3 np,
-                         float3 q, float3 nq, __global uint* errors)
-{
-    float3 o, d;
-    bvh_visible_segment(p, np, q, nq, &o, &d);
-    return !bvh8_occluded(nodes, tris, o, d, 1.0f, errors);
-}
+/* bvh8_intersect, bvh8_occluded, bvh8_visible (see CLR_BVH_QUERIES in bvh.h) */
+CLR_BVH_QUERIES(bvh8, Bvh8Node, Triangle4)
 
 #endif
