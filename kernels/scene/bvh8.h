@@ -146,27 +146,24 @@ inline int8 bvh8_triangle8(Bvh8Ray q, __global const Triangle4* restrict b0, __g
             float8 tt, det, vv, ww;                                                                                    \
             bool two_ = i_ + 1 < nb_;                                                                                  \
             __global const Triangle4* b1_ = blk_ + (two_ ? i_ + 1 : i_);                                               \
-            int8 m = bvh8_triangle8(q, blk_ + i_, b1_, two_, best, &tt, &det, &vv, &ww);                               \
-            if (!bvh_lane_bits8(m))                                                                                    \
+            uint mb_ = bvh_lane_bits8(bvh8_triangle8(q, blk_ + i_, b1_, two_, best, &tt, &det, &vv, &ww));             \
+            if (!mb_)                                                                                                  \
                 continue;                                                                                              \
-            int4 id0_ = blk_[i_].id, id1_ = b1_->id;                                                                   \
-            CLR8_ACCEPT(s0, id0_.x)                                                                                    \
-            CLR8_ACCEPT(s1, id0_.y)                                                                                    \
-            CLR8_ACCEPT(s2, id0_.z)                                                                                    \
-            CLR8_ACCEPT(s3, id0_.w)                                                                                    \
-            CLR8_ACCEPT(s4, id1_.x)                                                                                    \
-            CLR8_ACCEPT(s5, id1_.y)                                                                                    \
-            CLR8_ACCEPT(s6, id1_.z)                                                                                    \
-            CLR8_ACCEPT(s7, id1_.w)                                                                                    \
+            int8 id_ = (int8)(blk_[i_].id, b1_->id);                                                                   \
+            do {                                                                                                       \
+                uint l_ = 31 - clz(mb_ & (0u - mb_));                                                                  \
+                mb_ &= mb_ - 1u;                                                                                       \
+                uint8 s_ = (uint8)(l_);                                                                                \
+                float tl_ = shuffle(tt, s_).s0, dl_ = shuffle(det, s_).s0;                                             \
+                if (tl_ * (dl_ < 0.0f ? -1.0f : 1.0f) < best * fabs(dl_)) {                                            \
+                    float invd = 1.0f / dl_;                                                                           \
+                    best = tl_ * invd;                                                                                 \
+                    fb1 = shuffle(vv, s_).s0 * invd;                                                                   \
+                    fb2 = shuffle(ww, s_).s0 * invd;                                                                   \
+                    found = shuffle(id_, s_).s0;                                                                       \
+                }                                                                                                      \
+            } while (mb_);                                                                                             \
         }                                                                                                              \
-    }
-#define CLR8_ACCEPT(L, ID)                                                                                             \
-    if (m.L && tt.L * (det.L < 0.0f ? -1.0f : 1.0f) < best * fabs(det.L)) {                                            \
-        float invd = 1.0f / det.L;                                                                                     \
-        best = tt.L * invd;                                                                                            \
-        fb1 = vv.L * invd;                                                                                             \
-        fb2 = ww.L * invd;                                                                                             \
-        found = ID;                                                                                                    \
     }
 
 __attribute__((flatten)) inline bool bvh8_traverse(__global const Bvh8Node* restrict nodes,
@@ -349,7 +346,6 @@ __attribute__((flatten)) inline bool bvh8_traverse(__global const Bvh8Node* rest
             break;
     }
 done:
-#undef CLR8_ACCEPT
 #undef CLR8_LEAF_CLOSEST
 #undef CLR8_PICK
     return bvh_hit_out(hit, best, fb1, fb2, found, overflow, errors);
