@@ -1,5 +1,5 @@
 """kernels/common/builtins.h: the inline stand-ins for dot, normalize, length, sqrt,
-rsqrt, fmax, fmin, clamp, fabs, floor, rint, isnan and isinf (there because the pip
+rsqrt, fmax, fmin, clamp, fabs, floor, rint, isnan, isinf and vload3 (there because the pip
 wheel's PoCL 3.0 calls every builtin out of line) against the device's own
 builtins, on random inputs spread over the whole float range and on the special
 values (0, -0, subnormals, FLT_MIN, FLT_MAX, +-inf, NaN, rounding ties).
@@ -19,8 +19,8 @@ from clrestir import program
 
 from conftest import TEST_KERNELS
 
-N_OUT = 24
-EXACT = [5, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21]  # sqrt checked exact too, see below
+N_OUT = 27
+EXACT = [5, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 24, 25, 26]  # sqrt checked exact too, see below
 EPS = np.finfo(np.float32).eps
 
 
@@ -92,7 +92,7 @@ def test_exact_builtins_agree_bit_for_bit(results):
     _, ref, clr = results
     names = {5: "sqrt", 7: "fmax", 8: "fmin", 9: "clamp", 10: "fabs", 11: "floor", 12: "rint", 13: "isnan",
              14: "isinf", 15: "clamp2.x", 16: "clamp2.y", 17: "clamp3.x", 18: "clamp3.z", 19: "fabs4.y",
-             20: "fabs4.w", 21: "fabs3.z"}
+             20: "fabs4.w", 21: "fabs3.z", 24: "vload3.x", 25: "vload3.y", 26: "vload3.z"}
     for col in EXACT:
         if col == 5:
             continue

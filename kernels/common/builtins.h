@@ -1,6 +1,6 @@
 /* Inline definitions of the small OpenCL builtins the passes call most (dot,
  * normalize, length, sqrt, rsqrt, fmax, fmin, clamp, fabs, isnan, isinf, floor,
- * rint), put in place of the builtins by the macros at the end.
+ * rint, vload3), put in place of the builtins by the macros at the end.
  *
  * Why: the pip wheel's PoCL 3.0 (LLVM 14), which users without root get, calls
  * every builtin as an out-of-line kernel-library function, even dot(); its
@@ -17,7 +17,14 @@
  *   - clamp(x, lo, hi) = fmin(fmax(x, lo), hi), per component; fabs: the sign bit
  *     cleared; isnan, isinf (scalar): tests of the exponent and mantissa bits;
  *     rsqrt(x) = 1 / sqrt(x), correctly rounded twice (the builtin may be less
- *     exact, never more).
+ *     exact, never more);
+ *   - vload3(i, p) on a __global float pointer: (p[3i], p[3i+1], p[3i+2]). The
+ *     trace8 kernels load each ray's origin and direction with it; with PoCL 3.0's
+ *     out-of-line _cl_vload3 (7 % of the samples of a random-ray trace8_closest),
+ *     random closest-hit rays at 100 k triangles ran 1.10-1.12x slower (the other
+ *     ray sets 1.00-1.02x; PoCL 3.1 the same either way). The call's cost alone is
+ *     not that (primary rays make the same two calls per ray); the mechanism was
+ *     not isolated, the effect was measured (benchmarks/README.md).
  * The macros cover the argument types the kernels use; a use with another type
  * fails to compile rather than silently calling the slow builtin. PoCL 3.0's own
  * headers define these names as macros (dot -> _cl_dot), hence the #undefs. */
@@ -87,6 +94,8 @@ CLR_OVL float3 clr_fabs(float3 x) { return as_float3(as_uint3(x) & (uint3)(0x7ff
 CLR_OVL float4 clr_fabs(float4 x) { return as_float4(as_uint4(x) & (uint4)(0x7fffffffu)); }
 CLR_OVL float8 clr_fabs(float8 x) { return as_float8(as_uint8(x) & (uint8)(0x7fffffffu)); }
 
+CLR_OVL float3 clr_vload3(size_t i, __global const float* p) { return (float3)(p[3 * i], p[3 * i + 1], p[3 * i + 2]); }
+
 #undef CLR_OVL
 
 #undef dot
@@ -115,6 +124,8 @@ CLR_OVL float8 clr_fabs(float8 x) { return as_float8(as_uint8(x) & (uint8)(0x7ff
 #define floor(x) clr_floor(x)
 #undef rint
 #define rint(x) clr_rint(x)
+#undef vload3
+#define vload3(i, p) clr_vload3(i, p)
 
 #endif /* __clang__ */
 

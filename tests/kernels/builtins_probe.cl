@@ -1,8 +1,10 @@
 /* common/builtins.h's inline builtins against the OpenCL builtins they replace, on
  * the same inputs: CLR_PROBE_OPS is expanded once before the header's macros exist
  * (builtins_ref: the builtins) and once after (builtins_clr: the replacements).
- * Row i of out holds CLR_PROBE_N results for inputs a[i], b[i], s[i], t[i]. */
-#define CLR_PROBE_N 24
+ * Row i of out holds CLR_PROBE_N results for inputs a[i], b[i], s[i], t[i]; a and b
+ * are read with vload3, so the last three are the builtin's or the replacement's
+ * load of a[i]. */
+#define CLR_PROBE_N 27
 #define CLR_PROBE_OPS(A, B, S, T, O)                                                                                   \
     {                                                                                                                  \
         float3 a_ = (A), b_ = (B);                                                                                     \
@@ -35,6 +37,9 @@
         O[21] = fabs(b_).z;                                                                                            \
         O[22] = dot((float2)(s_, t_), a_.xy);                                                                          \
         O[23] = dot((float4)(a_, s_), (float4)(b_, t_));                                                               \
+        O[24] = a_.x;                                                                                                  \
+        O[25] = a_.y;                                                                                                  \
+        O[26] = a_.z;                                                                                                  \
     }
 
 __kernel void builtins_ref(__global const float* a, __global const float* b, __global const float* s,
