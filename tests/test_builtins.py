@@ -1,5 +1,6 @@
 """kernels/common/builtins.h: the inline stand-ins for dot, normalize, length, sqrt,
-rsqrt, fmax, fmin, clamp, fabs, floor, rint, isnan, isinf and vload3 (there because the pip
+rsqrt, fmax, fmin, clamp, fabs, floor, rint, isnan, isinf, vload3 and the integer
+min and max (there because the pip
 wheel's PoCL 3.0 calls every builtin out of line) against the device's own
 builtins, on random inputs spread over the whole float range and on the special
 values (0, -0, subnormals, FLT_MIN, FLT_MAX, +-inf, NaN, rounding ties).
@@ -19,7 +20,8 @@ from clrestir import program
 
 from conftest import TEST_KERNELS
 
-N_OUT = 27
+N_OUT = 47
+INT_COLS = list(range(27, 47))  # min / max of int, uint, int8: bit patterns
 EXACT = [5, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 24, 25, 26]  # sqrt checked exact too, see below
 EPS = np.finfo(np.float32).eps
 
@@ -104,6 +106,16 @@ def test_exact_builtins_agree_bit_for_bit(results):
     fin = np.isfinite(r) & (r > 0)
     assert (_same(ref[:, 5], clr[:, 5]) | fin).all()
     assert np.all(np.abs(r[fin] - c[fin]) <= 3 * np.spacing(ref[:, 5][fin]).astype(np.float64))
+
+
+def test_integer_min_max_agree_bit_for_bit(results):
+    (_, _, s, t), ref, clr = results
+    r, c = ref[:, INT_COLS].view(np.uint32), clr[:, INT_COLS].view(np.uint32)
+    assert (r == c).all(), np.argwhere(r != c)[:5]
+    # the builtins' answers are what min and max mean (so the pair is not wrong alike)
+    si, ti = s.view(np.int32), t.view(np.int32)
+    assert (ref[:, 27].view(np.int32) == np.minimum(si, ti)).all()
+    assert (ref[:, 30].view(np.uint32) == np.maximum(s.view(np.uint32), t.view(np.uint32))).all()
 
 
 def test_rsqrt_within_the_builtins_bound(results):

@@ -1,6 +1,6 @@
 /* Inline definitions of the small OpenCL builtins the passes call most (dot,
  * normalize, length, sqrt, rsqrt, fmax, fmin, clamp, fabs, isnan, isinf, floor,
- * rint, vload3), put in place of the builtins by the macros at the end.
+ * rint, vload3, integer min and max), put in place of the builtins by the macros at the end.
  *
  * Why: the pip wheel's PoCL 3.0 (LLVM 14), which users without root get, calls
  * every builtin as an out-of-line kernel-library function, even dot(); its
@@ -24,7 +24,11 @@
  *     random closest-hit rays at 100 k triangles ran 1.10-1.12x slower (the other
  *     ray sets 1.00-1.02x; PoCL 3.1 the same either way). The call's cost alone is
  *     not that (primary rays make the same two calls per ray); the mechanism was
- *     not isolated, the effect was measured (benchmarks/README.md).
+ *     not isolated, the effect was measured (benchmarks/README.md);
+ *   - min, max on int, uint and int8 (the traversal's sorting network on int8
+ *     keys: PoCL 3.0's twelve calls per sort cost 1.04-1.06x of every closest-hit
+ *     ray set): clang's __builtin_elementwise_min / _max on vectors, a compare
+ *     and select on scalars.
  * The macros cover the argument types the kernels use; a use with another type
  * fails to compile rather than silently calling the slow builtin. PoCL 3.0's own
  * headers define these names as macros (dot -> _cl_dot), hence the #undefs. */
@@ -94,6 +98,18 @@ CLR_OVL float3 clr_fabs(float3 x) { return as_float3(as_uint3(x) & (uint3)(0x7ff
 CLR_OVL float4 clr_fabs(float4 x) { return as_float4(as_uint4(x) & (uint4)(0x7fffffffu)); }
 CLR_OVL float8 clr_fabs(float8 x) { return as_float8(as_uint8(x) & (uint8)(0x7fffffffu)); }
 
+CLR_OVL int clr_min(int a, int b) { return b < a ? b : a; }
+CLR_OVL int clr_max(int a, int b) { return a < b ? b : a; }
+CLR_OVL uint clr_min(uint a, uint b) { return b < a ? b : a; }
+CLR_OVL uint clr_max(uint a, uint b) { return a < b ? b : a; }
+#if defined(__has_builtin) && __has_builtin(__builtin_elementwise_min) && __has_builtin(__builtin_elementwise_max)
+CLR_OVL int8 clr_min(int8 a, int8 b) { return __builtin_elementwise_min(a, b); }
+CLR_OVL int8 clr_max(int8 a, int8 b) { return __builtin_elementwise_max(a, b); }
+#else
+CLR_OVL int8 clr_min(int8 a, int8 b) { return select(a, b, b < a); }
+CLR_OVL int8 clr_max(int8 a, int8 b) { return select(a, b, a < b); }
+#endif
+
 CLR_OVL float3 clr_vload3(size_t i, __global const float* p) { return (float3)(p[3 * i], p[3 * i + 1], p[3 * i + 2]); }
 
 #undef CLR_OVL
@@ -126,6 +142,10 @@ CLR_OVL float3 clr_vload3(size_t i, __global const float* p) { return (float3)(p
 #define rint(x) clr_rint(x)
 #undef vload3
 #define vload3(i, p) clr_vload3(i, p)
+#undef min
+#define min(a, b) clr_min(a, b)
+#undef max
+#define max(a, b) clr_max(a, b)
 
 #endif /* __clang__ */
 

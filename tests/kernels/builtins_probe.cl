@@ -4,7 +4,7 @@
  * Row i of out holds CLR_PROBE_N results for inputs a[i], b[i], s[i], t[i]; a and b
  * are read with vload3, so the last three are the builtin's or the replacement's
  * load of a[i]. */
-#define CLR_PROBE_N 27
+#define CLR_PROBE_N 47
 #define CLR_PROBE_OPS(A, B, S, T, O)                                                                                   \
     {                                                                                                                  \
         float3 a_ = (A), b_ = (B);                                                                                     \
@@ -40,6 +40,16 @@
         O[24] = a_.x;                                                                                                  \
         O[25] = a_.y;                                                                                                  \
         O[26] = a_.z;                                                                                                  \
+        /* integer min / max on the inputs' bit patterns, results stored as bits */                                    \
+        int8 x_ = (int8)(as_int(s_), as_int(t_), as_int(a_.x), as_int(a_.y), as_int(a_.z), as_int(b_.x),               \
+                         as_int(b_.y), as_int(b_.z));                                                                  \
+        int8 y_ = x_.s76543210;                                                                                        \
+        O[27] = as_float(min(as_int(s_), as_int(t_)));                                                                 \
+        O[28] = as_float(max(as_int(s_), as_int(t_)));                                                                 \
+        O[29] = as_float(min(as_uint(s_), as_uint(t_)));                                                               \
+        O[30] = as_float(max(as_uint(s_), as_uint(t_)));                                                               \
+        vstore8(as_float8(min(x_, y_)), 0, O + 31);                                                                    \
+        vstore8(as_float8(max(x_, y_)), 0, O + 39);                                                                    \
     }
 
 __kernel void builtins_ref(__global const float* a, __global const float* b, __global const float* s,
