@@ -135,9 +135,13 @@ inline int8 bvh8_triangle8(Bvh8Ray q, __global const Triangle4* restrict b0, __g
 /* Closest hit among the NB Triangle4 blocks at BLK, tested two at a time: lanes
  * accepted one by one against best in lane order (block by block, as if tested one
  * at a time: the second block's lanes were masked against the older best, and the
- * accept compares them with the newer one) (bvh_traverse's CLR_ACCEPT, so ties within a block go as in the
- * reference); updates best, fb1, fb2, found of bvh8_traverse. A macro: the same code
- * as an inline function with pointer outputs ran 10-15 % slower. */
+ * accept compares them with the newer one), with bvh_traverse's CLR_ACCEPT test, so
+ * ties within a block go as in the reference; updates best, fb1, fb2, found of
+ * bvh8_traverse. Only the lanes hit are visited, by a loop over the set bits of the
+ * mask (mostly one), their values taken out by shuffle: a branch per lane, eight per
+ * test, each taken at a random lane, cost 1.03x on random and 1.06x on primary rays.
+ * A macro: the same code as an inline function with pointer outputs ran 10-15 %
+ * slower. */
 #define CLR8_LEAF_CLOSEST(BLK, NB)                                                                                     \
     {                                                                                                                  \
         __global const Triangle4* blk_ = (BLK);                                                                        \
