@@ -2,8 +2,8 @@
  * the same inputs: CLR_PROBE_OPS is expanded once before the header's macros exist
  * (builtins_ref: the builtins) and once after (builtins_clr: the replacements).
  * Row i of out holds CLR_PROBE_N results for inputs a[i], b[i], s[i], t[i]; a and b
- * are read with vload3, so the last three are the builtin's or the replacement's
- * load of a[i]. */
+ * are read with vload3, so O[24..26] are the builtin's or the replacement's load of
+ * a[i], and O[27..46] integer min / max results as bit patterns. */
 #define CLR_PROBE_N 47
 #define CLR_PROBE_OPS(A, B, S, T, O)                                                                                   \
     {                                                                                                                  \
