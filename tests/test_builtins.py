@@ -1,8 +1,9 @@
 """kernels/common/builtins.h: the inline stand-ins for dot, normalize, length, sqrt,
 rsqrt, fmax, fmin, clamp, fabs, floor, rint, isnan, isinf, vload3 and the integer
 min and max (there because the pip wheel's PoCL 3.0 calls every builtin out of
-line) against the device's own builtins, on random inputs spread over the whole float range and on the special
-values (0, -0, subnormals, FLT_MIN, FLT_MAX, +-inf, NaN, rounding ties).
+line) against the device's own builtins, on random inputs spread over the whole
+float range and on the special values (0, -0, subnormals, FLT_MIN, FLT_MAX, +-inf,
+NaN, rounding ties).
 
 Exact operations must agree bit for bit (NaN with NaN); dot, length and normalize
 within a few rounding errors of the sum of products (the builtin may contract to
