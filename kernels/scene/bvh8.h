@@ -36,20 +36,18 @@
  * rays: 1.26x; elsewhere 1.0-1.1x. A Triangle4 block is 160 bytes: three lines. */
 #if defined(__has_builtin)
 #if __has_builtin(__builtin_prefetch)
-#define CLR8_PREFETCH_NODE(P)                                                                                          \
-    {                                                                                                                  \
-        __global const char* p_ = (__global const char*)(P);                                                           \
-        __builtin_prefetch(p_);                                                                                        \
-        __builtin_prefetch(p_ + 64);                                                                                   \
-        __builtin_prefetch(p_ + 128);                                                                                  \
-        __builtin_prefetch(p_ + 192);                                                                                  \
-    }
 #define CLR8_PREFETCH_BLOCK(P)                                                                                         \
     {                                                                                                                  \
         __global const char* p_ = (__global const char*)(P);                                                           \
         __builtin_prefetch(p_);                                                                                        \
         __builtin_prefetch(p_ + 64);                                                                                   \
         __builtin_prefetch(p_ + 128);                                                                                  \
+    }
+/* a node: the block's three lines and the fourth (child and count) */
+#define CLR8_PREFETCH_NODE(P)                                                                                          \
+    {                                                                                                                  \
+        CLR8_PREFETCH_BLOCK(P)                                                                                         \
+        __builtin_prefetch((__global const char*)(P) + 192);                                                           \
     }
 #endif
 #endif
