@@ -146,13 +146,17 @@ TRIANGLE4 = _s(
 # Materials and lights
 MATERIAL = _s(
     "Material",
-    "Metallic-roughness material (glTF 2.0 core model).",
+    "One material: its BSDF (kernels/scene/bsdf.h), emission and texture.",
     ("base_color", "float4", "linear RGB base colour (albedo), w unused"),
     ("emission", "float4", "emitted radiance, W/(m^2 sr) per RGB channel, strength applied; w unused"),
-    ("metallic", "float", "0 dielectric .. 1 metal"),
-    ("roughness", "float", "perceptual roughness; GGX alpha = roughness^2, clamped in the kernel"),
+    ("metallic", "float", "0 dielectric .. 1 metal (CLR_BSDF_METALLIC_ROUGHNESS; 0 for Lambert)"),
+    ("roughness", "float", "perceptual roughness; GGX alpha = roughness^2, clamped in the kernel (1 for Lambert)"),
     ("base_color_texture", "int", "index into the texture table, -1 if none"),
     ("flags", "uint", "CLR_MATERIAL_* bits"),
+    ("bsdf", "uint", "CLR_BSDF_LAMBERT or CLR_BSDF_METALLIC_ROUGHNESS: fixed by the material alone"),
+    ("pad0", "uint", "padding"),
+    ("pad1", "uint", "padding"),
+    ("pad2", "uint", "padding"),
 )
 
 LIGHT = _s(
@@ -194,7 +198,7 @@ SURFACE = _s(
     "Surface",
     "G-buffer entry: the primary hit of a pixel.",
     ("position", "float4", "world-space hit point; w = hit distance t along the primary ray"),
-    ("geo_normal", "float4", "geometric normal (unit), facing the camera ray; w unused"),
+    ("geo_normal", "float4", "geometric normal (unit), facing the camera ray; w = the material's bsdf (CLR_BSDF_*) as a float"),
     ("shading_normal", "float4", "interpolated shading normal (unit), same hemisphere as geo_normal"),
     ("base_color", "float4", "linear RGB albedo; w = metallic"),
     ("emission", "float4", "emitted radiance towards the camera W/(m^2 sr); w = perceptual roughness"),
@@ -293,6 +297,10 @@ CONSTANTS = {
     "CLR_LIGHT_SPOT": 2,
     "CLR_LIGHT_DOUBLE_SIDED": 1,
     "CLR_MATERIAL_DOUBLE_SIDED": 1,
+    # BSDF kinds (Material.bsdf). The kernels are built with CLR_BSDF_KINDS, the bit
+    # mask sum(1 << kind) of the kinds the scene's materials use.
+    "CLR_BSDF_LAMBERT": 0,
+    "CLR_BSDF_METALLIC_ROUGHNESS": 1,
     "CLR_MIS_CONSTANT": 0,
     "CLR_MIS_BALANCE": 1,
     "CLR_MIS_PAIRWISE": 2,
@@ -308,6 +316,12 @@ CONSTANTS = {
     "CLR_LOCAL_SIZE": 64,
     **{f"CLR_ERR_{name}": i for i, name in enumerate(ERRORS)},
     "CLR_ERR_COUNT": len(ERRORS),
+}
+
+# Material.bsdf names (clrestir.scene.model, the scene files) -> CLR_BSDF_* values.
+BSDF_KINDS = {
+    "lambert": CONSTANTS["CLR_BSDF_LAMBERT"],
+    "metallic-roughness": CONSTANTS["CLR_BSDF_METALLIC_ROUGHNESS"],
 }
 
 MIS_MODES = {

@@ -137,8 +137,13 @@ class SceneData:
         for i, m in enumerate(scene.materials):
             mats[i]["base_color"] = (*m.base_color, 1.0)
             mats[i]["emission"] = (*m.emission, 0.0)
-            mats[i]["metallic"] = m.metallic
-            mats[i]["roughness"] = m.roughness
+            kind = layout.BSDF_KINDS[m.bsdf]
+            mats[i]["bsdf"] = kind
+            # A Lambert material's metallic and roughness are unused: 0 and 1 on the
+            # device, so the metallic/roughness AOVs show what is evaluated.
+            lambert = kind == layout.CONSTANTS["CLR_BSDF_LAMBERT"]
+            mats[i]["metallic"] = 0.0 if lambert else m.metallic
+            mats[i]["roughness"] = 1.0 if lambert else m.roughness
             mats[i]["base_color_texture"] = m.base_color_texture if m.base_color_texture < len(scene.textures) else -1
             mats[i]["flags"] = layout.CONSTANTS["CLR_MATERIAL_DOUBLE_SIDED"] if m.double_sided else 0
 
@@ -159,11 +164,14 @@ class SceneData:
             light_tri_light = np.full(1, -1, np.int32)
 
         # Features from the materials triangles actually use: a scene file may define
-        # materials it never assigns, and they must not switch on code paths.
+        # materials it never assigns, and they must not switch on code paths. Features
+        # only leave out code no material needs: CLR_BSDF_KINDS compiles the BSDF kinds
+        # in use (each material keeps its own, Material.bsdf); with one kind the
+        # per-material dispatch disappears.
         used = [scene.materials[i] for i in np.unique(mat_ids)]
         textured = any(m.base_color_texture >= 0 for m in used) and len(scene.textures) > 0
         self.features = {
-            "CLR_GGX": int(any(m.is_glossy for m in used)),
+            "CLR_BSDF_KINDS": sum(1 << k for k in sorted({layout.BSDF_KINDS[m.bsdf] for m in used})),
             "CLR_LIGHT_KINDS": light_kinds_mask(lights),
         }
         if textured:

@@ -1,4 +1,5 @@
-"""BSDF library (kernels/scene/bsdf.h): Lambert build, GGX build, sampling vs pdf.
+"""BSDF library (kernels/scene/bsdf.h): Lambert build, metallic-roughness (GGX) build,
+the build with both kinds (dispatch per material), sampling vs pdf.
 
 Randomised decisions in this module share alpha = 0.01 (Sidak over N_DECISIONS);
 every chi-square test has a negative control that must be rejected. Directions are
@@ -13,6 +14,7 @@ from conftest import TEST_KERNELS
 from scipy import stats
 
 from clrestir import program
+from clrestir.layout import CONSTANTS as C
 from stat_tools import chi2_gof, integrate_cells, sidak, z_test
 
 KERNEL = str(TEST_KERNELS / "sampling_bsdf.cl")
@@ -26,12 +28,22 @@ ALPHA = sidak(0.01, N_DECISIONS)
 Z_CRIT = stats.norm.isf(ALPHA)  # one-sided bound for the furnace z-tests
 
 
-class Bsdf:
-    """Runs the test kernels of one build (Lambert or GGX) with cached buffers."""
+LAMBERT = C["CLR_BSDF_LAMBERT"]
+METALLIC_ROUGHNESS = C["CLR_BSDF_METALLIC_ROUGHNESS"]
 
-    def __init__(self, device, ggx):
+
+class Bsdf:
+    """Runs the test kernels of one build with cached buffers: ``ggx`` False compiles
+    Lambert only, True the metallic-roughness model only, ``kinds`` (a CLR_BSDF_KINDS
+    mask) overrides both. ``kind`` is the material's CLR_BSDF_* (the build's own kind
+    by default; it matters only in a build with both)."""
+
+    def __init__(self, device, ggx, kinds=None, kind=None):
         self.d = device
-        self.prog = program.build(device, [KERNEL], {"CLR_GGX": 1} if ggx else {})
+        if kinds is None:
+            kinds = 1 << (METALLIC_ROUGHNESS if ggx else LAMBERT)
+        self.kind = np.uint32((METALLIC_ROUGHNESS if ggx else LAMBERT) if kind is None else kind)
+        self.prog = program.build(device, [KERNEL], {"CLR_BSDF_KINDS": kinds})
         self.k_sample = self.prog.kernel("test_bsdf_sample")
         self.k_eval = self.prog.kernel("test_bsdf_eval")
         rng = np.random.default_rng(31 + ggx)
@@ -41,9 +53,8 @@ class Bsdf:
         self.out_dir = cl.Buffer(device.context, MF.WRITE_ONLY, N * 16)
         self.out_pdf = cl.Buffer(device.context, MF.WRITE_ONLY, N * 4)
 
-    @staticmethod
-    def _args(params, rough, n, wo):
-        return (np.array(params, np.float32), np.float32(rough),
+    def _args(self, params, rough, n, wo):
+        return (np.array(params, np.float32), np.float32(rough), self.kind,
                 np.array([*n, 0], np.float32), np.array([*wo, 0], np.float32))
 
     def sample(self, params, rough, n, wo):
@@ -228,3 +239,32 @@ def test_bsdf_ggx_white_furnace(ggx, rough):
         lo, _ = _albedo(ggx, (1.0, 1.0, 1.0, 1.0), 0.03, 80.0)
         hi, _ = _albedo(ggx, (1.0, 1.0, 1.0, 1.0), rough, 80.0)
         assert hi[1] < lo[1]
+
+
+@pytest.mark.parametrize("kind", [LAMBERT, METALLIC_ROUGHNESS])
+def test_bsdf_both_kinds_build_dispatches_per_material(device, lambert, ggx, kind):
+    """With both kinds compiled (a scene with Lambert and glossy materials), each
+    material is evaluated, sampled and its pdf computed exactly as in the build of its
+    kind alone: compiling in another kind never changes a material. The parameters are
+    those of a Lambert wall (metallic 0, roughness 1), where the old behaviour (every
+    material through the metallic-roughness model once any was glossy) darkened it."""
+    both = Bsdf(device, ggx=kind == METALLIC_ROUGHNESS, kinds=(1 << LAMBERT) | (1 << METALLIC_ROUGHNESS), kind=kind)
+    alone = ggx if kind == METALLIC_ROUGHNESS else lambert
+    rng = np.random.default_rng(35)
+    wi = rng.normal(size=(4000, 3))
+    wi /= np.linalg.norm(wi, axis=1, keepdims=True)
+    for params, rough in (((0.7, 0.6, 0.5, 0.0), 1.0), ((0.9, 0.7, 0.2, 1.0), 0.3)):
+        for theta in (10.0, 60.0, 85.0):
+            f_b, p_b = both.eval(params, rough, Z, _wo(theta), wi)
+            f_a, p_a = alone.eval(params, rough, Z, _wo(theta), wi)
+            np.testing.assert_array_equal(f_b, f_a)
+            np.testing.assert_array_equal(p_b, p_a)
+            d_b, q_b = both.sample(params, rough, Z, _wo(theta))
+            d_a, q_a = alone.sample(params, rough, Z, _wo(theta))
+            np.testing.assert_array_equal(d_b, d_a)
+            np.testing.assert_array_equal(q_b, q_a)
+    # negative control: the Lambert wall through the other kind differs (by ~7 %)
+    other = ggx if kind == LAMBERT else lambert
+    f_o, _ = other.eval((0.7, 0.6, 0.5, 0.0), 1.0, Z, _wo(30.0), wi)
+    f_b, _ = both.eval((0.7, 0.6, 0.5, 0.0), 1.0, Z, _wo(30.0), wi)
+    assert np.abs(f_o - f_b).max() > 1e-3 * np.abs(f_b).max()

@@ -8,11 +8,12 @@ import pytest
 
 import toy_scenes
 from clrestir import program
+from clrestir.layout import CONSTANTS as C
 from clrestir.errors import KernelBuildError
 from clrestir.pipeline import PASS_FILES, Renderer, camera_vectors
 from clrestir.scene import shapes
 from clrestir.scene.camera_path import CameraPath
-from clrestir.scene.model import Camera, Material
+from clrestir.scene.model import Camera, Material, PunctualLight
 from clrestir.settings import RenderSettings
 
 
@@ -72,24 +73,33 @@ def test_motion_vectors_follow_the_camera(device):
 
 def test_features_follow_the_scene(device):
     diffuse = Renderer(_wall_scene(emissive=True), RenderSettings(resolution=(2, 2), mutations=0), device)
-    assert diffuse.data.features["CLR_GGX"] == 0
+    assert diffuse.data.features["CLR_BSDF_KINDS"] == 1 << C["CLR_BSDF_LAMBERT"]
     assert diffuse.data.features["CLR_LIGHT_KINDS"] == 1
     glossy = Renderer(toy_scenes.shadow_edge_scene(glossy=True), RenderSettings(resolution=(2, 2), mutations=0),
                       device)
-    assert glossy.data.features["CLR_GGX"] == 1
+    # a glossy floor beside a Lambert box and lights: both kinds, each material its own
+    assert glossy.data.features["CLR_BSDF_KINDS"] == (1 << C["CLR_BSDF_LAMBERT"]) | (1 << C["CLR_BSDF_METALLIC_ROUGHNESS"])
 
 
-@pytest.mark.parametrize(
-    "features",
-    [
-        {"CLR_GGX": 0, "CLR_LIGHT_KINDS": 1},
-        {"CLR_GGX": 1, "CLR_LIGHT_KINDS": 1},
-        {"CLR_GGX": 1, "CLR_LIGHT_KINDS": 2},
-        {"CLR_GGX": 0, "CLR_LIGHT_KINDS": 6},
-        {"CLR_GGX": 1, "CLR_LIGHT_KINDS": 7},
-        {"CLR_GGX": 1, "CLR_LIGHT_KINDS": 7, "CLR_TEXTURES": 1},
-    ],
-)
+LAMBERT_ONLY = 1 << C["CLR_BSDF_LAMBERT"]
+GLTF_ONLY = 1 << C["CLR_BSDF_METALLIC_ROUGHNESS"]
+BOTH = LAMBERT_ONLY | GLTF_ONLY
+# The supported feature permutations. Every one shares its light kinds with another
+# that differs in the BSDF kinds or textures, so each is compared with a partner below.
+PERMUTATIONS = [
+    {"CLR_BSDF_KINDS": LAMBERT_ONLY, "CLR_LIGHT_KINDS": 1},
+    {"CLR_BSDF_KINDS": GLTF_ONLY, "CLR_LIGHT_KINDS": 1},
+    {"CLR_BSDF_KINDS": BOTH, "CLR_LIGHT_KINDS": 1},
+    {"CLR_BSDF_KINDS": GLTF_ONLY, "CLR_LIGHT_KINDS": 2},
+    {"CLR_BSDF_KINDS": BOTH, "CLR_LIGHT_KINDS": 2},
+    {"CLR_BSDF_KINDS": LAMBERT_ONLY, "CLR_LIGHT_KINDS": 6},
+    {"CLR_BSDF_KINDS": BOTH, "CLR_LIGHT_KINDS": 6},
+    {"CLR_BSDF_KINDS": BOTH, "CLR_LIGHT_KINDS": 7},
+    {"CLR_BSDF_KINDS": BOTH, "CLR_LIGHT_KINDS": 7, "CLR_TEXTURES": 1},
+]
+
+
+@pytest.mark.parametrize("features", PERMUTATIONS)
 def test_every_supported_permutation_builds(device, features):
     """The supported feature permutations (kept in this table) all compile."""
     files = list(PASS_FILES)
@@ -98,6 +108,100 @@ def test_every_supported_permutation_builds(device, features):
     prog = program.build(device, files, features)
     for name in ("gbuffer", "initial_candidates", "temporal_reuse", "spatial_reuse", "shade", "reference"):
         assert prog.kernel(name) is not None
+
+
+# Materials of the permutation scenes: two walls side by side. A material with the same
+# name is the same definition in every scene that uses it.
+WALL_A = Material("A lambert", (0.6, 0.5, 0.4))
+WALL_A_GLTF = Material("A gltf", (0.6, 0.5, 0.4), bsdf="metallic-roughness")  # metallic 0, roughness 1: not Lambert
+WALL_B = Material("B glossy", (0.3, 0.5, 0.7), metallic=1.0, roughness=0.4)
+WALL_B_LAMBERT = Material("B lambert", (0.3, 0.5, 0.7))
+WALL_B_TEXTURED = Material("B textured", (0.3, 0.5, 0.7), metallic=1.0, roughness=0.4, base_color_texture=0)
+
+
+def _permutation_scene(features, wall_a=None):
+    """A scene whose kernel features are exactly ``features``: wall A (x < 0) and wall
+    B (x > 0) facing the camera, Lambert or metallic-roughness as the BSDF kinds
+    allow, lit by the light kinds' emitters (a triangle light, a point light, a spot)."""
+    kinds, lk = features["CLR_BSDF_KINDS"], features["CLR_LIGHT_KINDS"]
+    a = wall_a or (WALL_A if kinds & LAMBERT_ONLY else WALL_A_GLTF)
+    b = (WALL_B_TEXTURED if features.get("CLR_TEXTURES") else WALL_B) if kinds & GLTF_ONLY else WALL_B_LAMBERT
+    # the emitter's base is black; its kind must be one the permutation compiles
+    panel = (Material("panel", (0, 0, 0), emission=(8.0, 7.0, 6.0)) if kinds & LAMBERT_ONLY else
+             Material("panel gltf", (0, 0, 0), emission=(8.0, 7.0, 6.0), bsdf="metallic-roughness"))
+    mats = [a, b, panel]
+    parts = [(*shapes.quad((-2, -1, 0), (2, 0, 0), (0, 2, 0)), 0), (*shapes.quad((0, -1, 0), (2, 0, 0), (0, 2, 0)), 1)]
+    if lk & 1:  # a panel above the camera's view, facing down and towards the walls
+        parts.append((*shapes.quad((-0.6, 1.6, 0.4), (1.2, 0, 0), (0, -0.3, 0.8)), 2))
+    sc = toy_scenes.build(parts, mats, Camera((0, 0, 3.2), (0, 0, 0), (0, 1, 0), 50.0))
+    sc.uvs = np.tile(np.array([[0, 0], [1, 0], [1, 1], [0, 1]], np.float32), (len(sc.positions) // 4, 1))
+    sc.textures = [np.random.default_rng(5).random((4, 4, 3)).astype(np.float32)]
+    if lk & 2:
+        sc.lights.append(PunctualLight("point", (-1.2, 0.6, 1.5), (3.0, 2.0, 1.0)))
+    if lk & 4:
+        sc.lights.append(PunctualLight("spot", (1.0, -0.5, 2.0), (4.0, 4.0, 5.0), direction=(0.0, 0.2, -1.0),
+                                       inner_cone=0.3, outer_cone=0.7))
+    return sc
+
+
+def _permutation_images(device, features, wall_a=None):
+    """(material name per pixel, reference image, image of 2 frames without reuse) of
+    the permutation scene, rendered by the build of exactly ``features``."""
+    settings = RenderSettings(resolution=(24, 12), spatial_neighbors=0, temporal=False, mutations=1, seed=3)
+    r = Renderer(_permutation_scene(features, wall_a), settings, device)
+    assert r.data.features == features  # the scene selects this permutation
+    g = r.gbuffer()
+    names = np.array([m.name for m in r.scene.materials] + ["miss"])
+    order = r.scene.material_ids[_bvh_order(r)]
+    tri = g["triangle"]
+    mat = np.where(tri >= 0, order[np.maximum(tri, 0)], len(names) - 1)
+    ref, _ = r.reference(8, seed=11)
+    return names[mat], ref, r.render(2).image
+
+
+def _bvh_order(r):
+    """Scene triangle index of each BVH-order triangle (what Surface.triangle counts)."""
+    from clrestir.bvh import build_bvh
+
+    tri = r.scene.positions[r.scene.indices].astype(np.float32)
+    return build_bvh(tri[:, 0], tri[:, 1], tri[:, 2]).order
+
+
+def _shared_mismatch(p, q):
+    """Pixels that show the same material in both renders but differ in either image."""
+    (na, ra, ia), (nb, rb, ib) = p, q
+    same = (na == nb) & (na != "miss")
+    differ = np.any(ra != rb, axis=-1) | np.any(ia != ib, axis=-1)
+    return int(same.sum()), int((same & differ).sum())
+
+
+def test_permutations_render_shared_materials_identically(device):
+    """Kernel specialisation may remove code, never change a material: every
+    permutation renders the materials it shares with another permutation (same light
+    kinds, other BSDF kinds or textures) to the same bits, in the reference estimator
+    and in frames of initial candidates + mutation + shading (per-pixel passes: no
+    reuse, so a pixel sees only its own material). Negative control: the old
+    behaviour, wall A evaluated by the metallic-roughness model at metallic 0,
+    roughness 1, differs on every pixel of the wall."""
+    renders = {i: _permutation_images(device, f) for i, f in enumerate(PERMUTATIONS)}
+    compared = set()
+    for i, f in enumerate(PERMUTATIONS):
+        for j in range(i + 1, len(PERMUTATIONS)):
+            if PERMUTATIONS[j]["CLR_LIGHT_KINDS"] != f["CLR_LIGHT_KINDS"]:
+                continue
+            shared, bad = _shared_mismatch(renders[i], renders[j])
+            assert bad == 0, (f, PERMUTATIONS[j], f"{bad} of {shared} shared pixels differ")
+            if shared > 50:
+                compared |= {i, j}
+    assert compared == set(range(len(PERMUTATIONS)))  # every permutation had a partner
+    lambert = renders[0]  # Lambert walls, triangle light
+    old = _permutation_images(device, PERMUTATIONS[2], wall_a=WALL_A_GLTF.__class__(**{**WALL_A_GLTF.__dict__,
+                                                                                        "name": WALL_A.name}))
+    on_a = lambert[0] == WALL_A.name
+    assert on_a.sum() > 50 and np.all(old[0][on_a] == WALL_A.name)
+    ratio = old[1][on_a].sum() / lambert[1][on_a].sum()
+    assert ratio < 0.97, ratio  # the dielectric layer darkens the wall (~0.93)
+    assert _shared_mismatch(lambert, old)[1] == on_a.sum()
 
 
 def test_build_error_names_file_and_line(device, tmp_path):

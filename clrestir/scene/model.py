@@ -13,9 +13,23 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
+BSDFS = ("lambert", "metallic-roughness")  # Material.bsdf values (kernels/scene/bsdf.h)
+
+
 @dataclass
 class Material:
-    """One metallic-roughness material (the glTF 2.0 core model)."""
+    """One material with exactly one BSDF, fixed by the material alone (never by the
+    other materials of the scene):
+
+    - ``"lambert"``: f_r = base_color / pi; ``metallic`` and ``roughness`` unused.
+    - ``"metallic-roughness"``: the glTF 2.0 core model (Fresnel-weighted diffuse plus
+      a GGX lobe, F0 = mix(0.04, base_color, metallic)), at any roughness.
+
+    ``bsdf=None`` picks by the parameters: Lambert when metallic == 0 and roughness == 1
+    (the defaults), else metallic-roughness. Loaders set it explicitly (a glTF
+    material is metallic-roughness even at metallic 0, roughness 1);
+    docs/scene-format.md lists each format's mapping.
+    """
 
     name: str = "default"
     base_color: tuple = (0.8, 0.8, 0.8)  # linear RGB albedo
@@ -24,6 +38,13 @@ class Material:
     emission: tuple = (0.0, 0.0, 0.0)  # radiance W/(m^2 sr), strength applied
     double_sided: bool = False  # emitters: emit from both faces
     base_color_texture: int = -1  # index into Scene.textures
+    bsdf: str | None = None  # one of BSDFS; None: inferred as described above
+
+    def __post_init__(self):
+        if self.bsdf is None:
+            self.bsdf = "lambert" if (self.metallic == 0.0 and self.roughness == 1.0) else "metallic-roughness"
+        if self.bsdf not in BSDFS:
+            raise ValueError(f"material {self.name!r}: bsdf must be one of {', '.join(BSDFS)}, got {self.bsdf!r}")
 
     @property
     def is_emissive(self) -> bool:
@@ -31,11 +52,8 @@ class Material:
 
     @property
     def is_glossy(self) -> bool:
-        """True when the GGX lobe matters (metal, or a specular dielectric layer)."""
-        # Every dielectric has a Fresnel-weighted specular layer in our model; treat
-        # a rough (roughness == 1) non-metal as diffuse-only so that Lambert-only
-        # scenes build without the GGX code.
-        return self.metallic > 0.0 or self.roughness < 1.0
+        """True when the material has a GGX lobe (the metallic-roughness model)."""
+        return self.bsdf == "metallic-roughness"
 
 
 @dataclass
