@@ -146,7 +146,7 @@ class Toy:
         up = lambda a: cl.Buffer(ctx, MF.READ_ONLY | MF.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(a))  # noqa: E731
         # the passes' tree: BVH8 nodes and Triangle4 leaf blocks
         self.bufs = [up(b8.nodes), up(leaf_blocks(b8, t32[:, 0], t32[:, 1], t32[:, 2])), up(self.lights), up(self.alias)]
-        # Built like the pipeline, but with the Lambert-only BSDF (no CLR_GGX define).
+        # Built like the pipeline, but with the Lambert-only BSDF (the CLR_BSDF_KINDS default).
         self.kernel = program.build(device, ["passes/mutate.cl"], {"CLR_LIGHT_KINDS": 1}).kernel("mutate")
         self.errors = cl.Buffer(ctx, MF.READ_WRITE, 4 * C["CLR_ERR_COUNT"])
         self.stats = cl.Buffer(ctx, MF.READ_WRITE, layout.MUTATION_STATS.dtype.itemsize)

@@ -7,7 +7,9 @@ graph is slow; reading each primitive once and transforming it per instance with
 matrix product keeps MetalRoughSpheresNoTextures (~1.04 M triangles) well under a second.
 
 Reduction to our model (``clrestir.scene.model``):
-- materials: core metallic-roughness factors; ``emission = emissiveFactor *
+- materials: every glTF material gets the metallic-roughness BSDF (its core
+  factors; metallic 0, roughness 1 included: that is not Lambert); a primitive
+  without a material gets clrestir's default (Lambert, base colour 0.8); ``emission = emissiveFactor *
   KHR_materials_emissive_strength.emissiveStrength`` (radiance, W/(m^2 sr));
   ``baseColorTexture`` decoded sRGB -> linear float RGB (H, W, 3) into ``scene.textures``
   (TEXCOORD_0 goes to ``scene.uvs``); other textures (normal, emissive, metallic-roughness,
@@ -272,6 +274,7 @@ def _material(doc: dict, i: int, tex_of_image) -> Material:
         emission=tuple(em),
         double_sided=bool(m.get("doubleSided", False)),
         base_color_texture=tex,
+        bsdf="metallic-roughness",  # the glTF model at every metallic and roughness
     )
 
 

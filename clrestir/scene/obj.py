@@ -11,15 +11,17 @@ Shading normals: kept only when every face corner has a ``vn``; otherwise the me
 flat-shaded (``normals = None``). UVs are kept when any corner has a ``vt``; corners
 without one get (0, 0).
 
-MTL reduction to metallic-roughness (documented heuristics, not a physical conversion):
+MTL -> BSDF (documented heuristics, not a physical conversion; docs/scene-format.md):
+- Lambert when the material has no ``Pr``, no ``Pm`` and a black (or no) ``Ks``:
+  a ``Kd``-only material is diffuse. ``illum`` is ignored.
+- otherwise the metallic-roughness model, with
+  - roughness: ``Pr`` if present; else 1 if ``Ks`` is black; else from the Phong
+    exponent, alpha = sqrt(2 / (Ns + 2)) (Walter et al. 2007, Phong <-> Beckmann), and
+    since our roughness is perceptual (alpha = roughness^2), roughness = (2 / (Ns + 2))^(1/4);
+  - metallic: ``Pm`` if present; else 1 when ``Kd`` is black and ``Ks`` is not (a pure
+    specular material, base_color = Ks), else 0.
 - ``Kd`` -> base_color; ``map_Kd`` -> base_color_texture (sRGB decoded to linear).
 - ``Ke`` -> emission, as HDR radiance W/(m^2 sr) (``Ke 17 12 4`` stays 17, 12, 4).
-- roughness: ``Pr`` if present; else if ``Ks`` is black the material is diffuse-only
-  (roughness 1); else from the Phong exponent, alpha = sqrt(2 / (Ns + 2)) (Walter et
-  al. 2007, Phong <-> Beckmann), and since our roughness is perceptual (alpha =
-  roughness^2), roughness = (2 / (Ns + 2))^(1/4).
-- metallic: ``Pm`` if present; else 1 when ``Kd`` is black and ``Ks`` is not (a pure
-  specular material, base_color = Ks), else 0.
 A missing MTL file or unknown material name warns and uses the default material.
 """
 
@@ -79,6 +81,7 @@ def parse_mtl(path: Path) -> dict[str, tuple[Material, str | None]]:
             if metallic == 1.0:
                 base = ks
         rough = cur.get("Pr")
+        lambert = rough is None and cur.get("Pm") is None and max(ks) == 0.0
         if rough is None:
             if max(ks) == 0.0 and metallic == 0.0:
                 rough = 1.0
@@ -91,6 +94,7 @@ def parse_mtl(path: Path) -> dict[str, tuple[Material, str | None]]:
             metallic=float(np.clip(metallic, 0.0, 1.0)),
             roughness=float(np.clip(rough, 0.0, 1.0)),
             emission=tuple(float(c) for c in cur.get("Ke", [0.0, 0.0, 0.0])),
+            bsdf="lambert" if lambert else "metallic-roughness",
         )
         out[cur["name"]] = (m, cur.get("map_Kd"))
 

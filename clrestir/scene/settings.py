@@ -25,9 +25,9 @@ import numpy as np
 from ..errors import ClrestirError, SceneError
 from .camera_path import KINDS as PATH_KINDS
 from .camera_path import CameraPath
-from .model import Camera, Material, PunctualLight, Scene
+from .model import BSDFS, Camera, Material, PunctualLight, Scene
 
-_MATERIAL_FIELDS = ("base_color", "metallic", "roughness", "emission", "emission_strength", "double_sided")
+_MATERIAL_FIELDS = ("bsdf", "base_color", "metallic", "roughness", "emission", "emission_strength", "double_sided")
 _SCHEMA = {
     "": {"description", "render", "camera", "materials", "meshes", "shapes", "material_overrides", "lights", "generator"},
     # [render] takes every runtime knob of clrestir.settings.RenderSettings, by the
@@ -108,6 +108,19 @@ def _material_fields(ctx: _Ctx, t: dict, where: str) -> dict:
     for k in ("metallic", "roughness"):
         if k in t:
             out[k] = ctx.number(t[k], f"{where}.{k}", 0.0, 1.0)
+    # The BSDF (docs/scene-format.md): `bsdf` if given; else metallic or roughness
+    # given means the metallic-roughness model; else the table leaves it as it was
+    # (a new [[materials]] entry: Lambert).
+    if "bsdf" in t:
+        if t["bsdf"] not in BSDFS:
+            ctx.fail(f"{where}.bsdf", f"must be one of {', '.join(repr(b) for b in BSDFS)}, got {t['bsdf']!r}")
+        out["bsdf"] = t["bsdf"]
+        if t["bsdf"] == "lambert":
+            for k in ("metallic", "roughness"):
+                if k in t:
+                    ctx.fail(f"{where}.{k}", "not used by bsdf = 'lambert' (remove it, or use 'metallic-roughness')")
+    elif "metallic" in out or "roughness" in out:
+        out["bsdf"] = "metallic-roughness"
     if "emission_strength" in t:
         out["emission_strength"] = ctx.number(t["emission_strength"], f"{where}.emission_strength", 0.0)
     if "double_sided" in t:
