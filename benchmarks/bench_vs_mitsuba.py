@@ -9,14 +9,18 @@ reference estimator agree on reflected light (emitters hidden/subtracted; mean
 relative difference on pixels away from geometric edges: Mitsuba averages over the
 pixel's area, we shoot through its centre).
 
-Material mapping (``Scene`` -> Mitsuba 3):
-  - roughness == 1 and metallic == 0 (Lambert)  -> ``diffuse`` reflectance = base_color
-    (identical BSDFs: albedo / pi);
-  - metallic > 0                                -> ``roughconductor`` GGX,
-    alpha = roughness^2, specular_reflectance = base_color (approximate: Mitsuba's
-    conductor with material "none" has no Fresnel term; ours uses Schlick on F0);
-  - other dielectrics (roughness < 1)           -> ``principled`` (base_color,
-    metallic, roughness; approximate);
+Material mapping (``Scene`` -> Mitsuba 3), by each material's own ``bsdf``:
+  - ``lambert``            -> ``diffuse`` reflectance = base_color (identical BSDFs:
+    albedo / pi);
+  - ``metallic-roughness`` -> ``principled`` with base_color, metallic, roughness and
+    specular 0.5 (F0 = 0.08 * 0.5 = 0.04, ours). At metallic 1 both are a GGX lobe
+    with Schlick Fresnel on F0 = base_color, alpha = roughness^2; the one difference
+    is the Smith term: Mitsuba's is separable, G1(wo) G1(wi), ours height-correlated,
+    1 / (1 + L(wo) + L(wi)), so ours / Mitsuba's = 1 + L(wo) L(wi) / (1 + L(wo) + L(wi))
+    >= 1: +2.7 % at roughness 0.7 for wo at 80 deg and wi at 45 deg, < 0.02 % at
+    roughness 0.2 below 80 deg (``smith_ratio``). Below metallic 1 it is approximate:
+    principled's diffuse is Disney's (retro-reflection), ours Lambert weighted by the
+    Fresnel transmittance, and it mixes a dielectric Fresnel in.
   - every BSDF is wrapped in ``twosided``; an emissive material adds an ``area``
     emitter with radiance = emission (one-sided along the triangle's geometric
     normal v0->v1 x v0->v2, as ours; double-sided emitters get a flipped copy);
@@ -76,15 +80,27 @@ def _write_ply(path: Path, verts: np.ndarray, faces: np.ndarray) -> None:
 
 
 def _bsdf(m) -> dict:
-    if m.metallic > 0:
-        inner = {"type": "roughconductor", "distribution": "ggx", "material": "none",
-                 "alpha": max(m.roughness**2, 1e-3), "specular_reflectance": {"type": "rgb", "value": list(m.base_color)}}
-    elif m.roughness < 1.0:
-        inner = {"type": "principled", "base_color": {"type": "rgb", "value": list(m.base_color)},
-                 "metallic": float(m.metallic), "roughness": float(m.roughness)}
-    else:
+    if m.bsdf == "lambert":
         inner = {"type": "diffuse", "reflectance": {"type": "rgb", "value": list(m.base_color)}}
+    elif m.bsdf == "metallic-roughness":
+        inner = {"type": "principled", "base_color": {"type": "rgb", "value": list(m.base_color)},
+                 "metallic": float(m.metallic), "roughness": float(m.roughness), "specular": 0.5}
+    else:
+        raise ClrestirError(f"material {m.name!r}: bsdf {m.bsdf!r} is not mapped to Mitsuba")
     return {"type": "twosided", "bsdf": inner}
+
+
+def smith_ratio(roughness: float, theta_o_deg: float, theta_i_deg: float) -> float:
+    """Our height-correlated Smith G2 over Mitsuba's separable G1(wo) G1(wi) for GGX
+    (alpha = roughness^2): 1 + L(wo) L(wi) / (1 + L(wo) + L(wi)), L the Smith Lambda."""
+    a2 = roughness**4
+
+    def lam(theta):
+        t = np.tan(np.radians(theta))
+        return 0.5 * (np.sqrt(1.0 + a2 * t * t) - 1.0)
+
+    lo, li = lam(theta_o_deg), lam(theta_i_deg)
+    return float(1.0 + lo * li / (1.0 + lo + li))
 
 
 def mitsuba_scene_dict(scene, resolution, spp: int, folder: Path, frame: int = 0, hide_emitters=False) -> dict:
@@ -167,13 +183,9 @@ def agreement(ours: np.ndarray, theirs: np.ndarray, mask: np.ndarray) -> dict:
 
 
 def prune_unused_materials(scene):
-    """Drop materials no triangle uses (in place), remapping material ids.
-
-    Why: the renderer enables CLR_GGX when *any* material is glossy, and under
-    CLR_GGX every dielectric, roughness 1 included, gets the Fresnel-layered model
-    (kernels/scene/bsdf.h), not pure Lambert. The shipped Cornell box lists an
-    unused ``metal`` material, which would turn its diffuse walls into layered ones.
-    """
+    """Drop materials no triangle uses (in place), remapping material ids, so that
+    the Mitsuba scene holds only what is rendered (the shipped Cornell box lists an
+    unused ``metal`` material)."""
     used = np.unique(scene.material_ids)
     remap = np.full(len(scene.materials), -1, np.int64)
     remap[used] = np.arange(len(used))
