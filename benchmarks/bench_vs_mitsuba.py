@@ -44,22 +44,17 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from clrestir import metrics  # noqa: E402
+from clrestir import metrics, optional  # noqa: E402
 from clrestir.errors import ClrestirError  # noqa: E402
 from clrestir.settings import RenderSettings  # noqa: E402
 
 
 def set_variant() -> str:
-    """llvm_ad_rgb (needs libLLVM, Debian: libllvm19) or scalar_rgb as the fallback."""
-    import mitsuba as mi
-
-    for v in ("llvm_ad_rgb", "scalar_rgb"):
-        try:
-            mi.set_variant(v)
-            return v
-        except (ImportError, AttributeError, RuntimeError):
-            continue
-    raise RuntimeError("no usable Mitsuba RGB variant")
+    """Set and return llvm_ad_rgb (needs libLLVM >= 16, Debian: libllvm19), else
+    scalar_rgb; each probed first in a child process (clrestir.optional), so a JIT
+    crash is a message, not an abort. Raises optional.Unavailable naming the fix."""
+    mi = optional.import_mitsuba()
+    return mi.variant()
 
 
 def _write_ply(path: Path, verts: np.ndarray, faces: np.ndarray) -> None:
@@ -188,6 +183,7 @@ def bench_scene(name: str, resolution=(128, 128), spps=(1, 2, 4, 8, 16), converg
     from clrestir import sweep
     from clrestir.pipeline import Renderer
 
+    variant = set_variant()  # before any work: a missing Mitsuba fails in a second, not after the ReSTIR runs
     scene = prune_unused_materials(sweep.load_sweep_scene(name))
     scene.camera = scene.camera_at(0)  # static camera: both renderers see frame 0
     scene.camera_path = None
@@ -209,7 +205,6 @@ def bench_scene(name: str, resolution=(128, 128), spps=(1, 2, 4, 8, 16), converg
     ms_frame = float(np.median(frame_ms[1:]))
 
     with tempfile.TemporaryDirectory() as tmp:
-        variant = set_variant()
         d = mitsuba_scene_dict(scene, resolution, converged_spp, Path(tmp))
         conv, conv_ms = mitsuba_render(d, converged_spp, seed=12345)
         # Agreement on reflected light only: emitters smaller than a pixel are seen by
@@ -247,10 +242,17 @@ def main(argv=None):
     ap.add_argument("--spp", default="1,2,4,8,16")
     ap.add_argument("--converged-spp", type=int, default=1024)
     args = ap.parse_args(argv)
+    try:
+        variant, skipped = optional.mitsuba_variant()
+    except optional.Unavailable as e:
+        print(f"bench_vs_mitsuba: {e}", file=sys.stderr)
+        return 1
+    if skipped:  # the fallback is slower: say why it was taken, since the timings depend on it
+        print(f"bench_vs_mitsuba: using Mitsuba {variant} ({skipped})", file=sys.stderr)
     for name in args.scenes.split(","):
         bench_scene(name, (args.resolution, args.resolution), tuple(int(s) for s in args.spp.split(",")),
                     args.converged_spp, args.converged_spp)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -1,13 +1,31 @@
-"""Shared fixtures: one OpenCL device for the whole session (PoCL CPU by default)."""
+"""Shared fixtures: one OpenCL device for the whole run (PoCL CPU by default), the
+third-party scenes, and the optional native libraries (Mitsuba 3, OIDN, Embree).
 
+Optional libraries are probed once in a child process (clrestir/optional.py): a test
+that needs one that is missing or crashes here is skipped with a reason that names the
+fix, instead of aborting the whole run."""
+
+import os
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 SHARED = ROOT.parent / "shared"
-SHARED_SCENES = SHARED / "scenes"
+#: Third-party scenes (McGuire's Cornell box, Khronos glTF samples, ...): not part of the
+#: repository. Put them in ../shared/scenes beside the checkout, or point
+#: CLRESTIR_SHARED_SCENES at the folder.
+SHARED_SCENES = Path(os.environ.get("CLRESTIR_SHARED_SCENES") or SHARED / "scenes")
+SHARED_SCENES_MISSING = (f"third-party scenes not found at {SHARED_SCENES}: put them in ../shared/scenes "
+                         "beside the checkout or set CLRESTIR_SHARED_SCENES to their folder")
 TEST_KERNELS = Path(__file__).resolve().parent / "kernels"
+
+
+def require_shared_scenes() -> Path:
+    """SHARED_SCENES, or skip the calling test saying where to put the scenes."""
+    if not SHARED_SCENES.is_dir():
+        pytest.skip(SHARED_SCENES_MISSING)
+    return SHARED_SCENES
 
 
 @pytest.fixture(scope="session")
@@ -19,6 +37,38 @@ def device():
 
 @pytest.fixture(scope="session")
 def shared_scenes():
-    if not SHARED_SCENES.is_dir():
-        pytest.fail(f"third-party scenes not found at {SHARED_SCENES} (../shared beside the checkout)")
-    return SHARED_SCENES
+    return require_shared_scenes()
+
+
+@pytest.fixture(scope="session")
+def mitsuba():
+    """The ``mitsuba`` module with a working variant set (llvm_ad_rgb, else scalar_rgb:
+    ``mitsuba.variant()`` says which), or a skip naming the fix."""
+    from clrestir import optional
+
+    try:
+        return optional.import_mitsuba()
+    except optional.Unavailable as e:
+        pytest.skip(str(e))
+
+
+@pytest.fixture(scope="session")
+def oidn():
+    """The ``pyoidn`` module once a child process denoised with it, or a skip naming the fix."""
+    from clrestir import optional
+
+    try:
+        return optional.import_oidn()
+    except optional.Unavailable as e:
+        pytest.skip(str(e))
+
+
+@pytest.fixture(scope="session")
+def embree():
+    """The ``embreex`` module once a child process traced rays with it, or a skip naming the fix."""
+    from clrestir import optional
+
+    try:
+        return optional.import_embree()
+    except optional.Unavailable as e:
+        pytest.skip(str(e))

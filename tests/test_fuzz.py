@@ -162,7 +162,8 @@ ASSIMP_SOURCES = _assimp_sources()
 ASSIMP_PICK = ASSIMP_SOURCES[:: max(1, len(ASSIMP_SOURCES) // 10)][:10]
 
 
-@pytest.mark.parametrize("src,mode,seed", _params(SHARED_SOURCES, 4, 1, False)
+@pytest.mark.parametrize("src,mode,seed", (_params(SHARED_SOURCES, 4, 1, False)
+                                           or [pytest.param(None, None, None, id="shared-scenes-missing")])
                          + _params(SHARED_SOURCES, 16, 50_000, True)
                          + _params(SHARED_LARGE, 2, 90_000, True))
 def test_fuzz_shared_scenes(tmp_path, shared_scenes, src, mode, seed):

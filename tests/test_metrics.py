@@ -61,7 +61,7 @@ def test_metrics_gaussian_blur_preserves_constant_and_has_sigma_squared_spread()
     assert (g * x * y).sum() == pytest.approx(0.0, abs=1e-9)
 
 
-def test_metrics_denoise_reduces_error_of_noisy_image():
+def test_metrics_denoise_reduces_error_of_noisy_image(oidn):
     rng = np.random.default_rng(2)
     clean = np.full((32, 32, 3), 0.5, np.float32)
     noisy = clean * rng.exponential(1.0, (32, 32, 3)).astype(np.float32)

@@ -3,6 +3,7 @@ that match the API, every-frame output, a mesh file without a settings file, and
 the scene's [render] knobs overridden by the CLI."""
 
 import numpy as np
+import pytest
 from click.testing import CliRunner
 
 from clrestir.cli.main import cli
@@ -11,6 +12,13 @@ from conftest import SHARED_SCENES
 
 CORNELL = SHARED_SCENES / "cornell-box-mcguire" / "CornellBox-Original.obj"
 CAM = ["--camera-origin", "0,1,6.8", "--camera-target", "0,1,0", "--fov", "19.5"]
+
+
+
+
+@pytest.fixture(autouse=True)
+def _needs_cornell_obj(shared_scenes):
+    """Every test here renders McGuire's Cornell box OBJ (a third-party scene)."""
 
 
 def _run(args):

@@ -74,7 +74,7 @@ def test_sweep_bad_values_fail_before_any_work(monkeypatch, tmp_path):
     assert not (tmp_path / "images").exists()
 
 
-def test_sweep_more_candidates_lower_relmse(tmp_path):
+def test_sweep_more_candidates_lower_relmse(tmp_path, oidn):
     # 8 seeds: relMSE over few seeds is dominated by a handful of heavy-tailed pixels
     rows = sweep.run_sweep("cornell-many-lights", {"initial_light_candidates": [1, 4, 32]}, frames=2, seeds=8,
                            resolution=(32, 32), base=NO_REUSE, reference_spp=512, cache_dir=tmp_path,
@@ -93,7 +93,7 @@ def test_sweep_more_candidates_lower_relmse(tmp_path):
     assert sweep.pareto_mask(rows) == [r["pareto"] for r in rows]
 
 
-def test_sweep_reference_cached_and_outputs(monkeypatch, tmp_path):
+def test_sweep_reference_cached_and_outputs(monkeypatch, tmp_path, oidn):
     calls = []
     real = sweep._compute_reference
 
@@ -135,7 +135,7 @@ def test_sweep_reference_cached_and_outputs(monkeypatch, tmp_path):
     assert not list(out.glob(".*")), "temporary files left behind"
 
 
-def test_sweep_cli(tmp_path):
+def test_sweep_cli(tmp_path, oidn):
     from cli.main import cli
 
     r = CliRunner().invoke(cli, ["sweep", "cornell-box", "--grid", "mis=constant,bogus", "-o", str(tmp_path / "x")])
@@ -151,19 +151,25 @@ def test_sweep_cli(tmp_path):
     assert all(float(t["acceptance_rate"]) != float(t["acceptance_rate"]) for t in table)  # NaN: no mutation pass ran
 
 
-def test_bench_vs_mitsuba_agrees_with_reference_on_diffuse_cornell(tmp_path):
-    """The peer benchmark's scene mapping: Mitsuba's converged ``direct`` image and our
-    reference estimator agree on the diffuse Cornell box (reflected light, interior
-    pixels), and a 10 % emission error in the mapping would be detected."""
-    pytest.importorskip("mitsuba")
+def _bench_vs_mitsuba():
     import importlib.util
 
-    from tests.conftest import ROOT
-    from clrestir.pipeline import Renderer
+    from conftest import ROOT
 
     spec = importlib.util.spec_from_file_location("bench_vs_mitsuba", ROOT / "benchmarks" / "bench_vs_mitsuba.py")
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
+    return bench
+
+
+def test_bench_vs_mitsuba_agrees_with_reference_on_diffuse_cornell(tmp_path, mitsuba):
+    """The peer benchmark's scene mapping: Mitsuba's converged ``direct`` image and our
+    reference estimator agree on the diffuse Cornell box (reflected light, interior
+    pixels), and a 10 % emission error in the mapping would be detected. Runs on
+    whichever variant the ``mitsuba`` fixture found (llvm_ad_rgb or scalar_rgb)."""
+    from clrestir.pipeline import Renderer
+
+    bench = _bench_vs_mitsuba()
     scene = bench.prune_unused_materials(sweep.load_sweep_scene("cornell-box"))
     assert not any(m.is_glossy for m in scene.materials)
     res = (32, 32)
@@ -172,7 +178,6 @@ def test_bench_vs_mitsuba_agrees_with_reference_on_diffuse_cornell(tmp_path):
     aovs = r.aovs(0)
     mask = bench.interior_mask(aovs)
     assert mask.sum() > 0.4 * mask.size
-    bench.set_variant()
     d = bench.mitsuba_scene_dict(scene, res, 512, tmp_path, hide_emitters=True)
     theirs, _ = bench.mitsuba_render(d, 512, seed=3)
     agree = bench.agreement(ref - aovs["emission"], theirs, mask)
@@ -181,15 +186,8 @@ def test_bench_vs_mitsuba_agrees_with_reference_on_diffuse_cornell(tmp_path):
     assert bench.agreement(ref - aovs["emission"], 1.1 * theirs, mask)["signed_rel"] > 0.07
 
 
-def test_bench_vs_mitsuba_equal_time_rows():
-    pytest.importorskip("mitsuba")
-    import importlib.util
-
-    from tests.conftest import ROOT
-
-    spec = importlib.util.spec_from_file_location("bench_vs_mitsuba", ROOT / "benchmarks" / "bench_vs_mitsuba.py")
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
+def test_bench_vs_mitsuba_equal_time_rows(mitsuba):
+    bench = _bench_vs_mitsuba()
     lines = []
     out = bench.bench_scene("cornell-many-lights", (16, 16), spps=(1, 8), converged_spp=64, ref_spp=64, repeats=1,
                             out=lines.append)
