@@ -29,6 +29,7 @@ from clrestir.scene.benchmark_meshes import displaced_sphere  # noqa: E402
 
 from clrestir import bvh as B  # noqa: E402
 from clrestir import bvh8 as B8  # noqa: E402
+from clrestir import optional  # noqa: E402
 from clrestir.device import get_device  # noqa: E402
 
 
@@ -48,6 +49,11 @@ def main(argv=None):
     args = ap.parse_args(argv)
     sizes = args.sizes or ([100_000] if args.quick else [100_000, 1_000_000])
     res = args.res or (256 if args.quick else 512)
+    try:  # probed in a child first: a broken Embree is a message, not a crash mid-run
+        optional.import_embree()
+    except optional.Unavailable as e:
+        print(f"bench_bvh8: {e}", file=sys.stderr)
+        return 1
 
     device = get_device()
     rows = []
@@ -100,4 +106,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

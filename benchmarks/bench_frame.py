@@ -27,6 +27,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from clrestir import layout
+from clrestir import optional
 from clrestir.pipeline import Renderer, frame_bytes
 from clrestir.scene import load_scene
 from clrestir.scene.catalog import shipped_scenes
@@ -35,11 +36,11 @@ from clrestir.settings import RenderSettings
 
 def embree_frame_ms(scene, renderer: Renderer, repeats: int = 3) -> float | None:
     """Median ms for Embree to trace a frame's rays (primary + N_B bounce + shadow)."""
-    try:
-        from embreex import rtcore_scene as rtcs
-        from embreex.mesh_construction import TriangleMesh
-    except ImportError:
+    if not optional.probe_embree().ok:  # probed in a child: a broken Embree cannot crash this run
         return None
+    from embreex import rtcore_scene as rtcs
+    from embreex.mesh_construction import TriangleMesh
+
     tri = scene.positions[scene.indices].astype(np.float32)
     es = rtcs.EmbreeScene()
     TriangleMesh(es, tri)
@@ -151,7 +152,7 @@ def main():
             print(f"  anchor: Embree traces the frame's rays in {b['embree_ms']:.1f} ms -> "
                   f"frame / embree = {b['wall_ms'] / b['embree_ms']:.2f}x")
         else:
-            print("  anchor: embreex not installed (pip install embreex) — no ratio")
+            print(f"  anchor: {optional.probe_embree().reason} — no ratio")
 
     print(f"\nmemory: reservoir {layout.RESERVOIR.dtype.itemsize} bytes per pixel per sample (float32 fields); "
           f"per-pixel device buffers {frame_bytes(RenderSettings(resolution=res)) / 2**20:.1f} MiB at "

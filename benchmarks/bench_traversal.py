@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import threading
 import time
 
@@ -32,6 +33,7 @@ import numpy as np  # noqa: E402
 
 from clrestir import bvh as B
 from clrestir import bvh8 as B8
+from clrestir import optional
 from clrestir.device import get_device
 from clrestir.scene.benchmark_meshes import displaced_sphere
 
@@ -152,7 +154,11 @@ def main(argv=None):
     res = args.res or (256 if args.quick else 512)
     repeats = args.repeats or (1 if args.quick else 5)
 
-    import embreex
+    try:  # probed in a child first: a broken Embree is a message, not a crash mid-run
+        embreex = optional.import_embree()
+    except optional.Unavailable as e:
+        print(f"bench_traversal: {e}", file=sys.stderr)
+        return 1
     from importlib.metadata import version
 
     device = get_device()
@@ -195,4 +201,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

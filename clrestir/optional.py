@@ -137,7 +137,6 @@ def probe_mitsuba_variant(variant: str) -> Probe:
     rc, out, err = _run_child(_MITSUBA_CHILD, variant)
     if rc == 0 and out.strip().endswith("probe-ok"):
         return Probe(variant, True)
-    fix = ""
     if variant.startswith("llvm"):
         libs = [line[len("libllvm="):] for line in out.splitlines() if line.startswith("libllvm=")]
         if rc is not None and rc < 0:
@@ -147,6 +146,8 @@ def probe_mitsuba_variant(variant: str) -> Probe:
         if "LLVM" in err:
             return Probe(variant, False, f"Mitsuba {variant}: drjit found no usable libLLVM: {LLVM_FIX}")
         fix = LLVM_FIX
+    else:
+        fix = "reinstall mitsuba (pip install --force-reinstall mitsuba drjit)"
     return Probe(variant, False, _reason(f"Mitsuba {variant}", rc, out, err, "mitsuba", fix))
 
 
