@@ -7,10 +7,12 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 from PIL import Image
+from scipy import stats
 
 from clrestir import sweep
 from clrestir.errors import ClrestirError
 from clrestir.settings import RenderSettings
+from stat_tools import sidak, z_test
 
 # No reuse, no mutations: the error depends on the initial candidates alone.
 NO_REUSE = RenderSettings(temporal=False, spatial_neighbors=0, mutations=0)
@@ -74,15 +76,54 @@ def test_sweep_bad_values_fail_before_any_work(monkeypatch, tmp_path):
     assert not (tmp_path / "images").exists()
 
 
+# One-sided z-tests of "more candidates, lower relMSE": alpha = 0.01 in total that a
+# sweep whose error does not fall passes them, Sidak-corrected over the two claims.
+ALPHA = 0.01
+Z_IMPROVES = stats.norm.ppf(1.0 - sidak(ALPHA, 2))  # 2.58
+
+
+def _pixel_relmse(images, ref) -> np.ndarray:
+    """Per-pixel relMSE (H, W): metrics.relmse's summand averaged over channels and seeds."""
+    err = (np.stack(images).astype(np.float64) - ref) ** 2 / (ref**2 + 1e-2)
+    return err.mean(axis=(0, -1))
+
+
+def _improvement_z(err_few, err_many) -> float:
+    """z of mean(err_few - err_many) over pixels, paired by pixel, with the measured
+    standard error. Without reuse every pixel is an independent estimate, so pixels
+    are i.i.d. units; pairing removes the (shared) reference noise and the pixel-to-
+    pixel spread of the expected error, which only enlarges the standard error."""
+    d = (err_few - err_many).ravel()
+    return z_test(d.mean(), d.std(ddof=1) / np.sqrt(d.size), 0.0)[0]
+
+
 def test_sweep_more_candidates_lower_relmse(tmp_path, oidn):
-    # 8 seeds: relMSE over few seeds is dominated by a handful of heavy-tailed pixels
-    rows = sweep.run_sweep("cornell-many-lights", {"initial_light_candidates": [1, 4, 32]}, frames=2, seeds=8,
-                           resolution=(32, 32), base=NO_REUSE, reference_spp=512, cache_dir=tmp_path,
+    """RIS over 256 lights of very different power: relMSE falls from N_L = 1 to 4 to 32.
+    Bound from the test's own pixels (was ``err[4] < 0.7 err[1]``, ``err[32] < 0.5
+    err[4]``: one machine's realisation). Measured at 78b64c9, PoCL 3.0, AVX2: relMSE
+    0.441, 0.246, 0.097; z = 5.1 (1 vs 4) and 5.3 (4 vs 32) against Z_IMPROVES = 2.58,
+    so the claims hold with room for another machine's bits; control z = 0.9."""
+    res, frames, seeds = (48, 48), 2, 12
+    rows = sweep.run_sweep("cornell-many-lights", {"initial_light_candidates": [1, 4, 32]}, frames=frames,
+                           seeds=seeds, resolution=res, base=NO_REUSE, reference_spp=512, cache_dir=tmp_path,
                            progress=False)
-    err = {r["initial_light_candidates"]: r["relmse"] for r in rows}
-    # Measured here: about 0.34, 0.18, 0.08 (RIS over 256 lights of very different power).
-    assert err[4] < 0.7 * err[1]
-    assert err[32] < 0.5 * err[4]
+    scene = sweep.load_sweep_scene("cornell-many-lights")
+    ref, _, cached = sweep.load_or_compute_reference(scene.source, scene, res, frames - 1, 512, tmp_path)
+    assert cached, "the test must score against the sweep's own reference"
+    ref = np.asarray(ref["mean"], np.float64)
+    err = {r["initial_light_candidates"]: _pixel_relmse(r["images"], ref) for r in rows}
+    for r in rows:  # the per-pixel errors are the sweep's relMSE, split up
+        assert np.isclose(err[r["initial_light_candidates"]].mean(), r["relmse"], rtol=1e-9)
+    for few, many in ((1, 4), (4, 32)):
+        z = _improvement_z(err[few], err[many])
+        assert z > Z_IMPROVES, (few, many, z, err[few].mean(), err[many].mean())
+    # negative controls: the test finds no improvement where there is none (two halves
+    # of the same N_L = 4 seeds) and rejects the reversed claim
+    half = seeds // 2
+    r4 = next(r for r in rows if r["initial_light_candidates"] == 4)
+    z_same = _improvement_z(_pixel_relmse(r4["images"][:half], ref), _pixel_relmse(r4["images"][half:], ref))
+    assert z_same < Z_IMPROVES, z_same
+    assert _improvement_z(err[32], err[1]) < -Z_IMPROVES
     for r in rows:
         assert r["anomalies"] == 0
         assert r["ms_per_frame"] > 0 and r["ms_initial"] > 0 and r["ms_temporal"] == 0.0  # temporal off
