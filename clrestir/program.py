@@ -9,11 +9,22 @@ never hit a stale cache entry, and it needs no ``-I`` support from a GPU driver.
 
 Features are ``-D CLR_<NAME>=<value>`` options; every program is built with
 ``-cl-std=CL1.2`` and never with fast-math options (they delete NaN/Inf guards).
+
+Build output is quiet: the compiler's log (warnings included) is appended to
+``build.log`` in the cache folder (``$XDG_CACHE_HOME/clrestir``) and printed to stderr
+only with ``CLRESTIR_VERBOSE=1`` (the CLI's ``--verbose``). A failed build raises
+KernelBuildError naming the first error's file:line; its ``log`` holds all of it.
 """
 
 from __future__ import annotations
 
+import contextlib
+import os
 import re
+import sys
+import tempfile
+import time
+import warnings
 from importlib import resources
 from pathlib import Path
 
@@ -92,11 +103,19 @@ class Program:
         self.options = options
         self.label = label
         prog = cl.Program(context, source)
-        try:
-            prog.build(options=options)
-        except cl.RuntimeError as err:
-            log = _build_log(prog, context)
-            raise KernelBuildError(f"OpenCL build of {label} failed ({' '.join(options)})", log or str(err)) from None
+        failed = None
+        with _stderr_to_text() as printed, warnings.catch_warnings():
+            # pyopencl turns a non-empty log into a CompilerWarning: the log is recorded below
+            warnings.simplefilter("ignore", cl.CompilerWarning)
+            try:
+                prog.build(options=options)
+            except cl.RuntimeError as err:
+                failed = err
+        log = "\n".join(x for x in (_build_log(prog, context), printed[0].strip()) if x)
+        log_path = _record_log(label, options, log, failed is not None)
+        if failed is not None:
+            raise KernelBuildError(f"OpenCL build of {label} failed ({' '.join(options)})", log or str(failed),
+                                   log_path) from None
         self.program = prog
         self._kernels: dict[str, cl.Kernel] = {}
 
@@ -115,6 +134,64 @@ def _build_log(prog: cl.Program, context: cl.Context) -> str:
         except cl.Error:
             pass
     return "\n".join(x.strip() for x in logs if x and x.strip())
+
+
+def verbose() -> bool:
+    """``CLRESTIR_VERBOSE`` set to anything but "" or "0" (the CLI's ``--verbose``)."""
+    return os.environ.get("CLRESTIR_VERBOSE", "") not in ("", "0")
+
+
+def build_log_path() -> Path:
+    from .device import cache_dir
+
+    return cache_dir() / "build.log"
+
+
+BUILD_LOG_MAX_BYTES = 4 << 20  # then build.log becomes build.log.1 (one old copy kept)
+
+
+@contextlib.contextmanager
+def _stderr_to_text():
+    """Send file descriptor 2 to a temporary file while the OpenCL compiler runs;
+    yields a list that holds the text afterwards. Why: PoCL's clang prints its
+    diagnostics ("9 warnings generated.") straight to the process's stderr, past
+    Python's ``sys.stderr``."""
+    out = [""]
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError):  # no fd 2 (embedded interpreters): nothing to capture
+        yield out
+        return
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield out
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            out[0] = tmp.read().decode(errors="replace")
+
+
+def _record_log(label: str, options: list[str], log: str, failed: bool) -> Path | None:
+    """Append a non-empty build log to build.log (and stderr when verbose); returns
+    the file's path, or None when nothing was written."""
+    if not log.strip():
+        return None
+    head = f"== {time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime())} {'FAILED' if failed else 'built'} {label} ({' '.join(options)})"
+    if verbose():
+        print(f"{head}\n{log.strip()}", file=sys.stderr, flush=True)
+    path = build_log_path()
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if path.is_file() and path.stat().st_size > BUILD_LOG_MAX_BYTES:
+            path.replace(path.with_name(path.name + ".1"))
+        with open(path, "a", encoding="utf-8") as f:
+            f.write(f"{head}\n{log.strip()}\n")
+    except OSError:
+        return None  # an unwritable cache folder must not fail a build
+    return path
 
 
 _CACHE: dict[tuple, Program] = {}
