@@ -2,13 +2,17 @@
 
 Every render knob of ``clrestir.settings.RenderSettings`` is an option with the
 same name (``initial_light_candidates`` <-> ``--initial-light-candidates``).
-Errors a user can act on print one line and exit 2 (``--debug`` shows the
-traceback); Ctrl-C exits 130 and leaves no partial output file.
+Errors a user can act on print one line and exit 2; an unexpected exception (an
+OpenCL error included) prints one line naming what failed and exits 1; ``--debug``
+shows the traceback instead. Output locations are checked before any work. Ctrl-C
+exits 130 and leaves no partial output file. Success prints only the "wrote ..."
+line; ``--verbose`` (or ``CLRESTIR_VERBOSE=1``) adds the device and kernel build logs.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import os
 import sys
 from pathlib import Path
 
@@ -126,26 +130,61 @@ def load_scene_and_settings(scene: str, kw: dict):
     return path, sc, settings.validate()
 
 
+def _one_line(text: str) -> str:
+    lines = [ln.strip() for ln in str(text).splitlines() if ln.strip()]
+    return lines[0] if lines else ""
+
+
+def _unexpected(err: BaseException, command: str) -> str:
+    """One line for an exception we did not anticipate: the command, the kind of
+    failure and its message (OpenCL errors name the API call and the status)."""
+    try:
+        import pyopencl as cl
+
+        opencl = isinstance(err, cl.Error)
+    except ImportError:  # pragma: no cover - pyopencl is a dependency
+        opencl = False
+    what = "OpenCL error" if opencl else f"unexpected {type(err).__name__}"
+    msg = _one_line(err) or "(no message)"
+    return f"{command}: {what}: {msg} (run `clrestir --debug {command} ...` for the traceback)"
+
+
+def _verbose() -> bool:
+    return os.environ.get("CLRESTIR_VERBOSE", "") not in ("", "0")
+
+
 class Main(click.Group):
     def invoke(self, ctx):
         try:
             return super().invoke(ctx)
+        except (click.exceptions.Exit, click.ClickException, click.Abort):
+            raise  # click's own: handled in main()
         except ClrestirError as err:
             if _DEBUG["on"]:
                 raise
-            _fail(str(err).splitlines()[0] if "\n" not in str(err) or not hasattr(err, "log") else str(err))
+            _fail(_one_line(err))
         except KeyboardInterrupt:
             click.echo("clrestir: interrupted; no output written", err=True)
             sys.exit(130)
         except MemoryError:
+            if _DEBUG["on"]:
+                raise
             _fail("out of host memory")
+        except Exception as err:  # noqa: BLE001  anything else: one line, not a traceback
+            if _DEBUG["on"]:
+                raise
+            _fail(_unexpected(err, ctx.invoked_subcommand or "clrestir"), 1)
 
 
 @click.group(cls=Main)
 @click.option("--debug", is_flag=True, help="show tracebacks")
-def cli(debug):
+@click.option("--verbose", is_flag=True, help="also print the device and the kernel build logs "
+              "(same as CLRESTIR_VERBOSE=1); logs always go to build.log in the cache folder")
+def cli(debug, verbose):
     """clrestir: ReSTIR DI with MCMC mutations on OpenCL."""
     _DEBUG["on"] = debug
+    if verbose:
+        os.environ["CLRESTIR_VERBOSE"] = "1"  # read by clrestir.program at each build
 
 
 @cli.command()
@@ -167,27 +206,32 @@ def info():
 AOVS = ("position", "geo_normal", "normal", "albedo", "metallic", "roughness", "emission", "depth", "motion", "triangle")
 
 
-def _output_paths(output: str | None, scene_path: Path) -> tuple[Path, Path]:
+def _output_paths(output: str | None, scene_path: Path, suffix: str = "") -> tuple[Path, Path]:
+    """The .exr and .png paths, both checked writable (before any work)."""
+    from clrestir.imageio import check_output_file, check_output_folder
+
     if output is None:
         stem = scene_path.parent.name if scene_path.name == "scene.toml" else scene_path.stem
-        out = Path("out") / f"{stem}.exr"
+        out = Path("out") / f"{stem}{suffix}.exr"
+        check_output_folder(out.parent)
         out.parent.mkdir(exist_ok=True)
     else:
         out = Path(output)
+        if out.is_dir():
+            raise ClrestirError(f"{out}: is a folder, not a file name")
     if out.suffix.lower() not in (".exr", ".png"):
         raise ClrestirError(f"{out}: output must end in .exr or .png")
-    return out.with_suffix(".exr"), out.with_suffix(".png")
+    exr, png = out.with_suffix(".exr"), out.with_suffix(".png")
+    check_output_file(exr)
+    check_output_file(png)
+    return exr, png
 
 
-def _check_writable(path: Path) -> None:
-    """Fail before rendering, not after, when the output cannot be written."""
-    import os
-
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise ClrestirError(f"{path}: output folder {folder} does not exist")
-    if not os.access(folder, os.W_OK):
-        raise ClrestirError(f"{path}: output folder {folder} is not writable")
+def _describe_device(r) -> None:
+    if _verbose():
+        click.echo(f"device: {r.device.describe()}", err=True)
+    if r.device.note and _verbose():
+        click.echo(f"note: {r.device.note}", err=True)
 
 
 def _aov_channels(aovs: dict, names) -> dict:
@@ -225,11 +269,8 @@ def render(scene, output, aov, every_frame, exposure, gbuffer_only, **kw):
         raise ClrestirError(f"--aov: unknown channel {bad[0]!r}; choose from {', '.join(AOVS)} or 'all'")
     path, sc, settings = load_scene_and_settings(scene, kw)
     exr, png = _output_paths(output, path)
-    _check_writable(exr)
     r = Renderer(sc, settings)
-    click.echo(f"device: {r.device.describe()}", err=True)
-    if r.device.note:
-        click.echo(f"note: {r.device.note}", err=True)
+    _describe_device(r)
     aovs = r.aovs(0) if (names or gbuffer_only) else {}
     if gbuffer_only:
         names = names or AOVS
@@ -278,13 +319,9 @@ def reference(scene, spp, output, seed, frame, exposure, **kw):
     from clrestir.pipeline import Renderer
 
     path, sc, settings = load_scene_and_settings(scene, kw)
-    if output is None:
-        stem = path.parent.name if path.name == "scene.toml" else path.stem
-        output = str(Path("out") / f"{stem}-reference.exr")
-        Path("out").mkdir(exist_ok=True)
-    exr, png = _output_paths(output, path)
-    _check_writable(exr)
+    exr, png = _output_paths(output, path, "-reference")
     r = Renderer(sc, settings.replace(mutations=0))
+    _describe_device(r)
     bar = tqdm(total=spp, desc="spp", file=sys.stderr, disable=None)
     state = {"done": 0}
 
@@ -347,6 +384,11 @@ def sweep(scene, grid, seeds, reference_spp, corr_radius, out_dir, scheduler, wo
     if out_dir is None:
         stem = path.parent.name if path.name == "scene.toml" else path.stem
         out_dir = str(Path("out") / f"sweep-{stem}")
+    from clrestir.imageio import check_output_folder
+
+    check_output_folder(out_dir)
+    if cache_dir is not None:
+        check_output_folder(cache_dir)
     rows = run_sweep(sc, grid_dict, frames=frames, seeds=seeds, resolution=base.resolution, out_dir=out_dir,
                      scheduler=scheduler, workers=workers, progress=not no_progress, base=base,
                      reference_spp=reference_spp, cache_dir=cache_dir, corr_radius=corr_radius, device=base.device)
@@ -388,6 +430,9 @@ def covariance(scene, seeds, mutation_list, reference_spp, out_dir, no_denoise, 
         settings = settings.replace(resolution=_parse_resolution(resolution)).validate()
     stem = path.parent.name if path.name == "scene.toml" else path.stem
     out = Path(out_dir) if out_dir else Path("out") / f"covariance-{stem}"
+    from clrestir.imageio import check_output_folder
+
+    check_output_folder(out)
     rows = run_covariance(sc, settings, seeds=seeds, frames=settings.frames, mutations=muts,
                           reference_spp=reference_spp, out_dir=out, name=scene, denoiser=not no_denoise)
     for r in rows:

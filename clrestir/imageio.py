@@ -16,16 +16,62 @@ import numpy as np
 from .errors import ClrestirError
 
 
+def check_output_file(path) -> Path:
+    """Raise a one-line ClrestirError naming ``path`` unless a file can be written
+    there: its folder exists, is a folder, and accepts a new file (tried for real:
+    ``os.access`` says yes for root in read-only places such as /proc), and ``path``
+    is not a folder or another non-file. Call it before any work."""
+    path, folder = _check_target(path)
+    try:
+        fd, probe = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".check", dir=folder)
+    except OSError as err:
+        raise ClrestirError(f"{path}: cannot create files in {folder} ({err.strerror or err})") from None
+    os.close(fd)
+    os.unlink(probe)
+    return path
+
+
+def _check_target(path) -> tuple[Path, Path]:
+    path = Path(path)
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.exists():
+        raise ClrestirError(f"{path}: output folder {folder} does not exist")
+    if not folder.is_dir():
+        raise ClrestirError(f"{path}: {folder} is not a folder")
+    if path.is_dir():
+        raise ClrestirError(f"{path}: is a folder, not a file name")
+    if path.exists() and not path.is_file():
+        raise ClrestirError(f"{path}: exists and is not a regular file")
+    return path, folder
+
+
+def check_output_folder(folder) -> Path:
+    """Like check_output_file for a folder that will be created if absent: it is not
+    a file, and its nearest existing ancestor is a folder that accepts new entries."""
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise ClrestirError(f"{folder}: exists and is not a folder")
+    base = folder
+    while not base.exists():
+        base = base.parent
+    if not base.is_dir():
+        raise ClrestirError(f"{folder}: {base} is not a folder")
+    try:
+        probe = tempfile.mkdtemp(prefix=".clrestir-check-", dir=base)
+    except OSError as err:
+        raise ClrestirError(f"{folder}: cannot create files in {base} ({err.strerror or err})") from None
+    os.rmdir(probe)
+    return folder
+
+
 @contextmanager
 def atomic_path(path: Path, suffix: str):
     """Yield a temporary path next to ``path``; rename it to ``path`` on success."""
-    path = Path(path)
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise ClrestirError(f"{path}: output folder {folder} does not exist")
-    if not os.access(folder, os.W_OK):
-        raise ClrestirError(f"{path}: output folder {folder} is not writable")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=folder)
+    path, folder = _check_target(path)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=folder)
+    except OSError as err:
+        raise ClrestirError(f"{path}: cannot create files in {folder} ({err.strerror or err})") from None
     # Everything after mkstemp is inside the try: a Ctrl-C (KeyboardInterrupt) can land
     # on any line, and the temporary file must not outlive it (tests/test_cli.py).
     try:

@@ -1,13 +1,17 @@
-"""The `clrestir` command line on bad values, unwritable outputs and Ctrl-C.
+"""The `clrestir` command line on bad values, unwritable outputs, unexpected
+errors and Ctrl-C.
 
 Each case runs ``python -m clrestir.cli.main`` in a subprocess (what a user runs):
-errors a user can act on print one line and exit 2 before rendering; Ctrl-C exits 130
-without a traceback and leaves no partial output file.
+errors a user can act on print exactly one line on stderr and exit 2 before
+rendering; an unexpected exception (OpenCL's included) prints one line and exits 1,
+with the traceback only under ``--debug``; success prints only the "wrote" line;
+Ctrl-C exits 130 without a traceback and leaves no partial output file.
 """
 
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -22,22 +26,20 @@ SCENE = "cornell-box"  # shipped scene name
 SMALL = ["--resolution", "8x8", "--frames", "2"]
 
 
-def clrestir(*args, cwd=None, timeout=120):
+def clrestir(*args, cwd=None, timeout=120, env=None):
     return subprocess.run([sys.executable, "-m", "clrestir.cli.main", *args], cwd=cwd or ROOT,
-                          capture_output=True, text=True, timeout=timeout)
+                          capture_output=True, text=True, timeout=timeout, env=env)
 
 
-def _one_line_error(p, *words):
-    assert p.returncode == 2, (p.returncode, p.stderr)
+def _one_line_error(p, *words, code=2):
+    assert p.returncode == code, (p.returncode, p.stderr)
     assert "Traceback" not in p.stderr, p.stderr
-    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
-    errs = [ln for ln in lines if ln.startswith("clrestir: error:")]
-    assert len(errs) == 1, p.stderr
-    # nothing else but informational notes (no usage block, no "Try --help" line)
-    assert not [ln for ln in lines if ln.startswith(("Usage:", "Try ", "Error:"))], p.stderr
+    # exactly one line: no usage block, no "Try --help", no device notes, no compiler output
+    lines = p.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("clrestir: error: "), p.stderr
     for w in words:
-        assert w in errs[0], (w, errs[0])
-    return errs[0]
+        assert w in lines[0], (w, lines[0])
+    return lines[0]
 
 
 def _outputs(folder: Path):
@@ -95,12 +97,102 @@ def test_cli_unwritable_output(tmp_path, where):
     assert leftovers == [], leftovers
 
 
-def test_cli_ok_writes_both_files(tmp_path):
-    """Control for the cases above: the same command with good values succeeds."""
+def _proc_is_read_only():
+    try:
+        fd, name = __import__("tempfile").mkstemp(dir="/proc")
+    except OSError:
+        return True
+    os.close(fd)
+    os.unlink(name)
+    return False
+
+
+@pytest.mark.parametrize("where", ["output-is-folder", "png-is-folder", "output-is-fifo", "proc"])
+def test_cli_output_location_checked_before_any_work(tmp_path, where):
+    """A location that cannot take the output fails in one line before rendering:
+    20000 frames would take minutes, the check must answer in seconds."""
     out = tmp_path / "a.exr"
-    p = clrestir("render", SCENE, "-o", str(out), *SMALL, "--seed", "1")
+    if where == "output-is-folder":
+        out.mkdir()
+        expect = "is a folder"
+    elif where == "png-is-folder":
+        (tmp_path / "a.png").mkdir()
+        expect = "is a folder"
+    elif where == "output-is-fifo":
+        os.mkfifo(out)
+        expect = "not a regular file"
+    else:
+        if not Path("/proc").is_dir() or not _proc_is_read_only():
+            pytest.skip("needs Linux's /proc (a folder that refuses new files, even to root)")
+        out = Path("/proc/clrestir-test.exr")
+        expect = "cannot create files in /proc"
+    before = _outputs(tmp_path)
+    t0 = time.perf_counter()
+    p = clrestir("render", SCENE, "-o", str(out), "--resolution", "8x8", "--frames", "20000")
+    _one_line_error(p, str(out.with_suffix(".png") if where == "png-is-folder" else out), expect)
+    assert time.perf_counter() - t0 < 60, "the output was checked after rendering"
+    assert _outputs(tmp_path) == before
+
+
+@pytest.mark.parametrize("command", [["reference", "--spp", "100000"], ["sweep", "--grid", "mis=constant,pairwise"],
+                                     ["covariance", "--seeds", "2"]])
+def test_cli_other_commands_check_output_first(tmp_path, command):
+    (tmp_path / "file").write_text("x")
+    out = tmp_path / "file" / ("r.exr" if command[0] == "reference" else "dir")
+    p = clrestir(command[0], SCENE, *command[1:], "-o", str(out), "--resolution", "8x8")
+    _one_line_error(p, str(out), "is not a folder")
+    assert _outputs(tmp_path) == ["file"]
+
+
+_OPENCL_FAILS = """
+import sys
+import pyopencl as cl
+from clrestir import pipeline
+
+def fail(*a, **k):
+    raise cl.RuntimeError("clEnqueueNDRangeKernel failed: OUT_OF_RESOURCES")
+
+pipeline.Renderer.render = fail
+from clrestir.cli.main import main
+sys.argv = ["clrestir", *sys.argv[1:]]
+main()
+"""
+
+
+def test_cli_unexpected_opencl_error_is_one_line_traceback_with_debug(tmp_path):
+    out = tmp_path / "a.exr"
+    run = [sys.executable, "-c", _OPENCL_FAILS]
+    p = subprocess.run([*run, "render", SCENE, "-o", str(out), *SMALL], cwd=ROOT, capture_output=True, text=True,
+                       timeout=120)
+    line = _one_line_error(p, "render", "OpenCL error", "OUT_OF_RESOURCES", "--debug", code=1)
+    assert "clEnqueueNDRangeKernel" in line
+    assert _outputs(tmp_path) == []
+    p = subprocess.run([*run, "--debug", "render", SCENE, "-o", str(out), *SMALL], cwd=ROOT, capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode != 0 and "Traceback" in p.stderr and "OUT_OF_RESOURCES" in p.stderr
+    assert _outputs(tmp_path) == []
+
+
+def test_cli_ok_writes_both_files_and_prints_one_line(tmp_path):
+    """Control for the cases above: the same command with good values succeeds, and
+    prints only the "wrote" line, even when every kernel is built cold (an empty
+    cache folder): compiler warnings go to build.log there, shown with --verbose."""
+    out = tmp_path / "a.exr"
+    env = dict(os.environ, XDG_CACHE_HOME=str(tmp_path / "cache"), POCL_CACHE_DIR="")
+    env.pop("POCL_CACHE_DIR")
+    env.pop("CLRESTIR_VERBOSE", None)
+    p = clrestir("render", SCENE, "-o", str(out), *SMALL, "--seed", "1", env=env, timeout=600)
     assert p.returncode == 0, p.stderr
-    assert _outputs(tmp_path) == ["a.exr", "a.png"]
+    assert re.fullmatch(rf"wrote {re.escape(str(out))} and {re.escape(str(out.with_suffix('.png')))} "
+                        r"\(8x8, 2 frames, last frame \d+ ms\)\n", p.stderr), p.stderr
+    assert p.stdout == ""
+    assert _outputs(tmp_path) == ["a.exr", "a.png", "cache"]
+    log = tmp_path / "cache" / "clrestir" / "build.log"
+    p = clrestir("--verbose", "render", SCENE, "-o", str(out), *SMALL, "--seed", "1", env=env)
+    assert p.returncode == 0, p.stderr
+    assert any(ln.startswith("device: ") for ln in p.stderr.splitlines()), p.stderr
+    if log.is_file():  # the compiler said something: --verbose shows it too
+        assert "== " in log.read_text() and "== " in p.stderr
 
 
 def test_cli_ctrl_c_exit_130_no_partial_output(tmp_path):
