@@ -20,6 +20,10 @@ from pathlib import Path
 from .errors import ClrestirError
 
 
+#: Kernel build logs (clrestir.program appends to it) inside cache_dir().
+BUILD_LOG_NAME = "build.log"
+
+
 def cache_dir() -> Path:
     base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
     return base / "clrestir"
@@ -140,7 +144,8 @@ def get_device(spec: str | None = None) -> Device:
 def info_lines() -> list[str]:
     """Human-readable list of every platform and device, for `clrestir info`."""
     platforms, devs = _all_devices()
-    lines = [f"kernel cache (POCL_CACHE_DIR): {POCL_CACHE}"]
+    lines = [f"kernel cache (POCL_CACHE_DIR): {POCL_CACHE}",
+             f"kernel build log: {cache_dir() / BUILD_LOG_NAME} (printed with --verbose)"]
     if not platforms:
         lines.append(f"no OpenCL platform found; {INSTALL_HINT}")
         return lines

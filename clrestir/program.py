@@ -142,9 +142,9 @@ def verbose() -> bool:
 
 
 def build_log_path() -> Path:
-    from .device import cache_dir
+    from .device import BUILD_LOG_NAME, cache_dir
 
-    return cache_dir() / "build.log"
+    return cache_dir() / BUILD_LOG_NAME
 
 
 BUILD_LOG_MAX_BYTES = 4 << 20  # then build.log becomes build.log.1 (one old copy kept)
