@@ -203,11 +203,36 @@ def _bench_vs_mitsuba():
     return bench
 
 
+def _agreement_z(ours, ours_se, theirs_reps, mask) -> float:
+    """z-score of sum over ``mask`` of luminance(Mitsuba) - luminance(ours). Standard
+    errors are measured: ours from the reference estimator's per-pixel stderr
+    (luminance SE bounded by sum_c w_c se_c, i.e. channels taken as fully correlated:
+    conservative), Mitsuba's from the spread of its independent replicas. Pixels are
+    independent on both sides (no reuse; one sample lands in one pixel under a box
+    filter), so the variances add."""
+    from clrestir import metrics
+
+    a = metrics.luminance(ours)
+    var_a = (np.asarray(ours_se, np.float64) @ metrics.LUMINANCE_WEIGHTS) ** 2
+    lum = metrics.luminance(theirs_reps)
+    b, var_b = lum.mean(0), lum.var(0, ddof=1) / len(lum)
+    return float((b - a)[mask].sum() / np.sqrt((var_a + var_b)[mask].sum()))
+
+
 def test_bench_vs_mitsuba_agrees_with_reference_on_diffuse_cornell(tmp_path, mitsuba):
     """The peer benchmark's scene mapping: Mitsuba's converged ``direct`` image and our
     reference estimator agree on the diffuse Cornell box (reflected light, interior
-    pixels), and a 10 % emission error in the mapping would be detected. Runs on
-    whichever variant the ``mitsuba`` fixture found (llvm_ad_rgb or scalar_rgb)."""
+    pixels), and a 10 % emission error in the mapping, everywhere or on half the
+    image, is detected. Runs on whichever variant the ``mitsuba`` fixture found
+    (llvm_ad_rgb or scalar_rgb).
+
+    Two-sided z-test at alpha = 0.01 with measured standard errors. Old bounds:
+    |signed rel. diff| < 2 % and mean |rel. diff| < 6 % (fixed numbers). Measured at
+    78b64c9 (scalar_rgb, PoCL 3.0): difference +0.03 % of the mask's light with a
+    standard error of 0.12 % (z = 0.27); the 10 % control has z = 82. Tile-by-tile
+    z-tests are not used yet: our pixel-centre rays against Mitsuba's box filter
+    differ locally (|z| up to 2.6 per 8x8 tile, signs alternating) though not in
+    total."""
     from clrestir.pipeline import Renderer
 
     bench = _bench_vs_mitsuba()
@@ -215,16 +240,21 @@ def test_bench_vs_mitsuba_agrees_with_reference_on_diffuse_cornell(tmp_path, mit
     assert not any(m.is_glossy for m in scene.materials)
     res = (32, 32)
     r = Renderer(scene, RenderSettings(resolution=res, mutations=0))
-    ref, _ = r.reference(512, seed=7)
+    ref, ref_se = r.reference(512, seed=7)
     aovs = r.aovs(0)
     mask = bench.interior_mask(aovs)
     assert mask.sum() > 0.4 * mask.size
-    d = bench.mitsuba_scene_dict(scene, res, 512, tmp_path, hide_emitters=True)
-    theirs, _ = bench.mitsuba_render(d, 512, seed=3)
-    agree = bench.agreement(ref - aovs["emission"], theirs, mask)
-    assert abs(agree["signed_rel"]) < 0.02, agree
-    assert agree["mean_abs_rel"] < 0.06, agree
-    assert bench.agreement(ref - aovs["emission"], 1.1 * theirs, mask)["signed_rel"] > 0.07
+    ours = ref - aovs["emission"]
+    d = bench.mitsuba_scene_dict(scene, res, 64, tmp_path, hide_emitters=True)
+    reps = np.stack([bench.mitsuba_render(d, 64, seed=3 + i)[0] for i in range(8)])  # 8 x 64 = 512 spp
+    z_crit = stats.norm.ppf(1.0 - ALPHA / 2)
+    z = _agreement_z(ours, ref_se, reps, mask)
+    assert abs(z) < z_crit, (z, bench.agreement(ours, reps.mean(0), mask))
+    # negative controls: 10 % too much light everywhere, and on the left half only
+    assert abs(_agreement_z(ours, ref_se, 1.1 * reps, mask)) > z_crit
+    left = np.ones(res[::-1] + (1,))
+    left[:, : res[0] // 2] = 1.1
+    assert abs(_agreement_z(ours, ref_se, left * reps, mask)) > z_crit
 
 
 def test_bench_vs_mitsuba_equal_time_rows(mitsuba):
