@@ -43,7 +43,7 @@ def renderer(cornell):
     return Renderer(cornell, RenderSettings(resolution=(16, 16), frames=2, mutations=0))
 
 
-def test_covariance_instrument_writes_all_outputs(cornell, tmp_path):
+def test_covariance_instrument_writes_all_outputs(cornell, tmp_path, oidn):
     settings = RenderSettings(resolution=(16, 16), spatial_radius=3.0)
     rows = run_covariance(cornell, settings, seeds=4, frames=2, mutations=[0], reference_spp=16, out_dir=tmp_path,
                           progress=False, name="mcguire", flip_seeds=1)

@@ -17,7 +17,7 @@ KW = dict(frames=3, seeds=2, resolution=(24, 24), base=RenderSettings(mutations=
 
 
 @pytest.fixture(scope="module")
-def serial(tmp_path_factory):
+def serial(tmp_path_factory, oidn):
     cache = tmp_path_factory.mktemp("cache")
     return cache, sweep.run_sweep("cornell-many-lights", GRID, cache_dir=cache, **KW)
 
