@@ -65,3 +65,20 @@ def test_optional_mitsuba_fixture_renders(mitsuba):
                             "light": {"type": "constant", "radiance": {"type": "rgb", "value": 0.5}}})
     img = np.array(mitsuba.render(sc, spp=4))
     assert np.allclose(img[..., :3], 0.5, rtol=1e-5)  # only the constant environment is seen
+
+
+def test_missing_shared_scenes_skip_saying_where_to_put_them(tmp_path):
+    """Without the third-party scenes the tests that need them skip (they used to
+    fail the run), and the reason names both places the scenes can go."""
+    import os
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    env = dict(os.environ, CLRESTIR_SHARED_SCENES=str(tmp_path / "no-scenes-here"))
+    p = subprocess.run([sys.executable, "-m", "pytest", "-q", "-rs", "-p", "no:cacheprovider",
+                        "tests/test_render_cli.py"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "4 skipped" in p.stdout and "passed" not in p.stdout and "failed" not in p.stdout, p.stdout
+    assert "../shared/scenes" in p.stdout and "CLRESTIR_SHARED_SCENES" in p.stdout, p.stdout
