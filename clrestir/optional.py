@@ -125,7 +125,7 @@ def _reason(what: str, rc, out: str, err: str, package: str, fix: str = "") -> s
     """One line: what failed, how, and the fix."""
     if rc is None:
         return f"{what}: the probe did not finish in {PROBE_TIMEOUT_S:.0f} s"
-    if "ModuleNotFoundError" in err or "No module named" in err:
+    if f"No module named '{package}'" in err:
         return f"{what}: {package} is not installed (pip install {package})"
     how = (f"crashed ({_signal_name(rc)})" if rc < 0 else f"failed ({_last_error_line(err)[:200]})")
     return f"{what} {how}" + (f": {fix}" if fix else "")

@@ -15,9 +15,14 @@ def test_optional_child_crash_is_a_reason_not_an_abort():
 
 
 def test_optional_missing_module_names_pip_install():
-    rc, out, err = optional._run_child("import clrestir_no_such_module_4711")
+    rc, out, err = optional._run_child("import no_such_thing_4711")
     assert rc == 1
-    assert optional._reason("Thing", rc, out, err, "thing") == "Thing: thing is not installed (pip install thing)"
+    assert (optional._reason("Thing", rc, out, err, "no_such_thing_4711")
+            == "Thing: no_such_thing_4711 is not installed (pip install no_such_thing_4711)")
+    # a missing module *inside* an installed package is a failure, not "not installed"
+    rc, out, err = optional._run_child("import no_such_dependency_4711")
+    assert optional._reason("Thing", rc, out, err, "thing") == (
+        "Thing failed (ModuleNotFoundError: No module named 'no_such_dependency_4711')")
     rc, out, err = optional._run_child("raise ValueError('bad  input')")
     assert optional._reason("Thing", rc, out, err, "thing") == "Thing failed (ValueError: bad  input)"
 
