@@ -7,10 +7,12 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 from PIL import Image
+from scipy import stats
 
 from clrestir import sweep
 from clrestir.errors import ClrestirError
 from clrestir.settings import RenderSettings
+from stat_tools import sidak, z_test
 
 # No reuse, no mutations: the error depends on the initial candidates alone.
 NO_REUSE = RenderSettings(temporal=False, spatial_neighbors=0, mutations=0)
@@ -74,15 +76,54 @@ def test_sweep_bad_values_fail_before_any_work(monkeypatch, tmp_path):
     assert not (tmp_path / "images").exists()
 
 
-def test_sweep_more_candidates_lower_relmse(tmp_path):
-    # 8 seeds: relMSE over few seeds is dominated by a handful of heavy-tailed pixels
-    rows = sweep.run_sweep("cornell-many-lights", {"initial_light_candidates": [1, 4, 32]}, frames=2, seeds=8,
-                           resolution=(32, 32), base=NO_REUSE, reference_spp=512, cache_dir=tmp_path,
+# One-sided z-tests of "more candidates, lower relMSE": alpha = 0.01 in total that a
+# sweep whose error does not fall passes them, Sidak-corrected over the two claims.
+ALPHA = 0.01
+Z_IMPROVES = stats.norm.ppf(1.0 - sidak(ALPHA, 2))  # 2.58
+
+
+def _pixel_relmse(images, ref) -> np.ndarray:
+    """Per-pixel relMSE (H, W): metrics.relmse's summand averaged over channels and seeds."""
+    err = (np.stack(images).astype(np.float64) - ref) ** 2 / (ref**2 + 1e-2)
+    return err.mean(axis=(0, -1))
+
+
+def _improvement_z(err_few, err_many) -> float:
+    """z of mean(err_few - err_many) over pixels, paired by pixel, with the measured
+    standard error. Without reuse every pixel is an independent estimate, so pixels
+    are i.i.d. units; pairing removes the (shared) reference noise and the pixel-to-
+    pixel spread of the expected error, which only enlarges the standard error."""
+    d = (err_few - err_many).ravel()
+    return z_test(d.mean(), d.std(ddof=1) / np.sqrt(d.size), 0.0)[0]
+
+
+def test_sweep_more_candidates_lower_relmse(tmp_path, oidn):
+    """RIS over 256 lights of very different power: relMSE falls from N_L = 1 to 4 to 32.
+    Bound from the test's own pixels (was ``err[4] < 0.7 err[1]``, ``err[32] < 0.5
+    err[4]``: one machine's realisation). Measured at 78b64c9, PoCL 3.0, AVX2: relMSE
+    0.441, 0.246, 0.097; z = 5.1 (1 vs 4) and 5.3 (4 vs 32) against Z_IMPROVES = 2.58,
+    so the claims hold with room for another machine's bits; control z = 0.9."""
+    res, frames, seeds = (48, 48), 2, 12
+    rows = sweep.run_sweep("cornell-many-lights", {"initial_light_candidates": [1, 4, 32]}, frames=frames,
+                           seeds=seeds, resolution=res, base=NO_REUSE, reference_spp=512, cache_dir=tmp_path,
                            progress=False)
-    err = {r["initial_light_candidates"]: r["relmse"] for r in rows}
-    # Measured here: about 0.34, 0.18, 0.08 (RIS over 256 lights of very different power).
-    assert err[4] < 0.7 * err[1]
-    assert err[32] < 0.5 * err[4]
+    scene = sweep.load_sweep_scene("cornell-many-lights")
+    ref, _, cached = sweep.load_or_compute_reference(scene.source, scene, res, frames - 1, 512, tmp_path)
+    assert cached, "the test must score against the sweep's own reference"
+    ref = np.asarray(ref["mean"], np.float64)
+    err = {r["initial_light_candidates"]: _pixel_relmse(r["images"], ref) for r in rows}
+    for r in rows:  # the per-pixel errors are the sweep's relMSE, split up
+        assert np.isclose(err[r["initial_light_candidates"]].mean(), r["relmse"], rtol=1e-9)
+    for few, many in ((1, 4), (4, 32)):
+        z = _improvement_z(err[few], err[many])
+        assert z > Z_IMPROVES, (few, many, z, err[few].mean(), err[many].mean())
+    # negative controls: the test finds no improvement where there is none (two halves
+    # of the same N_L = 4 seeds) and rejects the reversed claim
+    half = seeds // 2
+    r4 = next(r for r in rows if r["initial_light_candidates"] == 4)
+    z_same = _improvement_z(_pixel_relmse(r4["images"][:half], ref), _pixel_relmse(r4["images"][half:], ref))
+    assert z_same < Z_IMPROVES, z_same
+    assert _improvement_z(err[32], err[1]) < -Z_IMPROVES
     for r in rows:
         assert r["anomalies"] == 0
         assert r["ms_per_frame"] > 0 and r["ms_initial"] > 0 and r["ms_temporal"] == 0.0  # temporal off
@@ -93,7 +134,7 @@ def test_sweep_more_candidates_lower_relmse(tmp_path):
     assert sweep.pareto_mask(rows) == [r["pareto"] for r in rows]
 
 
-def test_sweep_reference_cached_and_outputs(monkeypatch, tmp_path):
+def test_sweep_reference_cached_and_outputs(monkeypatch, tmp_path, oidn):
     calls = []
     real = sweep._compute_reference
 
@@ -135,7 +176,7 @@ def test_sweep_reference_cached_and_outputs(monkeypatch, tmp_path):
     assert not list(out.glob(".*")), "temporary files left behind"
 
 
-def test_sweep_cli(tmp_path):
+def test_sweep_cli(tmp_path, oidn):
     from cli.main import cli
 
     r = CliRunner().invoke(cli, ["sweep", "cornell-box", "--grid", "mis=constant,bogus", "-o", str(tmp_path / "x")])
@@ -151,45 +192,73 @@ def test_sweep_cli(tmp_path):
     assert all(float(t["acceptance_rate"]) != float(t["acceptance_rate"]) for t in table)  # NaN: no mutation pass ran
 
 
-def test_bench_vs_mitsuba_agrees_with_reference_on_diffuse_cornell(tmp_path):
-    """The peer benchmark's scene mapping: Mitsuba's converged ``direct`` image and our
-    reference estimator agree on the diffuse Cornell box (reflected light, interior
-    pixels), and a 10 % emission error in the mapping would be detected."""
-    pytest.importorskip("mitsuba")
+def _bench_vs_mitsuba():
     import importlib.util
 
-    from tests.conftest import ROOT
-    from clrestir.pipeline import Renderer
+    from conftest import ROOT
 
     spec = importlib.util.spec_from_file_location("bench_vs_mitsuba", ROOT / "benchmarks" / "bench_vs_mitsuba.py")
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
+    return bench
+
+
+def _agreement_z(ours, ours_se, theirs_reps, mask) -> float:
+    """z-score of sum over ``mask`` of luminance(Mitsuba) - luminance(ours). Standard
+    errors are measured: ours from the reference estimator's per-pixel stderr
+    (luminance SE bounded by sum_c w_c se_c, i.e. channels taken as fully correlated:
+    conservative), Mitsuba's from the spread of its independent replicas. Pixels are
+    independent on both sides (no reuse; one sample lands in one pixel under a box
+    filter), so the variances add."""
+    from clrestir import metrics
+
+    a = metrics.luminance(ours)
+    var_a = (np.asarray(ours_se, np.float64) @ metrics.LUMINANCE_WEIGHTS) ** 2
+    lum = metrics.luminance(theirs_reps)
+    b, var_b = lum.mean(0), lum.var(0, ddof=1) / len(lum)
+    return float((b - a)[mask].sum() / np.sqrt((var_a + var_b)[mask].sum()))
+
+
+def test_bench_vs_mitsuba_agrees_with_reference_on_diffuse_cornell(tmp_path, mitsuba):
+    """The peer benchmark's scene mapping: Mitsuba's converged ``direct`` image and our
+    reference estimator agree on the diffuse Cornell box (reflected light, interior
+    pixels), and a 10 % emission error in the mapping, everywhere or on half the
+    image, is detected. Runs on whichever variant the ``mitsuba`` fixture found
+    (llvm_ad_rgb or scalar_rgb).
+
+    Two-sided z-test at alpha = 0.01 with measured standard errors. Old bounds:
+    |signed rel. diff| < 2 % and mean |rel. diff| < 6 % (fixed numbers). Measured at
+    78b64c9 (scalar_rgb, PoCL 3.0): difference +0.03 % of the mask's light with a
+    standard error of 0.12 % (z = 0.27); the 10 % control has z = 82. Tile-by-tile
+    z-tests are not used yet: our pixel-centre rays against Mitsuba's box filter
+    differ locally (|z| up to 2.6 per 8x8 tile, signs alternating) though not in
+    total."""
+    from clrestir.pipeline import Renderer
+
+    bench = _bench_vs_mitsuba()
     scene = bench.prune_unused_materials(sweep.load_sweep_scene("cornell-box"))
     assert not any(m.is_glossy for m in scene.materials)
     res = (32, 32)
     r = Renderer(scene, RenderSettings(resolution=res, mutations=0))
-    ref, _ = r.reference(512, seed=7)
+    ref, ref_se = r.reference(512, seed=7)
     aovs = r.aovs(0)
     mask = bench.interior_mask(aovs)
     assert mask.sum() > 0.4 * mask.size
-    bench.set_variant()
-    d = bench.mitsuba_scene_dict(scene, res, 512, tmp_path, hide_emitters=True)
-    theirs, _ = bench.mitsuba_render(d, 512, seed=3)
-    agree = bench.agreement(ref - aovs["emission"], theirs, mask)
-    assert abs(agree["signed_rel"]) < 0.02, agree
-    assert agree["mean_abs_rel"] < 0.06, agree
-    assert bench.agreement(ref - aovs["emission"], 1.1 * theirs, mask)["signed_rel"] > 0.07
+    ours = ref - aovs["emission"]
+    d = bench.mitsuba_scene_dict(scene, res, 64, tmp_path, hide_emitters=True)
+    reps = np.stack([bench.mitsuba_render(d, 64, seed=3 + i)[0] for i in range(8)])  # 8 x 64 = 512 spp
+    z_crit = stats.norm.ppf(1.0 - ALPHA / 2)
+    z = _agreement_z(ours, ref_se, reps, mask)
+    assert abs(z) < z_crit, (z, bench.agreement(ours, reps.mean(0), mask))
+    # negative controls: 10 % too much light everywhere, and on the left half only
+    assert abs(_agreement_z(ours, ref_se, 1.1 * reps, mask)) > z_crit
+    left = np.ones(res[::-1] + (1,))
+    left[:, : res[0] // 2] = 1.1
+    assert abs(_agreement_z(ours, ref_se, left * reps, mask)) > z_crit
 
 
-def test_bench_vs_mitsuba_equal_time_rows():
-    pytest.importorskip("mitsuba")
-    import importlib.util
-
-    from tests.conftest import ROOT
-
-    spec = importlib.util.spec_from_file_location("bench_vs_mitsuba", ROOT / "benchmarks" / "bench_vs_mitsuba.py")
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
+def test_bench_vs_mitsuba_equal_time_rows(mitsuba):
+    bench = _bench_vs_mitsuba()
     lines = []
     out = bench.bench_scene("cornell-many-lights", (16, 16), spps=(1, 8), converged_spp=64, ref_spp=64, repeats=1,
                             out=lines.append)
