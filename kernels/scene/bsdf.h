@@ -19,8 +19,8 @@
  *   f_diff = (1 - metallic) base_color/pi (1 - F_d(cos_o)) (1 - F_d(cos_i)),
  *            F_d = Schlick with F0 = 0.04 (the dielectric layer's Fresnel)
  * At metallic 0, roughness 1 this is not Lambert: the transmittance factors darken
- * the diffuse part (a white-ish wall reflects ~0.93 of what Lambert reflects) and the
- * F0 = 0.04 lobe adds a rough specular part.
+ * the diffuse part, most at grazing angles (the shipped Cornell box's walls render
+ * 0.85x as bright as Lambert), and the F0 = 0.04 lobe adds a rough specular part.
  * Design choice (deviation from glTF's reference layering (1 - F(wo.h)) f_diff): that
  * layering is not energy bounded; it reflects up to ~1.9 of the incident energy at
  * grazing incidence (specular ~F(grazing) plus an almost untouched diffuse part).
