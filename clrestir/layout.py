@@ -196,9 +196,9 @@ MUTATION_STATS = _s(
 # Per-pixel buffers
 SURFACE = _s(
     "Surface",
-    "G-buffer entry: the primary hit of a pixel.",
+    "G-buffer entry: the primary hit of a pixel. shading_normal.w = the material's bsdf (CLR_BSDF_*) as a float.",
     ("position", "float4", "world-space hit point; w = hit distance t along the primary ray"),
-    ("geo_normal", "float4", "geometric normal (unit), facing the camera ray; w = the material's bsdf (CLR_BSDF_*) as a float"),
+    ("geo_normal", "float4", "geometric normal (unit), facing the camera ray; w unused"),
     ("shading_normal", "float4", "interpolated shading normal (unit), same hemisphere as geo_normal"),
     ("base_color", "float4", "linear RGB albedo; w = metallic"),
     ("emission", "float4", "emitted radiance towards the camera W/(m^2 sr); w = perceptual roughness"),

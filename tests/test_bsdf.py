@@ -147,6 +147,35 @@ def test_bsdf_ggx_build_differs_from_lambert(ggx, lambert):
     assert not np.allclose(f_g, f_l)
 
 
+@pytest.mark.parametrize("kind", [LAMBERT, METALLIC_ROUGHNESS])
+def test_bsdf_both_kinds_build_dispatches_per_material(device, lambert, ggx, kind):
+    """With both kinds compiled (a scene with Lambert and glossy materials), each
+    material is evaluated, sampled and its pdf computed exactly as in the build of its
+    kind alone: compiling in another kind never changes a material. The parameters are
+    those of a Lambert wall (metallic 0, roughness 1), where the old behaviour (every
+    material through the metallic-roughness model once any was glossy) darkened it."""
+    both = Bsdf(device, ggx=kind == METALLIC_ROUGHNESS, kinds=(1 << LAMBERT) | (1 << METALLIC_ROUGHNESS), kind=kind)
+    alone = ggx if kind == METALLIC_ROUGHNESS else lambert
+    rng = np.random.default_rng(35)
+    wi = rng.normal(size=(4000, 3))
+    wi /= np.linalg.norm(wi, axis=1, keepdims=True)
+    for params, rough in (((0.7, 0.6, 0.5, 0.0), 1.0), ((0.9, 0.7, 0.2, 1.0), 0.3)):
+        for theta in (10.0, 60.0, 85.0):
+            f_b, p_b = both.eval(params, rough, Z, _wo(theta), wi)
+            f_a, p_a = alone.eval(params, rough, Z, _wo(theta), wi)
+            np.testing.assert_array_equal(f_b, f_a)
+            np.testing.assert_array_equal(p_b, p_a)
+            d_b, q_b = both.sample(params, rough, Z, _wo(theta))
+            d_a, q_a = alone.sample(params, rough, Z, _wo(theta))
+            np.testing.assert_array_equal(d_b, d_a)
+            np.testing.assert_array_equal(q_b, q_a)
+    # negative control: the Lambert wall through the other kind differs (by ~7 %)
+    other = ggx if kind == LAMBERT else lambert
+    f_o, _ = other.eval((0.7, 0.6, 0.5, 0.0), 1.0, Z, _wo(30.0), wi)
+    f_b, _ = both.eval((0.7, 0.6, 0.5, 0.0), 1.0, Z, _wo(30.0), wi)
+    assert np.abs(f_o - f_b).max() > 1e-3 * np.abs(f_b).max()
+
+
 def test_bsdf_cosine_sampling_chi2(lambert):
     res = _chi2_directions(lambert, (0.7, 0.7, 0.7, 0.0), 1.0, _wo(30.0))
     assert res.p_value > ALPHA, res
@@ -240,31 +269,3 @@ def test_bsdf_ggx_white_furnace(ggx, rough):
         hi, _ = _albedo(ggx, (1.0, 1.0, 1.0, 1.0), rough, 80.0)
         assert hi[1] < lo[1]
 
-
-@pytest.mark.parametrize("kind", [LAMBERT, METALLIC_ROUGHNESS])
-def test_bsdf_both_kinds_build_dispatches_per_material(device, lambert, ggx, kind):
-    """With both kinds compiled (a scene with Lambert and glossy materials), each
-    material is evaluated, sampled and its pdf computed exactly as in the build of its
-    kind alone: compiling in another kind never changes a material. The parameters are
-    those of a Lambert wall (metallic 0, roughness 1), where the old behaviour (every
-    material through the metallic-roughness model once any was glossy) darkened it."""
-    both = Bsdf(device, ggx=kind == METALLIC_ROUGHNESS, kinds=(1 << LAMBERT) | (1 << METALLIC_ROUGHNESS), kind=kind)
-    alone = ggx if kind == METALLIC_ROUGHNESS else lambert
-    rng = np.random.default_rng(35)
-    wi = rng.normal(size=(4000, 3))
-    wi /= np.linalg.norm(wi, axis=1, keepdims=True)
-    for params, rough in (((0.7, 0.6, 0.5, 0.0), 1.0), ((0.9, 0.7, 0.2, 1.0), 0.3)):
-        for theta in (10.0, 60.0, 85.0):
-            f_b, p_b = both.eval(params, rough, Z, _wo(theta), wi)
-            f_a, p_a = alone.eval(params, rough, Z, _wo(theta), wi)
-            np.testing.assert_array_equal(f_b, f_a)
-            np.testing.assert_array_equal(p_b, p_a)
-            d_b, q_b = both.sample(params, rough, Z, _wo(theta))
-            d_a, q_a = alone.sample(params, rough, Z, _wo(theta))
-            np.testing.assert_array_equal(d_b, d_a)
-            np.testing.assert_array_equal(q_b, q_a)
-    # negative control: the Lambert wall through the other kind differs (by ~7 %)
-    other = ggx if kind == LAMBERT else lambert
-    f_o, _ = other.eval((0.7, 0.6, 0.5, 0.0), 1.0, Z, _wo(30.0), wi)
-    f_b, _ = both.eval((0.7, 0.6, 0.5, 0.0), 1.0, Z, _wo(30.0), wi)
-    assert np.abs(f_o - f_b).max() > 1e-3 * np.abs(f_b).max()

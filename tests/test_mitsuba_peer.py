@@ -72,7 +72,7 @@ def _ours(scene, device):
         return a.reshape(h, SUPER, w, SUPER, -1).mean(axis=(1, 3))
 
     r.set_settings(r.settings.replace(resolution=RES))
-    return down(mean), np.sqrt(down(se**2) / SUPER**2), r.aovs(0), r.gbuffer()["geo_normal"][..., 3]
+    return down(mean), np.sqrt(down(se**2) / SUPER**2), r.aovs(0), r.gbuffer()["shading_normal"][..., 3]
 
 
 def _mitsuba(bench, scene, tmp_path):

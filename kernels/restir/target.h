@@ -36,7 +36,7 @@ inline ShadingPoint shading_point(__global const Surface* s, float3 eye)
     sp.ns = g.shading_normal.xyz;
     sp.wo = sp.valid ? normalize(eye - sp.p) : (float3)(0.0f, 0.0f, 1.0f);
     /* the material's BSDF kind, metallic and roughness ride in the G-buffer's w lanes */
-    sp.m = bsdf_params((uint)g.geo_normal.w, g.base_color.xyz, g.base_color.w, g.emission.w);
+    sp.m = bsdf_params((uint)g.shading_normal.w, g.base_color.xyz, g.base_color.w, g.emission.w);
     sp.depth = g.depth;
     float3 t, b;
     clr_basis(sp.valid ? sp.ns : (float3)(0.0f, 0.0f, 1.0f), &t, &b);

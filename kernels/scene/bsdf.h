@@ -1,5 +1,5 @@
 /* The reflection BSDFs. Each material has one kind, fixed by its own definition
- * (Material.bsdf, carried in Surface.geo_normal.w); the build compiles the kinds the
+ * (Material.bsdf, carried in Surface.shading_normal.w); the build compiles the kinds the
  * scene's materials use (CLR_BSDF_KINDS, a bit mask of 1 << CLR_BSDF_*), so leaving
  * code out never changes what a material is. With one kind compiled the per-material
  * dispatch (bsdf_is_lambert) is a constant and disappears.

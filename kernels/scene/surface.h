@@ -65,13 +65,14 @@ inline Surface surface_at(__global const Triangle* tris, __global const Triangle
 #endif
     bool emits = front || (M.flags & CLR_MATERIAL_DOUBLE_SIDED);
     s.position = (float4)(p, t);
-    s.geo_normal = (float4)(ng, (float)M.bsdf); /* w: the material's own BSDF kind */
+    s.geo_normal = (float4)(ng, 0.0f);
     s.shading_normal = (float4)(ns, 0.0f);
     s.base_color = (float4)(base, M.metallic);
     s.emission = (float4)(emits ? M.emission.xyz : (float3)(0.0f), M.roughness);
     s.motion = (float2)(0.0f);
     s.depth = 0.0f;
     s.triangle = tri;
+    s.shading_normal.w = (float)M.bsdf; /* the material's own BSDF kind (CLR_BSDF_*) */
     return s;
 }
 
