@@ -268,4 +268,3 @@ def test_bsdf_ggx_white_furnace(ggx, rough):
         lo, _ = _albedo(ggx, (1.0, 1.0, 1.0, 1.0), 0.03, 80.0)
         hi, _ = _albedo(ggx, (1.0, 1.0, 1.0, 1.0), rough, 80.0)
         assert hi[1] < lo[1]
-
