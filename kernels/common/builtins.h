@@ -24,7 +24,7 @@
  *     random closest-hit rays at 100 k triangles ran 1.10-1.12x slower (the other
  *     ray sets 1.00-1.02x; PoCL 3.1 the same either way). The call's cost alone is
  *     not that (primary rays make the same two calls per ray); the mechanism was
- *     not isolated, the effect was measured (benchmarks/README.md);
+ *     not isolated, the effect was measured (benchmarks/HISTORY.md);
  *   - min, max on int, uint and int8 (the traversal's sorting network on int8
  *     keys: PoCL 3.0's twelve calls per sort cost 1.04-1.06x of every closest-hit
  *     ray set): clang's __builtin_elementwise_min / _max on vectors, a compare
