@@ -1,4 +1,5 @@
-"""Host BVH build time and SAH cost of clrestir.bvh.build_bvh, per method.
+"""Host BVH build time and SAH cost of clrestir.accel.build_bvh ("sah") and of the
+yardstick builds of bvh_yardsticks.py ("sah-full", "median").
 
 Inputs: the displaced UV sphere of ``bench_traversal.py`` and a random triangle
 soup (centres uniform in the unit cube, vertices jittered by ~n^(-1/3)), at
@@ -20,7 +21,8 @@ import numpy as np
 
 sys.path[:0] = [str(Path(__file__).resolve().parent), str(Path(__file__).resolve().parents[1])]
 
-from clrestir import bvh as B  # noqa: E402
+from bvh_yardsticks import METHODS, build_yardstick  # noqa: E402
+from clrestir.accel import build as B  # noqa: E402
 from clrestir.scene.benchmark_meshes import displaced_sphere, random_soup  # noqa: E402
 
 
@@ -30,10 +32,10 @@ MESHES = {"sphere": displaced_sphere, "soup": random_soup}
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sizes", type=int, nargs="*", default=[100_000, 1_000_000])
-    ap.add_argument("--methods", nargs="*", default=["sah", "sah-full"])
+    ap.add_argument("--methods", nargs="*", default=["sah", "sah-full"], choices=("sah",) + METHODS)
     ap.add_argument("--meshes", nargs="*", default=list(MESHES))
     ap.add_argument("--repeats", type=int, default=1)
-    ap.add_argument("--threads", type=int, default=B.BUILD_THREADS, help="bvh.BUILD_THREADS (the tree is the same)")
+    ap.add_argument("--threads", type=int, default=B.BUILD_THREADS, help="accel.build.BUILD_THREADS (the tree is the same)")
     args = ap.parse_args(argv)
     B.BUILD_THREADS = args.threads
     print(f"{'mesh':>7} {'tris':>8} {'method':>9} {'build [s]':>10} {'SAH':>8} {'depth':>6}")
@@ -44,7 +46,7 @@ def main(argv=None):
                 best, bvh = np.inf, None
                 for _ in range(args.repeats):
                     t0 = time.perf_counter()
-                    bvh = B.build_bvh(*v, method=method)
+                    bvh = B.build_bvh(*v) if method == "sah" else build_yardstick(*v, method=method)
                     best = min(best, time.perf_counter() - t0)
                 print(f"{mesh:>7} {len(v[0]):>8} {method:>9} {best:>10.3f} {bvh.sah_cost:>8.2f} {bvh.depth:>6}", flush=True)
 

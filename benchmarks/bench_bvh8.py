@@ -1,4 +1,4 @@
-"""BVH2 (clrestir/bvh.py) vs BVH8 (clrestir/bvh8.py) vs Embree traversal throughput.
+"""BVH2 vs BVH8 (clrestir/accel) vs Embree traversal throughput.
 
 Same meshes and ray sets as bench_traversal.py (imported from it): a displaced UV
 sphere of ~100 k and ~1 M triangles; primary, random, one-bounce and occlusion rays.
@@ -27,8 +27,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_traversal import Embree, ray_sets  # noqa: E402
 from clrestir.scene.benchmark_meshes import displaced_sphere  # noqa: E402
 
-from clrestir import bvh as B  # noqa: E402
-from clrestir import bvh8 as B8  # noqa: E402
+from clrestir import accel  # noqa: E402
+from clrestir.accel import build as B  # noqa: E402
 from clrestir.device import get_device  # noqa: E402
 
 
@@ -56,9 +56,9 @@ def main(argv=None):
         v0, v1, v2 = displaced_sphere(size)
         tag = f"{len(v0) / 1e3:.0f}k"
         bvh = B.build_bvh(v0, v1, v2)
-        t_col8, b8 = _timed(lambda: B8.collapse8(bvh))
-        d2 = B.DeviceBvh(device, bvh, v0, v1, v2)
-        d8 = B8.DeviceBvh8(device, b8, v0, v1, v2)
+        t_col8, b8 = _timed(lambda: accel.collapse8(bvh))
+        d2 = accel.DeviceBvh(device, bvh, v0, v1, v2)
+        d8 = accel.DeviceBvh8(device, b8, v0, v1, v2)
         emb = Embree(v0, v1, v2)
         print(f"{tag}: BVH2 {len(bvh.nodes)} nodes depth {bvh.depth} SAH {bvh.sah_cost:.1f}; "
               f"BVH8 {len(b8.nodes)} nodes depth {b8.depth}, {len(b8.leaf_first)} leaf blocks; collapse {t_col8:.3f} s",
@@ -68,11 +68,11 @@ def main(argv=None):
             if args.sets and name not in args.sets:
                 continue
             if kind == "closest":
-                f2 = lambda: B.trace(device, d2, o, d, tmax)
-                f8 = lambda: B8.trace8(device, d8, o, d, tmax)
+                f2 = lambda: accel.trace(device, d2, o, d, tmax)
+                f8 = lambda: accel.trace(device, d8, o, d, tmax)
             else:
-                f2 = lambda: B.occluded(device, d2, o, d, tmax)
-                f8 = lambda: B8.occluded8(device, d8, o, d, tmax)
+                f2 = lambda: accel.occluded(device, d2, o, d, tmax)
+                f8 = lambda: accel.occluded(device, d8, o, d, tmax)
             fe = lambda: emb.run(o, d, tmax, kind)
             r2, r8 = f2(), f8()  # warm-up (program builds) and hit check
             if kind == "closest":

@@ -5,8 +5,8 @@ and four ray sets: primary (coherent pinhole camera rays), random (uniform origi
 the bounds, uniform directions), one-bounce (cosine rays from the primary hits) and
 occlusion (shadow segments from the primary hits to points on an area light).
 Prints, per mesh, rays/s of clrestir (all device cores; ``--tree`` picks the tracer:
-``bvh8`` = ``clrestir.bvh8.trace8``/``occluded8``, the render passes' tree, the
-default and fastest, ``bvh2`` = ``clrestir.bvh.trace``/``occluded``) and of
+``bvh8``, the render passes' tree, the default and fastest, or ``bvh2``, both
+through ``clrestir.accel.trace``/``occluded``) and of
 Embree through ``embreex`` driven from two Python threads, with the ratio clrestir /
 Embree, plus the build times (BVH2 build, plus the collapse for bvh8). Both
 sides see the same float32 rays in the same process run.
@@ -30,8 +30,9 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from clrestir import bvh as B
-from clrestir import bvh8 as B8
+from bvh_yardsticks import METHODS, build_yardstick
+from clrestir import accel
+from clrestir.accel import build as B
 from clrestir.device import get_device
 from clrestir.scene.benchmark_meshes import displaced_sphere
 
@@ -57,7 +58,7 @@ def ray_sets(rng, v0, v1, v2, res, device, dbvh):
     o_rand = rng.uniform(lo, hi, (n, 3)).astype(np.float32)
     d_rand = rng.standard_normal((n, 3)).astype(np.float32)
     # primary hits -> hit points and geometric normals facing the camera
-    t, tri, _, _ = B.trace(device, dbvh, o_cam, d_cam, np.inf)
+    t, tri, _, _ = accel.trace(device, dbvh, o_cam, d_cam, np.inf)
     hit = tri >= 0
     p = (o_cam[hit] + t[hit, None] * d_cam[hit]).astype(np.float64)
     order = dbvh.bvh.order[tri[hit]]
@@ -145,7 +146,8 @@ def main(argv=None):
     ap.add_argument("--res", type=int, help="camera resolution; every set has res^2 rays (default 512)")
     ap.add_argument("--repeats", type=int, help="timed rounds per measurement, clrestir and Embree alternately, "
                     "best kept (default 5)")
-    ap.add_argument("--method", default="sah", help="clrestir build method (build_bvh method=)")
+    ap.add_argument("--method", default="sah", choices=("sah",) + METHODS,
+                    help="BVH2 build: sah (clrestir.accel.build_bvh) or a yardstick of bvh_yardsticks.py")
     ap.add_argument("--tree", default="bvh8", choices=("bvh8", "bvh2"), help="clrestir tracer (default bvh8)")
     args = ap.parse_args(argv)
     sizes = args.sizes or ([100_000] if args.quick else [100_000, 1_000_000])
@@ -163,12 +165,13 @@ def main(argv=None):
     for size in sizes:
         v0, v1, v2 = displaced_sphere(size)
         n_tri = len(v0)
-        t_build, bvh = best_of(lambda: B.build_bvh(v0, v1, v2, method=args.method), 1)
-        dbvh = B.DeviceBvh(device, bvh, v0, v1, v2)
-        trace, occluded, dtree = B.trace, B.occluded, dbvh
+        t_build, bvh = best_of(lambda: B.build_bvh(v0, v1, v2) if args.method == "sah"
+                               else build_yardstick(v0, v1, v2, method=args.method), 1)
+        dbvh = accel.DeviceBvh(device, bvh, v0, v1, v2)
+        trace, occluded, dtree = accel.trace, accel.occluded, dbvh
         if args.tree == "bvh8":
-            t_col, tree = best_of(lambda: B8.collapse8(bvh), 1)
-            trace, occluded, dtree = B8.trace8, B8.occluded8, B8.DeviceBvh8(device, tree, v0, v1, v2)
+            t_col, tree = best_of(lambda: accel.collapse8(bvh), 1)
+            dtree = accel.DeviceBvh8(device, tree, v0, v1, v2)
         else:
             t_col = 0.0
         emb = Embree(v0, v1, v2)

@@ -24,8 +24,7 @@ import numpy as np
 import pyopencl as cl
 
 from . import layout, program
-from .bvh import build_bvh
-from .bvh8 import collapse8, leaf_blocks
+from .accel import build_bvh, collapse8, leaf_blocks
 from .device import Device, get_device
 from .errors import ClrestirError
 from .lights import build_lights, light_kinds_mask

@@ -1,4 +1,4 @@
-"""BVH build (clrestir/bvh.py) and traversal (kernels/scene/bvh.h) against a float64
+"""BVH build (clrestir/accel/build.py) and traversal (kernels/scene/bvh.h) against a float64
 brute-force Moeller-Trumbore oracle, on triangle soups and closed meshes."""
 
 from __future__ import annotations
@@ -7,7 +7,9 @@ import numpy as np
 import pyopencl as cl
 import pytest
 
-from clrestir import bvh as B
+from clrestir import accel
+from clrestir.accel import build as B
+from bvh_yardsticks import build_yardstick
 from clrestir import layout, program
 
 from pathlib import Path
@@ -160,8 +162,8 @@ def brute_force(o, d, v0, v1, v2, tmax=np.inf, chunk=256):
 
 def check_against_oracle(device, v0, v1, v2, o, d, tmax=np.inf, require_all_hit=False, build=None, min_clear=0.5):
     bvh = B.build_bvh(v0, v1, v2, **(build or {}))
-    dev = B.DeviceBvh(device, bvh, v0, v1, v2)
-    t, tri, b1, b2 = B.trace(device, dev, o, d, tmax)
+    dev = accel.DeviceBvh(device, bvh, v0, v1, v2)
+    t, tri, b1, b2 = accel.trace(device, dev, o, d, tmax)
     rt, rtri, rb1, rb2, near, second = brute_force(o, d, v0, v1, v2, tmax)
     hit = tri >= 0
     if require_all_hit:
@@ -256,29 +258,8 @@ def test_bvh_sah_beats_median_split():
     rng = np.random.default_rng(3)
     for v in (soup(rng, 4000, 0.02), tri_arrays(*icosphere(4)), tri_arrays(*box(12))):
         sah = B.build_bvh(*v).sah_cost
-        med = B.build_bvh(*v, method="median").sah_cost
+        med = build_yardstick(*v, method="median").sah_cost
         assert sah < 0.97 * med, (sah, med)
-
-
-@pytest.mark.parametrize("case", ["soup", "coincident", "icosphere"])
-def test_bvh_morton_build_structure_and_traces(device, case):
-    """method="morton": a valid tree, within 25 % of the full SAH build's cost, that
-    traces like the oracle."""
-    rng = np.random.default_rng(41)
-    if case == "soup":
-        v = soup(rng, 3000)
-    elif case == "coincident":
-        v = [np.repeat(x[:1], 300, axis=0) for x in soup(rng, 1)]
-    else:
-        v = tri_arrays(*icosphere(3))
-    v = [np.asarray(x, np.float32) for x in v]
-    bvh = B.build_bvh(*v, method="morton")
-    _check_structure(bvh, *v)
-    assert 1 <= bvh.depth < layout.CONSTANTS["CLR_BVH_STACK_SIZE"]
-    assert bvh.sah_cost <= 1.25 * B.build_bvh(*v, method="sah-full").sah_cost
-    if case != "coincident":
-        o = rng.random((1000, 3)) * 1.6 - 0.3
-        check_against_oracle(device, *v, o, random_dirs(rng, 1000), build={"method": "morton"})
 
 
 @pytest.mark.parametrize("case", ["soup", "icosphere", "box", "coincident", "wide"])
@@ -293,7 +274,7 @@ def test_bvh_fast_build_matches_full_sah(monkeypatch, case, sample):
     fast = B.build_bvh(*v)
     _check_structure(fast, *v)
     assert 1 <= fast.depth < layout.CONSTANTS["CLR_BVH_STACK_SIZE"]
-    full = B.build_bvh(*v, method="sah-full")
+    full = build_yardstick(*v)
     _check_structure(full, *v)
     assert np.isfinite(fast.sah_cost) and fast.sah_cost <= 1.10 * full.sah_cost, (fast.sah_cost, full.sah_cost)
     assert B.sah_cost(fast.nodes) == fast.sah_cost
@@ -302,22 +283,20 @@ def test_bvh_fast_build_matches_full_sah(monkeypatch, case, sample):
 @pytest.mark.parametrize("case", ["soup", "icosphere", "box", "coincident", "wide", "one", "few"])
 @pytest.mark.parametrize("finish", [4, 32, 64])
 def test_bvh_fast_build_small_node_finisher(monkeypatch, case, finish):
-    """_finish_small (Morton-sorted ranges, every cut costed) on small inputs too
-    (FAST_FINISH_MIN_TRIS lowered): a valid tree within 10 % of the full build."""
-    monkeypatch.setattr(B, "FAST_FINISH_MIN_TRIS", 0)
+    """_finish_small (Morton-sorted ranges, every cut costed) at several finisher
+    sizes, on small inputs too: a valid tree within 10 % of the full build."""
     monkeypatch.setattr(B, "FAST_FINISH", finish)
     monkeypatch.setattr(B, "SAH_SAMPLE", 64)
     v = build_case(case, np.random.default_rng(45))
     fast = B.build_bvh(*v)
     _check_structure(fast, *v)
     assert 1 <= fast.depth < layout.CONSTANTS["CLR_BVH_STACK_SIZE"]
-    full = B.build_bvh(*v, method="sah-full")
+    full = build_yardstick(*v)
     assert np.isfinite(fast.sah_cost) and fast.sah_cost <= 1.10 * full.sah_cost, (fast.sah_cost, full.sah_cost)
     assert B.sah_cost(fast.nodes) == fast.sah_cost
 
 
-def test_bvh_small_node_finisher_depth_cap_and_traces(device, monkeypatch):
-    monkeypatch.setattr(B, "FAST_FINISH_MIN_TRIS", 0)
+def test_bvh_small_node_finisher_depth_cap_and_traces(device):
     rng = np.random.default_rng(46)
     n = 3000
     v0, v1, v2 = soup(rng, n, 0.03)
@@ -444,12 +423,12 @@ def test_bvh_occlusion_agrees_with_closest_hit(device):
     s0, s1, s2 = soup(rng, 800)
     v0, v1, v2 = (np.concatenate([a, b]) for a, b in zip(tri_arrays(v, f), (s0, s1, s2)))
     bvh = B.build_bvh(v0, v1, v2)
-    dev = B.DeviceBvh(device, bvh, v0, v1, v2)
+    dev = accel.DeviceBvh(device, bvh, v0, v1, v2)
     o = rng.random((4000, 3)) * 1.6 - 0.3
     d = random_dirs(rng, 4000)
     tmax = rng.uniform(0.05, 2.0, 4000)
-    t, _, _, _ = B.trace(device, dev, o, d, np.inf)
-    occ = B.occluded(device, dev, o, d, tmax)
+    t, _, _, _ = accel.trace(device, dev, o, d, np.inf)
+    occ = accel.occluded(device, dev, o, d, tmax)
     clear = np.abs(t - tmax) > 1e-5 * tmax
     assert np.array_equal(occ[clear], (t < tmax)[clear])
     assert 0.1 < occ.mean() < 0.9
@@ -460,19 +439,19 @@ def test_bvh_stack_overflow_is_counted(device):
     v0, v1, v2 = soup(rng, 3000, 0.03)
     bvh = B.build_bvh(v0, v1, v2)
     assert bvh.depth > 4
-    dev = B.DeviceBvh(device, bvh, v0, v1, v2)
+    dev = accel.DeviceBvh(device, bvh, v0, v1, v2)
     o = rng.random((1000, 3))
     d = random_dirs(rng, 1000)
-    (t_ok, _, _, _), err_ok = B.trace(device, dev, o, d, np.inf, return_errors=True)
+    (t_ok, _, _, _), err_ok = accel.trace(device, dev, o, d, np.inf, return_errors=True)
     assert err_ok[layout.CONSTANTS["CLR_ERR_STACK_OVERFLOW"]] == 0
     tiny = {"CLR_BVH_TRAVERSAL_STACK": 1}
-    (t, _, _, _), err = B.trace(device, dev, o, d, np.inf, defines=tiny, return_errors=True)
+    (t, _, _, _), err = accel.trace(device, dev, o, d, np.inf, defines=tiny, return_errors=True)
     overflows = err[layout.CONSTANTS["CLR_ERR_STACK_OVERFLOW"]]
     assert 0 < overflows <= len(o)  # counted once per affected ray
     # a ray that lost a subtree still reports only real hits, never a closer one
     assert np.all(t >= t_ok * (1 - 1e-6))
-    with pytest.raises(B.TraversalError):
-        B.occluded(device, dev, o, d, np.inf, defines=tiny)
+    with pytest.raises(accel.TraversalError):
+        accel.occluded(device, dev, o, d, np.inf, defines=tiny)
 
 
 # ---------------------------------------------------------------------------------
@@ -523,7 +502,7 @@ def test_bvh_ray_offset_leaving_surface_does_not_rehit(device, scale):
     v, f = icosphere(3, 0.5 * scale, center)
     v0, v1, v2 = tri_arrays(v, f)
     bvh = B.build_bvh(v0, v1, v2)
-    dev = B.DeviceBvh(device, bvh, v0, v1, v2)
+    dev = accel.DeviceBvh(device, bvh, v0, v1, v2)
     n = 4000
     tri, s, normal = _surface_samples(rng, dev.tris, n)
     d = random_dirs(rng, n)
@@ -564,7 +543,7 @@ def test_bvh_visible_between_surface_points(device):
     small = tri_arrays(vs, fs)
     v0, v1, v2 = (np.concatenate([a, b]) for a, b in zip(big, small))
     bvh = B.build_bvh(v0, v1, v2)
-    dev = B.DeviceBvh(device, bvh, v0, v1, v2)
+    dev = accel.DeviceBvh(device, bvh, v0, v1, v2)
     on_big_tris = np.flatnonzero(bvh.order < len(fb))  # BVH indices of the big sphere
     n, n_same = 3000, 400
     a_tri, a, _ = _surface_samples(rng, dev.tris, n, rng.choice(on_big_tris, n))
@@ -597,7 +576,7 @@ def test_bvh_visible_between_coplanar_triangles(device):
     occ = tri_arrays(*box(1, (-0.3, -0.2, 0.1), (0.2, 0.3, 0.4)))
     v0, v1, v2 = (np.concatenate([a, b]) for a, b in zip(floor, occ))
     bvh = B.build_bvh(v0, v1, v2)
-    dev = B.DeviceBvh(device, bvh, v0, v1, v2)
+    dev = accel.DeviceBvh(device, bvh, v0, v1, v2)
     on_floor = np.flatnonzero(bvh.order < len(gf))
     n = 3000
     a_tri, a, _ = _surface_samples(rng, dev.tris, n, rng.choice(on_floor, n))

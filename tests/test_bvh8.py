@@ -1,5 +1,5 @@
-"""BVH8 specifics (clrestir/bvh8.py, kernels/scene/bvh8.h): the portable lane mask
-traverses like the AVX one; bvh_collapse.merge_small_subtrees (the collapse's leaf
+"""BVH8 specifics (clrestir/accel/bvh8.py, kernels/scene/bvh8.h): the portable lane mask
+traverses like the AVX one; accel.collapse.merge_small_subtrees (the collapse's leaf
 merge) against a recursive reference. The parametrized checks (structure, hits and
 occlusion against the BVH2, stack overflow) are in tests/test_bvh_wide.py."""
 
@@ -7,9 +7,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from clrestir import bvh as B
-from clrestir import bvh_collapse as BC
-from clrestir import bvh8 as B8
+from clrestir import accel
+from clrestir.accel import build as B
+from clrestir.accel import collapse as BC
 from test_bvh import random_dirs, soup
 from test_bvh_wide import build
 
@@ -21,12 +21,12 @@ def test_bvh8_portable_lane_mask_same_hits(device):
     bvh, b8, d2, d8 = build(device, v0, v1, v2, "bvh8")
     o, d = rng.random((3000, 3)), random_dirs(rng, 3000)
     port = {"CLR_BVH_PORTABLE_MASKS": 1}
-    a = B8.trace8(device, d8, o, d, np.inf)
-    b = B8.trace8(device, d8, o, d, np.inf, defines=port)
+    a = accel.trace(device, d8, o, d, np.inf)
+    b = accel.trace(device, d8, o, d, np.inf, defines=port)
     for x, y in zip(a, b):
         assert np.array_equal(x, y)
     tm = rng.uniform(0.01, 0.5, len(o))
-    assert np.array_equal(B8.occluded8(device, d8, o, d, tm), B8.occluded8(device, d8, o, d, tm, defines=port))
+    assert np.array_equal(accel.occluded(device, d8, o, d, tm), accel.occluded(device, d8, o, d, tm, defines=port))
 
 
 def _merge_reference(cref, ccnt, max_tris):

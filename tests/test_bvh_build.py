@@ -1,4 +1,4 @@
-"""Host BVH build at scale (clrestir.bvh.build_bvh, method "sah"): the same input gives
+"""Host BVH build at scale (clrestir.accel.build_bvh): the same input gives
 the same tree, and its SAH cost stays within 10 % of the full binned-SAH build's on
 ~50 k-triangle meshes. (tests/test_bvh.py tests small and degenerate inputs and the
 traversal; benchmarks/bench_build.py times 100 k and 1 M triangles.)"""
@@ -8,7 +8,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from clrestir import bvh as B
+from clrestir import accel
+from clrestir.accel import build as B
+from bvh_yardsticks import build_yardstick
 from clrestir.scene.benchmark_meshes import displaced_sphere, random_soup
 
 N_TRIS = 50_000
@@ -77,10 +79,10 @@ def test_threaded_build_matches_one_thread(mesh, monkeypatch):
 
 
 def test_sah_within_10_percent_of_full_build(mesh):
-    """method "sah" is valid and costs at most 1.10x the full binned-SAH build; the
+    """The default build is valid and costs at most 1.10x the full binned-SAH build; the
     object-median build, for scale, costs more than that (the bound discriminates)."""
     fast = B.build_bvh(*mesh)
     check_tree(fast, *mesh)
-    full = B.build_bvh(*mesh, method="sah-full")
+    full = build_yardstick(*mesh)
     assert fast.sah_cost <= 1.10 * full.sah_cost, (fast.sah_cost, full.sah_cost)
-    assert B.build_bvh(*mesh, method="median").sah_cost > 1.10 * full.sah_cost
+    assert build_yardstick(*mesh, method="median").sah_cost > 1.10 * full.sah_cost

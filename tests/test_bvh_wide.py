@@ -1,8 +1,8 @@
-"""Wide BVHs against the BVH2 traversal (bvh.trace / bvh.occluded), one test per
-property, parametrized over the tree kind (TREES): the BVH8 (clrestir/bvh8.py,
+"""Wide BVHs against the BVH2 traversal (accel.trace / accel.occluded on a DeviceBvh), one test per
+property, parametrized over the tree kind (TREES): the BVH8 (clrestir/accel/bvh8.py,
 kernels/scene/bvh8.h) as the renderer builds it, the BVH8 with leaves merged into one
 Triangle4 block per four triangles without refill, and the BVH8 with the BVH2's leaves
-unchanged (merge_leaves=0; the collapse of clrestir/bvh_collapse.py without merging).
+unchanged (merge_leaves=0; the collapse of clrestir/accel/collapse.py without merging).
 The collapse keeps every triangle and bounds its subtrees; closest hits and occlusion
 agree ray by ray. (The 4-wide BVH4 these tests also covered was retired.)"""
 
@@ -15,8 +15,9 @@ from typing import Callable
 import numpy as np
 import pytest
 
-from clrestir import bvh as B
-from clrestir import bvh8 as B8
+from clrestir import accel
+from clrestir.accel import build as B
+from bvh_yardsticks import build_yardstick
 from clrestir import layout
 from test_bvh import closed_mesh_interior, edge_targets, random_dirs, soup, tri_arrays
 
@@ -60,7 +61,7 @@ def _check_leaf_ranges(bvh, first, count, merge):
         assert len(l8) == len(l2)
 
 
-def _check_structure8(bvh, b8, dbvh, v0, v1, v2, merge=B8.MERGE_LEAVES):
+def _check_structure8(bvh, b8, dbvh, v0, v1, v2, merge=accel.MERGE_LEAVES):
     nodes = b8.nodes
     assert nodes.dtype.itemsize == 256 and layout.TRIANGLE4.dtype.itemsize == 160
     child, count, lo, hi = b8.lanes()
@@ -125,24 +126,25 @@ class Tree:
     min_depth: int  # the stack-overflow soup's tree is deeper than this
 
 
-_BVH8 = dict(device_bvh=B8.DeviceBvh8, trace=B8.trace8, occluded=B8.occluded8,
+_BVH8 = dict(device_bvh=accel.DeviceBvh8, trace=accel.trace, occluded=accel.occluded,
              stack_define="CLR_BVH8_TRAVERSAL_STACK", min_depth=2)
 TREES = {
-    "bvh8": Tree(collapse=B8.collapse8, check=_check_structure8, **_BVH8),
-    "bvh8-merge4": Tree(collapse=partial(B8.collapse8, merge_leaves=4, refill=False),
+    "bvh8": Tree(collapse=accel.collapse8, check=_check_structure8, **_BVH8),
+    "bvh8-merge4": Tree(collapse=partial(accel.collapse8, merge_leaves=4, refill=False),
                         check=partial(_check_structure8, merge=4), **_BVH8),
-    "bvh8-bvh2-leaves": Tree(collapse=partial(B8.collapse8, merge_leaves=0, refill=False),
+    "bvh8-bvh2-leaves": Tree(collapse=partial(accel.collapse8, merge_leaves=0, refill=False),
                              check=partial(_check_structure8, merge=0), **_BVH8),
 }
 WIDE = list(TREES)
 
 
 def build(device, v0, v1, v2, kind, **kw):
-    """(bvh, wide tree, BVH2 device buffers, wide device buffers); kw go to build_bvh."""
+    """(bvh, wide tree, BVH2 device buffers, wide device buffers); kw go to build_bvh,
+    or to the yardstick build with ``method=``."""
     v0, v1, v2 = (np.asarray(x, np.float32) for x in (v0, v1, v2))
-    bvh = B.build_bvh(v0, v1, v2, **kw)
+    bvh = build_yardstick(v0, v1, v2, **kw) if "method" in kw else B.build_bvh(v0, v1, v2, **kw)
     tree = TREES[kind].collapse(bvh)
-    return bvh, tree, B.DeviceBvh(device, bvh, v0, v1, v2), TREES[kind].device_bvh(device, tree, v0, v1, v2)
+    return bvh, tree, accel.DeviceBvh(device, bvh, v0, v1, v2), TREES[kind].device_bvh(device, tree, v0, v1, v2)
 
 
 def _built(device, v0, v1, v2, kind, **kw):
@@ -155,7 +157,7 @@ def _built(device, v0, v1, v2, kind, **kw):
 
 def _compare(device, kind, d2, dw, o, d, tmax=np.inf, min_hit=0.0):
     """Closest hits of the BVH2 and the wide tree agree ray by ray; occlusion exactly."""
-    t2, i2, b12, b22 = B.trace(device, d2, o, d, tmax)
+    t2, i2, b12, b22 = accel.trace(device, d2, o, d, tmax)
     tw, iw, b1w, b2w = TREES[kind].trace(device, dw, o, d, tmax)
     assert np.array_equal(i2 >= 0, iw >= 0)
     hit = i2 >= 0
@@ -172,7 +174,7 @@ def _compare(device, kind, d2, dw, o, d, tmax=np.inf, min_hit=0.0):
     assert np.array_equal(t2[same], tw[same]) and np.array_equal(b12[same], b1w[same])
     assert np.array_equal(b22[same], b2w[same])
     tm = np.broadcast_to(np.asarray(tmax, np.float32), (len(o),))
-    assert np.array_equal(B.occluded(device, d2, o, d, tm), TREES[kind].occluded(device, dw, o, d, tm))
+    assert np.array_equal(accel.occluded(device, d2, o, d, tm), TREES[kind].occluded(device, dw, o, d, tm))
     return tw, iw, tie
 
 
@@ -209,7 +211,7 @@ def test_wide_empty_and_median_builds(device, kind):
     assert (i == -1).all() and np.isinf(t).all()
     assert not TREES[kind].occluded(device, dw, o, d, np.inf).any()
     v0, v1, v2 = soup(rng, 2000, 0.03)
-    for method in ("median", "morton"):
+    for method in ("median",):
         bvh, tree, d2, dw = _built(device, v0, v1, v2, kind, method=method)
         _compare(device, kind, d2, dw, rng.random((2000, 3)), random_dirs(rng, 2000))
     # BVH2 leaves larger than one 4-wide block (several Triangle4 blocks per leaf)
@@ -256,7 +258,7 @@ def test_wide_stack_overflow_is_counted(device, kind):
     (t, _, _, _), err = tr.trace(device, dw, o, d, np.inf, defines=tiny, return_errors=True)
     assert 0 < err[k] <= len(o)  # once per affected ray
     assert np.all(t >= t_ok * (1 - 1e-6))  # only real hits, never a closer one
-    with pytest.raises(B.TraversalError):
+    with pytest.raises(accel.TraversalError):
         tr.occluded(device, dw, o, d, np.inf, defines=tiny)
-    with pytest.raises(B.TraversalError):
+    with pytest.raises(accel.TraversalError):
         tr.trace(device, dw, o, d, np.inf, defines=tiny)

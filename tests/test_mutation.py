@@ -17,8 +17,7 @@ import pytest
 from scipy import stats
 
 from clrestir import layout, program
-from clrestir.bvh import build_bvh
-from clrestir.bvh8 import collapse8, leaf_blocks
+from clrestir.accel import build_bvh, collapse8, leaf_blocks
 from clrestir.lights import build_lights
 from clrestir.scene.model import Material
 from stat_tools import chi2_gof, integrate_cells, sidak, z_test

@@ -13,8 +13,7 @@ import pytest
 from scipy import stats
 
 import test_mutation as tm
-from clrestir.bvh import build_bvh
-from clrestir.bvh8 import collapse8, leaf_blocks
+from clrestir.accel import build_bvh, collapse8, leaf_blocks
 
 ALPHA = 0.01
 N = 100_000

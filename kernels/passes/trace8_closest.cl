@@ -1,5 +1,5 @@
 /* Closest hits of a buffer of rays through the BVH8 (kernels/scene/bvh8.h), laid out
- * as the host holds them (clrestir.bvh8.trace8 passes numpy arrays without repacking):
+ * as the host holds them (clrestir.accel.device.trace passes numpy arrays without repacking):
  * ray i starts at origins[3i .. 3i+2], runs along dirs[3i .. 3i+2], t in (0,
  * tmax[i * tmax_stride]) (stride 0: one tmax for all). Writes t[i] (inf on a miss),
  * b1[i], b2[i] and triangles[i] (BVH order, -1 on a miss). */

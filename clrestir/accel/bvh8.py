@@ -1,13 +1,14 @@
-"""BVH8: a BVH2 from ``clrestir.bvh.build_bvh`` collapsed into 8-wide nodes.
+"""BVH8: a BVH2 from ``clrestir.accel.build_bvh`` collapsed into 8-wide nodes.
 
-The collapse is ``clrestir.bvh_collapse``'s (greedy by surface area,
+The collapse is ``clrestir.accel.collapse``'s (greedy by surface area,
 ``wide_levels``) with 8 children per node; by default every BVH2 subtree of at most
 ``MERGE_LEAVES`` triangles first becomes one leaf
-(``bvh_collapse.merge_small_subtrees``), which fills the 4-wide triangle test, and
+(``collapse.merge_small_subtrees``), which fills the 4-wide triangle test, and
 lanes left empty are refilled by opening merged leaves again. A leaf's triangles are stored as ``Triangle4`` blocks (four triangles as vector
 lanes, ``leaf_blocks``), so the 4-wide watertight test reads them without a
 transpose; each lane carries its triangle's index in the BVH2's BVH order, so
-triangle indices returned by ``trace8`` are the same as ``bvh.trace``'s. The
+triangle indices traced through either tree are the same
+(``clrestir.accel.device.trace``). The
 traversal (``kernels/scene/bvh8.h``) slab-tests the eight children with one float8
 operation per plane.
 
@@ -26,18 +27,17 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pyopencl as cl
 
-from . import bvh as B
-from . import bvh_collapse as BC
-from . import layout, program
+from .. import layout
+from . import collapse as BC
+from .build import Bvh, build_bvh
 
 BVH8_NODE = layout.BVH8_NODE.dtype
 TRIANGLE4 = layout.TRIANGLE4.dtype
 
 #: BVH2 subtrees of at most this many triangles become one leaf (up to four
 #: Triangle4 blocks), and a node's lanes left empty are refilled by opening its
-#: largest merged leaves again (``bvh_collapse.wide_levels(refill=True)``): fewer, fuller
+#: largest merged leaves again (``collapse.wide_levels(refill=True)``): fewer, fuller
 #: nodes. 99 k triangles: merging 8 is 1.0-1.09x faster than 4; 16 with refill
 #: 1.01-1.06x faster than 8 without (1 M: 1.02-1.06x).
 MERGE_LEAVES = 16
@@ -61,7 +61,7 @@ class Bvh8:
     leaf_count: np.ndarray
     order: np.ndarray
     depth: int
-    bvh2: B.Bvh
+    bvh2: Bvh
 
     def lanes(self):
         """(child, count, lo, hi) per node and lane: (N, 8), (N, 8), (N, 8, 3) x 2."""
@@ -71,9 +71,9 @@ class Bvh8:
                 b[:, 0:3, :].transpose(0, 2, 1), b[:, 3:6, :].transpose(0, 2, 1))
 
 
-def collapse8(bvh: B.Bvh, merge_leaves: int = MERGE_LEAVES, refill: bool = True) -> Bvh8:
+def collapse8(bvh: Bvh, merge_leaves: int = MERGE_LEAVES, refill: bool = True) -> Bvh8:
     """BVH8 from a BVH2 (greedy by area, up to 8 children; see the module doc);
-    ``refill`` as in ``bvh_collapse.wide_levels``."""
+    ``refill`` as in ``collapse.wide_levels``."""
     levels = BC.wide_levels(bvh, 8, merge_leaves, refill)
     nodes = BC.pack_levels(levels, BVH8_NODE)
     n = len(nodes)
@@ -140,91 +140,5 @@ def leaf_blocks(b8: Bvh8, v0, v1, v2) -> np.ndarray:
 
 
 def build_bvh8(v0, v1, v2, **kw) -> Bvh8:
-    """``collapse8(bvh.build_bvh(v0, v1, v2, **kw))``."""
-    return collapse8(B.build_bvh(v0, v1, v2, **kw))
-
-
-class DeviceBvh8:
-    """BVH8 nodes and leaf blocks uploaded to a device (read-only); ``tris_buf``
-    holds the ``Triangle4`` blocks, the leaf triangles the traversal reads."""
-
-    closest_kernel = ("passes/trace8_closest.cl", "trace8_closest")
-    occluded_kernel = ("passes/trace8_occluded.cl", "trace8_occluded")
-
-    def __init__(self, device, b8: Bvh8, v0, v1, v2):
-        mf = cl.mem_flags
-        self.device = device
-        self.bvh8 = b8
-        self.tris = leaf_blocks(b8, v0, v1, v2)
-        self.nodes_buf = cl.Buffer(device.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=b8.nodes)
-        self.tris_buf = cl.Buffer(device.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=self.tris)
-        self._kernels = {}
-
-    def kernel(self, which, defines=None):
-        """The trace8 kernel ``which`` ("closest" / "occluded"), built once per defines."""
-        key = (which, tuple(sorted((defines or {}).items())))
-        k = self._kernels.get(key)
-        if k is None:
-            path, name = self.closest_kernel if which == "closest" else self.occluded_kernel
-            k = self._kernels[key] = program.build(self.device, [path], defines or {}).kernel(name)
-        return k
-
-
-def _launch8(device, dbvh: DeviceBvh8, which, origins, dirs, tmax, defines, outs):
-    """Run a trace8 kernel on rays as given: float32 (N, 3) origins and dirs are used
-    in place (no repacking: the buffers wrap the host arrays) and a scalar tmax is
-    passed once (stride 0). Returns (host outputs of dtypes ``outs``, errors)."""
-    o = np.ascontiguousarray(np.asarray(origins, np.float32).reshape(-1, 3))
-    d = np.ascontiguousarray(np.asarray(dirs, np.float32).reshape(-1, 3))
-    if len(o) != len(d):
-        raise ValueError("origins and dirs must have the same length")
-    n = len(o)
-    t = np.asarray(tmax, np.float32)
-    stride = 0 if t.size == 1 else 1
-    t = np.ascontiguousarray(t.reshape(1) if stride == 0 else np.broadcast_to(t, (n,)))
-    mf = cl.mem_flags
-    ctx, q = device.context, device.queue
-    errors = np.zeros(layout.CONSTANTS["CLR_ERR_COUNT"], np.uint32)
-    host_outs = [np.empty(n, dt) for dt in outs]
-    if n == 0:
-        return host_outs, errors
-    k = dbvh.kernel(which, defines)
-    # Outputs and errors wrap the host arrays too, and are read back by mapping them:
-    # on a CPU device the kernel writes the arrays themselves and a map copies
-    # nothing (random rays at 99 k triangles: 1.1-1.3 ms of copies -> 0.4 ms of
-    # maps, of a 40 ms call); a GPU driver copies at the map.
-    err_buf = cl.Buffer(ctx, mf.READ_WRITE | mf.USE_HOST_PTR, hostbuf=errors)
-    ins = [cl.Buffer(ctx, mf.READ_ONLY | mf.USE_HOST_PTR, hostbuf=x) for x in (o, d, t)]
-    out_bufs = [cl.Buffer(ctx, mf.WRITE_ONLY | mf.USE_HOST_PTR, hostbuf=h) for h in host_outs]
-    gsize = (n + B.TRACE_LOCAL_SIZE - 1) // B.TRACE_LOCAL_SIZE * B.TRACE_LOCAL_SIZE
-    k(q, (gsize,), (B.TRACE_LOCAL_SIZE,), dbvh.nodes_buf, dbvh.tris_buf, *ins, err_buf, *out_bufs,
-      np.uint32(stride), np.uint32(n))
-    for h, b in zip(host_outs + [errors], out_bufs + [err_buf]):
-        m, _ = cl.enqueue_map_buffer(q, b, cl.map_flags.READ, 0, h.shape, h.dtype)
-        if m.__array_interface__["data"][0] != h.__array_interface__["data"][0]:
-            h[...] = m  # the driver mapped a copy: take the values from it
-        m.base.release(q)
-    q.finish()
-    return host_outs, errors
-
-
-def _checked(res, errors, return_errors):
-    if return_errors:
-        return res, errors
-    if errors.any():
-        raise B.TraversalError(errors)
-    return res
-
-
-def trace8(device, dbvh: DeviceBvh8, origins, dirs, tmax, *, defines=None, return_errors=False):
-    """Closest hits through the BVH8; same contract as ``bvh.trace``: returns
-    ``(t, triangle, b1, b2)`` (t inf and triangle -1 on a miss, BVH-order indices)."""
-    (t, b1, b2, tri), errors = _launch8(device, dbvh, "closest", origins, dirs, tmax, defines,
-                                        [np.float32, np.float32, np.float32, np.int32])
-    return _checked((t, tri, b1, b2), errors, return_errors)
-
-
-def occluded8(device, dbvh: DeviceBvh8, origins, dirs, tmax, *, defines=None, return_errors=False):
-    """Any hit through the BVH8; same contract as ``bvh.occluded``."""
-    (occ,), errors = _launch8(device, dbvh, "occluded", origins, dirs, tmax, defines, [np.uint8])
-    return _checked(occ.view(bool), errors, return_errors)
+    """``collapse8(build_bvh(v0, v1, v2, **kw))``."""
+    return collapse8(build_bvh(v0, v1, v2, **kw))

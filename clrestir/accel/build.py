@@ -1,17 +1,18 @@
-"""BVH2 over triangles: binned-SAH build on the host, upload, and ray-tracing helpers.
+"""BVH2 over triangles: the binned-SAH build on the host.
 
 Takes three (N, 3) vertex arrays; produces ``layout.BVH_NODE`` records (each node
 holds both children's bounds) and the permutation of triangles into leaf order.
-Traversal lives in ``kernels/scene/bvh.h``; ``trace``/``occluded`` run it over a
-buffer of rays through ``kernels/passes/trace_closest.cl`` / ``trace_occluded.cl``.
+``clrestir.accel.bvh8`` collapses the result into the 8-wide tree the render passes
+traverse; ``clrestir.accel.device`` uploads and traces either tree.
 
-The builds are vectorised per level: every node of one tree level is binned, costed
+The build is vectorised per level: every node of one tree level is binned, costed
 and partitioned at once with numpy, so the Python loop runs once per level (~20
-times for 1 M triangles), never once per node. The default ("sah", ``_build_fast``)
-bins by ``ufunc.at`` on (bin, node) keys, evaluates large nodes on a strided sample
-and uses fewer bins for small nodes; in builds of >= 32 k triangles nodes of <= 32
-triangles are finished by ``_finish_small`` (Morton-sorted ranges, every cut
-costed); "sah-full" is the earlier, slower build.
+times for 1 M triangles), never once per node. It bins by ``ufunc.at`` on (bin,
+node) keys, evaluates large nodes on a strided sample, uses fewer bins for small
+nodes, and finishes nodes of <= FAST_FINISH triangles in ``_finish_small``
+(Morton-sorted ranges, every cut costed). The full binned-SAH build it is measured
+against (about 4 % lower SAH cost, 4-7x slower) and an object-median baseline live
+in ``benchmarks/bvh_yardsticks.py``.
 """
 
 from __future__ import annotations
@@ -22,17 +23,15 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
-import pyopencl as cl
 
-from . import layout, program
-from .errors import ClrestirError
+from .. import layout
 
 #: SAH constants: cost of one node traversal (ray-box pair test) and of one
 #: ray-triangle test. Cost of a tree = [sum_inner A(n) C_T + sum_leaf A(l) N_l C_I] / A(root).
 SAH_TRAVERSAL = 1.0
 SAH_INTERSECT = 1.0
 
-#: Bins per axis for nodes with many triangles; small nodes use fewer (see _bins_for).
+#: Bins per axis for nodes with many triangles; small nodes use fewer.
 SAH_BINS = 16
 
 #: From this depth on, nodes are split in half by count (never by SAH), so the tree
@@ -66,14 +65,6 @@ def _area(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return 2.0 * (d[..., 0] * d[..., 1] + d[..., 1] * d[..., 2] + d[..., 2] * d[..., 0])
 
 
-def _area_lanes(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Surface area of boxes stored as lanes (3, ...); 0 for empty boxes (an empty
-    bin has lo = +inf, hi = -inf, so every extent clamps to 0). float64: squared
-    extents overflow float32 beyond ~1e19 scene units."""
-    dx, dy, dz = (np.maximum(hi[i].astype(np.float64) - lo[i], 0.0) for i in range(3))
-    return 2.0 * (dx * dy + dy * dz + dz * dx)
-
-
 def sah_cost(nodes: np.ndarray) -> float:
     """SAH cost of a node array (constants ``SAH_TRAVERSAL``, ``SAH_INTERSECT``)."""
     lmin, lmax = nodes["lmin"][:, :3], nodes["lmax"][:, :3]
@@ -100,13 +91,6 @@ def sah_cost(nodes: np.ndarray) -> float:
     return float(total / root_area)
 
 
-def _bins_for(avg_count: float) -> int:
-    # Near the bottom of the tree there are ~N/4 nodes: 16 bins each would make the
-    # bin arrays several times larger than the triangle arrays. A node of n
-    # triangles has at most n - 1 distinct splits, so ~n bins lose little.
-    return int(np.clip(np.ceil(avg_count), 4, SAH_BINS))
-
-
 def _write_root_leaf(nodes, lo, hi, count) -> None:
     """A root over <= max_leaf triangles: one node, the left child a leaf of ``count``
     triangles starting at 0 with box [lo, hi], the right child empty."""
@@ -130,212 +114,48 @@ def _write_child_records(nodes, seg_parent, seg_side, lo, hi, child_ref, child_c
         nodes[fcnt][p] = child_cnt[m]
 
 
-def build_bvh(v0, v1, v2, max_leaf: int = 4, method: str = "sah", max_sah_depth: int = MAX_SAH_DEPTH) -> Bvh:
-    """Build a BVH2 over triangles (v0[i], v1[i], v2[i]).
-
-    Parameters
-    ----------
-    v0, v1, v2 : (N, 3) array_like, world-space vertices (converted to float32,
-        the precision the device traces in, so bounds are exact for the uploaded data).
-    max_leaf : a node with more triangles is always split; one with at most this
-        many becomes a leaf when SAH says the leaf is cheaper than its best split.
-    method : ``"sah"`` (binned SAH over all three axes, default: ``_build_fast``,
-        ~4 % above "sah-full" in SAH cost at 1 M triangles, 4-7 % at 100 k, for
-        ~4x (100 k) to ~7x (1 M, two cores) less build time), ``"sah-full"`` (the
-        previous full binned-SAH build, kept for comparison), ``"morton"`` (SAH over Morton-sorted ranges, see
-        ``_build_morton``; experimental: ~16 % higher SAH cost than "sah" and, as
-        measured so far, not yet faster at 1 M triangles) or
-        ``"median"`` (object median along the longest centroid axis; a baseline).
-    max_sah_depth : depth from which nodes are halved by count (``MAX_SAH_DEPTH``;
-        tests raise it to show the cap matters).
-
-    Returns
-    -------
-    Bvh
-    """
+def prepare_vertices(v0, v1, v2, max_leaf):
+    """(v0, v1, v2) as contiguous float32 (N, 3) arrays, the precision the device traces
+    in (so bounds are exact for the uploaded data); ValueError on inconsistent input."""
     v0, v1, v2 = (np.ascontiguousarray(np.asarray(v, dtype=np.float32).reshape(-1, 3)) for v in (v0, v1, v2))
     n_tris = len(v0)
     if not (len(v1) == n_tris and len(v2) == n_tris):
         raise ValueError("v0, v1, v2 must have the same length")
     if max_leaf < 1:
         raise ValueError("max_leaf must be >= 1")
-    if method not in ("sah", "sah-full", "morton", "median"):
-        raise ValueError(f"unknown BVH build method {method!r}")
     if n_tris and not (np.isfinite(v0).all() and np.isfinite(v1).all() and np.isfinite(v2).all()):
         raise ValueError("triangle vertices must be finite")
+    return v0, v1, v2
 
-    nodes = layout.BVH_NODE.zeros(max(n_tris, 1))  # a binary tree over N leaves has < N inner nodes
-    order = np.empty(n_tris, np.int32)
-    if n_tris == 0:
-        nodes = nodes[:1]
-        nodes["left"] = nodes["right"] = ~0
-        return Bvh(nodes, order, 1.0, 1)
-    if method in ("sah", "morton"):
-        build = _build_fast if method == "sah" else _build_morton
-        nodes, order, depth = build(v0, v1, v2, max_leaf, max_sah_depth)
-        return Bvh(nodes, order, sah_cost(nodes), depth)
 
-    # Working set, contiguous per segment (= node being built): [bmin, bmax, centroid].
-    data = np.empty((n_tris, 9), np.float32)
-    data[:, 0:3] = np.minimum(np.minimum(v0, v1), v2)
-    data[:, 3:6] = np.maximum(np.maximum(v0, v1), v2)
-    data[:, 6:9] = 0.5 * (data[:, 0:3] + data[:, 3:6])
-    ids = np.arange(n_tris, dtype=np.int32)
+def empty_bvh() -> Bvh:
+    """The tree over no triangles: one root whose two leaves are empty."""
+    nodes = layout.BVH_NODE.zeros(1)
+    nodes["left"] = nodes["right"] = ~0
+    return Bvh(nodes, np.empty(0, np.int32), 1.0, 1)
 
-    seg_start = np.zeros(1, np.int64)
-    seg_count = np.array([n_tris], np.int64)
-    seg_parent = np.array([-1], np.int64)  # node index of the parent, -1 for the root
-    seg_side = np.zeros(1, np.int64)  # 0: parent's left child, 1: right
-    n_nodes = 0
-    leaf_base = 0
-    level = 0
-    root_is_leaf = False
 
-    while len(seg_start):
-        S = len(seg_start)
-        n = len(ids)
-        seg = np.repeat(np.arange(S), seg_count)
-        lo = np.minimum.reduceat(data, seg_start, axis=0)
-        hi = np.maximum.reduceat(data, seg_start, axis=0)
-        bmin, bmax, cmin, cmax = lo[:, 0:3], hi[:, 3:6], lo[:, 6:9], hi[:, 6:9]
-        area = _area(bmin, bmax)
+def build_bvh(v0, v1, v2, max_leaf: int = 4, max_sah_depth: int = MAX_SAH_DEPTH) -> Bvh:
+    """Build a BVH2 over triangles (v0[i], v1[i], v2[i]) by binned SAH over all three axes.
 
-        # -- best split per segment ------------------------------------------------
-        best_cost = np.full(S, np.inf)
-        best_axis = np.zeros(S, np.int64)
-        best_k = np.zeros(S, np.int64)
-        splittable = seg_count > 1
-        use_sah = splittable & (level < max_sah_depth) & (method == "sah-full")
-        bins = _bins_for(n / S)
-        if use_sah.any():
-            for axis in range(3):
-                ext = (cmax[:, axis] - cmin[:, axis]).astype(np.float32)
-                scale = np.where(ext > 0, np.float32(bins) / np.where(ext > 0, ext, 1), 0).astype(np.float32)
-                b = _bin_of(data[:, 6 + axis], cmin[seg, axis], scale[seg], bins)
-                # Bin-major layout (bins, S): the prefix/suffix scans below then run
-                # along the leading axis with contiguous inner loops over segments.
-                key = b * S + seg
-                cnt = np.bincount(key, minlength=S * bins).reshape(bins, S)
-                bl = np.empty((6, bins * S), np.float32)
-                bl[:3] = np.inf
-                bl[3:] = -np.inf
-                for j in range(3):
-                    np.minimum.at(bl[j], key, data[:, j])
-                    np.maximum.at(bl[3 + j], key, data[:, 3 + j])
-                bl = bl.reshape(6, bins, S)
-                pre_lo = np.minimum.accumulate(bl[:3, :-1], axis=1)
-                pre_hi = np.maximum.accumulate(bl[3:, :-1], axis=1)
-                suf_lo = np.minimum.accumulate(bl[:3, :0:-1], axis=1)[:, ::-1]
-                suf_hi = np.maximum.accumulate(bl[3:, :0:-1], axis=1)[:, ::-1]
-                a_l = _area_lanes(pre_lo, pre_hi)
-                a_r = _area_lanes(suf_lo, suf_hi)
-                n_l = np.cumsum(cnt[:-1], axis=0)
-                n_r = seg_count - n_l
-                cost = a_l * n_l + a_r * n_r
-                cost[(n_l == 0) | (n_r == 0)] = np.inf
-                cost[:, ~use_sah | (ext <= 0)] = np.inf
-                k = np.argmin(cost, axis=0)
-                c = cost[k, np.arange(S)]
-                better = c < best_cost
-                best_cost = np.where(better, c, best_cost)
-                best_axis = np.where(better, axis, best_axis)
-                best_k = np.where(better, k, best_k)
+    Parameters
+    ----------
+    v0, v1, v2 : (N, 3) array_like, world-space vertices (converted to float32).
+    max_leaf : a node with more triangles is always split; one with at most this
+        many becomes a leaf when SAH says the leaf is cheaper than its best split.
+    max_sah_depth : depth from which nodes are halved by count (``MAX_SAH_DEPTH``;
+        tests raise it to show the cap matters).
 
-        # -- leaf or split ---------------------------------------------------------
-        # Leaf cost N*C_I against C_T + (A_L N_L + A_R N_R)/A * C_I (areas relative).
-        split_cost = SAH_TRAVERSAL * area + SAH_INTERSECT * best_cost
-        leaf_cheaper = SAH_INTERSECT * seg_count * area <= split_cost
-        is_leaf = (seg_count <= 1) | ((seg_count <= max_leaf) & (leaf_cheaper | (method == "median")))
-        sah_split = ~is_leaf & np.isfinite(best_cost)
-        # Otherwise (no SAH candidate: coincident centroids, depth cap, or "median"):
-        half_split = ~is_leaf & ~sah_split
-
-        # -- leaves: final triangle ranges -----------------------------------------
-        leaf_count = np.where(is_leaf, seg_count, 0)
-        leaf_first = leaf_base + np.cumsum(leaf_count) - leaf_count
-        in_leaf = is_leaf[seg]
-        pos_in_seg = np.arange(n) - seg_start[seg]
-        order[(leaf_first[seg] + pos_in_seg)[in_leaf]] = ids[in_leaf]
-        leaf_base += int(leaf_count.sum())
-
-        # -- node records: this level's segments are children of last level's nodes --
-        inner_index = np.full(S, -1, np.int64)
-        n_inner = int((~is_leaf).sum())
-        inner_index[~is_leaf] = n_nodes + np.arange(n_inner)
-        if level == 0 and is_leaf[0]:
-            # A root over <= max_leaf triangles: one node, left leaf, right empty.
-            root_is_leaf = True
-            n_nodes = 1
-            _write_root_leaf(nodes, bmin[0], bmax[0], seg_count[0])
-            break
-        child_ref = np.where(is_leaf, ~leaf_first, inner_index).astype(np.int32)
-        child_cnt = np.where(is_leaf, seg_count, 0).astype(np.uint32)
-        _write_child_records(nodes, seg_parent, seg_side, bmin, bmax, child_ref, child_cnt)
-        n_nodes += n_inner
-        if n_inner == 0:
-            break
-        level += 1
-
-        # -- partition the inner segments' triangles into left / right children -----
-        goes_left = np.zeros(n, bool)
-        if sah_split.any():
-            ax = best_axis[seg]
-            c = data[np.arange(n), 6 + ax]
-            ext = (cmax[np.arange(S), best_axis] - cmin[np.arange(S), best_axis]).astype(np.float32)
-            scale = np.where(ext > 0, np.float32(bins) / np.where(ext > 0, ext, 1), 0).astype(np.float32)
-            b = _bin_of(c, cmin[np.arange(S), best_axis][seg], scale[seg], bins)
-            goes_left = np.where(sah_split[seg], b <= best_k[seg], goes_left)
-        if half_split.any():
-            if method == "median":
-                goes_left = _median_halves(data, seg, seg_start, seg_count, cmin, cmax, half_split, goes_left)
-            else:
-                goes_left = np.where(half_split[seg], pos_in_seg < (seg_count // 2)[seg], goes_left)
-        inner_elem = ~in_leaf
-        left_n = np.bincount(seg, weights=goes_left & inner_elem, minlength=S).astype(np.int64)
-        excl = np.cumsum(goes_left) - goes_left
-        left_rank = excl - excl[seg_start][seg]
-        right_rank = pos_in_seg - left_rank
-        inner_count = np.where(is_leaf, 0, seg_count)
-        new_base = np.cumsum(inner_count) - inner_count
-        new_pos = new_base[seg] + np.where(goes_left, left_rank, left_n[seg] + right_rank)
-        n_new = int(inner_count.sum())
-        new_data = np.empty((n_new, 9), np.float32)
-        new_ids = np.empty(n_new, np.int32)
-        dest = new_pos[inner_elem]
-        new_data[dest] = data[inner_elem]
-        new_ids[dest] = ids[inner_elem]
-        data, ids = new_data, new_ids
-
-        inner = ~is_leaf
-        base_i, left_i, cnt_i = new_base[inner], left_n[inner], seg_count[inner]
-        seg_start = np.stack([base_i, base_i + left_i], axis=1).ravel()
-        seg_count = np.stack([left_i, cnt_i - left_i], axis=1).ravel()
-        seg_parent = np.repeat(inner_index[inner], 2)
-        seg_side = np.tile(np.array([0, 1]), n_inner)
-        if (seg_count == 0).any():  # cannot happen: every split has both sides non-empty
-            raise AssertionError("BVH build produced an empty child")
-
-    nodes = nodes[:n_nodes]
-    depth = 1 if root_is_leaf else level
+    Returns
+    -------
+    Bvh. At 1 M triangles its SAH cost is ~4 % above the full binned-SAH build's
+    (4-7 % at 100 k) for ~4x (100 k) to ~7x (1 M, two cores) less build time.
+    """
+    v0, v1, v2 = prepare_vertices(v0, v1, v2, max_leaf)
+    if len(v0) == 0:
+        return empty_bvh()
+    nodes, order, depth = _build_fast(v0, v1, v2, max_leaf, max_sah_depth)
     return Bvh(nodes, order, sah_cost(nodes), depth)
-
-
-def _bin_of(c, cmin, scale, bins):
-    # The same float32 expression bins triangles for costing and for partitioning,
-    # so the counts the SAH was evaluated on are exactly the counts of the split.
-    b = ((c - cmin) * scale).astype(np.int64)
-    return np.clip(b, 0, bins - 1)
-
-
-def _median_halves(data, seg, seg_start, seg_count, cmin, cmax, mask, goes_left):
-    """Object-median split along each segment's longest centroid axis (baseline)."""
-    S = len(seg_start)
-    axis = np.argmax(cmax - cmin, axis=1)
-    c = data[np.arange(len(seg)), 6 + axis[seg]]
-    o = np.lexsort((c, seg))  # sorted by segment, then centroid
-    rank = np.empty(len(seg), np.int64)
-    rank[o] = np.arange(len(seg)) - seg_start[seg[o]]
-    return np.where(mask[seg], rank < (seg_count // 2)[seg], goes_left)
 
 
 # ------------------------------------------------------------------------------------
@@ -348,15 +168,10 @@ SAH_SAMPLE = 512
 #: bins per axis ~ average triangles per node / this (4 .. SAH_BINS)
 FAST_BIN_DIV = 4.0
 #: Nodes of at most this many triangles (or max_leaf, if larger) are finished by
-#: ``_finish_small``: a full SAH sweep over sorted rows instead of binning.
+#: ``_finish_small``: a full SAH sweep over sorted rows instead of binning. (Ranges
+#: keep their initial Morton order; re-sorting them by centroid at every level gave
+#: ~1 % lower SAH cost for ~+0.4 s at 1 M triangles and was removed.)
 FAST_FINISH = 32
-#: ... in builds of at least this many triangles (0: every build; the statistical
-#: render tests test 2x2-pixel blocks, robust to which valid tree they get).
-FAST_FINISH_MIN_TRIS = 0
-#: If > 0, _finish_small re-sorts each range of at least this many triangles by
-#: centroid along its longest axis at every level (else ranges keep the initial
-#: Morton order). Off: at 1 M triangles ~1 % lower SAH cost for ~+0.4 s.
-FINISH_RESORT = 0
 
 
 def _seg_reduce(ufunc, x, key, size, fill):
@@ -428,7 +243,7 @@ def _build_fast(v0, v1, v2, max_leaf, max_sah_depth):
     keys bin * segments + segment, prefix/suffix scans over (bin, segment) arrays,
     then a stable two-way partition of every segment by one gather (``np.take``).
     Centroids are kept doubled (min + max) so they need no storage. Segments of
-    <= FAST_FINISH triangles (in builds of >= FAST_FINISH_MIN_TRIS) leave the working
+    <= FAST_FINISH triangles leave the working
     set and are finished by ``_finish_small`` after the loop.
 
     Builds of >= PARALLEL_MIN_TRIS triangles run the first PARALLEL_SPLIT_LEVEL levels
@@ -454,7 +269,7 @@ def _build_fast(v0, v1, v2, max_leaf, max_sah_depth):
     nodes = layout.BVH_NODE.zeros(max(n_tris, 1))
     assert nodes.dtype.itemsize == 80 and nodes.dtype.fields["left"][1] == 64
     order = np.empty(n_tris, np.int32)
-    small_k = max(FAST_FINISH, max_leaf) if n_tris >= FAST_FINISH_MIN_TRIS else 0
+    small_k = max(FAST_FINISH, max_leaf)
     out = _Out(nodes, order, max_leaf, max_sah_depth, wide, small_k)
     top = _Forest(out, data, np.array([n_tris], np.int64), np.full(1, -1, np.int64), np.zeros(1, np.int64), 0, 0, 0)
     split = n_tris >= PARALLEL_MIN_TRIS
@@ -830,7 +645,6 @@ def _finish_small(deferred, nodes, nf, ni, nu, order, n_nodes, leaf_base, max_le
     fs = np.empty((6, m + 1), np.float32)  # sorted boxes and a sentinel (empty box) last
     _take_rows(f[:6], perm, fs[:, :m])
     fs[0:3, m], fs[3:6, m] = np.inf, -np.inf
-    pos = np.arange(m + 1)  # position in the ranges -> column of fs (m: the sentinel)
     depth = 0
     first = True
     while len(cnt):
@@ -846,26 +660,7 @@ def _finish_small(deferred, nodes, nf, ni, nu, order, n_nodes, leaf_base, max_le
             c, s0, lv = cnt[sel], start[sel], lvl[sel]
             Sb = len(sel)
             lane = np.arange(W)[:, None]
-            if FINISH_RESORT:
-                valid = lane < c
-                at = np.where(valid, s0 + lane, m)
-                g = np.take(pos, at, mode="clip")  # (W, Sb): columns of fs
-                box = np.empty((6,) + g.shape, np.float32)
-            else:
-                box = _gather_lanes(fs, s0, c, W, m)
-            if FINISH_RESORT and W >= FINISH_RESORT:
-                # re-sort each range by centroid along its box's longest axis
-                _take_rows(fs, g, box)
-                e = box[3:6].max(axis=1) - box[0:3].min(axis=1)
-                ax = np.argmax(e, axis=0)
-                with np.errstate(invalid="ignore"):
-                    ca = np.take_along_axis(box[0:3], ax[None, None], axis=0)[0] + \
-                        np.take_along_axis(box[3:6], ax[None, None], axis=0)[0]
-                o = np.argsort(ca.T, axis=1).T  # NaN (padding) last
-                g = np.take_along_axis(g, o, axis=0)
-                pos[at[valid]] = g[valid]
-            if FINISH_RESORT:
-                _take_rows(fs, g, box)
+            box = _gather_lanes(fs, s0, c, W, m)
             lo, hi = box[0:3], box[3:6]
             if W > 1:
                 # prefix and suffix unions along the lanes, one (Sb,) row op per lane
@@ -930,12 +725,8 @@ def _finish_small(deferred, nodes, nf, ni, nu, order, n_nodes, leaf_base, max_le
         if not new_cnt:
             break
         start, cnt, par, side, lvl = (np.concatenate(x) for x in (new_start, new_cnt, new_par, new_side, new_lvl))
-    order[leaf_base:leaf_base + m] = np.take(np.take(fd[6], perm), pos[:m]).view(np.int32)
+    order[leaf_base:leaf_base + m] = np.take(fd[6], perm).view(np.int32)
     return n_nodes, depth
-
-
-# ------------------------------------------------------------------------------------
-# Experimental build: SAH over Morton-sorted ranges
 
 
 def _spread21(x):
@@ -945,241 +736,3 @@ def _spread21(x):
                         (4, 0x10C30C30C30C30C3), (2, 0x1249249249249249)):
         x = (x | (x << np.uint64(shift))) & np.uint64(mask)
     return x
-
-
-def _morton(c, lo, hi):
-    """63-bit Morton codes of points c (N, 3) in the box [lo, hi]."""
-    ext = np.where(hi > lo, hi - lo, 1.0).astype(np.float64)
-    q = np.clip((c - lo) / ext * 2097152.0, 0, 2097151).astype(np.uint64)
-    return (_spread21(q[:, 0]) << np.uint64(2)) | (_spread21(q[:, 1]) << np.uint64(1)) | _spread21(q[:, 2])
-
-
-def _high_bit(x):
-    """Index of the highest set bit of uint64 x > 0 (exact despite float rounding)."""
-    h = np.floor(np.log2(x.astype(np.float64))).astype(np.int64)
-    h = np.where((x >> np.maximum(h, 0).astype(np.uint64)) == 0, h - 1, h)
-    h = np.where((h < 63) & ((x >> np.minimum(h + 1, 63).astype(np.uint64)) > 0), h + 1, h)
-    return h
-
-
-#: Candidate cuts per range in the Morton build: the 2^bits - 1 cuts between the
-#: sub-cells MORTON_OCTREE_BITS Morton bits below the range's common prefix, and
-#: MORTON_COUNT_CUTS equal-count cuts.
-MORTON_OCTREE_BITS = 3
-MORTON_COUNT_CUTS = 15
-
-
-def _build_morton(v0, v1, v2, max_leaf, max_sah_depth):
-    """Binned SAH over Morton-sorted ranges.
-
-    The triangles are sorted once by the Morton code of their box centres and never
-    move again: every node is a contiguous range, and a split is an index into it.
-    Candidate splits of a range are the 7 cuts of the octree below its common Morton
-    prefix (the range's 8 sub-cells) and ``MORTON_COUNT_CUTS`` equal-count cuts;
-    their SAH costs come from one ``reduceat`` per level over the sorted boxes
-    (bounds of the pieces between candidates), then prefix/suffix scans over the
-    pieces of each range (~22 per range, not N).
-    """
-    n_tris = len(v0)
-    bmin = np.minimum(np.minimum(v0, v1), v2)
-    bmax = np.maximum(np.maximum(v0, v1), v2)
-    cen = 0.5 * (bmin.astype(np.float64) + bmax)
-    codes = _morton(cen, cen.min(axis=0), cen.max(axis=0))
-    order = np.argsort(codes, kind="stable").astype(np.int32)
-    codes = codes[order]
-    # sorted boxes [lo, -hi] so one minimum.reduceat gives both; a sentinel row last
-    box = np.empty((n_tris + 1, 6), np.float32)
-    box[:n_tris, :3] = bmin[order]
-    box[:n_tris, 3:] = -bmax[order]
-    box[n_tris] = np.inf
-
-    nodes = layout.BVH_NODE.zeros(max(n_tris, 1))
-    seg_start = np.zeros(1, np.int64)
-    seg_count = np.array([n_tris], np.int64)
-    seg_parent = np.array([-1], np.int64)
-    seg_side = np.zeros(1, np.int64)
-    n_nodes, level = 0, 0
-    n_oct = (1 << MORTON_OCTREE_BITS) - 1
-    jj = np.arange(1, n_oct + 1, dtype=np.uint64)
-    fr = np.arange(1, MORTON_COUNT_CUTS + 1) / (MORTON_COUNT_CUTS + 1)
-    while len(seg_start):
-        S = len(seg_start)
-        s, e = seg_start, seg_start + seg_count
-        # -- candidate cuts (absolute indices, in (s, e) or else empty pieces) -----
-        a, b = codes[s], codes[e - 1]
-        diff = a ^ b
-        h = _high_bit(np.where(diff > 0, diff, np.uint64(1)))
-        step_bits = np.maximum(h + 1 - MORTON_OCTREE_BITS, 0).astype(np.uint64)
-        prefix = (a >> (h + 1).astype(np.uint64)) << (h + 1).astype(np.uint64)
-        thr = prefix[:, None] + jj[None, :] * (np.uint64(1) << step_bits)[:, None]
-        oct_cut = np.searchsorted(codes, thr.ravel(), side="left").reshape(S, n_oct)
-        oct_cut = np.where((diff > 0)[:, None], oct_cut, s[:, None])
-        cnt_cut = s[:, None] + np.round(fr[None, :] * seg_count[:, None]).astype(np.int64)
-        if level >= max_sah_depth:  # depth cap: halve by count only
-            oct_cut[:] = s[:, None]
-            cnt_cut[:] = (s + seg_count // 2)[:, None]
-        cuts = np.sort(np.clip(np.concatenate([oct_cut, cnt_cut], 1), s[:, None], e[:, None]), axis=1)
-        C = cuts.shape[1]
-        bounds_idx = np.concatenate([s[:, None], cuts, e[:, None]], 1)  # (S, C + 2): C + 1 pieces + gap
-        flat = bounds_idx.ravel()
-        pieces = np.minimum.reduceat(box, flat, axis=0).reshape(S, C + 2, 6)[:, : C + 1]
-        empty = bounds_idx[:, 1:] == bounds_idx[:, :-1]
-        pieces[empty[:, : C + 1]] = np.inf
-        pre = np.minimum.accumulate(pieces, axis=1)
-        suf = np.minimum.accumulate(pieces[:, ::-1], axis=1)[:, ::-1]
-        seg_lo, seg_hi = pre[:, -1, :3], -pre[:, -1, 3:]
-        area = _area(seg_lo, seg_hi)
-        a_l = _area(pre[:, :C, :3], -pre[:, :C, 3:])
-        a_r = _area(suf[:, 1:, :3], -suf[:, 1:, 3:])
-        n_l = cuts - s[:, None]
-        n_r = e[:, None] - cuts
-        cost = a_l * n_l + a_r * n_r
-        cost[(n_l == 0) | (n_r == 0)] = np.inf
-        k = np.argmin(cost, axis=1)
-        best_cost = cost[np.arange(S), k]
-        split_at = cuts[np.arange(S), k]
-        # -- leaf or split (as in the full build) ------------------------------------
-        split_cost = SAH_TRAVERSAL * area + SAH_INTERSECT * best_cost
-        leaf_cheaper = SAH_INTERSECT * seg_count * area <= split_cost
-        is_leaf = (seg_count <= 1) | ((seg_count <= max_leaf) & leaf_cheaper)
-        no_cut = ~is_leaf & ~np.isfinite(best_cost)  # cannot happen for count >= 2
-        if no_cut.any():
-            raise AssertionError("Morton BVH build found no split")
-        inner_index = np.full(S, -1, np.int64)
-        n_inner = int((~is_leaf).sum())
-        inner_index[~is_leaf] = n_nodes + np.arange(n_inner)
-        if level == 0 and is_leaf[0]:
-            nodes = nodes[:1]
-            _write_root_leaf(nodes, seg_lo[0], seg_hi[0], seg_count[0])
-            return nodes, order, 1
-        child_ref = np.where(is_leaf, ~s, inner_index).astype(np.int32)
-        child_cnt = np.where(is_leaf, seg_count, 0).astype(np.uint32)
-        _write_child_records(nodes, seg_parent, seg_side, seg_lo, seg_hi, child_ref, child_cnt)
-        n_nodes += n_inner
-        if n_inner == 0:
-            break
-        level += 1
-        inner = ~is_leaf
-        si, ci, cut = s[inner], seg_count[inner], split_at[inner]
-        seg_start = np.stack([si, cut], 1).ravel()
-        seg_count = np.stack([cut - si, si + ci - cut], 1).ravel()
-        seg_parent = np.repeat(inner_index[inner], 2)
-        seg_side = np.tile(np.array([0, 1]), n_inner)
-    return nodes[:n_nodes], order, level
-
-
-# ------------------------------------------------------------------------------------
-# Device side
-
-
-def triangles(v0, v1, v2, order=None) -> np.ndarray:
-    """``layout.TRIANGLE`` array of the triangles, permuted into BVH order if given."""
-    v = [np.asarray(x, np.float32).reshape(-1, 3) for x in (v0, v1, v2)]
-    if order is not None:
-        v = [x[order] for x in v]
-    tris = layout.TRIANGLE.zeros(len(v[0]))
-    for name, x in zip(("v0", "v1", "v2"), v):
-        tris[name] = layout.pack_float4(x)
-    return tris
-
-
-class DeviceBvh:
-    """Nodes and BVH-ordered triangles uploaded to a device (read-only buffers).
-
-    ``closest_kernel`` / ``occluded_kernel`` name the pass kernels ``trace`` and
-    ``occluded`` launch for this tree type (clrestir.bvh8.DeviceBvh8 names its own).
-    """
-
-    closest_kernel = ("passes/trace_closest.cl", "trace_closest")
-    occluded_kernel = ("passes/trace_occluded.cl", "trace_occluded")
-
-    def __init__(self, device, bvh: Bvh, v0, v1, v2):
-        mf = cl.mem_flags
-        self.bvh = bvh
-        self.tris = triangles(v0, v1, v2, bvh.order)
-        if len(self.tris) == 0:  # OpenCL has no empty buffers; the root's leaves are empty
-            self.tris = layout.TRIANGLE.zeros(1)
-        self.nodes_buf = cl.Buffer(device.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=bvh.nodes)
-        self.tris_buf = cl.Buffer(device.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=self.tris)
-
-
-class TraversalError(ClrestirError):
-    """A trace reported anomalies (e.g. stack overflow) in the device error buffer."""
-
-    def __init__(self, errors: np.ndarray):
-        self.errors = errors
-        names = [f"{name}={errors[i]}" for i, name in enumerate(layout.ERRORS) if errors[i]]
-        super().__init__("BVH traversal reported errors: " + ", ".join(names))
-
-
-#: Work-group size of the trace passes (fixed: PoCL compiles once per local size).
-TRACE_LOCAL_SIZE = 64
-
-
-def _rays(origins, dirs, tmax):
-    o = np.asarray(origins, np.float32).reshape(-1, 3)
-    d = np.asarray(dirs, np.float32).reshape(-1, 3)
-    if len(o) != len(d):
-        raise ValueError("origins and dirs must have the same length")
-    t = np.broadcast_to(np.asarray(tmax, np.float32), (len(o),))
-    return layout.pack_float4(o, 0.0), layout.pack_float4(d, 0.0), t
-
-
-def _launch(device, dbvh, kernel_file, kernel_name, origins, dirs, tmax, defines, outs):
-    o4, d4, t = _rays(origins, dirs, tmax)
-    o4[:, 3] = t  # origin.w carries tmax (see the pass kernels)
-    n = len(o4)
-    prog = program.build(device, [kernel_file], defines or {})
-    k = prog.kernel(kernel_name)
-    mf = cl.mem_flags
-    ctx, q = device.context, device.queue
-    errors = np.zeros(layout.CONSTANTS["CLR_ERR_COUNT"], np.uint32)
-    err_buf = cl.Buffer(ctx, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=errors)
-    if n == 0:
-        return [np.empty(0, dt) for dt, _ in outs], errors
-    o_buf = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=o4)
-    d_buf = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=d4)
-    host_outs = [np.empty(shape_n(n), dt) for dt, shape_n in outs]
-    out_bufs = [cl.Buffer(ctx, mf.WRITE_ONLY, h.nbytes) for h in host_outs]
-    gsize = (n + TRACE_LOCAL_SIZE - 1) // TRACE_LOCAL_SIZE * TRACE_LOCAL_SIZE
-    k(q, (gsize,), (TRACE_LOCAL_SIZE,), dbvh.nodes_buf, dbvh.tris_buf, o_buf, d_buf, err_buf, *out_bufs, np.uint32(n))
-    for h, b in zip(host_outs, out_bufs):
-        cl.enqueue_copy(q, h, b)
-    cl.enqueue_copy(q, errors, err_buf)
-    q.finish()
-    return host_outs, errors
-
-
-def trace(device, dbvh: DeviceBvh, origins, dirs, tmax, *, defines=None, return_errors=False):
-    """Closest hits of rays origin + t*dir with t in (0, tmax) (t in units of |dir|).
-
-    Returns ``(t, triangle, b1, b2)``: float32 t (inf on a miss), int32 triangle in
-    BVH order (-1 on a miss), barycentrics of v1 and v2. With ``return_errors`` the
-    device error buffer is returned as a second value; otherwise a non-zero count
-    raises ``TraversalError``. ``defines`` are extra ``CLR_*`` build defines (tests).
-    """
-    (hits, tri), errors = _launch(
-        device, dbvh, *dbvh.closest_kernel, origins, dirs, tmax, defines,
-        [(np.float32, lambda n: (n, 4)), (np.int32, lambda n: (n,))],
-    )
-    hits = hits.reshape(-1, 4)
-    res = (hits[:, 0].copy(), tri, hits[:, 1].copy(), hits[:, 2].copy())
-    if return_errors:
-        return res, errors
-    if errors.any():
-        raise TraversalError(errors)
-    return res
-
-
-def occluded(device, dbvh: DeviceBvh, origins, dirs, tmax, *, defines=None, return_errors=False):
-    """True where the ray hits any triangle with t in (0, tmax). See ``trace``."""
-    (occ,), errors = _launch(
-        device, dbvh, *dbvh.occluded_kernel, origins, dirs, tmax, defines,
-        [(np.uint32, lambda n: (n,))],
-    )
-    res = occ.astype(bool)
-    if return_errors:
-        return res, errors
-    if errors.any():
-        raise TraversalError(errors)
-    return res

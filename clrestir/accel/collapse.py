@@ -1,6 +1,6 @@
-"""Collapse a binary BVH into an N-wide one (used by ``clrestir.bvh8``, width 8).
+"""Collapse a binary BVH into an N-wide one (used by ``clrestir.accel.bvh8``, width 8).
 
-A BVH2 from ``clrestir.bvh.build_bvh`` becomes ``width``-wide nodes, greedy by
+A BVH2 from ``clrestir.accel.build_bvh`` becomes ``width``-wide nodes, greedy by
 surface area (``wide_levels``): a wide node starts from a BVH2 node's two children
 and repeatedly opens (replaces by its two children) the inner child with the largest
 surface area until it has ``width`` children or only leaves. Leaves are the BVH2's
@@ -9,15 +9,15 @@ triangles (``merge_small_subtrees``); either way a leaf is a range of the BVH-or
 triangles, so triangle indices are the BVH2's. ``pack_levels`` writes the levels as
 SoA node records (fields bounds, child, count; lane i = child i).
 
-The collapse is vectorised per wide level (all nodes of one level at once). It was
-written for the 4-wide prototype (``clrestir/bvh4.py``, retired in favour of the BVH8 in 75a8753).
+The collapse is vectorised per wide level (all nodes of one level at once); it works
+for any width, and the renderer uses 8.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from . import bvh as B
+from .build import Bvh
 
 
 def _area(lo, hi):
@@ -101,7 +101,7 @@ class _Children:
     """The two children of BVH2 nodes, as ``wide_levels`` sees them (merged leaves
     applied), gathered on demand for the nodes the collapse opens."""
 
-    def __init__(self, bvh: B.Bvh, merge_leaves: int, refill: bool):
+    def __init__(self, bvh: Bvh, merge_leaves: int, refill: bool):
         self.nd = nd = bvh.nodes
         self.merge = merge_leaves > 0
         self.refill = refill
@@ -141,7 +141,7 @@ class _Children:
         return ref, cnt, src, lo, hi, key_inner, key_leaf
 
 
-def wide_levels(bvh: B.Bvh, width: int, merge_leaves: int = 0, refill: bool = False):
+def wide_levels(bvh: Bvh, width: int, merge_leaves: int = 0, refill: bool = False):
     """Greedy collapse of a BVH2 into ``width``-wide nodes, level by level.
 
     Each wide node starts from a BVH2 node's two children and repeatedly opens (replaces
