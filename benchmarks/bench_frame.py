@@ -26,7 +26,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from clrestir import layout
+from clrestir import layout, metrics
 from clrestir.pipeline import Renderer, frame_bytes
 from clrestir.scene import load_scene
 from clrestir.scene.catalog import shipped_scenes
@@ -82,7 +82,7 @@ def embree_frame_ms(scene, renderer: Renderer, repeats: int = 3) -> float | None
     return statistics.median(times)
 
 
-def bench_scene(name: str, path, resolution, frames: int) -> dict:
+def bench_scene(name: str, path, resolution, frames: int, quality_spp: int = 0) -> dict:
     scene = load_scene(path)
     r = Renderer(scene, RenderSettings(resolution=resolution))
     for _ in range(2):  # warm-up: PoCL compiles each kernel at its first launch
@@ -91,8 +91,14 @@ def bench_scene(name: str, path, resolution, frames: int) -> dict:
     stages = {k: statistics.median(res.stage_ms.get(k, 0.0) for res in results) for k in results[0].stage_ms}
     wall = statistics.median(res.wall_ms for res in results)
     emb = embree_frame_ms(scene, r)
+    quality = None
+    if quality_spp:
+        # the last frame against the reference estimator for its camera (not timed)
+        ref, ref_se = r.reference(quality_spp, frame=results[-1].frame)
+        quality = {"relmse": metrics.relmse(results[-1].image, ref),
+                   **metrics.black_pixel_report(results[-1].image, ref, ref_se)}
     return {"scene": name, "wall_ms": wall, "stages": stages, "embree_ms": emb,
-            "acceptance": results[-1].acceptance_rate}
+            "acceptance": results[-1].acceptance_rate, "quality": quality}
 
 
 STARTUP = textwrap.dedent(
@@ -129,6 +135,8 @@ def main():
     ap.add_argument("--frames", type=int, default=8)
     ap.add_argument("--scenes", default="cornell-box,cornell-many-lights")
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--quality-spp", type=int, default=64,
+                    help="reference spp for the quality line (relMSE, black pixels) of the last frame; 0: none")
     a = ap.parse_args()
     if a.quick:
         a.resolution, a.frames = "256x256", 4
@@ -139,7 +147,7 @@ def main():
           f"{RenderSettings().initial_bsdf_candidates} BSDF candidates, temporal, {RenderSettings().spatial_neighbors} "
           f"spatial neighbours, {RenderSettings().mutations} mutation), median of {a.frames} frames after warm-up")
     for name in a.scenes.split(","):
-        b = bench_scene(name, paths[name], res, a.frames)
+        b = bench_scene(name, paths[name], res, a.frames, a.quality_spp)
         st = b["stages"]
         mut = st.get("mutation", 0.0)
         print(f"\n{name}: {b['wall_ms']:.1f} ms/frame (sum of stages {sum(st.values()):.1f} ms); "
@@ -152,6 +160,11 @@ def main():
                   f"frame / embree = {b['wall_ms'] / b['embree_ms']:.2f}x")
         else:
             print("  anchor: embreex not installed (pip install embreex) — no ratio")
+        if b["quality"] is not None:
+            q = b["quality"]
+            print(f"  quality: last frame vs a {a.quality_spp}-spp reference: relMSE {q['relmse']:.4f}, "
+                  f"black pixels {100 * q['black_fraction']:.2f} % of the lit ones, "
+                  f"{100 * q['blotch_fraction']:.2f} % in blotches (largest {q['largest_blotch']} px)")
 
     print(f"\nmemory: reservoir {layout.RESERVOIR.dtype.itemsize} bytes per pixel per sample (float32 fields); "
           f"per-pixel device buffers {frame_bytes(RenderSettings(resolution=res)) / 2**20:.1f} MiB at "

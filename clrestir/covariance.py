@@ -33,7 +33,7 @@ COLUMNS = (
     "samples_per_pixel", "mean_variance", "corr_near", "corr_near_se", "corr_near_delta",
     "corr_near_delta_se", "corr_far", "mse", "mse_se", "relmse",
     "flip", "blur_mse", "blur_relmse", "denoise_mse", "denoise_relmse", "denoise_flip", "duplicate_fraction", "shared_fraction",
-    "acceptance_rate", "reference_spp", "reference_mse_floor", "render_s",
+    "black_fraction", "blotch_fraction", "acceptance_rate", "reference_spp", "reference_mse_floor", "render_s",
 )
 
 
@@ -88,7 +88,8 @@ def summary_markdown(rows: list[dict], title: str) -> str:
             ("corr_near_se", "±"), ("corr_near_delta", "Δ vs first"), ("corr_near_delta_se", "± (paired)"),
             ("corr_far", "corr 2<|d|≤r"), ("mse", "MSE"), ("relmse", "relMSE"),
             ("flip", "FLIP"), ("blur_mse", "blur MSE"), ("denoise_mse", "OIDN MSE"), ("denoise_relmse", "OIDN relMSE"),
-            ("denoise_flip", "OIDN FLIP"), ("duplicate_fraction", "dup. (pixel)"), ("shared_fraction", "shared"), ("acceptance_rate", "accept")]
+            ("denoise_flip", "OIDN FLIP"), ("duplicate_fraction", "dup. (pixel)"), ("shared_fraction", "shared"), ("black_fraction", "black px"),
+            ("blotch_fraction", "in blotches"), ("acceptance_rate", "accept")]
     lines = [f"### {title}", "", "| " + " | ".join(h for _, h in cols) + " |", "|" + "---|" * len(cols)]
     for r in rows:
         lines.append("| " + " | ".join(_fmt(r.get(k)) for k, _ in cols) + " |")
@@ -146,6 +147,9 @@ def run_covariance(scene, settings, seeds: int, frames: int, mutations: list[int
       FLIP (about 0.4 s per image on a CPU) is averaged over the first ``flip_seeds``
       seeds only.
     - ``blur_*``: errors of gaussian_blur(frame, 2 px) against gaussian_blur(ref, 2 px).
+    - ``black_fraction`` / ``blotch_fraction``: mean over seeds of the fraction of the
+      reference's lit pixels that the frame shows black (< 2 % of the reference), and of
+      those in black groups of >= 4 pixels (``metrics.black_pixel_report``).
     - ``denoise_*``: errors of OIDN(frame - E, albedo, normal) + E against the
       (undenoised) reference, where E is the emission seen directly at the primary
       hit (the ``emission`` AOV, exact in every frame); albedo and normal are the
@@ -210,8 +214,12 @@ def run_covariance(scene, settings, seeds: int, frames: int, mutations: list[int
             if first_loo is None:
                 first_loo = near_loo  # same seeds for every setting: jackknife the difference jointly
             per = {"mse": [], "relmse": [], "flip": [], "blur_mse": [], "blur_relmse": [],
-                   "denoise_mse": [], "denoise_relmse": [], "denoise_flip": []}
+                   "denoise_mse": [], "denoise_relmse": [], "denoise_flip": [], "black_fraction": [],
+                   "blotch_fraction": []}
             for img in stack:
+                black = metrics.black_pixel_report(img, ref, ref_se)
+                per["black_fraction"].append(black["black_fraction"])
+                per["blotch_fraction"].append(black["blotch_fraction"])
                 per["mse"].append(metrics.mse(img, ref))
                 per["relmse"].append(metrics.relmse(img, ref))
                 do_flip = len(per["mse"]) <= flip_seeds

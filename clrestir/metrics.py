@@ -304,3 +304,71 @@ def correlation_vs_distance(corr: dict):
             bins.setdefault(int(round(np.hypot(dx, dy))), []).append(abs(v))
     d = np.array(sorted(bins), np.float64)
     return d, np.array([np.mean(bins[int(k)]) for k in d], np.float64)
+
+
+# ----------------------------------------------------------------------- black pixels
+#: A pixel is "black" when its luminance is below this fraction of the reference's.
+BLACK_FRACTION = 0.02
+#: ... and "lit in the reference" when the reference's luminance exceeds this many of
+#: its own standard errors (so reference noise around 0 is never called lit).
+LIT_Z = 4.0
+#: Black pixels in 8-connected groups of at least this many are a blotch.
+BLOTCH_MIN_PIXELS = 4
+
+
+def lit_pixels(ref, ref_stderr=None, lit_z: float = LIT_Z) -> np.ndarray:
+    """(H, W) bool: pixels the reference lights, luminance > 0 and, with ``ref_stderr``,
+    > ``lit_z`` times the luminance of the per-channel standard errors (an upper bound
+    on the standard error of the luminance, so the test is conservative)."""
+    y = luminance(ref)
+    lit = y > 0
+    if ref_stderr is not None:
+        lit &= y > lit_z * luminance(np.abs(_pair(ref_stderr, ref, "lit_pixels")[0]))
+    return lit
+
+
+def black_pixels(img, ref, ref_stderr=None, frac: float = BLACK_FRACTION, lit_z: float = LIT_Z) -> np.ndarray:
+    """(H, W) bool: pixels lit in the reference (``lit_pixels``) whose luminance in
+    ``img`` is below ``frac`` times the reference's: the "black holes" a reused,
+    occluded or over-copied sample leaves in a ReSTIR frame."""
+    a, b = _pair(img, ref, "black_pixels")
+    return lit_pixels(b, ref_stderr, lit_z) & (luminance(a) < frac * luminance(b))
+
+
+def black_pixel_fraction(img, ref, ref_stderr=None, frac: float = BLACK_FRACTION, lit_z: float = LIT_Z) -> float:
+    """Fraction of the reference's lit pixels that ``img`` shows black (``black_pixels``);
+    0 when nothing is lit. Dimensionless, uniform over the lit pixels."""
+    lit = lit_pixels(_pair(img, ref, "black_pixel_fraction")[1], ref_stderr, lit_z)
+    n = int(lit.sum())
+    return float(black_pixels(img, ref, ref_stderr, frac, lit_z).sum() / n) if n else 0.0
+
+
+def blotches(mask, min_pixels: int = BLOTCH_MIN_PIXELS) -> dict:
+    """Connected groups (8-connectivity, scipy.ndimage.label) of a boolean (H, W) mask.
+
+    Returns ``count`` (groups of >= ``min_pixels``), ``pixels`` (pixels in those
+    groups), ``largest`` (pixels in the largest group of any size) and ``isolated``
+    (pixels in groups smaller than ``min_pixels``). Independent black pixels are
+    speckle that a denoiser removes; groups are blotches it cannot."""
+    from scipy import ndimage
+
+    m = np.asarray(mask, bool)
+    if m.ndim != 2:
+        raise ClrestirError(f"blotches: expected an (H, W) mask, got shape {m.shape}")
+    labels, n = ndimage.label(m, structure=np.ones((3, 3), bool))
+    sizes = np.bincount(labels.ravel(), minlength=n + 1)[1:]
+    big = sizes >= min_pixels
+    return {"count": int(big.sum()), "pixels": int(sizes[big].sum()),
+            "largest": int(sizes.max()) if n else 0, "isolated": int(sizes[~big].sum())}
+
+
+def black_pixel_report(img, ref, ref_stderr=None) -> dict:
+    """``black_fraction`` (``black_pixel_fraction``) and ``blotch_fraction`` (lit pixels
+    that lie in black groups of >= ``BLOTCH_MIN_PIXELS``, ``blotches``) of one image,
+    plus ``largest_blotch`` in pixels."""
+    a, b = _pair(img, ref, "black_pixel_report")
+    lit = lit_pixels(b, ref_stderr)
+    n = int(lit.sum())
+    bl = blotches(black_pixels(a, b, ref_stderr))
+    return {"black_fraction": black_pixel_fraction(a, b, ref_stderr),
+            "blotch_fraction": bl["pixels"] / n if n else 0.0, "largest_blotch": bl["largest"]}

@@ -370,7 +370,8 @@ def _correlation_summary(stack: np.ndarray, radius: int) -> float:
 
 
 def score(image, ref: dict) -> dict:
-    """MSE, relMSE, FLIP and relMSE after OIDN of one image against the reference."""
+    """MSE, relMSE, FLIP and relMSE after OIDN of one image against the reference, and
+    its black pixels (``metrics.black_pixel_report``: black and blotch fractions)."""
     from . import metrics
 
     den = metrics.denoise_reflected(image, ref["emission"], albedo=ref["albedo"], normal=ref["normal"])
@@ -379,6 +380,7 @@ def score(image, ref: dict) -> dict:
         "relmse": float(metrics.relmse(image, ref["mean"])),
         "flip": float(metrics.flip(image, ref["mean"])),
         "relmse_denoised": float(metrics.relmse(den, ref["mean"])),
+        **metrics.black_pixel_report(image, ref["mean"], ref.get("stderr")),
     }
 
 
@@ -485,8 +487,9 @@ def run_sweep(scene_path_or_scene, grid: dict, frames: int = DEFAULT_FRAMES, see
         row["ms_per_frame"] = float(np.median([o["ms_per_frame"] for o in per_seed]))
         for st in STAGES:
             row[f"ms_{st}"] = float(np.median([o["stage_ms"][st] for o in per_seed]))
-        for k in ("mse", "relmse", "flip", "relmse_denoised"):
+        for k in ("mse", "relmse", "flip", "relmse_denoised", "black_fraction", "blotch_fraction"):
             row[k] = float(np.mean([s[k] for s in scores]))
+        row["largest_blotch"] = int(max(s["largest_blotch"] for s in scores))
         if seeds > 1:
             row["corr"] = _correlation_summary(np.stack([o["image"] for o in per_seed]), corr_radius)
         row["efficiency"] = 1.0 / (row["relmse"] * row["ms_per_frame"] * 1e-3) if row["relmse"] > 0 else float("inf")
@@ -535,12 +538,13 @@ def rows_to_csv(rows) -> str:
 def rows_to_markdown(rows, knobs) -> str:
     """A Markdown table: knobs, ms/frame, errors, efficiency, equal-time ratio, Pareto."""
     has_corr = any("corr" in r for r in rows)
-    head = ["config", *knobs, "ms/frame", "relMSE", "relMSE (OIDN)", "FLIP", *(["mean abs corr"] if has_corr else []),
+    head = ["config", *knobs, "ms/frame", "relMSE", "relMSE (OIDN)", "FLIP", "black px", *(["mean abs corr"] if has_corr else []),
             "efficiency", "equal-time spp", "indep. relMSE", "x lower error", "Pareto"]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
     for r in rows:
         cells = [r["config"], *(str(r[k]) for k in knobs), f"{r['ms_per_frame']:.1f}", f"{r['relmse']:.4g}",
-                 f"{r['relmse_denoised']:.4g}", f"{r['flip']:.4f}", *([f"{r['corr']:.3f}"] if has_corr else []),
+                 f"{r['relmse_denoised']:.4g}", f"{r['flip']:.4f}", f"{r['black_fraction']:.2%}",
+                 *([f"{r['corr']:.3f}"] if has_corr else []),
                  f"{r['efficiency']:.3g}", f"{r['spp_equal']:.1f}", f"{r['relmse_independent']:.4g}",
                  f"{r['error_ratio']:.2f}", "**yes**" if r["pareto"] else ""]
         lines.append("| " + " | ".join(cells) + " |")
