@@ -1,5 +1,5 @@
 /* Any-hit (shadow) test of a buffer of rays through the BVH2 (kernels/scene/bvh.h);
- * rays as in trace_closest.cl. Writes occluded[i] = 1 if some triangle is hit with t
+ * rays as in scene/trace_buffers.h. Writes occluded[i] = 1 if some triangle is hit with t
  * in (0, tmax[i * tmax_stride]), else 0. Used through clrestir.accel.device.occluded. */
 #include "clr_layout.h"
 #include "scene/bvh.h"
