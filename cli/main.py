@@ -15,7 +15,8 @@ from pathlib import Path
 import click
 
 from clrestir.errors import ClrestirError
-from clrestir.settings import KNOBS, MUTATION_PLACEMENTS, STEP_KERNELS, RenderSettings
+from clrestir import knobs
+from clrestir.settings import KNOBS, RenderSettings
 
 DEFAULTS = RenderSettings()
 _DEBUG = {"on": False}
@@ -47,28 +48,20 @@ def _parse_resolution(text: str):
 
 
 def knob_options(f):
-    """Add one click option per render knob (except resolution, handled apart)."""
-    for field in reversed(dataclasses.fields(RenderSettings)):
-        name = field.name
-        if name in ("resolution", "device"):
+    """Add one click option per render knob of ``clrestir.knobs.KNOBS`` (except resolution
+    and device, which scene_options handles): a flag pair for booleans, a choice for
+    knobs with choices, a typed option otherwise; help and default from the table."""
+    for k in reversed(knobs.KNOBS):
+        if k.name in ("resolution", "device"):
             continue
-        opt = "--" + name.replace("_", "-")
-        default = getattr(DEFAULTS, name)
-        doc = field.metadata.get("help", "")
-        if isinstance(default, bool):
-            f = click.option(f"{opt}/--no-{name.replace('_', '-')}", name, default=None,
-                             help=f"{doc} [default: {default}]")(f)
-        elif name == "mis":
-            f = click.option(opt, name, type=click.Choice(["constant", "balance", "pairwise", "defensive-pairwise"]),
-                             default=None, help=f"resampling MIS weights [default: {default}]")(f)
-        elif name == "mutation_kernel":
-            f = click.option(opt, name, type=click.Choice(STEP_KERNELS), default=None,
-                             help=f"{doc} [default: {default}]")(f)
-        elif name == "mutation_placement":
-            f = click.option(opt, name, type=click.Choice(MUTATION_PLACEMENTS), default=None,
-                             help=f"{doc} [default: {default}]")(f)
+        opt = "--" + k.option
+        shown = f"{k.help} [default: {k.default}]"
+        if isinstance(k.default, bool):
+            f = click.option(f"{opt}/--no-{k.option}", k.name, default=None, help=shown)(f)
+        elif k.choices is not None:
+            f = click.option(opt, k.name, type=click.Choice(list(k.choices)), default=None, help=shown)(f)
         else:
-            f = click.option(opt, name, type=type(default), default=None, help=f"{doc} [default: {default}]")(f)
+            f = click.option(opt, k.name, type=type(k.default), default=None, help=shown)(f)
     return f
 
 

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pyopencl as cl
 
-from . import layout, program
+from . import knobs, layout, program
 from .accel import build_bvh, collapse8, leaf_blocks
 from .device import Device, get_device
 from .errors import ClrestirError
@@ -299,33 +299,16 @@ class Renderer:
         for k in ("origin", "forward", "right", "up"):
             p[f"cam_{k}"] = cur[k]
             p[f"prev_cam_{k}"] = prev[k]
-        from .layout import CONSTANTS, MIS_MODES
-
         vals = dict(
+            knobs.frame_params(s),
             width=self.width,
             height=self.height,
             frame=cam_frame,
-            seed=s.seed,
             light_count=self.data.light_count,
-            initial_light_candidates=s.initial_light_candidates,
+            # BSDF candidates can only find triangle emitters
             initial_bsdf_candidates=s.initial_bsdf_candidates if self.data.features["CLR_LIGHT_KINDS"] & 1 else 0,
-            visibility_reuse=int(s.visibility_reuse),
-            temporal=int(s.temporal),
-            temporal_cap=s.temporal_cap,
-            spatial_neighbors=s.spatial_neighbors,
-            spatial_radius=s.spatial_radius,
-            mis=MIS_MODES[s.mis],
-            mutations=s.mutations,
-            mutation_step=s.mutation_step,
-            mutation_independent_prob=s.mutation_independent_prob,
-            mutation_hop_prob=s.mutation_hop_prob,
-            mutation_visibility=int(s.mutation_visibility),
-            mutation_kernel=CONSTANTS["CLR_STEP_GAUSSIAN"] if s.mutation_kernel == "gaussian" else CONSTANTS["CLR_STEP_EXPONENTIAL"],
-            samples_per_pixel=s.samples_per_pixel,
             sample_index=0,
             spp=1,
-            normal_threshold=s.normal_threshold,
-            depth_threshold=s.depth_threshold,
             test_flags=self.test_flags,
         )
         vals.update(extra)

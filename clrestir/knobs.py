@@ -1,0 +1,166 @@
+"""Every render knob, declared once.
+
+One row per knob: its name (the same in the Python API, the scene file's ``[render]``
+table and the CLI: ``initial_light_candidates`` <-> ``--initial-light-candidates``),
+its default, its help (meaning, unit, cost: what ``clrestir render --help`` shows), its
+validation limits or choices, and the ``FrameParams`` field the kernels read it from
+with the converter that fills it. ``clrestir.settings.RenderSettings`` is built from
+this table, ``RenderSettings.validate`` checks every row's limits, the CLI makes one
+option per row, and ``Renderer`` fills the parameter struct from the rows that name a
+field. A new knob is one row here plus the kernel code that reads its field (and the
+field in ``clrestir/layout.py``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable
+
+from .layout import CONSTANTS, MIS_MODES
+
+#: k per reservoir sample and frame; 2^20 steps (a frame of hours at 512^2) keeps the
+#: mutation pass's per-work-group sums of 64 items within 32 bits.
+MAX_MUTATIONS = 1 << 20
+#: Spatial neighbours per pixel: the kernels hold them in fixed arrays of this size.
+MAX_NEIGHBORS = 16
+
+STEP_KERNELS = {"gaussian": CONSTANTS["CLR_STEP_GAUSSIAN"], "exponential": CONSTANTS["CLR_STEP_EXPONENTIAL"]}
+MUTATION_PLACEMENTS = ("after-temporal", "before-temporal", "after-spatial")
+INF = float("inf")
+
+
+@dataclass(frozen=True)
+class Knob:
+    """One runtime knob.
+
+    name : the settings field (``--name-with-dashes`` on the command line).
+    default : default value; its type is the knob's type (bool, int, float, str, tuple).
+    help : meaning, unit and cost, one line.
+    low, high : inclusive limits of a number (None: unbounded on that side).
+    choices : the allowed strings of a str knob; a dict maps each to its device value.
+    param : the ``FrameParams`` field the kernels read, or None for a host-side knob.
+    to_param : value -> field value; default: int() for bools, ``choices[value]`` for
+        dict choices, the value itself otherwise.
+    note : words after the upper limit in its error message (" per frame").
+    """
+
+    name: str
+    default: Any
+    help: str
+    low: float | None = None
+    high: float | None = None
+    choices: tuple | dict | None = None
+    param: str | None = None
+    to_param: Callable | None = None
+    note: str = ""
+
+    @property
+    def option(self) -> str:
+        return self.name.replace("_", "-")
+
+    def device_value(self, value):
+        """The value the kernels see in ``param``."""
+        if self.to_param is not None:
+            return self.to_param(value)
+        if isinstance(self.choices, dict):
+            return self.choices[value]
+        if isinstance(self.default, bool):
+            return int(value)
+        return value
+
+
+# The table. Order is the CLI's and the help's.
+KNOBS: tuple[Knob, ...] = (
+    Knob("resolution", (512, 512), "(width, height) [px]"),
+    Knob("frames", 8, "frames in the sequence; the last is the result", low=1),
+    Knob("seed", 0, "user seed, hashed with pixel, frame, pass and dimension", low=0, param="seed"),
+    Knob("initial_light_candidates", 8, "N_L per pixel and sample; cost ~ N_L target evaluations", low=0,
+         param="initial_light_candidates"),
+    # N_B is zeroed by the renderer when the scene has no triangle emitters (BSDF rays
+    # can only find triangle lights), so its field is filled there, not here.
+    Knob("initial_bsdf_candidates", 1, "N_B per pixel and sample; cost ~ N_B rays (emitter BVH)", low=0),
+    Knob("visibility_reuse", False, "one shadow ray on the initial pick", param="visibility_reuse"),
+    Knob("temporal", True, "temporal reuse every frame", param="temporal"),
+    Knob("temporal_cap", 20.0, "H: history confidence capped at H x current", low=0.0, high=INF,
+         param="temporal_cap"),
+    Knob("spatial_neighbors", 4, "n per pixel and sample; cost O(n) (pairwise) or O(n^2) (balance)", low=0,
+         high=MAX_NEIGHBORS, param="spatial_neighbors"),
+    Knob("spatial_radius", 20.0, "r [px]", low=0.0, high=1e5, param="spatial_radius"),
+    Knob("mis", "pairwise", "resampling MIS weights: constant (biased at edges) | balance (O(n^2)) | pairwise | "
+         "defensive-pairwise", choices=MIS_MODES, param="mis"),
+    Knob("mutations", 1, "k Metropolis-Hastings steps per reservoir sample per frame", low=0, high=MAX_MUTATIONS,
+         note=" per frame", param="mutations"),
+    Knob("mutation_step", 0.05, "random-walk scale in the emitter's (u, v) square", low=0.0, high=1.0,
+         param="mutation_step"),
+    Knob("mutation_independent_prob", 0.1, "probability of an independence move", low=0.0, high=1.0,
+         param="mutation_independent_prob"),
+    Knob("mutation_hop_prob", 0.0, "probability of a triangle hop (experiments; needs the area Jacobian)",
+         low=0.0, high=1.0, param="mutation_hop_prob"),
+    Knob("mutation_visibility", False, "include visibility in the mutation target (a shadow ray per step)",
+         param="mutation_visibility"),
+    Knob("mutation_kernel", "gaussian", "random-walk step: gaussian | exponential (Kelemen-style)", choices=STEP_KERNELS,
+         param="mutation_kernel"),
+    Knob("mutation_placement", "after-temporal", "where the mutation pass runs: after-temporal | before-temporal | "
+         "after-spatial",
+         choices=MUTATION_PLACEMENTS),
+    Knob("samples_per_pixel", 1, "R reservoir samples per pixel, each reused on its own", low=1,
+         param="samples_per_pixel"),
+    Knob("normal_threshold", 0.5, "reuse needs dot(n_q, n_r) >= this", low=-1.0, high=1.0, param="normal_threshold"),
+    Knob("depth_threshold", 0.1, "reuse needs |d_q - d_r| <= this * d_q", low=0.0, high=INF, param="depth_threshold"),
+    Knob("device", None, "OpenCL device spec (see clrestir.device)"),
+)
+
+BY_NAME = {k.name: k for k in KNOBS}
+
+
+def _limit_error(k: Knob, value) -> str | None:
+    """The one-line message for a value outside knob ``k``'s type or limits, else None."""
+    d = k.default
+    shown = k.option
+    if k.choices is not None:
+        if value not in k.choices:
+            return f"{shown}: unknown {value!r}; choose one of {', '.join(k.choices)}"
+        return None
+    if isinstance(d, bool):
+        return None if isinstance(value, bool) or value in (0, 1) else f"{shown}: must be true or false, got {value!r}"
+    if isinstance(d, int):
+        if not isinstance(value, int) or isinstance(value, bool) or (k.low is not None and value < k.low):
+            return f"{shown}: must be an integer >= {k.low}, got {value!r}"
+        if k.high is not None and value > k.high:
+            return f"{shown}: at most {k.high}{k.note}, got {value!r}"
+        return None
+    if isinstance(d, float):
+        try:
+            fv = float(value)
+        except (TypeError, ValueError):
+            return f"{shown}: must be a number, got {value!r}"
+        if not (k.low <= fv <= k.high):
+            return f"{shown}: must be in [{k.low}, {k.high}], got {value!r}"
+    return None
+
+
+def validate(values: dict) -> None:
+    """Raise ClrestirError naming the knob for the first value out of range; then the
+    checks that involve two knobs."""
+    from .errors import ClrestirError
+
+    res = values["resolution"]
+    try:
+        w, h = res
+    except (TypeError, ValueError):
+        raise ClrestirError(f"resolution: must be (width, height), got {res!r}") from None
+    if not (isinstance(w, int) and isinstance(h, int) and w >= 1 and h >= 1):
+        raise ClrestirError(f"resolution: must be WxH with positive integers, got {res!r}")
+    for k in KNOBS:
+        msg = _limit_error(k, values[k.name])
+        if msg:
+            raise ClrestirError(msg)
+    if values["initial_light_candidates"] + values["initial_bsdf_candidates"] < 1:
+        raise ClrestirError("initial-light-candidates + initial-bsdf-candidates must be >= 1")
+    if values["mutation_independent_prob"] + values["mutation_hop_prob"] > 1.0:
+        raise ClrestirError("mutation-independent-prob + mutation-hop-prob must be <= 1")
+
+
+def frame_params(settings) -> dict:
+    """The ``FrameParams`` fields filled from knobs: {field: device value}."""
+    return {k.param: k.device_value(getattr(settings, k.name)) for k in KNOBS if k.param}
