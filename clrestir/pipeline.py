@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pyopencl as cl
 
-from . import knobs, layout, program
+from . import knobs, layout, passes, program
 from .accel import build_bvh, collapse8, leaf_blocks
 from .device import Device, get_device
 from .errors import ClrestirError
@@ -34,15 +34,6 @@ from .settings import RenderSettings
 LOCAL_SIZE = layout.CONSTANTS["CLR_LOCAL_SIZE"]  # fixed: PoCL compiles a kernel once per local size
 MF = cl.mem_flags
 
-PASS_FILES = (
-    "passes/gbuffer.cl",
-    "passes/initial.cl",
-    "passes/temporal.cl",
-    "passes/spatial.cl",
-    "passes/shade.cl",
-    "passes/reference.cl",
-)
-MUTATION_FILE = "passes/mutate.cl"
 
 
 def camera_vectors(cam: Camera, width: int, height: int) -> dict[str, np.ndarray]:
@@ -196,8 +187,15 @@ class SceneData:
         return cl.Buffer(self.device.context, MF.READ_ONLY | MF.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(a))
 
     @property
-    def texture_args(self) -> tuple:
-        return (self.texels, self.tex_info) if "CLR_TEXTURES" in self.features else ()
+    def buffers(self) -> dict:
+        """The scene's device buffers by the names the pass kernels give them
+        (clrestir/passes.py); the texture buffers only where the scene has textures."""
+        b = {"nodes": self.nodes8, "blocks": self.blocks, "tris": self.tris, "shading": self.shading,
+             "materials": self.materials, "lights": self.lights, "alias": self.alias, "light_nodes": self.light_nodes,
+             "light_blocks": self.light_blocks, "light_tri_light": self.light_tri_light}
+        if "CLR_TEXTURES" in self.features:
+            b.update(texels=self.texels, tex_info=self.tex_info)
+        return b
 
 
 def frame_bytes(settings: RenderSettings) -> int:
@@ -242,12 +240,10 @@ class Renderer:
         self.data = SceneData(self.device, scene)
         self.upload_s = time.perf_counter() - t0
         t0 = time.perf_counter()
-        files = list(PASS_FILES)
-        if (program.KERNEL_DIR / MUTATION_FILE).is_file():
-            files.append(MUTATION_FILE)
-        self.program = program.build(self.device, files, self.data.features)
+        self.program = program.build(self.device, [p.file for p in passes.DI_PASSES], self.data.features)
+        # every pass's declared arguments checked against its kernel's
+        self._signatures = {p: p.signature(self.program.kernel(p.kernel)) for p in passes.DI_PASSES}
         self.build_s = time.perf_counter() - t0
-        self.has_mutation = MUTATION_FILE in files
         self._params_host = layout.FRAME_PARAMS.zeros(1)
         self._params = cl.Buffer(self.device.context, MF.READ_ONLY, self._params_host.nbytes)
         self._errors = cl.Buffer(self.device.context, MF.READ_WRITE, 4 * layout.CONSTANTS["CLR_ERR_COUNT"])
@@ -316,10 +312,14 @@ class Renderer:
             p[k] = v
         cl.enqueue_copy(self.device.queue, self._params, p)
 
-    def _launch(self, name: str, n: int, *args) -> cl.Event:
-        k = self.program.kernel(name)
+    def _run(self, p: passes.Pass, n: int, **frame_buffers) -> cl.Event:
+        """Launch pass ``p`` over ``n`` work items with the scene's buffers, the error
+        buffer, the parameters and ``frame_buffers``, all bound by name."""
+        bufs = {**self.data.buffers, **frame_buffers, "errors": self._errors, "params": self._params}
+        names = self._signatures[p]
         gsize = ((n + LOCAL_SIZE - 1) // LOCAL_SIZE) * LOCAL_SIZE
-        return k(self.device.queue, (gsize,), (LOCAL_SIZE,), *args, self._errors, self._params)
+        args = p.arguments(names, {k: v for k, v in bufs.items() if k in names or k in frame_buffers})
+        return self.program.kernel(p.kernel)(self.device.queue, (gsize,), (LOCAL_SIZE,), *args)
 
     def _clear_errors(self):
         cl.enqueue_fill_buffer(
@@ -341,24 +341,18 @@ class Renderer:
 
     # ----------------------------------------------------------------- passes
     def _gbuffer(self, surf):
-        d = self.data
-        return self._launch("gbuffer", self.pixels, d.nodes8, d.blocks, d.tris, d.shading, d.materials, *d.texture_args,
-                            surf)
+        return self._run(passes.GBUFFER, self.pixels, surfaces=surf)
 
     def _mutate(self, surf, res, events):
         s = self.settings
         if s.mutations == 0:
             return
-        if not self.has_mutation:
-            raise ClrestirError("mutations requested but the mutation kernel (kernels/passes/mutate.cl) is missing")
-        d = self.data
-        events["mutation"] = self._launch(
-            "mutate", self.pixels * s.samples_per_pixel, d.nodes8, d.blocks, d.lights, d.alias, surf, res, self._mut_stats
-        )
+        events["mutation"] = self._run(passes.MUTATE, self.pixels * s.samples_per_pixel, surfaces=surf,
+                                       reservoirs=res, stats=self._mut_stats)
 
     def render_frame(self) -> FrameResult:
         """Render the next frame of the sequence; returns its image and timings."""
-        s, d, q = self.settings, self.data, self.device.queue
+        s, q = self.settings, self.device.queue
         t0 = time.perf_counter()
         f = self.frame
         cur, prev = f % 2, (f + 1) % 2
@@ -368,27 +362,21 @@ class Renderer:
         cl.enqueue_fill_buffer(q, self._mut_stats, np.uint32(0), 0, layout.MUTATION_STATS.dtype.itemsize)
         ev = {}
         ev["gbuffer"] = self._gbuffer(self.surfaces[cur])
-        ev["initial"] = self._launch(
-            "initial_candidates", n_items, d.nodes8, d.blocks, d.light_nodes, d.light_blocks, d.light_tri_light,
-            d.lights, d.alias, self.surfaces[cur], self.work,
-        )
+        ev["initial"] = self._run(passes.INITIAL, n_items, surfaces=self.surfaces[cur], reservoirs=self.work)
         if s.mutation_placement == "before-temporal":
             self._mutate(self.surfaces[cur], self.work, ev)
         if s.temporal and f > 0:
-            ev["temporal"] = self._launch(
-                "temporal_reuse", n_items, d.lights, d.alias, self.surfaces[cur], self.surfaces[prev],
-                self.final[prev], self.work,
-            )
+            ev["temporal"] = self._run(passes.TEMPORAL, n_items, surfaces=self.surfaces[cur],
+                                       prev_surfaces=self.surfaces[prev], prev_reservoirs=self.final[prev],
+                                       reservoirs=self.work)
         if s.mutation_placement == "after-temporal":
             self._mutate(self.surfaces[cur], self.work, ev)
-        ev["spatial"] = self._launch(
-            "spatial_reuse", n_items, d.lights, d.alias, self.surfaces[cur], self.work, self.final[cur]
-        )
+        ev["spatial"] = self._run(passes.SPATIAL, n_items, surfaces=self.surfaces[cur], reservoirs=self.work,
+                                  out=self.final[cur])
         if s.mutation_placement == "after-spatial":
             self._mutate(self.surfaces[cur], self.final[cur], ev)
-        ev["shade"] = self._launch(
-            "shade", self.pixels, d.nodes8, d.blocks, d.lights, d.alias, self.surfaces[cur], self.final[cur], self.image
-        )
+        ev["shade"] = self._run(passes.SHADE, self.pixels, surfaces=self.surfaces[cur], reservoirs=self.final[cur],
+                                image=self.image)
         img = np.empty((self.pixels, 4), np.float32)
         cl.enqueue_copy(q, img, self.image)
         errors = self._read_errors()
@@ -458,7 +446,7 @@ class Renderer:
         of emitted + direct radiance over ``spp`` independent light+BSDF MIS samples."""
         if spp < 1:
             raise ClrestirError(f"spp: must be >= 1, got {spp}")
-        d, q = self.data, self.device.queue
+        q = self.device.queue
         ctx = self.device.context
         sum_buf = cl.Buffer(ctx, MF.READ_WRITE, self.pixels * 16)
         sq_buf = cl.Buffer(ctx, MF.READ_WRITE, self.pixels * 16)
@@ -471,8 +459,7 @@ class Renderer:
         while done < spp:
             n = min(batch, spp - done)
             self._write_params(frame, seed=seed, frame=launch, spp=n)
-            self._launch("reference", self.pixels, d.nodes8, d.blocks, d.shading, d.lights, d.alias,
-                         self.surfaces[0], sum_buf, sq_buf)
+            self._run(passes.REFERENCE, self.pixels, surfaces=self.surfaces[0], sum=sum_buf, sum_sq=sq_buf)
             done += n
             launch += 1
             if on_batch is not None:

@@ -73,7 +73,8 @@ def assemble(files: list[Path], search: list[Path] | None = None) -> str:
 
 
 def options_for(defines: dict | None) -> list[str]:
-    opts = ["-cl-std=CL1.2"]
+    # kernel argument info: clrestir.passes checks every pass's declared arguments against it
+    opts = ["-cl-std=CL1.2", "-cl-kernel-arg-info"]
     for k, v in sorted((defines or {}).items()):
         if not re.fullmatch(r"CLR_[A-Z0-9_]+", k):
             raise ValueError(f"feature define {k!r} must be named CLR_*")

@@ -243,7 +243,7 @@ def get_renderer(scene_arg, resolution, device_spec=None):
     scene = load_sweep_scene(scene_arg)
     base = RenderSettings(resolution=tuple(resolution), frames=2, device=device_spec)
     r = Renderer(scene, base)
-    r.set_settings(base.replace(mutations=1 if r.has_mutation else 0, spatial_neighbors=1))
+    r.set_settings(base.replace(mutations=1, spatial_neighbors=1))
     r.render(2)
     r.reference(4, seed=INDEPENDENT_SEED - 1)
     info = {"ms_per_spp": measure_ms_per_spp(r)}

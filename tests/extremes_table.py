@@ -32,17 +32,13 @@ import math
 import sys
 import warnings
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
-from clrestir.pipeline import MUTATION_FILE, Renderer
-from clrestir.program import KERNEL_DIR
+from clrestir.pipeline import Renderer
 from clrestir.scene import shapes
 from clrestir.scene.model import Camera, Material, Scene
 from clrestir.settings import RenderSettings
-
-HAS_MUTATION = (Path(KERNEL_DIR) / MUTATION_FILE).is_file()
 
 RES = (12, 12)
 FRAMES = 4
@@ -404,9 +400,6 @@ def main(argv=None) -> int:
     rows, failed = [], 0
     for case in CASES:
         if (case.slow and not args.all) or args.match not in case.name:
-            continue
-        if case.needs_mutation and not HAS_MUTATION:
-            rows.append((case.name, "-", "-", "skipped: no kernels/passes/mutate.cl"))
             continue
         out = run_case(case)
         ok_err, bad = errors_explained(out)

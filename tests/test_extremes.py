@@ -23,8 +23,6 @@ def _param(case):
     marks = []
     if case.slow:
         marks.append(pytest.mark.slow)
-    if case.needs_mutation and not E.HAS_MUTATION:
-        marks.append(pytest.mark.skip(reason="kernels/passes/mutate.cl not present yet"))
     return pytest.param(case, id=case.name.replace(" ", "_"), marks=marks)
 
 
@@ -121,7 +119,7 @@ def test_guard_pdf_clamped_light_touching_surface(device):
                   np.array([0, 0, 1, 1], np.int32),
                   [Material("floor", roughness=0.3), Material("light", (0, 0, 0), 0, 1, (10, 10, 10))],
                   camera=Camera((0.0, 0.6, 1.6), (0.0, 0.0, 0.0), (0, 1, 0), 60.0))
-    for mut in (0, 1) if E.HAS_MUTATION else (0,):
+    for mut in (0, 1):
         r = Renderer(scene, E.RenderSettings(resolution=(16, 16), frames=4, seed=1, mutations=mut), device)
         img = r.render(4).image
         assert np.all(np.isfinite(img)) and img.min() >= 0 and img.max() > 0
@@ -151,8 +149,6 @@ def _leaning_normal_scene(light_y: float) -> Scene:
 
 @pytest.mark.parametrize("mutations", [0, 1])
 def test_guard_light_tested_against_geometric_normal(device, mutations):
-    if mutations and not E.HAS_MUTATION:
-        pytest.skip("kernels/passes/mutate.cl not present yet")
     st = E.RenderSettings(resolution=(12, 12), frames=4, seed=2, mutations=mutations)
     behind = Renderer(_leaning_normal_scene(-0.1), st, device)
     img = behind.render(4).image

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 import toy_scenes
-from clrestir import program
+from clrestir import passes, program
 from clrestir.errors import KernelBuildError
-from clrestir.pipeline import PASS_FILES, Renderer, camera_vectors
+from clrestir.pipeline import Renderer, camera_vectors
 from clrestir.scene import shapes
 from clrestir.scene.camera_path import CameraPath
 from clrestir.scene.model import Camera, Material
@@ -91,13 +91,12 @@ def test_features_follow_the_scene(device):
     ],
 )
 def test_every_supported_permutation_builds(device, features):
-    """The supported feature permutations (kept in this table) all compile."""
-    files = list(PASS_FILES)
-    if (program.KERNEL_DIR / "passes/mutate.cl").is_file():
-        files.append("passes/mutate.cl")
-    prog = program.build(device, files, features)
-    for name in ("gbuffer", "initial_candidates", "temporal_reuse", "spatial_reuse", "shade", "reference"):
-        assert prog.kernel(name) is not None
+    """The supported feature permutations (kept in this table) all compile, and every
+    pass kernel takes the arguments clrestir/passes.py declares for it."""
+    prog = program.build(device, [p.file for p in passes.DI_PASSES], features)
+    for p in passes.DI_PASSES:
+        names = p.signature(prog.kernel(p.kernel))
+        assert names[-2:] == passes.COMMON
 
 
 def test_build_error_names_file_and_line(device, tmp_path):

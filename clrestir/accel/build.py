@@ -659,7 +659,6 @@ def _finish_small(deferred, nodes, nf, ni, nu, order, n_nodes, leaf_base, max_le
             sel = np.flatnonzero(width == W)
             c, s0, lv = cnt[sel], start[sel], lvl[sel]
             Sb = len(sel)
-            lane = np.arange(W)[:, None]
             box = _gather_lanes(fs, s0, c, W, m)
             lo, hi = box[0:3], box[3:6]
             if W > 1:

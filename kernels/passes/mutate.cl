@@ -13,7 +13,7 @@
 
 /* One (pixel, sample) item; adds its MH proposals and acceptances to *proposals,
  * *accepts. */
-inline void mutate_item(__global const Bvh8Node* nodes, __global const Triangle4* tris, __global const Light* lights,
+inline void mutate_item(__global const Bvh8Node* nodes, __global const Triangle4* blocks, __global const Light* lights,
                         __global const AliasEntry* alias, __global const Surface* surfaces,
                         __global Reservoir* reservoirs, __global uint* errors, __global const FrameParams* params,
                         uint* proposals, uint* accepts)
@@ -29,7 +29,7 @@ inline void mutate_item(__global const Bvh8Node* nodes, __global const Triangle4
     if (r.light < 0 || !(r.ucw > 0.0f))
         return;
     Rng rng = rng_init_sub(params->seed, pixel, params->frame, CLR_PASS_MUTATION, sample);
-    mutation_run(&r, sp, nodes, tris, lights, alias, mutation_config(params), &rng, proposals, accepts, errors);
+    mutation_run(&r, sp, nodes, blocks, lights, alias, mutation_config(params), &rng, proposals, accepts, errors);
     reservoirs[item] = r;
 }
 
@@ -43,13 +43,13 @@ inline void clr_atomic_add64(volatile __global uint* lo, volatile __global uint*
         atomic_inc(hi);
 }
 
-CLR_PASS_KERNEL void mutate(__global const Bvh8Node* nodes, __global const Triangle4* tris, __global const Light* lights,
+CLR_PASS_KERNEL void mutate(__global const Bvh8Node* nodes, __global const Triangle4* blocks, __global const Light* lights,
                      __global const AliasEntry* alias, __global const Surface* surfaces,
                      __global Reservoir* reservoirs, __global MutationStats* stats, __global uint* errors,
                      __global const FrameParams* params)
 {
     uint proposals = 0u, accepts = 0u;
-    mutate_item(nodes, tris, lights, alias, surfaces, reservoirs, errors, params, &proposals, &accepts);
+    mutate_item(nodes, blocks, lights, alias, surfaces, reservoirs, errors, params, &proposals, &accepts);
     /* Counts summed per work-group, one atomic pair per group: an atomic per item on
      * the same two words cost ~20 % of this pass on a 2-core CPU (cache-line
      * ping-pong). Every item reaches the barrier (no early return above). A group's

@@ -1,0 +1,108 @@
+"""Declared passes: each pass kernel's file, name and arguments by name.
+
+A ``Pass`` names the arguments of its ``__kernel`` in order and which of them the
+kernel writes. When a program is built, ``Pass.signature`` checks the declaration
+against the kernel's own argument names and ``const`` qualifiers (OpenCL's kernel
+argument info, which ``clrestir.program`` builds every program with), so a reordered
+or renamed kernel parameter fails at build time with a message naming the file and the
+pass, instead of running with the wrong buffers. ``Pass.arguments`` then binds buffers
+by name: a launch names its buffers, never their positions.
+
+Arguments in ``optional`` exist only in some builds (texture buffers without
+``CLR_TEXTURES``); a launch supplies them, and they are passed when the kernel has them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import pyopencl as cl
+
+from .errors import ClrestirError, KernelBuildError
+
+#: The arguments every pass kernel ends with, which the launcher supplies itself.
+COMMON = ("errors", "params")
+#: The scene's texture buffers, in the order CLR_TEXTURE_ARGS declares them.
+TEXTURES = ("texels", "tex_info")
+
+
+@dataclass(frozen=True)
+class Pass:
+    """One pass kernel.
+
+    stage : the name of its timing in ``FrameResult.stage_ms``.
+    file, kernel : the kernel's file under ``kernels/`` and its ``__kernel`` name.
+    args : every argument, in the kernel's order (``COMMON`` last).
+    writes : the arguments the kernel writes (non-const pointers); all others are
+        read-only (const) inputs.
+    optional : arguments that only some builds declare.
+    """
+
+    stage: str
+    file: str
+    kernel: str
+    args: tuple[str, ...]
+    writes: frozenset = field(default_factory=frozenset)
+    optional: frozenset = field(default_factory=frozenset)
+
+    def signature(self, kernel: cl.Kernel) -> tuple[str, ...]:
+        """The kernel's argument names, checked against the declaration; raises
+        KernelBuildError naming the difference."""
+        n = kernel.num_args
+        try:
+            names = tuple(kernel.get_arg_info(i, cl.kernel_arg_info.NAME) for i in range(n))
+            quals = tuple(kernel.get_arg_info(i, cl.kernel_arg_info.TYPE_QUALIFIER) for i in range(n))
+        except cl.Error as e:  # a driver without argument info: nothing to check against
+            raise KernelBuildError(f"{self.file}: {self.kernel}: no kernel argument info ({e})", "") from None
+        expected = tuple(a for a in self.args if a in names or a not in self.optional)
+        if names != expected:
+            raise KernelBuildError(
+                f"{self.file}: kernel {self.kernel} takes ({', '.join(names)}) but clrestir/passes.py declares "
+                f"({', '.join(expected)})", "")
+        for name, q in zip(names, quals):
+            const = bool(q & cl.kernel_arg_type_qualifier.CONST)
+            if name in self.writes and const:
+                raise KernelBuildError(f"{self.file}: {self.kernel}: '{name}' is declared written but is const", "")
+            if name not in self.writes and not const:
+                raise KernelBuildError(
+                    f"{self.file}: {self.kernel}: '{name}' is not const but the pass does not declare it written", "")
+        return names
+
+    def arguments(self, names: tuple[str, ...], buffers: dict) -> list:
+        """``buffers`` (name -> buffer) in the order of the kernel's ``names`` (from
+        ``signature``); every declared input must be there, and nothing else."""
+        unknown = set(buffers) - set(self.args)
+        if unknown:
+            raise ClrestirError(f"{self.kernel}: no argument named {', '.join(sorted(unknown))}")
+        missing = [a for a in names if a not in buffers]
+        if missing:
+            raise ClrestirError(f"{self.kernel}: no buffer given for {', '.join(missing)}")
+        return [buffers[a] for a in names]
+
+
+# ReSTIR DI and the reference estimator (kernels/passes/). The scene buffers are the
+# names of SceneData.buffers; the rest are the per-frame buffers of Renderer.
+GBUFFER = Pass("gbuffer", "passes/gbuffer.cl", "gbuffer",
+               ("nodes", "blocks", "tris", "shading", "materials", *TEXTURES, "surfaces", *COMMON),
+               writes=frozenset({"surfaces", "errors"}), optional=frozenset(TEXTURES))
+INITIAL = Pass("initial", "passes/initial.cl", "initial_candidates",
+               ("nodes", "blocks", "light_nodes", "light_blocks", "light_tri_light", "lights", "alias", "surfaces",
+                "reservoirs", *COMMON),
+               writes=frozenset({"reservoirs", "errors"}))
+TEMPORAL = Pass("temporal", "passes/temporal.cl", "temporal_reuse",
+                ("lights", "alias", "surfaces", "prev_surfaces", "prev_reservoirs", "reservoirs", *COMMON),
+                writes=frozenset({"reservoirs", "errors"}))
+MUTATE = Pass("mutation", "passes/mutate.cl", "mutate",
+              ("nodes", "blocks", "lights", "alias", "surfaces", "reservoirs", "stats", *COMMON),
+              writes=frozenset({"reservoirs", "stats", "errors"}))
+SPATIAL = Pass("spatial", "passes/spatial.cl", "spatial_reuse",
+               ("lights", "alias", "surfaces", "reservoirs", "out", *COMMON),
+               writes=frozenset({"out", "errors"}))
+SHADE = Pass("shade", "passes/shade.cl", "shade",
+             ("nodes", "blocks", "lights", "alias", "surfaces", "reservoirs", "image", *COMMON),
+             writes=frozenset({"image", "errors"}))
+REFERENCE = Pass("reference", "passes/reference.cl", "reference",
+                 ("nodes", "blocks", "shading", "lights", "alias", "surfaces", "sum", "sum_sq", *COMMON),
+                 writes=frozenset({"sum", "sum_sq", "errors"}))
+
+DI_PASSES = (GBUFFER, INITIAL, TEMPORAL, MUTATE, SPATIAL, SHADE, REFERENCE)
