@@ -338,6 +338,10 @@ def c_header() -> str:
     out.append("")
     for s in STRUCTS:
         out.append(s.c_declaration())
+        # The host's size of the struct, checked by the compiler of whatever driver
+        # builds this (a negative array size fails the build, naming the struct).
+        out.append(f"typedef char clr_sizeof_{s.name}_matches_layout_py"
+                   f"[(sizeof({s.name}) == {s.dtype.itemsize}) ? 1 : -1];")
         out.append("")
     out.append("#endif")
     return "\n".join(out) + "\n"

@@ -49,3 +49,24 @@ def test_reservoir_is_at_most_32_bytes():
     assert layout.RESERVOIR.dtype.itemsize <= 32
     assert all(layout.RESERVOIR.dtype.fields[n][0].base == np.float32 or n in ("light", "pad")
                for n in layout.RESERVOIR.dtype.names)
+
+
+def test_generated_header_guards_every_struct_size(device):
+    """clr_layout.h fails to compile on a driver whose sizeof of a struct differs from the
+    host's. The guard is checked by building the header as generated (passes) and with
+    one expected size off by 4 bytes (a driver laying the struct out differently: must
+    fail, naming the struct)."""
+    header = layout.c_header()
+    for s in layout.STRUCTS:
+        assert f"(sizeof({s.name}) == {s.dtype.itemsize})" in header
+    kernel = "__kernel void k(__global uint* out) { out[0] = 1u; }\n"
+    cl.Program(device.context, header + kernel).build(options=program.options_for({}))
+    n = layout.RESERVOIR.dtype.itemsize
+    wrong = header.replace(f"(sizeof(Reservoir) == {n})", f"(sizeof(Reservoir) == {n + 4})")
+    assert wrong != header
+    try:
+        cl.Program(device.context, wrong + kernel).build(options=program.options_for({}))
+    except cl.RuntimeError as e:
+        assert "clr_sizeof_Reservoir_matches_layout_py" in str(e)
+    else:
+        raise AssertionError("a wrong struct size compiled")
