@@ -5,7 +5,7 @@ sphere of ~100 k and ~1 M triangles; primary, random, one-bounce and occlusion r
 Per set, the tracers run interleaved ``--repeats`` times in one process and the
 median time of each is kept (end to end: ray upload, kernel, read-back); prints rays/s
 and the ratios BVH8/BVH2, BVH2/Embree and BVH8/Embree, and checks that BVH2 and BVH8
-report the same hits. The render passes traverse the BVH8 (``pipeline.SceneData``:
+report the same hits. The render passes traverse the BVH8 (``scene_data.SceneData``:
 ``bvh8.collapse8`` with its defaults). (Until the BVH4 was retired this was
 bench_bvh4.py, with a BVH4 column.)
 

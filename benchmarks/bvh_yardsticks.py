@@ -213,7 +213,6 @@ def _bin_of(c, cmin, scale, bins):
 
 def _median_halves(data, seg, seg_start, seg_count, cmin, cmax, mask, goes_left):
     """Object-median split along each segment's longest centroid axis (baseline)."""
-    S = len(seg_start)
     axis = np.argmax(cmax - cmin, axis=1)
     c = data[np.arange(len(seg)), 6 + axis[seg]]
     o = np.lexsort((c, seg))  # sorted by segment, then centroid
