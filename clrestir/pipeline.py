@@ -1,6 +1,8 @@
-"""The per-frame ReSTIR DI pipeline: scene upload, pass order, reservoir ring.
+"""ReSTIR DI (``Renderer``): the per-frame pass order and the reservoir ring, over the
+scene on the device (``clrestir.scene_data.SceneData``), behind the interface every
+integrator offers (``clrestir.integrator.Integrator``).
 
-Pass order per frame (ALGORITHM.md §2), each a separate enqueue because every
+Pass order per frame (docs/algorithm.md §2; the passes are declared in passes.py), each a separate enqueue because every
 arrow that reads a neighbour's result is a global barrier:
 
     gbuffer -> initial_candidates -> temporal_reuse -> mutate -> spatial_reuse -> shade
@@ -17,33 +19,20 @@ from __future__ import annotations
 
 import math
 import time
-import warnings
-from dataclasses import dataclass, field
-
 import numpy as np
 import pyopencl as cl
 
-from . import layout, program
-from .bvh import build_bvh
-from .bvh8 import collapse8, leaf_blocks
+from . import knobs, layout, passes, program
 from .device import Device, get_device
 from .errors import ClrestirError
-from .lights import build_lights, light_kinds_mask
 from .scene.model import Camera, Scene
+from .integrator import FrameResult
+from .scene_data import SceneData
 from .settings import RenderSettings
 
 LOCAL_SIZE = layout.CONSTANTS["CLR_LOCAL_SIZE"]  # fixed: PoCL compiles a kernel once per local size
 MF = cl.mem_flags
 
-PASS_FILES = (
-    "passes/gbuffer.cl",
-    "passes/initial.cl",
-    "passes/temporal.cl",
-    "passes/spatial.cl",
-    "passes/shade.cl",
-    "passes/reference.cl",
-)
-MUTATION_FILE = "passes/mutate.cl"
 
 
 def camera_vectors(cam: Camera, width: int, height: int) -> dict[str, np.ndarray]:
@@ -68,145 +57,6 @@ def camera_vectors(cam: Camera, width: int, height: int) -> dict[str, np.ndarray
         "right": layout.pack_float4(right * tan_half * aspect),
         "up": layout.pack_float4(up * tan_half),
     }
-
-
-@dataclass
-class FrameResult:
-    """One rendered frame: linear RGB (H, W, 3), per-stage ms from profiling events."""
-
-    image: np.ndarray
-    frame: int
-    stage_ms: dict = field(default_factory=dict)
-    wall_ms: float = 0.0
-    errors: dict = field(default_factory=dict)
-    acceptance_rate: float | None = None
-
-
-class SceneData:
-    """The scene on the device: triangles in BVH order, shading data, materials,
-    lights with their alias table, and a BVH over the emitters alone."""
-
-    def __init__(self, device: Device, scene: Scene):
-        self.device = device
-        self.scene = scene
-        ctx = device.context
-        tri = scene.positions[scene.indices].astype(np.float32)  # (T, 3, 3)
-        if tri.shape[0] == 0:
-            raise ClrestirError(f"{scene.source or 'scene'}: no triangles")
-        t0 = time.perf_counter()
-        # Host trees are locals: once uploaded only the device copies are used (PoCL's
-        # CPU buffers are host memory too, so keeping both doubled the scene's footprint).
-        bvh = build_bvh(tri[:, 0], tri[:, 1], tri[:, 2])
-        # The passes traverse an 8-wide tree collapsed from the binary SAH build (same
-        # triangle order; leaves as Triangle4 blocks; benchmarks/bench_bvh8.py).
-        bvh8 = collapse8(bvh)
-        blocks = leaf_blocks(bvh8, tri[:, 0], tri[:, 1], tri[:, 2])
-        self.bvh_build_s = time.perf_counter() - t0
-        order = bvh.order
-        tri = tri[order]
-        mat_ids = scene.material_ids[order].astype(np.int32)
-        idx = scene.indices[order]
-        self.triangle_count = tri.shape[0]
-
-        tris = layout.TRIANGLE.zeros(len(tri))
-        tris["v0"], tris["v1"], tris["v2"] = (layout.pack_float4(tri[:, i]) for i in range(3))
-
-        shading = layout.TRIANGLE_SHADING.zeros(len(tri))
-        if scene.normals is not None:
-            n = scene.normals[idx].astype(np.float32)
-        else:
-            ng = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-            ng /= np.maximum(np.linalg.norm(ng, axis=1, keepdims=True), 1e-30)
-            n = np.repeat(ng[:, None, :], 3, axis=1)
-        for i in range(3):
-            shading[f"n{i}"] = layout.pack_float4(n[:, i])
-        if scene.uvs is not None:
-            uv = scene.uvs[idx].astype(np.float32)
-            shading["uv01"][:, :2], shading["uv01"][:, 2:] = uv[:, 0], uv[:, 1]
-            shading["uv2"] = uv[:, 2]
-        shading["material"] = mat_ids
-
-        lights, alias, tri_light = build_lights(tri[:, 0], tri[:, 1], tri[:, 2], mat_ids, scene.materials, scene.lights)
-        shading["light"] = tri_light
-        self.lights_host, self.alias_host = lights, alias
-        self.light_count = len(lights)
-        if self.light_count == 0:
-            warnings.warn(f"{scene.source or 'scene'}: the scene has no emitters; the image will be black")
-
-        mats = layout.MATERIAL.zeros(max(len(scene.materials), 1))
-        for i, m in enumerate(scene.materials):
-            mats[i]["base_color"] = (*m.base_color, 1.0)
-            mats[i]["emission"] = (*m.emission, 0.0)
-            kind = layout.BSDF_KINDS[m.bsdf]
-            mats[i]["bsdf"] = kind
-            # A Lambert material's metallic and roughness are unused: 0 and 1 on the
-            # device, so the metallic/roughness AOVs show what is evaluated.
-            lambert = kind == layout.CONSTANTS["CLR_BSDF_LAMBERT"]
-            mats[i]["metallic"] = 0.0 if lambert else m.metallic
-            mats[i]["roughness"] = 1.0 if lambert else m.roughness
-            mats[i]["base_color_texture"] = m.base_color_texture if m.base_color_texture < len(scene.textures) else -1
-            mats[i]["flags"] = layout.CONSTANTS["CLR_MATERIAL_DOUBLE_SIDED"] if m.double_sided else 0
-
-        # Emitter-only BVH for BSDF candidates (see passes/initial.cl for why).
-        emissive = np.nonzero(tri_light >= 0)[0]
-        if len(emissive):
-            lb = build_bvh(tri[emissive, 0], tri[emissive, 1], tri[emissive, 2])
-            sel = emissive[lb.order]
-            lb8 = collapse8(lb)
-            light_nodes = lb8.nodes
-            light_blocks = leaf_blocks(lb8, tri[emissive, 0], tri[emissive, 1], tri[emissive, 2])
-            light_tri_light = tri_light[sel].astype(np.int32)
-        else:
-            # never traversed: without triangle lights the BSDF candidates are compiled out
-            e = np.zeros((0, 3), np.float32)
-            lb8 = collapse8(build_bvh(e, e, e))
-            light_nodes, light_blocks = lb8.nodes, leaf_blocks(lb8, e, e, e)
-            light_tri_light = np.full(1, -1, np.int32)
-
-        # Features from the materials triangles actually use: a scene file may define
-        # materials it never assigns, and they must not switch on code paths. Features
-        # only leave out code no material needs: CLR_BSDF_KINDS compiles the BSDF kinds
-        # in use (each material keeps its own, Material.bsdf); with one kind the
-        # per-material dispatch disappears.
-        used = [scene.materials[i] for i in np.unique(mat_ids)]
-        textured = any(m.base_color_texture >= 0 for m in used) and len(scene.textures) > 0
-        self.features = {
-            "CLR_BSDF_KINDS": sum(1 << k for k in sorted({layout.BSDF_KINDS[m.bsdf] for m in used})),
-            "CLR_LIGHT_KINDS": light_kinds_mask(lights),
-        }
-        if textured:
-            self.features["CLR_TEXTURES"] = 1
-            offsets, texels = [], []
-            off = 0
-            for t in scene.textures:
-                h, w = t.shape[:2]
-                offsets.append((off, w, h, 0))
-                texels.append(layout.pack_float4(t.reshape(-1, 3)[:, :3], 1.0))
-                off += w * h
-            self.texels = self._buf(np.concatenate(texels))
-            self.tex_info = self._buf(np.array(offsets, np.int32))
-
-        def up(a):
-            return cl.Buffer(ctx, MF.READ_ONLY | MF.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(a)) if a.nbytes else (
-                cl.Buffer(ctx, MF.READ_ONLY, 16))
-
-        self.nodes8 = up(bvh8.nodes)
-        self.blocks = up(blocks)
-        self.tris = up(tris)
-        self.shading = up(shading)
-        self.materials = up(mats)
-        self.lights = up(lights if len(lights) else layout.LIGHT.zeros(1))
-        self.alias = up(alias if len(alias) else layout.ALIAS_ENTRY.zeros(1))
-        self.light_nodes = up(light_nodes)
-        self.light_blocks = up(light_blocks)
-        self.light_tri_light = up(light_tri_light)
-
-    def _buf(self, a):
-        return cl.Buffer(self.device.context, MF.READ_ONLY | MF.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(a))
-
-    @property
-    def texture_args(self) -> tuple:
-        return (self.texels, self.tex_info) if "CLR_TEXTURES" in self.features else ()
 
 
 def frame_bytes(settings: RenderSettings) -> int:
@@ -251,12 +101,10 @@ class Renderer:
         self.data = SceneData(self.device, scene)
         self.upload_s = time.perf_counter() - t0
         t0 = time.perf_counter()
-        files = list(PASS_FILES)
-        if (program.KERNEL_DIR / MUTATION_FILE).is_file():
-            files.append(MUTATION_FILE)
-        self.program = program.build(self.device, files, self.data.features)
+        self.program = program.build(self.device, [p.file for p in passes.DI_PASSES], self.data.features)
+        # every pass's declared arguments checked against its kernel's
+        self._signatures = {p: p.signature(self.program.kernel(p.kernel)) for p in passes.DI_PASSES}
         self.build_s = time.perf_counter() - t0
-        self.has_mutation = MUTATION_FILE in files
         self._params_host = layout.FRAME_PARAMS.zeros(1)
         self._params = cl.Buffer(self.device.context, MF.READ_ONLY, self._params_host.nbytes)
         self._errors = cl.Buffer(self.device.context, MF.READ_WRITE, 4 * layout.CONSTANTS["CLR_ERR_COUNT"])
@@ -308,33 +156,16 @@ class Renderer:
         for k in ("origin", "forward", "right", "up"):
             p[f"cam_{k}"] = cur[k]
             p[f"prev_cam_{k}"] = prev[k]
-        from .layout import CONSTANTS, MIS_MODES
-
         vals = dict(
+            knobs.frame_params(s),
             width=self.width,
             height=self.height,
             frame=cam_frame,
-            seed=s.seed,
             light_count=self.data.light_count,
-            initial_light_candidates=s.initial_light_candidates,
+            # BSDF candidates can only find triangle emitters
             initial_bsdf_candidates=s.initial_bsdf_candidates if self.data.features["CLR_LIGHT_KINDS"] & 1 else 0,
-            visibility_reuse=int(s.visibility_reuse),
-            temporal=int(s.temporal),
-            temporal_cap=s.temporal_cap,
-            spatial_neighbors=s.spatial_neighbors,
-            spatial_radius=s.spatial_radius,
-            mis=MIS_MODES[s.mis],
-            mutations=s.mutations,
-            mutation_step=s.mutation_step,
-            mutation_independent_prob=s.mutation_independent_prob,
-            mutation_hop_prob=s.mutation_hop_prob,
-            mutation_visibility=int(s.mutation_visibility),
-            mutation_kernel=CONSTANTS["CLR_STEP_GAUSSIAN"] if s.mutation_kernel == "gaussian" else CONSTANTS["CLR_STEP_EXPONENTIAL"],
-            samples_per_pixel=s.samples_per_pixel,
             sample_index=0,
             spp=1,
-            normal_threshold=s.normal_threshold,
-            depth_threshold=s.depth_threshold,
             test_flags=self.test_flags,
         )
         vals.update(extra)
@@ -342,10 +173,14 @@ class Renderer:
             p[k] = v
         cl.enqueue_copy(self.device.queue, self._params, p)
 
-    def _launch(self, name: str, n: int, *args) -> cl.Event:
-        k = self.program.kernel(name)
+    def _run(self, p: passes.Pass, n: int, **frame_buffers) -> cl.Event:
+        """Launch pass ``p`` over ``n`` work items with the scene's buffers, the error
+        buffer, the parameters and ``frame_buffers``, all bound by name."""
+        bufs = {**self.data.buffers, **frame_buffers, "errors": self._errors, "params": self._params}
+        names = self._signatures[p]
         gsize = ((n + LOCAL_SIZE - 1) // LOCAL_SIZE) * LOCAL_SIZE
-        return k(self.device.queue, (gsize,), (LOCAL_SIZE,), *args, self._errors, self._params)
+        args = p.arguments(names, {k: v for k, v in bufs.items() if k in names or k in frame_buffers})
+        return self.program.kernel(p.kernel)(self.device.queue, (gsize,), (LOCAL_SIZE,), *args)
 
     def _clear_errors(self):
         cl.enqueue_fill_buffer(
@@ -367,24 +202,18 @@ class Renderer:
 
     # ----------------------------------------------------------------- passes
     def _gbuffer(self, surf):
-        d = self.data
-        return self._launch("gbuffer", self.pixels, d.nodes8, d.blocks, d.tris, d.shading, d.materials, *d.texture_args,
-                            surf)
+        return self._run(passes.GBUFFER, self.pixels, surfaces=surf)
 
     def _mutate(self, surf, res, events):
         s = self.settings
         if s.mutations == 0:
             return
-        if not self.has_mutation:
-            raise ClrestirError("mutations requested but the mutation kernel (kernels/passes/mutate.cl) is missing")
-        d = self.data
-        events["mutation"] = self._launch(
-            "mutate", self.pixels * s.samples_per_pixel, d.nodes8, d.blocks, d.lights, d.alias, surf, res, self._mut_stats
-        )
+        events["mutation"] = self._run(passes.MUTATE, self.pixels * s.samples_per_pixel, surfaces=surf,
+                                       reservoirs=res, stats=self._mut_stats)
 
     def render_frame(self) -> FrameResult:
         """Render the next frame of the sequence; returns its image and timings."""
-        s, d, q = self.settings, self.data, self.device.queue
+        s, q = self.settings, self.device.queue
         t0 = time.perf_counter()
         f = self.frame
         cur, prev = f % 2, (f + 1) % 2
@@ -394,27 +223,21 @@ class Renderer:
         cl.enqueue_fill_buffer(q, self._mut_stats, np.uint32(0), 0, layout.MUTATION_STATS.dtype.itemsize)
         ev = {}
         ev["gbuffer"] = self._gbuffer(self.surfaces[cur])
-        ev["initial"] = self._launch(
-            "initial_candidates", n_items, d.nodes8, d.blocks, d.light_nodes, d.light_blocks, d.light_tri_light,
-            d.lights, d.alias, self.surfaces[cur], self.work,
-        )
+        ev["initial"] = self._run(passes.INITIAL, n_items, surfaces=self.surfaces[cur], reservoirs=self.work)
         if s.mutation_placement == "before-temporal":
             self._mutate(self.surfaces[cur], self.work, ev)
         if s.temporal and f > 0:
-            ev["temporal"] = self._launch(
-                "temporal_reuse", n_items, d.lights, d.alias, self.surfaces[cur], self.surfaces[prev],
-                self.final[prev], self.work,
-            )
+            ev["temporal"] = self._run(passes.TEMPORAL, n_items, surfaces=self.surfaces[cur],
+                                       prev_surfaces=self.surfaces[prev], prev_reservoirs=self.final[prev],
+                                       reservoirs=self.work)
         if s.mutation_placement == "after-temporal":
             self._mutate(self.surfaces[cur], self.work, ev)
-        ev["spatial"] = self._launch(
-            "spatial_reuse", n_items, d.lights, d.alias, self.surfaces[cur], self.work, self.final[cur]
-        )
+        ev["spatial"] = self._run(passes.SPATIAL, n_items, surfaces=self.surfaces[cur], reservoirs=self.work,
+                                  out=self.final[cur])
         if s.mutation_placement == "after-spatial":
             self._mutate(self.surfaces[cur], self.final[cur], ev)
-        ev["shade"] = self._launch(
-            "shade", self.pixels, d.nodes8, d.blocks, d.lights, d.alias, self.surfaces[cur], self.final[cur], self.image
-        )
+        ev["shade"] = self._run(passes.SHADE, self.pixels, surfaces=self.surfaces[cur], reservoirs=self.final[cur],
+                                image=self.image)
         img = np.empty((self.pixels, 4), np.float32)
         cl.enqueue_copy(q, img, self.image)
         errors = self._read_errors()
@@ -484,7 +307,7 @@ class Renderer:
         of emitted + direct radiance over ``spp`` independent light+BSDF MIS samples."""
         if spp < 1:
             raise ClrestirError(f"spp: must be >= 1, got {spp}")
-        d, q = self.data, self.device.queue
+        q = self.device.queue
         ctx = self.device.context
         sum_buf = cl.Buffer(ctx, MF.READ_WRITE, self.pixels * 16)
         sq_buf = cl.Buffer(ctx, MF.READ_WRITE, self.pixels * 16)
@@ -497,8 +320,7 @@ class Renderer:
         while done < spp:
             n = min(batch, spp - done)
             self._write_params(frame, seed=seed, frame=launch, spp=n)
-            self._launch("reference", self.pixels, d.nodes8, d.blocks, d.shading, d.lights, d.alias,
-                         self.surfaces[0], sum_buf, sq_buf)
+            self._run(passes.REFERENCE, self.pixels, surfaces=self.surfaces[0], sum=sum_buf, sum_sq=sq_buf)
             done += n
             launch += 1
             if on_batch is not None:

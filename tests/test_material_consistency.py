@@ -185,7 +185,7 @@ def _render(wall, glossy, seed, device):
 
 
 def _bvh_order(r):
-    from clrestir.bvh import build_bvh
+    from clrestir.accel import build_bvh
 
     tri = r.scene.positions[r.scene.indices].astype(np.float32)
     return build_bvh(tri[:, 0], tri[:, 1], tri[:, 2]).order

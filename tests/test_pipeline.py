@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 import toy_scenes
-from clrestir import program
-from clrestir.layout import CONSTANTS as C
+from clrestir import passes, program
 from clrestir.errors import KernelBuildError
-from clrestir.pipeline import PASS_FILES, Renderer, camera_vectors
+from clrestir.layout import CONSTANTS as C
+from clrestir.pipeline import Renderer, camera_vectors
 from clrestir.scene import shapes
 from clrestir.scene.camera_path import CameraPath
 from clrestir.scene.model import Camera, Material, PunctualLight
@@ -101,13 +101,12 @@ PERMUTATIONS = [
 
 @pytest.mark.parametrize("features", PERMUTATIONS)
 def test_every_supported_permutation_builds(device, features):
-    """The supported feature permutations (kept in this table) all compile."""
-    files = list(PASS_FILES)
-    if (program.KERNEL_DIR / "passes/mutate.cl").is_file():
-        files.append("passes/mutate.cl")
-    prog = program.build(device, files, features)
-    for name in ("gbuffer", "initial_candidates", "temporal_reuse", "spatial_reuse", "shade", "reference"):
-        assert prog.kernel(name) is not None
+    """The supported feature permutations (kept in this table) all compile, and every
+    pass kernel takes the arguments clrestir/passes.py declares for it."""
+    prog = program.build(device, [p.file for p in passes.DI_PASSES], features)
+    for p in passes.DI_PASSES:
+        names = p.signature(prog.kernel(p.kernel))
+        assert names[-2:] == passes.COMMON
 
 
 # Materials of the permutation scenes: two walls side by side. A material with the same
@@ -161,7 +160,7 @@ def _permutation_images(device, features, wall_a=None):
 
 def _bvh_order(r):
     """Scene triangle index of each BVH-order triangle (what Surface.triangle counts)."""
-    from clrestir.bvh import build_bvh
+    from clrestir.accel import build_bvh
 
     tri = r.scene.positions[r.scene.indices].astype(np.float32)
     return build_bvh(tri[:, 0], tri[:, 1], tri[:, 2]).order
