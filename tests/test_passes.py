@@ -12,7 +12,7 @@ import pytest
 from clrestir import passes, program
 from clrestir.errors import ClrestirError, KernelBuildError
 
-FEATURES = {"CLR_GGX": 1, "CLR_LIGHT_KINDS": 7}
+FEATURES = {"CLR_BSDF_KINDS": 3, "CLR_LIGHT_KINDS": 7}  # every BSDF and light kind
 
 
 @pytest.fixture(scope="module")
