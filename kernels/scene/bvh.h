@@ -157,16 +157,25 @@ inline uint bvh_lane_bits8(int8 m)
  * bvh_triangle. One body for both widths (a macro: OpenCL C has no templates), so
  * each lane of either does exactly the same operations. */
 #ifdef cl_khr_fp64
+/* a * b - c * d per lane in double (the products of floats are exact there), rounded
+ * to float: four lanes, the widest double vector that is passed in registers without
+ * AVX-512 (double8 arguments and returns of the convert_ builtins changed the ABI,
+ * and clang said so on every build). */
+inline float4 bvh_edge_fp64x4(float4 a, float4 b, float4 c, float4 d)
+{
+    return convert_float4(convert_double4(a) * convert_double4(b) - convert_double4(c) * convert_double4(d));
+}
+#define CLR_BVH_EDGE_FP64_4(A, B, C, D) bvh_edge_fp64x4(A, B, C, D)
+#define CLR_BVH_EDGE_FP64_8(A, B, C, D)                                                                                \
+    ((float8)(bvh_edge_fp64x4((A).lo, (B).lo, (C).lo, (D).lo), bvh_edge_fp64x4((A).hi, (B).hi, (C).hi, (D).hi)))
 /* As in bvh_triangle: a lane with an edge function of exactly 0 is recomputed in
  * double (that lane only, so the others keep their float values). */
 #define CLR_BVH_EDGES_FP64(N)                                                                                          \
     int##N zero = (U == 0.0f) | (V == 0.0f) | (W == 0.0f);                                                             \
     if (bvh_lane_bits##N(zero & valid)) {                                                                              \
-        double##N dax = convert_double##N(ax), dbx = convert_double##N(bx), dcx = convert_double##N(cx);               \
-        double##N day = convert_double##N(ay), dby = convert_double##N(by), dcy = convert_double##N(cy);               \
-        U = select(U, convert_float##N(dcx * dby - dcy * dbx), zero);                                                  \
-        V = select(V, convert_float##N(dax * dcy - day * dcx), zero);                                                  \
-        W = select(W, convert_float##N(dbx * day - dby * dax), zero);                                                  \
+        U = select(U, CLR_BVH_EDGE_FP64_##N(cx, by, cy, bx), zero);                                                    \
+        V = select(V, CLR_BVH_EDGE_FP64_##N(ax, cy, ay, cx), zero);                                                    \
+        W = select(W, CLR_BVH_EDGE_FP64_##N(bx, ay, by, ax), zero);                                                    \
     }
 #else
 #define CLR_BVH_EDGES_FP64(N)
@@ -200,6 +209,8 @@ CLR_BVH_EDGES(4)
 CLR_BVH_EDGES(8)
 #undef CLR_BVH_EDGES
 #undef CLR_BVH_EDGES_FP64
+#undef CLR_BVH_EDGE_FP64_4
+#undef CLR_BVH_EDGE_FP64_8
 
 /* The watertight test of bvh_triangle on up to four triangles of a leaf at once,
  * one per vector lane: tris[first .. first+cnt), cnt in 1..4 (lanes >= cnt repeat
