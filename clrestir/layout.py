@@ -194,7 +194,7 @@ SURFACE = _s(
     "Surface",
     "G-buffer entry: the primary hit of a pixel.",
     ("position", "float4", "world-space hit point; w = hit distance t along the primary ray"),
-    ("geo_normal", "float4", "geometric normal (unit), facing the camera ray; w unused"),
+    ("geo_normal", "float4", "geometric normal (unit), facing the camera ray; w: ray origin offset (bvh_hit_point)"),
     ("shading_normal", "float4", "interpolated shading normal (unit), same hemisphere as geo_normal"),
     ("base_color", "float4", "linear RGB albedo; w = metallic"),
     ("emission", "float4", "emitted radiance towards the camera W/(m^2 sr); w = perceptual roughness"),

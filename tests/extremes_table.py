@@ -171,11 +171,9 @@ def _cases() -> list[Case]:
     out.append(Case("translated 1e5", {"translate": (1e5, 1e5, 1e5)}, relation="translate"))
     out.append(Case("translated -1e5 x", {"translate": (-1e5, 0.0, 0.0)}, relation="translate", slow=True))
     for s in (1e-3, 1e3):
-        # Below |p| = 1/32 ray_offset steps a fixed 2^-16 (kernels/scene/bvh.h), 1.5 % of a
-        # scene 1e-3 across: BSDF candidates leave from a visibly shifted origin, their
-        # weights change by ~1e-3 and some resampling picks flip, so at s < 1 the image is
-        # compared like the translated one (mean and L1), not per pixel to float rounding.
-        out.append(Case(f"scaled {s:g}", {"scale": s}, relation="scale", relation_args={"per_pixel": s >= 1}))
+        # Ray offsets follow the geometry's error bounds (kernels/scene/bvh.h
+        # bvh_hit_point), with no fixed floor, so both scales match per pixel.
+        out.append(Case(f"scaled {s:g}", {"scale": s}, relation="scale", relation_args={"per_pixel": True}))
     for cap in (1.0, 20.0, 1e3, 1e6):
         out.append(Case(f"temporal_cap {cap:g}", settings={"temporal_cap": cap, "frames": 8},
                         relation="linear", relation_args={"s": 1e8}))

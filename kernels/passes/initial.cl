@@ -63,7 +63,7 @@ CLR_PASS_KERNEL void initial_candidates(__global const Bvh8Node* nodes, __global
         if (!(pdf_w > 0.0f) || dot(wi, sp.ng) <= 0.0f)
             continue;
         Hit hit;
-        if (!bvh8_intersect(light_nodes, light_blocks, ray_offset(sp.p, sp.ng), wi, INFINITY, &hit, errors))
+        if (!bvh8_intersect(light_nodes, light_blocks, ray_offset(sp.p, sp.ng, sp.offset), wi, INFINITY, &hit, errors))
             continue;
         int light = light_tri_light[hit.triangle];
         if (light < 0)
@@ -79,7 +79,8 @@ CLR_PASS_KERNEL void initial_candidates(__global const Bvh8Node* nodes, __global
     reservoir_finalize(&r);
     if (params->visibility_reuse && r.light >= 0) {
         LightPoint lp = light_at(lights, alias, r.light, r.u, r.v);
-        if (!bvh8_visible(nodes, blocks, sp.p, sp.ng, lp.position, lp.normal, errors)) {
+        if (!bvh8_visible(nodes, blocks, sp.p, sp.ng, sp.offset, lp.position, lp.normal, lp.offset, lp.slope,
+                          errors)) {
             r.ucw = 0.0f; /* f(Y) = 0 for this pixel, so E[f(Y) W] is unchanged */
             r.light = -1;
             r.target = 0.0f;

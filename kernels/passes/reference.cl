@@ -33,7 +33,8 @@ CLR_PASS_KERNEL void reference(__global const Bvh8Node* nodes, __global const Tr
             float3 f = target_rgb(sp, lights, lp);
             float den = lp.pdf + bsdf_pdf_area(sp, lp);
             if (clr_max3(f) > 0.0f && den > 0.0f &&
-                bvh8_visible(nodes, blocks, sp.p, sp.ng, lp.position, lp.normal, errors))
+                bvh8_visible(nodes, blocks, sp.p, sp.ng, sp.offset, lp.position, lp.normal, lp.offset, lp.slope,
+                             errors))
                 L += f / den;
 #if CLR_LIGHT_KINDS & 1
             /* BSDF strategy: only emissive triangles can be hit */
@@ -41,7 +42,7 @@ CLR_PASS_KERNEL void reference(__global const Bvh8Node* nodes, __global const Tr
             float3 wi = bsdf_sample(sp.m, sp.ns, sp.wo, rng_next3(&rng), &pdf_w);
             Hit hit;
             if (pdf_w > 0.0f && dot(wi, sp.ng) > 0.0f &&
-                bvh8_intersect(nodes, blocks, ray_offset(sp.p, sp.ng), wi, INFINITY, &hit, errors)) {
+                bvh8_intersect(nodes, blocks, ray_offset(sp.p, sp.ng, sp.offset), wi, INFINITY, &hit, errors)) {
                 int light = shading[hit.triangle].light;
                 if (light >= 0) {
                     float2 uv = triangle_unwarp(hit.b1, hit.b2);

@@ -27,7 +27,8 @@ CLR_PASS_KERNEL void shade(__global const Bvh8Node* nodes, __global const Triang
                 continue;
             LightPoint lp = light_at(lights, alias, r.light, r.u, r.v);
             float3 f = target_rgb(sp, lights, lp);
-            if (clr_max3(f) > 0.0f && bvh8_visible(nodes, blocks, sp.p, sp.ng, lp.position, lp.normal, errors))
+            if (clr_max3(f) > 0.0f && bvh8_visible(nodes, blocks, sp.p, sp.ng, sp.offset, lp.position, lp.normal,
+                                                   lp.offset, lp.slope, errors))
                 sum += f * r.ucw;
         }
         L += sum / (float)params->samples_per_pixel;

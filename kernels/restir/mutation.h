@@ -171,7 +171,8 @@ inline void mutation_run(Reservoir* r, ShadingPoint sp, __global const Bvh8Node*
     float tx = r->target;
     if (!(tx > 0.0f) || !clr_finite(tx))
         return;
-    if (cfg.visibility && !bvh8_visible(nodes, tris, sp.p, sp.ng, x.position, x.normal, errors))
+    if (cfg.visibility &&
+        !bvh8_visible(nodes, tris, sp.p, sp.ng, sp.offset, x.position, x.normal, x.offset, x.slope, errors))
         return; /* X outside supp p-hat_V: leave it (see the header) */
     uint ntri = mutation_triangle_lights(lights, cfg.light_count);
     float w = r->ucw;
@@ -221,7 +222,8 @@ inline void mutation_run(Reservoir* r, ShadingPoint sp, __global const Bvh8Node*
             continue; /* p-hat(y) = 0 or non-finite: reject (ratio = +Inf accepts) */
         if (!(c.y < ratio)) /* accept with probability min(1, ratio); c.y in [0, 1) */
             continue;
-        if (cfg.visibility && !bvh8_visible(nodes, tris, sp.p, sp.ng, y.position, y.normal, errors))
+        if (cfg.visibility &&
+            !bvh8_visible(nodes, tris, sp.p, sp.ng, sp.offset, y.position, y.normal, y.offset, y.slope, errors))
             continue; /* p-hat_V(y) = 0 */
         /* S(1): W' = W p-hat(X) / p-hat(Y), both per unit area (counting for punctual) */
         float w_new = w * (tx / ty);

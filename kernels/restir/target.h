@@ -15,6 +15,7 @@
 typedef struct {
     float3 p;  /* world position */
     float3 ng; /* geometric normal, facing the viewer */
+    float offset; /* distance off the surface that rays leaving p start at (surface_at, ray_offset) */
     float3 ns; /* shading normal, same hemisphere as ng */
     float3 wo; /* unit direction to the viewer */
     float3 t, b; /* tangent frame of ns (clr_basis), computed once per shading point */
@@ -33,6 +34,7 @@ inline ShadingPoint shading_point(__global const Surface* s, float3 eye)
     sp.valid = g.triangle >= 0;
     sp.p = g.position.xyz;
     sp.ng = g.geo_normal.xyz;
+    sp.offset = g.geo_normal.w;
     sp.ns = g.shading_normal.xyz;
     sp.wo = sp.valid ? normalize(eye - sp.p) : (float3)(0.0f, 0.0f, 1.0f);
     sp.m = bsdf_params(g.base_color.xyz, g.base_color.w, g.emission.w);

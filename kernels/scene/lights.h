@@ -18,6 +18,7 @@
 
 #include "clr_layout.h"
 #include "common/math.h"
+#include "scene/bvh.h"
 
 #ifndef CLR_LIGHT_KINDS
 #error "CLR_LIGHT_KINDS must be defined (bit mask: 1 triangles, 2 points, 4 spots; see clrestir.lights.light_kinds_mask)"
@@ -41,6 +42,8 @@ typedef struct {
     int delta;       /* 1 for punctual lights (no area: a delta distribution in position) */
     uint kind;       /* Light.kind, carried so that facing tests need not re-read the Light */
     uint flags;      /* Light.flags (CLR_LIGHT_DOUBLE_SIDED) */
+    float offset;    /* triangles: distance off the emitter's plane a shadow ray's end keeps (bvh_visible_segment) */
+    float slope;     /* triangles: that distance's growth per unit of segment length (bvh_margin_slope) */
 } LightPoint;
 
 inline LightPoint light_point_invalid(void)
@@ -56,6 +59,8 @@ inline LightPoint light_point_invalid(void)
     lp.delta = 0;
     lp.kind = CLR_LIGHT_TRIANGLE;
     lp.flags = 0u;
+    lp.offset = 0.0f;
+    lp.slope = 0.0f;
     return lp;
 }
 
@@ -105,6 +110,20 @@ inline LightPoint light_at(__global const Light* lights, __global const AliasEnt
             return light_point_invalid();
         lp.position = triangle_warp(p0, p1, p2, u, v);
         lp.normal = (float3)(L.p0.w, L.p1.w, L.p2.w);
+        /* Error bound of triangle_warp's p0 + b1 (p1 - p0) + b2 (p2 - p0), per
+         * coordinate: any (b1, b2) give a point of the plane, so only the rounding
+         * counts: of p1 - p0, of the product and of the two sums, <= gamma(4)
+         * (|p0| + |b1 e1| + |b2 e2|); gamma(5) for the bound's own rounding (pbrt-v4
+         * style). Plus the traversal margin of the emitter (bvh_margin_slope; the
+         * segment's length is added in bvh_visible_segment). */
+        {
+            float s = sqrt(u), b1 = v * s, b2 = s - b1;
+            float3 e1 = p1 - p0, e2 = p2 - p0;
+            float3 err = CLR_GAMMA(5) * (fabs(p0) + fabs(b1 * e1) + fabs(b2 * e2));
+            float d2 = bvh_longest_edge2(e1, e2);
+            lp.slope = bvh_margin_slope(d2, 2.0f * L.area);
+            lp.offset = dot(fabs(lp.normal), err) + lp.slope * sqrt(d2);
+        }
         lp.pdf = pmf / L.area; /* pmf of the triangle times the uniform area density 1/A */
         lp.delta = 0;
         return lp;

@@ -5,6 +5,7 @@
 
 #include "clr_layout.h"
 #include "common/math.h"
+#include "scene/bvh.h"
 
 #ifdef CLR_TEXTURES
 /* Textures packed in one float4 buffer; tex_info[i] = (offset, width, height, 0).
@@ -42,12 +43,9 @@ inline Surface surface_at(__global const Triangle* tris, __global const Triangle
     TriangleShading S = shading[tri];
     Material M = materials[S.material];
     float b0 = 1.0f - b1 - b2;
-    /* From the barycentrics, not origin + t * dir: its rounding error scales with the
-     * vertices, which is what ray_offset's ulp-based offset assumes (Ray Tracing Gems
-     * ch. 6); origin + t * dir errs by ulps of |origin| and t (self-shadowing on a
-     * floor at y = 0 seen from 1e3 away). */
-    float3 p = b0 * T.v0.xyz + b1 * T.v1.xyz + b2 * T.v2.xyz;
-    float3 ng = normalize(cross(T.v1.xyz - T.v0.xyz, T.v2.xyz - T.v0.xyz));
+    float3 ng;
+    float offset; /* secondary rays leave p at this distance off the plane (ray_offset) */
+    float3 p = bvh_hit_point(T.v0.xyz, T.v1.xyz, T.v2.xyz, b1, b2, &ng, &offset);
     bool front = dot(ng, dir) < 0.0f;
     if (!front)
         ng = -ng;
@@ -65,7 +63,7 @@ inline Surface surface_at(__global const Triangle* tris, __global const Triangle
 #endif
     bool emits = front || (M.flags & CLR_MATERIAL_DOUBLE_SIDED);
     s.position = (float4)(p, t);
-    s.geo_normal = (float4)(ng, 0.0f);
+    s.geo_normal = (float4)(ng, offset);
     s.shading_normal = (float4)(ns, 0.0f);
     s.base_color = (float4)(base, M.metallic);
     s.emission = (float4)(emits ? M.emission.xyz : (float3)(0.0f), M.roughness);

@@ -5,11 +5,10 @@
 #include "clr_layout.h"
 #include "scene/bvh.h"
 
-inline float3 bvh_probe_point(__global const Triangle* tris, int tri, float b1, float b2, float3* n)
+inline float3 bvh_probe_point(__global const Triangle* tris, int tri, float b1, float b2, float3* n, float* off)
 {
     Triangle t = tris[tri];
-    *n = normalize(cross(t.v1.xyz - t.v0.xyz, t.v2.xyz - t.v0.xyz));
-    return (1.0f - b1 - b2) * t.v0.xyz + b1 * t.v1.xyz + b2 * t.v2.xyz;
+    return bvh_hit_point(t.v0.xyz, t.v1.xyz, t.v2.xyz, b1, b2, n, off);
 }
 
 /* samples[i] = (as_float(triangle), b1, b2, 0); dirs[i]: direction leaving the
@@ -23,12 +22,13 @@ __kernel void bvh_probe_leave(__global const BvhNode* nodes, __global const Tria
         return;
     float4 s = samples[i];
     float3 n;
-    float3 p = bvh_probe_point(tris, as_int(s.x), s.y, s.z, &n);
+    float off;
+    float3 p = bvh_probe_point(tris, as_int(s.x), s.y, s.z, &n, &off);
     float3 d = dirs[i].xyz;
 #ifdef CLR_TEST_NO_OFFSET
     float3 o = p; /* negative control: the test must see self-intersections */
 #else
-    float3 o = ray_offset(p, dot(n, d) < 0.0f ? -n : n);
+    float3 o = ray_offset(p, dot(n, d) < 0.0f ? -n : n, off);
 #endif
     Hit h;
     bool found = bvh_intersect(nodes, tris, o, d, INFINITY, &h, errors);
@@ -47,11 +47,16 @@ __kernel void bvh_probe_visible(__global const BvhNode* nodes, __global const Tr
     if (i >= count)
         return;
     float3 na, nb;
-    float3 pa = bvh_probe_point(tris, as_int(a[i].x), a[i].y, a[i].z, &na);
-    float3 pb = bvh_probe_point(tris, as_int(b[i].x), b[i].y, b[i].z, &nb);
+    float oa, ob;
+    float3 pa = bvh_probe_point(tris, as_int(a[i].x), a[i].y, a[i].z, &na, &oa);
+    float3 pb = bvh_probe_point(tris, as_int(b[i].x), b[i].y, b[i].z, &nb, &ob);
+    /* b's end aims at its triangle: the margin slope of that triangle (light_at's slope) */
+    Triangle tb = tris[as_int(b[i].x)];
+    float3 e1 = tb.v1.xyz - tb.v0.xyz, e2 = tb.v2.xyz - tb.v0.xyz;
+    float kb = bvh_margin_slope(bvh_longest_edge2(e1, e2), length(cross(e1, e2)));
     if (b[i].w != 0.0f) {
         pb *= b[i].w;
         nb = (float3)(0.0f);
     }
-    visible[i] = bvh_visible(nodes, tris, pa, na, pb, nb, errors) ? 1u : 0u;
+    visible[i] = bvh_visible(nodes, tris, pa, na, oa, pb, nb, ob, kb, errors) ? 1u : 0u;
 }
