@@ -34,9 +34,23 @@
  * headers define these names as macros (dot -> _cl_dot), hence the #undefs. */
 #ifndef CLR_BUILTINS_H
 #define CLR_BUILTINS_H
+/* Oclgrind (an OpenCL simulator that checks every memory access; .ci/oclgrind.sh)
+ * interprets LLVM IR and lacks intrinsics that clang emits for the code below
+ * (llvm.sqrt.f32, ...) and for always_inline / flatten inlining
+ * (llvm.experimental.noalias.scope.decl): under it the kernels keep the plain
+ * builtins and attributes (CLR_OCLGRIND, also read by scene/bvh.h, bvh8.h).
+ * PyOpenCL defines PYOPENCL_USING_OCLGRIND on that platform. */
+#if defined(PYOPENCL_USING_OCLGRIND) && !defined(CLR_OCLGRIND)
+#define CLR_OCLGRIND 1
+#endif
+#ifdef CLR_OCLGRIND
+/* and LLVM's optimiser would turn bit tests into llvm.ctpop, unknown to Oclgrind
+ * too: every function that follows is compiled unoptimised (optnone) there */
+#pragma clang optimize off
+#endif
 /* clang extensions (overloadable, __builtin_*f): other OpenCL compilers keep the
  * builtins, which their drivers inline anyway */
-#if defined(__clang__)
+#if defined(__clang__) && !defined(CLR_OCLGRIND)
 #define CLR_BUILTINS_INLINE 1
 
 #define CLR_OVL __attribute__((overloadable, always_inline)) inline

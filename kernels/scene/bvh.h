@@ -12,6 +12,15 @@
 #pragma OPENCL EXTENSION cl_khr_fp64 : enable
 #endif
 
+/* Inlining attributes of the traversal; none under Oclgrind (common/builtins.h). */
+#ifdef CLR_OCLGRIND
+#define CLR_ALWAYS_INLINE
+#define CLR_FLATTEN
+#else
+#define CLR_ALWAYS_INLINE __attribute__((always_inline))
+#define CLR_FLATTEN __attribute__((flatten))
+#endif
+
 /* Traversal stack depth. The host build caps the tree depth below
  * CLR_BVH_STACK_SIZE (clrestir/bvh.py MAX_SAH_DEPTH); tests override this define to
  * force overflows. On overflow the farther child is dropped: the ray may then miss
@@ -181,7 +190,7 @@ inline float4 bvh_edge_fp64x4(float4 a, float4 b, float4 c, float4 d)
 #define CLR_BVH_EDGES_FP64(N)
 #endif
 #define CLR_BVH_EDGES(N)                                                                                               \
-    __attribute__((always_inline)) inline int##N bvh_edges##N(                                                         \
+    CLR_ALWAYS_INLINE inline int##N bvh_edges##N(                                                                     \
         BvhRay r, float##N ax, float##N bx, float##N cx, float##N ay, float##N by, float##N cy, float##N PZ0,          \
         float##N PZ1, float##N PZ2, int##N valid, float tmax, float##N* tt_out, float##N* det_out, float##N* v_out,    \
         float##N* w_out)                                                                                               \

@@ -34,7 +34,7 @@
  * that the loads of the nodes of the next levels overlap (PoCL's prefetch() builtin
  * is a no-op; clang's __builtin_prefetch emits prefetcht0). 1 M triangles, random
  * rays: 1.26x; elsewhere 1.0-1.1x. A Triangle4 block is 160 bytes: three lines. */
-#if defined(__has_builtin)
+#if defined(__has_builtin) && !defined(CLR_OCLGRIND) /* Oclgrind has no llvm.prefetch */
 #if __has_builtin(__builtin_prefetch)
 #define CLR8_PREFETCH_BLOCK(P)                                                                                         \
     {                                                                                                                  \
@@ -52,8 +52,31 @@
 #endif
 #endif
 #ifndef CLR8_PREFETCH_NODE
-#define CLR8_PREFETCH_NODE(P)
-#define CLR8_PREFETCH_BLOCK(P)
+/* empty blocks, not nothing: the macros stand as whole statements (a loop body in
+ * CLR8_PICK), and "for (...)" with no statement after it does not compile */
+#define CLR8_PREFETCH_NODE(P) {}
+#define CLR8_PREFETCH_BLOCK(P) {}
+#endif
+
+/* popcount and clz of the lane masks (8 bits), except under Oclgrind, which lacks
+ * the llvm.ctpop / llvm.ctlz they become (common/builtins.h): bit tricks there. */
+#ifdef CLR_OCLGRIND
+inline int bvh8_popcount(uint x) /* x < 256; a plain bit sum: LLVM recognises the SWAR form as ctpop */
+{
+    return (int)((x & 1u) + ((x >> 1) & 1u) + ((x >> 2) & 1u) + ((x >> 3) & 1u) + ((x >> 4) & 1u) +
+                 ((x >> 5) & 1u) + ((x >> 6) & 1u) + ((x >> 7) & 1u));
+}
+inline int bvh8_clz(uint x) /* x < 256 */
+{
+    int n = 24;
+    if (!(x & 0xf0u)) { n += 4; x <<= 4; }
+    if (!(x & 0xc0u)) { n += 2; x <<= 2; }
+    if (!(x & 0x80u)) { n += 1; x <<= 1; }
+    return (x & 0x80u) ? n : 32;
+}
+#else
+#define bvh8_popcount(x) popcount(x)
+#define bvh8_clz(x) clz(x)
 #endif
 
 /* One layer of compare-exchanges: each lane meets lane P of k; lanes in M keep the
@@ -153,7 +176,7 @@ inline int8 bvh8_triangle8(Bvh8Ray q, __global const Triangle4* restrict b0, __g
                 continue;                                                                                              \
             int8 id_ = (int8)(blk_[i_].id, b1_->id);                                                                   \
             do {                                                                                                       \
-                uint l_ = 31 - clz(mb_ & (0u - mb_));                                                                  \
+                uint l_ = 31 - bvh8_clz(mb_ & (0u - mb_));                                                             \
                 mb_ &= mb_ - 1u;                                                                                       \
                 uint8 s_ = (uint8)(l_);                                                                                \
                 float tl_ = shuffle(tt, s_).s0, dl_ = shuffle(det, s_).s0;                                             \
@@ -168,10 +191,9 @@ inline int8 bvh8_triangle8(Bvh8Ray q, __global const Triangle4* restrict b0, __g
         }                                                                                                              \
     }
 
-__attribute__((flatten)) inline bool bvh8_traverse(__global const Bvh8Node* restrict nodes,
-                                                   __global const Triangle4* restrict blocks, float3 org,
-                                                   float3 dir, float tmax, bool any_hit, Hit* hit,
-                                                   __global uint* errors)
+CLR_FLATTEN inline bool bvh8_traverse(__global const Bvh8Node* restrict nodes,
+                                      __global const Triangle4* restrict blocks, float3 org, float3 dir,
+                                      float tmax, bool any_hit, Hit* hit, __global uint* errors)
 {
     Bvh8Ray q;
     q.r = bvh_ray_setup(dir);
@@ -228,7 +250,7 @@ __attribute__((flatten)) inline bool bvh8_traverse(__global const Bvh8Node* rest
             uint lm = hm & bvh_lane_bits8(as_int8(b[6]));
             uint im = hm & ~lm;
             while (lm) {
-                int lane = 31 - clz(lm & (0u - lm));
+                int lane = 31 - bvh8_clz(lm & (0u - lm));
                 lm &= lm - 1u;
                 __global const Triangle4* blk = blocks + ~child[lane];
                 uint nb = count[lane];
@@ -238,7 +260,7 @@ __attribute__((flatten)) inline bool bvh8_traverse(__global const Bvh8Node* rest
                     __global const Triangle4* b1 = blk + (two ? i + 1 : i);
                     uint mb = bvh_lane_bits8(bvh8_triangle8(q, blk + i, b1, two, best, &tt, &det, &vv, &ww));
                     if (mb) {
-                        int l = 31 - clz(mb & (0u - mb));
+                        int l = 31 - bvh8_clz(mb & (0u - mb));
                         __global const Triangle4* bl = l < 4 ? blk + i : b1;
                         float8 inv8 = 1.0f / det;
                         float8 t8 = tt * inv8, v8 = vv * inv8, w8 = ww * inv8;
@@ -255,11 +277,11 @@ __attribute__((flatten)) inline bool bvh8_traverse(__global const Bvh8Node* rest
                 }
             }
             if (im) {
-                int lane = 31 - clz(im & (0u - im));
+                int lane = 31 - bvh8_clz(im & (0u - im));
                 im &= im - 1u;
                 CLR8_PICK(child[lane], count[lane])
                 while (im) {
-                    lane = 31 - clz(im & (0u - im));
+                    lane = 31 - bvh8_clz(im & (0u - im));
                     im &= im - 1u;
                     int c = child[lane];
                     CLR8_PREFETCH_NODE(nodes + c)
@@ -274,7 +296,7 @@ __attribute__((flatten)) inline bool bvh8_traverse(__global const Bvh8Node* rest
             }
         } else if (hm != 0 && (hm & (hm - 1u)) == 0) {
             /* the most common case, one child hit: no keys (1.02-1.06x) */
-            int lane = 31 - clz(hm);
+            int lane = 31 - bvh8_clz(hm);
             __global const int* child = (__global const int*)(b + 6);
             __global const uint* count = (__global const uint*)(b + 7);
             int c = child[lane];
@@ -284,17 +306,17 @@ __attribute__((flatten)) inline bool bvh8_traverse(__global const Bvh8Node* rest
                 CLR8_LEAF_CLOSEST(blocks + ~c, count[lane])
             }
         } else if (hm != 0) {
-            int nh = popcount(hm);
+            int nh = bvh8_popcount(hm);
             __global const int* child = (__global const int*)(b + 6);
             __global const uint* count = (__global const uint*)(b + 7);
             /* keys: entry distance (>= 0, so its bits order as ints) with the lane in
              * the three low bits (t rounded down by <= 7 ulps: culling stays
              * conservative); missed lanes are INT_MAX and sort last */
             int8 key = select((int8)(INT_MAX), (as_int8(tn) & (int8)(~7)) | (int8)(0, 1, 2, 3, 4, 5, 6, 7), h);
-            int ni = popcount(hm & ~bvh_lane_bits8(as_int8(b[6]))); /* inner children hit */
+            int ni = bvh8_popcount(hm & ~bvh_lane_bits8(as_int8(b[6]))); /* inner children hit */
             if (nh == 2) { /* two keys: their min and max, no network (1.02x) */
-                int ka = shuffle(key, (uint8)(31 - clz(hm & (0u - hm)))).s0;
-                int kb = shuffle(key, (uint8)(31 - clz(hm))).s0;
+                int ka = shuffle(key, (uint8)(31 - bvh8_clz(hm & (0u - hm)))).s0;
+                int kb = shuffle(key, (uint8)(31 - bvh8_clz(hm))).s0;
                 key.s0 = min(ka, kb);
                 key.s1 = max(ka, kb);
                 key.s2 = INT_MAX;
