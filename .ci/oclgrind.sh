@@ -127,7 +127,7 @@ EOF
 ulog="$tmp/uninitialized.log"
 # (in a subshell, so that its crash message lands in the file, not on the terminal)
 (oclgrind --uninitialized --log "$ulog" "${cli[@]}" render cornell-box --resolution 8x8 --frames 1 \
-  -o "$tmp/u.exr" >"$tmp/u.out" 2>&1) 2>>"$tmp/u.out"
+  -o "$tmp/u.exr" >"$tmp/u.out" 2>&1; exit $?) 2>>"$tmp/u.out"
 urc=$?
 found="$(reports "$ulog" "$tmp/u.out")"
 if [ -n "$found" ]; then
