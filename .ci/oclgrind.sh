@@ -106,21 +106,26 @@ check restir-many-lights-pairwise "$gate" -- "${cli[@]}" render cornell-many-lig
 check reference "$gate" -- "${cli[@]}" reference cornell-box-glossy --resolution 8x8 --spp 4 -o "$tmp/d.exr" || fail=1
 check trace "$gate" -- "$PY" - <<'EOF' || fail=1
 import numpy as np
-from clrestir import bvh as B, bvh8 as B8
+try:
+    from clrestir.accel import DeviceBvh, DeviceBvh8, build_bvh, collapse8, occluded as occ2, trace as tr2
+    occ8, tr8 = occ2, tr2
+except ImportError:  # trees before clrestir.accel
+    from clrestir.bvh import DeviceBvh, build_bvh, occluded as occ2, trace as tr2
+    from clrestir.bvh8 import DeviceBvh8, collapse8, occluded8 as occ8, trace8 as tr8
 from clrestir.device import get_device
 from clrestir.scene.generators import cornell_box
 dev = get_device()
 s = cornell_box()
 tri = s.positions[s.indices].astype(np.float32)
 v0, v1, v2 = tri[:, 0], tri[:, 1], tri[:, 2]
-bvh = B.build_bvh(v0, v1, v2)
-d2, d8 = B.DeviceBvh(dev, bvh, v0, v1, v2), B8.DeviceBvh8(dev, B8.collapse8(bvh), v0, v1, v2)
+bvh = build_bvh(v0, v1, v2)
+d2, d8 = DeviceBvh(dev, bvh, v0, v1, v2), DeviceBvh8(dev, collapse8(bvh), v0, v1, v2)
 rng = np.random.default_rng(1)
 o = np.tile(np.float32([[0.278, 0.273, -0.8]]), (16, 1))  # the camera: some rays leave the open front
 d = (np.array([0, 0, 1.0]) + 0.3 * rng.standard_normal((16, 3))).astype(np.float32)
-t2, t8 = B.trace(dev, d2, o, d, np.inf), B8.trace8(dev, d8, o, d, np.inf)
+t2, t8 = tr2(dev, d2, o, d, np.inf), tr8(dev, d8, o, d, np.inf)
 assert np.array_equal(t2[1], t8[1]) and (t8[1] >= 0).sum() >= 8
-assert np.array_equal(B.occluded(dev, d2, o, d, 1.0), B8.occluded8(dev, d8, o, d, 1.0))
+assert np.array_equal(occ2(dev, d2, o, d, 1.0), occ8(dev, d8, o, d, 1.0))
 EOF
 
 # Not gating (see the header): a report fails, a crash of the checker is printed.
