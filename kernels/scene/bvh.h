@@ -471,7 +471,14 @@ inline float3 bvh_hit_point(float3 v0, float3 v1, float3 v2, float b1, float b2,
  * with no rounding away, as renderers with one global epsilon do. */
 inline float clr_round_away(float x, float n)
 {
-    return n > 0.0f ? nextafter(x, INFINITY) : (n < 0.0f ? nextafter(x, -INFINITY) : x);
+    /* nextafter(x, n > 0 ? inf : -inf) by the bits (pip PoCL 3.0 calls nextafter out of
+     * line; common/builtins.h): finite floats of one sign are ordered as their bit
+     * patterns, so the neighbour is the pattern +-1, and +-0 steps to +-2^-149. */
+    if (n == 0.0f || isinf(x) || isnan(x))
+        return x;
+    if (x == 0.0f)
+        return n > 0.0f ? as_float(1) : as_float((int)0x80000001u);
+    return as_float(as_int(x) + (((x > 0.0f) == (n > 0.0f)) ? 1 : -1));
 }
 
 inline float3 ray_offset(float3 p, float3 n, float offset)
