@@ -5,9 +5,9 @@ frame 0) and renders each with Mitsuba 3 at several spp, timed in this process a
 a warm-up render (JIT). For each Mitsuba spp it renders a clrestir ReSTIR sequence
 for the same wall time (k = max(1, round(t / ms per frame)) frames) and prints both
 relMSEs and their ratio. It also checks that Mitsuba's converged image and our
-reference estimator agree on reflected light (emitters hidden/subtracted; mean
-relative difference on pixels away from geometric edges: Mitsuba averages over the
-pixel's area, we shoot through its centre).
+reference estimator agree (mean relative difference on pixels away from geometric
+edges; both average over the pixel's area: Mitsuba's ``box`` rfilter, our
+``pixel_filter="box"``).
 
 Material mapping (``Scene`` -> Mitsuba 3):
   - roughness == 1 and metallic == 0 (Lambert)  -> ``diffuse`` reflectance = base_color
@@ -191,7 +191,8 @@ def bench_scene(name: str, resolution=(128, 128), spps=(1, 2, 4, 8, 16), converg
     scene = prune_unused_materials(sweep.load_sweep_scene(name))
     scene.camera = scene.camera_at(0)  # static camera: both renderers see frame 0
     scene.camera_path = None
-    settings = (settings or RenderSettings()).replace(resolution=tuple(resolution))
+    # box with box: the Mitsuba film below uses the box rfilter
+    settings = (settings or RenderSettings()).replace(resolution=tuple(resolution), pixel_filter="box")
     r = Renderer(scene, settings)
     r.render(2)  # warm-up: lazy kernel compilation
     ref, _ = r.reference(ref_spp, seed=sweep.REFERENCE_SEED)
@@ -212,11 +213,9 @@ def bench_scene(name: str, resolution=(128, 128), spps=(1, 2, 4, 8, 16), converg
         variant = set_variant()
         d = mitsuba_scene_dict(scene, resolution, converged_spp, Path(tmp))
         conv, conv_ms = mitsuba_render(d, converged_spp, seed=12345)
-        # Agreement on reflected light only: emitters smaller than a pixel are seen by
-        # Mitsuba's pixel-area samples but missed by our pixel-centre rays.
-        hidden = mitsuba_scene_dict(scene, resolution, converged_spp, Path(tmp), hide_emitters=True)
-        conv_reflected, _ = mitsuba_render(hidden, converged_spp, seed=54321)
-        agree = agreement(ref - aovs["emission"], conv_reflected, mask)
+        # Both images box-filter the pixel, so directly seen emitters (even ones smaller
+        # than a pixel) are compared too, not only reflected light.
+        agree = agreement(ref, conv, mask)
         rows = []
         for spp in spps:
             mitsuba_render(d, spp, seed=0)  # warm-up (JIT for this spp)

@@ -15,7 +15,8 @@ from pathlib import Path
 import click
 
 from clrestir.errors import ClrestirError
-from clrestir.settings import KNOBS, MUTATION_PLACEMENTS, STEP_KERNELS, RenderSettings
+from clrestir.layout import MIS_MODES
+from clrestir.settings import KNOBS, MUTATION_PLACEMENTS, PIXEL_FILTERS, STEP_KERNELS, RenderSettings
 
 DEFAULTS = RenderSettings()
 _DEBUG = {"on": False}
@@ -46,29 +47,36 @@ def _parse_resolution(text: str):
     return (w, h)
 
 
+#: knobs whose value is one of a few names: (choices, help text or None for the field's own)
+CHOICE_KNOBS = {
+    "mis": (tuple(MIS_MODES), "resampling MIS weights"),
+    "mutation_kernel": (STEP_KERNELS, None),
+    "mutation_placement": (MUTATION_PLACEMENTS, None),
+    "pixel_filter": (PIXEL_FILTERS, None),
+}
+
+
+def knob_option(name: str):
+    """The click option of one render knob, typed and documented by its settings field."""
+    field = next(fl for fl in dataclasses.fields(RenderSettings) if fl.name == name)
+    opt = "--" + name.replace("_", "-")
+    default = getattr(DEFAULTS, name)
+    doc = field.metadata.get("help", "")
+    if isinstance(default, bool):
+        return click.option(f"{opt}/--no-{name.replace('_', '-')}", name, default=None,
+                            help=f"{doc} [default: {default}]")
+    if name in CHOICE_KNOBS:
+        choices, text = CHOICE_KNOBS[name]
+        return click.option(opt, name, type=click.Choice(choices), default=None,
+                            help=f"{text or doc} [default: {default}]")
+    return click.option(opt, name, type=type(default), default=None, help=f"{doc} [default: {default}]")
+
+
 def knob_options(f):
     """Add one click option per render knob (except resolution, handled apart)."""
     for field in reversed(dataclasses.fields(RenderSettings)):
-        name = field.name
-        if name in ("resolution", "device"):
-            continue
-        opt = "--" + name.replace("_", "-")
-        default = getattr(DEFAULTS, name)
-        doc = field.metadata.get("help", "")
-        if isinstance(default, bool):
-            f = click.option(f"{opt}/--no-{name.replace('_', '-')}", name, default=None,
-                             help=f"{doc} [default: {default}]")(f)
-        elif name == "mis":
-            f = click.option(opt, name, type=click.Choice(["constant", "balance", "pairwise", "defensive-pairwise"]),
-                             default=None, help=f"resampling MIS weights [default: {default}]")(f)
-        elif name == "mutation_kernel":
-            f = click.option(opt, name, type=click.Choice(STEP_KERNELS), default=None,
-                             help=f"{doc} [default: {default}]")(f)
-        elif name == "mutation_placement":
-            f = click.option(opt, name, type=click.Choice(MUTATION_PLACEMENTS), default=None,
-                             help=f"{doc} [default: {default}]")(f)
-        else:
-            f = click.option(opt, name, type=type(default), default=None, help=f"{doc} [default: {default}]")(f)
+        if field.name not in ("resolution", "device"):
+            f = knob_option(field.name)(f)
     return f
 
 
@@ -269,6 +277,7 @@ def render(scene, output, aov, every_frame, exposure, gbuffer_only, **kw):
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
 @click.option("--frame", type=click.IntRange(min=0), default=0, show_default=True, help="camera of this frame")
 @click.option("--exposure", type=float, default=0.0)
+@knob_option("pixel_filter")
 @scene_options
 def reference(scene, spp, output, seed, frame, exposure, **kw):
     """Reference estimator: independent light+BSDF MIS sampling, no reuse."""

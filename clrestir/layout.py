@@ -198,7 +198,7 @@ SURFACE = _s(
     ("shading_normal", "float4", "interpolated shading normal (unit), same hemisphere as geo_normal"),
     ("base_color", "float4", "linear RGB albedo; w = metallic"),
     ("emission", "float4", "emitted radiance towards the camera W/(m^2 sr); w = perceptual roughness"),
-    ("motion", "float2", "pixel offset to the same point in the previous frame (prev - cur), px"),
+    ("motion", "float2", "offset from this pixel's centre to the point's position in the previous frame's pixel grid, that frame's jitter removed, px"),
     ("depth", "float", "view-space depth along the camera axis, scene units"),
     ("triangle", "int", "hit triangle (BVH order), -1 for a miss"),
 )
@@ -257,9 +257,11 @@ FRAME_PARAMS = _s(
     ("depth_threshold", "float", "reuse rejected if |d_q - d_r| > this * d_q"),
     ("test_flags", "uint", "CLR_TEST_* bits: deliberately wrong variants for negative-control tests"),
     ("mutation_hop_prob", "float", "probability of a triangle hop: same (u,v) on a uniformly chosen emissive triangle"),
+    ("pixel_filter", "uint", "CLR_PIXEL_FILTER_BOX (jittered primary rays) or CLR_PIXEL_FILTER_CENTRE"),
+    ("jitter", "float2", "this frame's sub-pixel offset of every primary ray from its pixel centre, px, in [-0.5, 0.5)^2"),
+    ("prev_jitter", "float2", "the previous frame's offset (what its G-buffer was traced with), px"),
+    ("hide_emitters", "uint", "reference estimator: 1 leaves out the emission seen at the primary hit"),
     ("pad0", "uint", "padding"),
-    ("pad1", "uint", "padding"),
-    ("pad2", "uint", "padding"),
 )
 
 # Anomaly counters in the device error buffer (one uint each, atomically incremented).
@@ -299,6 +301,8 @@ CONSTANTS = {
     "CLR_MIS_DEFENSIVE_PAIRWISE": 3,
     "CLR_STEP_GAUSSIAN": 0,
     "CLR_STEP_EXPONENTIAL": 1,
+    "CLR_PIXEL_FILTER_CENTRE": 0,
+    "CLR_PIXEL_FILTER_BOX": 1,
     "CLR_TEST_NO_HASTINGS": 1,
     "CLR_TEST_NO_AREA_JACOBIAN": 2,
     "CLR_TEST_CLAMP_WALK": 4,
@@ -315,6 +319,11 @@ MIS_MODES = {
     "balance": CONSTANTS["CLR_MIS_BALANCE"],
     "pairwise": CONSTANTS["CLR_MIS_PAIRWISE"],
     "defensive-pairwise": CONSTANTS["CLR_MIS_DEFENSIVE_PAIRWISE"],
+}
+
+PIXEL_FILTERS = {
+    "box": CONSTANTS["CLR_PIXEL_FILTER_BOX"],
+    "centre": CONSTANTS["CLR_PIXEL_FILTER_CENTRE"],
 }
 
 

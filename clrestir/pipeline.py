@@ -70,6 +70,55 @@ def camera_vectors(cam: Camera, width: int, height: int) -> dict[str, np.ndarray
     }
 
 
+def _halton(index: int, base: int) -> float:
+    """Radical inverse of ``index`` in ``base`` (van der Corput), in [0, 1)."""
+    out, f = 0.0, 1.0
+    while index > 0:
+        f /= base
+        index, digit = divmod(index, base)
+        out += digit * f
+    return out
+
+
+def _seed_rotation(seed: int) -> tuple[float, float]:
+    """Two uniforms in [0, 1) from ``seed`` (splitmix64; fixed integer arithmetic, so
+    the same on every machine and numpy version)."""
+    z = (seed * 0x9E3779B97F4A7C15 + 0x5049584C4A495454) & 0xFFFFFFFFFFFFFFFF  # "PIXLJITT"
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & 0xFFFFFFFFFFFFFFFF
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & 0xFFFFFFFFFFFFFFFF
+    z ^= z >> 31
+    return (z >> 40) / 2.0**24, ((z >> 16) & 0xFFFFFF) / 2.0**24
+
+
+def pixel_jitter(pixel_filter: str, seed: int, frame: int) -> tuple[float, float]:
+    """Sub-pixel offset (px, in [-0.5, 0.5)^2) of every primary ray of ReSTIR frame
+    ``frame`` from its pixel centre; (0, 0) for the ``centre`` filter.
+
+    Box filter: o_f = frac(H(f + 1) + r_seed) - 1/2, with H the (2, 3) Halton point and
+    r_seed a uniform rotation per seed (Cranley-Patterson). Why this keeps ReSTIR
+    unbiased for the box-filtered pixel integral I = ∫_pixel L (pixel area 1): the resampling's
+    random numbers are independent of the jitter, and the GRIS weights are evaluated on
+    the surfaces actually stored (the previous frame's jittered hit for temporal
+    history, the neighbour's for spatial reuse), so conditional on the jitter of every
+    frame the frame-f estimate has mean L(centre + o_f) (the conditions of
+    restir/gris.h). Rotated by a uniform r_seed, o_f is itself uniform on the pixel for
+    every f, so the unconditional mean is I; consecutive frames of one seed stay
+    stratified by the Halton points. A deterministic Halton sequence without the
+    rotation (common in TAA) would make each frame's mean a point sample at H(f), unbiased
+    only in the limit of many frames. One offset for all pixels, not one per pixel,
+    because then the G-buffer stays a regular grid (a neighbour at d pixels is d
+    pixels away on the image plane, as the spatial radius assumes) and motion vectors
+    remove a single known previous offset (gbuffer.cl); per-pixel offsets would be
+    unbiased too.
+    """
+    if pixel_filter == "centre":
+        return 0.0, 0.0
+    rx, ry = _seed_rotation(seed)
+    ox = (_halton(frame + 1, 2) + rx) % 1.0 - 0.5
+    oy = (_halton(frame + 1, 3) + ry) % 1.0 - 0.5
+    return float(np.float32(ox)), float(np.float32(oy))
+
+
 @dataclass
 class FrameResult:
     """One rendered frame: linear RGB (H, W, 3), per-stage ms from profiling events."""
@@ -229,7 +278,10 @@ class Renderer:
     """ReSTIR DI with MCMC mutations over a frame sequence.
 
     Each frame's estimate is unbiased for the pixels' emitted + direct light
-    (radiance, W/(m^2 sr) per linear RGB channel) when ``mis`` is ``balance``,
+    (radiance, W/(m^2 sr) per linear RGB channel; with ``pixel_filter="box"`` its
+    box-filtered pixel integral, the mean over the pixel's area, through a per-frame
+    sub-pixel jitter (``pixel_jitter``); with ``"centre"`` the value at the pixel
+    centre) when ``mis`` is ``balance``,
     ``pairwise`` or ``defensive-pairwise`` and visibility reuse is off; see
     kernels/restir/gris.h for the conditions of each MIS mode.
     """
@@ -300,7 +352,11 @@ class Renderer:
         for k in ("origin", "forward", "right", "up"):
             p[f"cam_{k}"] = cur[k]
             p[f"prev_cam_{k}"] = prev[k]
-        from .layout import CONSTANTS, MIS_MODES
+        # the previous frame's G-buffer was traced with its own jitter (frame 0 is its
+        # own "previous": no motion for a static camera)
+        p["jitter"] = pixel_jitter(s.pixel_filter, s.seed, cam_frame)
+        p["prev_jitter"] = pixel_jitter(s.pixel_filter, s.seed, max(cam_frame - 1, 0))
+        from .layout import CONSTANTS, MIS_MODES, PIXEL_FILTERS
 
         vals = dict(
             width=self.width,
@@ -328,6 +384,8 @@ class Renderer:
             normal_threshold=s.normal_threshold,
             depth_threshold=s.depth_threshold,
             test_flags=self.test_flags,
+            pixel_filter=PIXEL_FILTERS[s.pixel_filter],
+            hide_emitters=0,
         )
         vals.update(extra)
         for k, v in vals.items():
@@ -471,9 +529,16 @@ class Renderer:
             "triangle": g["triangle"][..., None].astype(np.float32),
         }
 
-    def reference(self, spp: int, seed: int = 0, frame: int = 0, batch: int = 64, on_batch=None):
+    def reference(self, spp: int, seed: int = 0, frame: int = 0, batch: int = 64, on_batch=None,
+                  hide_emitters: bool = False):
         """Reference estimator (no reuse): per-pixel mean and standard error (H, W, 3)
-        of emitted + direct radiance over ``spp`` independent light+BSDF MIS samples."""
+        of emitted + direct radiance over ``spp`` independent light+BSDF MIS samples,
+        filtered by ``settings.pixel_filter``: ``box`` draws each sample's camera ray
+        through a uniform point of the pixel (the mean estimates the box-filtered pixel
+        integral, and the standard error includes the variation over the pixel),
+        ``centre`` uses the pixel centre's G-buffer hit for every sample.
+        ``hide_emitters`` leaves out the emission seen directly (reflected light only,
+        like Mitsuba's ``hide_emitters``)."""
         if spp < 1:
             raise ClrestirError(f"spp: must be >= 1, got {spp}")
         d, q = self.data, self.device.queue
@@ -484,13 +549,14 @@ class Renderer:
         cl.enqueue_fill_buffer(q, sq_buf, np.float32(0), 0, self.pixels * 16)
         self._write_params(frame)
         self._clear_errors()
-        self._gbuffer(self.surfaces[0])
+        if self.settings.pixel_filter == "centre":
+            self._gbuffer(self.surfaces[0])  # box: the kernel traces every sample's own primary ray
         done, launch = 0, 0
         while done < spp:
             n = min(batch, spp - done)
-            self._write_params(frame, seed=seed, frame=launch, spp=n)
-            self._launch("reference", self.pixels, d.nodes8, d.blocks, d.shading, d.lights, d.alias,
-                         self.surfaces[0], sum_buf, sq_buf)
+            self._write_params(frame, seed=seed, frame=launch, spp=n, hide_emitters=int(hide_emitters))
+            self._launch("reference", self.pixels, d.nodes8, d.blocks, d.tris, d.shading, d.materials,
+                         *d.texture_args, d.lights, d.alias, self.surfaces[0], sum_buf, sq_buf)
             done += n
             launch += 1
             if on_batch is not None:

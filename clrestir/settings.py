@@ -10,9 +10,12 @@ from dataclasses import dataclass, field
 
 from .errors import ClrestirError
 from .layout import MIS_MODES
+from .layout import PIXEL_FILTERS as _PIXEL_FILTER_IDS
 
 MUTATION_PLACEMENTS = ("after-temporal", "before-temporal", "after-spatial")
 STEP_KERNELS = ("gaussian", "exponential")
+#: how a pixel's value integrates the image plane (kernels/scene/camera.h)
+PIXEL_FILTERS = tuple(_PIXEL_FILTER_IDS)
 #: k per reservoir sample and frame; 2^20 steps (a frame of hours at 512^2) keeps the
 #: mutation pass's per-work-group sums of 64 items within 32 bits.
 MAX_MUTATIONS = 1 << 20
@@ -49,6 +52,8 @@ class RenderSettings:
     samples_per_pixel: int = _knob(1, "R reservoir samples per pixel, each reused on its own")
     normal_threshold: float = _knob(0.5, "reuse needs dot(n_q, n_r) >= this")
     depth_threshold: float = _knob(0.1, "reuse needs |d_q - d_r| <= this * d_q")
+    pixel_filter: str = _knob("box", "box (mean over the pixel's area: jittered primary rays) | centre (one ray "
+                                     "through the pixel centre)")
     device: str | None = _knob(None, "OpenCL device spec (see clrestir.device)")
 
     def validate(self) -> "RenderSettings":
@@ -84,6 +89,8 @@ class RenderSettings:
             raise ClrestirError(f"mis: unknown mode {self.mis!r}; choose one of {', '.join(MIS_MODES)}")
         if self.mutation_kernel not in STEP_KERNELS:
             raise ClrestirError(f"mutation-kernel: unknown {self.mutation_kernel!r}; choose {', '.join(STEP_KERNELS)}")
+        if self.pixel_filter not in PIXEL_FILTERS:
+            raise ClrestirError(f"pixel-filter: unknown {self.pixel_filter!r}; choose {', '.join(PIXEL_FILTERS)}")
         if self.mutation_placement not in MUTATION_PLACEMENTS:
             raise ClrestirError(
                 f"mutation-placement: unknown {self.mutation_placement!r}; choose {', '.join(MUTATION_PLACEMENTS)}"

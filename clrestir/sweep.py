@@ -33,6 +33,7 @@ NOT_IN_GRID = {
     "frames": "use frames (--frames)",
     "seed": "use seeds (--seeds)",
     "device": "not a render knob",
+    "pixel_filter": "the reference depends on it: use --pixel-filter",
 }
 DEFAULT_RESOLUTION = (128, 128)
 DEFAULT_FRAMES = 8
@@ -200,13 +201,15 @@ def _reference_kernel_hash() -> str:
     return h.hexdigest()
 
 
-def reference_key(scene, resolution, frame: int, spp: int, seed: int = REFERENCE_SEED) -> str:
+def reference_key(scene, resolution, frame: int, spp: int, seed: int = REFERENCE_SEED,
+                  pixel_filter: str = "box") -> str:
     """Cache key of a reference: scene content, camera of ``frame``, resolution, spp,
-    seed and the reference estimator's device code."""
+    seed, pixel filter and the reference estimator's device code."""
     cam = scene.camera_at(frame)
     doc = json.dumps(
         {"scene": scene_hash(scene), "camera": dataclasses.astuple(cam), "resolution": list(resolution),
-         "spp": spp, "seed": seed, "kernels": _reference_kernel_hash(), "format": 2},  # 2: + emission AOV
+         "spp": spp, "seed": seed, "kernels": _reference_kernel_hash(), "format": 2,  # 2: + emission AOV
+         "pixel_filter": pixel_filter},
         sort_keys=True, default=str,
     )
     return hashlib.sha256(doc.encode()).hexdigest()[:24]
@@ -227,8 +230,9 @@ def _scene_key(scene_arg) -> str:
     return scene_hash(scene_arg) if isinstance(scene_arg, Scene) else str(scene_arg)
 
 
-def get_renderer(scene_arg, resolution, device_spec=None):
-    """The process's Renderer for this scene and resolution, built and warmed up once.
+def get_renderer(scene_arg, resolution, device_spec=None, pixel_filter: str = "box"):
+    """The process's Renderer for this scene, resolution and pixel filter (its
+    reference and ``ms_per_spp`` depend on the filter), built and warmed up once.
 
     Warm-up renders two frames with every pass enabled (mutation too when its kernel
     exists) and a few reference samples, so lazy kernel compilation never lands in
@@ -237,11 +241,11 @@ def get_renderer(scene_arg, resolution, device_spec=None):
     """
     from .pipeline import Renderer
 
-    key = (_scene_key(scene_arg), tuple(resolution), device_spec)
+    key = (_scene_key(scene_arg), tuple(resolution), device_spec, pixel_filter)
     if key in _RENDERERS:
         return _RENDERERS[key]
     scene = load_sweep_scene(scene_arg)
-    base = RenderSettings(resolution=tuple(resolution), frames=2, device=device_spec)
+    base = RenderSettings(resolution=tuple(resolution), frames=2, device=device_spec, pixel_filter=pixel_filter)
     r = Renderer(scene, base)
     r.set_settings(base.replace(mutations=1 if r.has_mutation else 0, spatial_neighbors=1))
     r.render(2)
@@ -262,9 +266,10 @@ def measure_ms_per_spp(r, spp: int = 16, repeats: int = 3) -> float:
 
 
 # --------------------------------------------------------------------------- references
-def _compute_reference(scene_arg, resolution, frame: int, spp: int, seed: int, device_spec=None, progress=False):
+def _compute_reference(scene_arg, resolution, frame: int, spp: int, seed: int, device_spec=None, progress=False,
+                       pixel_filter: str = "box"):
     """Render the reference mean/stderr and the primary-hit albedo/normal of ``frame``."""
-    r, _ = get_renderer(scene_arg, resolution, device_spec)
+    r, _ = get_renderer(scene_arg, resolution, device_spec, pixel_filter)
     bar = None
     on_batch = None
     if progress:
@@ -287,7 +292,7 @@ def _compute_reference(scene_arg, resolution, frame: int, spp: int, seed: int, d
 
 
 def load_or_compute_reference(scene_arg, scene, resolution, frame, spp, cache_dir, device_spec=None,
-                              progress=False, compute=None) -> tuple[dict, Path, bool]:
+                              progress=False, compute=None, pixel_filter: str = "box") -> tuple[dict, Path, bool]:
     """The reference of ``frame`` from the cache, computing and storing it when absent.
 
     Returns (arrays, path, was_cached). ``compute`` (a zero-argument callable) replaces
@@ -297,7 +302,7 @@ def load_or_compute_reference(scene_arg, scene, resolution, frame, spp, cache_di
 
     cache_dir = Path(cache_dir)
     cache_dir.mkdir(parents=True, exist_ok=True)
-    path = cache_dir / f"{reference_key(scene, resolution, frame, spp)}.exr"
+    path = cache_dir / f"{reference_key(scene, resolution, frame, spp, pixel_filter=pixel_filter)}.exr"
     names = {"mean": ("R", "G", "B"), "stderr": ("stderr.R", "stderr.G", "stderr.B"),
              "albedo": ("albedo.R", "albedo.G", "albedo.B"), "normal": ("normal.X", "normal.Y", "normal.Z"),
              "emission": ("emission.R", "emission.G", "emission.B")}
@@ -305,7 +310,7 @@ def load_or_compute_reference(scene_arg, scene, resolution, frame, spp, cache_di
         ch = read_exr(path)
         return {k: np.stack([ch[c] for c in cs], -1) for k, cs in names.items()}, path, True
     ref = compute() if compute is not None else _compute_reference(
-        scene_arg, resolution, frame, spp, REFERENCE_SEED, device_spec, progress)
+        scene_arg, resolution, frame, spp, REFERENCE_SEED, device_spec, progress, pixel_filter)
     write_exr(path, {c: ref[k][..., i] for k, cs in names.items() for i, c in enumerate(cs)})
     return ref, path, False
 
@@ -319,7 +324,7 @@ def run_task(scene_arg, resolution, settings_dict: dict, frames: int, device_spe
     device anomaly counts, and an independent-sampling estimate at the spp that fits
     the same wall time per frame (``Renderer.reference``, timed in this process).
     """
-    r, info = get_renderer(scene_arg, resolution, device_spec)
+    r, info = get_renderer(scene_arg, resolution, device_spec, settings_dict.get("pixel_filter", "box"))
     settings = RenderSettings(**settings_dict, resolution=tuple(resolution), frames=frames, device=device_spec)
     r.set_settings(settings.validate())
     results = []
@@ -469,7 +474,9 @@ def run_sweep(scene_path_or_scene, grid: dict, frames: int = DEFAULT_FRAMES, see
         ref, ref_path, _ = load_or_compute_reference(
             scene_arg, scene, resolution, ref_frame, reference_spp, cache_dir, device, progress and ex.local,
             compute=None if ex.local else (lambda: ex.call(_compute_reference, scene_arg, resolution, ref_frame,
-                                                           reference_spp, REFERENCE_SEED, device)),
+                                                           reference_spp, REFERENCE_SEED, device, False,
+                                                           base.pixel_filter)),
+            pixel_filter=base.pixel_filter,  # the reference integrates the pixel as the configurations do
         )
         calls = [(run_task, scene_arg, resolution, {**knob_dicts[ci], "seed": base.seed + si}, frames, device)
                  for ci, si in tasks]

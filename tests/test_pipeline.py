@@ -9,7 +9,7 @@ import pytest
 import toy_scenes
 from clrestir import program
 from clrestir.errors import KernelBuildError
-from clrestir.pipeline import PASS_FILES, Renderer, camera_vectors
+from clrestir.pipeline import PASS_FILES, Renderer, camera_vectors, pixel_jitter
 from clrestir.scene import shapes
 from clrestir.scene.camera_path import CameraPath
 from clrestir.scene.model import Camera, Material
@@ -23,8 +23,10 @@ def _wall_scene(z=-2.0, emissive=False):
     return toy_scenes.build([(*wall, 0)], mats, Camera((0, 0, 0), (0, 0, -1), (0, 1, 0), 60.0))
 
 
-def test_gbuffer_matches_analytic_plane(device):
-    r = Renderer(_wall_scene(emissive=True), RenderSettings(resolution=(9, 7), mutations=0), device)
+@pytest.mark.parametrize("pixel_filter", ["centre", "box"])
+def test_gbuffer_matches_analytic_plane(device, pixel_filter):
+    r = Renderer(_wall_scene(emissive=True), RenderSettings(resolution=(9, 7), mutations=0,
+                                                            pixel_filter=pixel_filter), device)
     a = r.aovs()
     assert np.allclose(a["geo_normal"], (0, 0, 1), atol=1e-6)
     assert np.allclose(a["albedo"], (0.25, 0.5, 0.75))
@@ -32,10 +34,18 @@ def test_gbuffer_matches_analytic_plane(device):
     # view-space depth of a plane perpendicular to the view axis is constant
     assert np.allclose(a["depth"], 2.0, rtol=1e-5)
     assert np.allclose(a["position"][..., 2], -2.0, atol=1e-5)
-    # the centre pixel looks straight ahead
-    assert np.allclose(a["position"][3, 4, :2], 0.0, atol=1e-5)
-    # with a static camera every motion vector is zero
+    # the centre pixel looks straight ahead, offset by frame 0's sub-pixel jitter (box):
+    # one pixel spans 2 * 2 tan(30 deg) / 7 on the wall, image y points down
+    jx, jy = pixel_jitter(pixel_filter, 0, 0)
+    assert (jx, jy) != (0.0, 0.0) if pixel_filter == "box" else (jx, jy) == (0.0, 0.0)
+    pix = 4.0 * np.tan(np.radians(30.0)) / 7
+    assert np.allclose(a["position"][3, 4, :2], (jx * pix, -jy * pix), atol=1e-5)
+    # with a static camera every motion vector is zero in frame 0 (its own previous frame)
     assert np.allclose(a["motion"], 0.0, atol=1e-4)
+    # and later the change of jitter: the previous sample nearest the same point
+    jx1, jy1 = pixel_jitter(pixel_filter, 0, 1)
+    m = r.aovs(1)["motion"]
+    assert np.allclose(m[..., 0], jx1 - jx, atol=1e-4) and np.allclose(m[..., 1], jy1 - jy, atol=1e-4)
 
 
 def test_gbuffer_misses_are_marked(device):
@@ -51,7 +61,7 @@ def test_motion_vectors_follow_the_camera(device):
     base = Camera((0, 0, 0), (0, 0, -1), (0, 1, 0), 60.0)
     sc.camera_path = CameraPath("dolly", base, to=(0.5, 0.0, 0.0), frames=5)
     w, h = 16, 12
-    r = Renderer(sc, RenderSettings(resolution=(w, h), mutations=0), device)
+    r = Renderer(sc, RenderSettings(resolution=(w, h), mutations=0), device)  # box: jittered frames
     g = r.gbuffer(frame=3)
     prev = camera_vectors(sc.camera_at(2), w, h)
     o, f, rt, up = (prev[k][:3].astype(np.float64) for k in ("origin", "forward", "right", "up"))
@@ -62,12 +72,18 @@ def test_motion_vectors_follow_the_camera(device):
     sy = (d @ up) / (up @ up * z)
     px = (sx + 1) * 0.5 * w
     py = (1 - sy) * 0.5 * h
+    # motion is measured from the pixel centre into the previous frame's pixel grid,
+    # whose rays were shifted by that frame's jitter
+    jx, jy = pixel_jitter("box", 0, 2)
+    px, py = px - jx, py - jy
     ys, xs = np.mgrid[0:h, 0:w] + 0.5
     hit = g["triangle"] >= 0
     assert hit.sum() > w * h // 2
     assert np.allclose(g["motion"][..., 0][hit], (px - xs)[hit], atol=1e-3)
     assert np.allclose(g["motion"][..., 1][hit], (py - ys)[hit], atol=1e-3)
-    assert np.abs(g["motion"][..., 0][hit]).min() > 0.1  # the camera did move
+    # the camera did move: more than the change of jitter (the whole motion of a static camera)
+    jx3, _ = pixel_jitter("box", 0, 3)
+    assert np.abs(g["motion"][..., 0][hit] - (jx3 - jx)).min() > 0.1
 
 
 def test_features_follow_the_scene(device):
@@ -146,7 +162,8 @@ def test_out_of_range_light_index_is_dropped_and_counted(device):
     from clrestir import layout
 
     sc = toy_scenes.shadow_edge_scene()
-    r = Renderer(sc, RenderSettings(resolution=(8, 8), mutations=0), device)
+    # centre filter: with a static camera and no jitter every pixel reprojects onto itself
+    r = Renderer(sc, RenderSettings(resolution=(8, 8), mutations=0, pixel_filter="centre"), device)
     r.render_frame()
     bad = r.reservoirs()
     bad["light"][0, :4, :] = 10_000  # light indices past the table

@@ -13,6 +13,12 @@ approximation (min p ≥ 4e-3 in that case) while staying fine enough to localis
 shadow-edge bias. The scene has a hard shadow, a glossy floor and an emitter whose
 support ends inside the image, so that constant MIS weights are biased there: the
 negative control must be rejected (it is, at ~25 of 144 blocks).
+
+Every test runs with both pixel filters, ReSTIR and the reference always with the
+same one: ``box`` (the default; both estimate the box-filtered pixel integral, ReSTIR
+through a per-frame jitter of its G-buffer, the reference by jittering each sample)
+and ``centre`` (the radiance through the pixel centre). tests/test_pixel_filter.py
+shows that the two integrals differ measurably.
 """
 
 import numpy as np
@@ -31,10 +37,11 @@ RES = 24
 LUM = np.array([0.2126, 0.7152, 0.0722])
 
 
-@pytest.fixture(scope="module")
-def setup(device):
+@pytest.fixture(scope="module", params=["box", "centre"])
+def setup(device, request):
     scene = toy_scenes.shadow_edge_scene()
-    base = RenderSettings(resolution=(RES, RES), mutations=0, spatial_radius=6.0, spatial_neighbors=4)
+    base = RenderSettings(resolution=(RES, RES), mutations=0, spatial_radius=6.0, spatial_neighbors=4,
+                          pixel_filter=request.param)
     r = Renderer(scene, base, device)
     ref, ref_se = r.reference(8192, seed=1234)
     return r, base, ref @ LUM, ref_se @ LUM
@@ -102,15 +109,17 @@ def test_visibility_reuse_with_balance_is_rejected(setup):
     assert rejected > 0, f"min p {pmin:.2e}"
 
 
-def test_restir_unbiased_under_camera_motion(device):
-    """Temporal reuse along a camera orbit (reprojection through motion vectors):
-    the last frame's estimate over seeds matches the reference at that frame's camera."""
+@pytest.mark.parametrize("pixel_filter", ["box", "centre"])
+def test_restir_unbiased_under_camera_motion(device, pixel_filter):
+    """Temporal reuse along a camera orbit (reprojection through motion vectors, which
+    with the box filter also remove the previous frame's jitter): the last frame's
+    estimate over seeds matches the reference at that frame's camera."""
     from clrestir.scene.camera_path import CameraPath
 
     scene = toy_scenes.shadow_edge_scene()
     scene.camera_path = CameraPath("orbit", scene.camera, degrees_per_frame=2.0, center=(0.2, 0.0, 0.0))
     base = RenderSettings(resolution=(RES, RES), mutations=0, spatial_radius=6.0, spatial_neighbors=4,
-                          mis="pairwise")
+                          mis="pairwise", pixel_filter=pixel_filter)
     r = Renderer(scene, base, device)
     ref, ref_se = r.reference(8192, seed=77, frame=FRAMES - 1)
     ref, ref_se = ref @ LUM, ref_se @ LUM

@@ -76,8 +76,11 @@ def test_sweep_bad_values_fail_before_any_work(monkeypatch, tmp_path):
 
 def test_sweep_more_candidates_lower_relmse(tmp_path):
     # 8 seeds: relMSE over few seeds is dominated by a handful of heavy-tailed pixels
+    # centre filter: this measures light sampling; with the box filter the per-frame jitter
+    # over the directly seen sub-pixel emitters dominates relMSE (2.1 at N_L = 1 and 4)
     rows = sweep.run_sweep("cornell-many-lights", {"initial_light_candidates": [1, 4, 32]}, frames=2, seeds=8,
-                           resolution=(32, 32), base=NO_REUSE, reference_spp=512, cache_dir=tmp_path,
+                           resolution=(32, 32), base=NO_REUSE.replace(pixel_filter="centre"), reference_spp=512,
+                           cache_dir=tmp_path,
                            progress=False)
     err = {r["initial_light_candidates"]: r["relmse"] for r in rows}
     # Measured here: about 0.34, 0.18, 0.08 (RIS over 256 lights of very different power).

@@ -12,6 +12,7 @@
 #define CLR_PASS_SHADE 5u
 #define CLR_PASS_REFERENCE 6u
 #define CLR_PASS_TEST 7u
+#define CLR_PASS_PIXEL 8u /* reference: each sample's position in its pixel (box filter) */
 
 typedef struct {
     uint4 key; /* (pixel, frame ^ seed-hash, pass, dimension counter) */

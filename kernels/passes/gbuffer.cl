@@ -1,5 +1,10 @@
-/* Primary visibility: one ray through each pixel centre; writes the Surface
- * G-buffer with motion vectors to the previous frame's camera. */
+/* Primary visibility: one ray per pixel, through the pixel centre plus this frame's
+ * sub-pixel jitter (the same offset for every pixel; zero for the centre filter, see
+ * pipeline.py pixel_jitter); writes the Surface G-buffer with motion vectors into the
+ * previous frame's pixel grid. With the box filter the jitter is uniform over the
+ * pixel in every frame, so each frame's ReSTIR estimate, unbiased for the radiance
+ * through its jittered point, is unbiased for the box-filtered pixel integral
+ * (scene/camera.h). */
 #include "clr_layout.h"
 #include "common/math.h"
 #include "scene/bvh8.h"
@@ -15,7 +20,8 @@ CLR_PASS_KERNEL void gbuffer(__global const Bvh8Node* nodes, __global const Tria
     uint w = params->width, h = params->height;
     if (pixel >= w * h)
         return;
-    float px = (float)(pixel % w) + 0.5f, py = (float)(pixel / w) + 0.5f;
+    float cx = (float)(pixel % w) + 0.5f, cy = (float)(pixel / w) + 0.5f; /* pixel centre */
+    float px = cx + params->jitter.x, py = cy + params->jitter.y;
     float3 org = params->cam_origin.xyz, fwd = params->cam_forward.xyz;
     float3 dir = camera_ray(fwd, params->cam_right.xyz, params->cam_up.xyz, px, py, w, h);
     Hit hit;
@@ -28,7 +34,10 @@ CLR_PASS_KERNEL void gbuffer(__global const Bvh8Node* nodes, __global const Tria
     float2 prev;
     if (camera_project(params->prev_cam_origin.xyz, params->prev_cam_forward.xyz, params->prev_cam_right.xyz,
                        params->prev_cam_up.xyz, w, h, s.position.xyz, &prev))
-        s.motion = prev - (float2)(px, py);
+        /* The previous frame traced pixel k through k + 0.5 + prev_jitter: the previous
+         * sample nearest to this point's projection `prev` is pixel floor(prev -
+         * prev_jitter), which temporal.cl reaches as floor(centre + motion). */
+        s.motion = (prev - params->prev_jitter) - (float2)(cx, cy);
     else
         s.motion = (float2)(INFINITY, INFINITY); /* not visible last frame: no history */
     surfaces[pixel] = s;

@@ -2,31 +2,67 @@
  * one light point (power-proportional) and one BSDF direction and combines them
  * with the balance heuristic (Veach 1997), all in area measure:
  *   L_j = Le + f(y_l) V / (p_l(y_l) + p_b(y_l)) + f(y_b) V / (p_l(y_b) + p_b(y_b)),
- * with f the integrand of restir/target.h. E[L_j] = the pixel's emitted + direct
- * light, the quantity every ReSTIR estimator here targets. Accumulates the sum and
+ * with f the integrand of restir/target.h, at the primary hit of the sample's camera
+ * ray. With the centre filter that ray goes through the pixel centre (the G-buffer's
+ * hit, `surfaces`); with the box filter each sample traces its own ray through a point
+ * (px, py) uniform over the pixel (own stream CLR_PASS_PIXEL, so the light and BSDF
+ * draws are the centre filter's), and E[L_j] = \int_pixel (Le + direct)(px, py) dpx dpy,
+ * the box-filtered pixel integral of emitted + direct radiance (scene/camera.h): the
+ * quantity every ReSTIR estimator here targets with the same filter (without Le when
+ * params->hide_emitters: reflected light only). Accumulates the sum and
  * the sum of squares of L_j (for standard errors) over `spp` samples per launch;
  * the launch index (params->frame) keeps the streams of launches apart. */
 #include "clr_layout.h"
 #include "common/math.h"
 #include "common/rng.h"
 #include "scene/bvh8.h"
+#include "scene/camera.h"
+#include "scene/surface.h"
 #include "restir/target.h"
 
+/* `surfaces`: the centre filter's G-buffer; with the box filter, each work item's
+ * own entry is overwritten with each sample's primary hit (shading_point reads a
+ * __global Surface). */
 CLR_PASS_KERNEL void reference(__global const Bvh8Node* nodes, __global const Triangle4* blocks,
-                        __global const TriangleShading* shading, __global const Light* lights,
-                        __global const AliasEntry* alias, __global const Surface* surfaces,
+                        __global const Triangle* tris, __global const TriangleShading* shading,
+                        __global const Material* materials CLR_TEXTURE_ARGS, __global const Light* lights,
+                        __global const AliasEntry* alias, __global Surface* surfaces,
                         __global float4* sum, __global float4* sum_sq, __global uint* errors,
                         __global const FrameParams* params)
 {
     uint pixel = get_global_id(0);
-    if (pixel >= params->width * params->height)
+    uint w = params->width, h = params->height;
+    if (pixel >= w * h)
         return;
-    ShadingPoint sp = shading_point(&surfaces[pixel], params->cam_origin.xyz);
-    float3 le = surfaces[pixel].emission.xyz;
+    bool box = params->pixel_filter == CLR_PIXEL_FILTER_BOX;
+    float3 org = params->cam_origin.xyz;
+    ShadingPoint sp;
+    float3 le = (float3)(0.0f);
+    if (!box) {
+        sp = shading_point(&surfaces[pixel], org);
+        le = surfaces[pixel].emission.xyz;
+    }
     float3 acc = (float3)(0.0f), acc2 = (float3)(0.0f);
     Rng rng = rng_init(params->seed, pixel, params->frame, CLR_PASS_REFERENCE);
+    Rng rng_pixel = rng_init(params->seed, pixel, params->frame, CLR_PASS_PIXEL);
     for (uint j = 0; j < params->spp; ++j) {
-        float3 L = le;
+        if (box) {
+            /* the primary hit through a uniform point of the pixel, as gbuffer.cl traces it */
+            float2 u = rng_next2(&rng_pixel);
+            float3 fwd = params->cam_forward.xyz;
+            float3 dir = camera_ray(fwd, params->cam_right.xyz, params->cam_up.xyz, (float)(pixel % w) + u.x,
+                                    (float)(pixel / w) + u.y, w, h);
+            Hit hit;
+            Surface s = surface_miss();
+            if (bvh8_intersect(nodes, blocks, org, dir, INFINITY, &hit, errors)) {
+                s = surface_at(tris, shading, materials CLR_TEXTURE_PASS, hit.triangle, hit.b1, hit.b2, hit.t, org, dir);
+                s.depth = hit.t * dot(dir, fwd);
+            }
+            surfaces[pixel] = s;
+            sp = shading_point(&surfaces[pixel], org);
+            le = s.emission.xyz;
+        }
+        float3 L = params->hide_emitters ? (float3)(0.0f) : le;
         if (sp.valid && params->light_count > 0) {
             /* light strategy */
             LightPoint lp = light_sample(lights, alias, params->light_count, rng_next3(&rng));

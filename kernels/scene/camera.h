@@ -1,6 +1,13 @@
 /* Pinhole camera rays and projection, matching FrameParams' camera fields:
- * dir(x, y) = forward + sx * right + sy * up, sx = 2(x+0.5)/W - 1, sy = 1 - 2(y+0.5)/H,
- * with right and up pre-scaled by aspect * tan(fov/2) and tan(fov/2). */
+ * dir(px, py) = forward + sx * right + sy * up, sx = 2 px/W - 1, sy = 1 - 2 py/H,
+ * with right and up pre-scaled by aspect * tan(fov/2) and tan(fov/2), and (px, py)
+ * continuous pixel coordinates: pixel (x, y) covers [x, x+1) x [y, y+1), its centre
+ * is (x+0.5, y+0.5). The pixel filter chooses (px, py) inside the pixel: the centre
+ * (`centre`), or a point uniform over the pixel (`box`: the ReSTIR G-buffer adds
+ * FrameParams.jitter, the reference draws a point per sample). A uniform point makes
+ * every estimator's expectation the box-filtered pixel integral
+ *   I_pixel = \int_pixel L(px, py) dpx dpy   (pixel area 1 in these coordinates),
+ * i.e. the mean radiance over the pixel's footprint on the image plane. */
 #ifndef CLR_CAMERA_H
 #define CLR_CAMERA_H
 

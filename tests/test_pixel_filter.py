@@ -1,0 +1,151 @@
+"""The pixel filter: ReSTIR and the reference estimate the same pixel integral.
+
+With ``pixel_filter="box"`` every estimator's expectation is the box-filtered pixel
+integral of emitted + direct radiance (the mean over the pixel's area; the reference
+jitters each sample, ReSTIR each frame's G-buffer); with ``"centre"`` it is the
+radiance through the pixel centre. The scene makes the two differ: emitters smaller
+than a pixel, seen directly in front of a lit wall, and a slanted emitter whose
+edges cross pixels at arbitrary fractions.
+
+Statistics, as in test_restir_unbiased.py: for every 2x2-pixel block, the mean over
+S independent seeds of ReSTIR's F-frame averages is compared with a reference's
+mean by a t-test (df = S - 1) on luminance, with the standard errors measured here
+(over seeds, and the reference's per-pixel ones); Šidák-corrected over blocks at
+family-wise α = 0.01. Two references are compared by a z-test from their
+measured standard errors at the same level. Negative controls: the centre
+reference, and box ReSTIR scored against it, must be rejected against a box
+estimate (and the same test must accept like with like).
+"""
+
+import numpy as np
+import pytest
+from scipy import stats
+
+import toy_scenes
+from stat_tools import sidak
+from clrestir.metrics import LUMINANCE_WEIGHTS
+from clrestir.pipeline import Renderer, pixel_jitter
+from clrestir.scene import shapes
+from clrestir.scene.model import Camera, Material
+from clrestir.settings import RenderSettings
+
+ALPHA = 0.01
+SEEDS = 96
+FRAMES = 4
+BLOCK = 2
+RES = 16
+REF_SPP = 4096
+LUM = np.asarray(LUMINANCE_WEIGHTS, np.float64)
+
+
+def subpixel_scene():
+    """A wall at z = -2 lit by an emitter outside the view, in front of it (z = -1.9,
+    facing the camera at the origin) eight squares of 0.3 x 0.3 pixels and a slanted
+    parallelogram emitter. One pixel spans 2 * 1.9 * tan(30 deg) / 16 = 0.137 at
+    the emitters' depth."""
+    mats = [
+        Material("wall", (0.5, 0.5, 0.5)),
+        Material("fill", (0, 0, 0), emission=(4.0, 4.0, 4.0)),
+        Material("dots", (0, 0, 0), emission=(20.0, 12.0, 6.0)),
+        Material("slant", (0, 0, 0), emission=(3.0, 6.0, 9.0)),
+    ]
+    wall = shapes.quad((-3, -3, -2), (6, 0, 0), (0, 6, 0))
+    fill = shapes.quad((-1, 0.5, -0.3), (0, 0.5, 0), (2, 0, 0))  # faces -z, above the view
+    px = 2 * 1.9 * np.tan(np.radians(30.0)) / RES
+    side = 0.3 * px
+    parts = [(*wall, 0), (*fill, 1)]
+    rng = np.random.default_rng(5)
+    for i in range(8):  # one dot per 2x2 block of the left half, at a random place in it
+        bx, by = i % 2, i // 2
+        x0 = -RES / 2 * px + (2 * bx + rng.uniform(0.1, 1.6)) * px
+        y0 = (RES / 2 - 2 * by) * px - rng.uniform(0.4, 1.9) * px
+        parts.append((*shapes.quad((x0, y0, -1.9), (side, 0, 0), (0, side, 0)), 2))
+    parts.append((*shapes.quad((0.05, -0.6, -1.9), (0.6, 0.15, 0), (-0.1, 0.5, 0)), 3))
+    return toy_scenes.build(parts, mats, Camera((0, 0, 0), (0, 0, -1), (0, 1, 0), 60.0), "subpixel_scene")
+
+
+def _blocks(a):
+    h, w = a.shape[-2:]
+    return a.reshape(*a.shape[:-2], h // BLOCK, BLOCK, w // BLOCK, BLOCK).mean(axis=(-1, -3))
+
+
+def _block_se(pixel_se):
+    """Standard error of a block mean from independent per-pixel standard errors."""
+    return np.sqrt(_blocks(pixel_se**2) / BLOCK**2)
+
+
+@pytest.fixture(scope="module")
+def runs(device):
+    """Per filter: the reference (block means and standard errors of luminance) and
+    ReSTIR's block means over seeds with their standard errors."""
+    base = RenderSettings(resolution=(RES, RES), mutations=0, spatial_radius=6.0, spatial_neighbors=4)
+    r = Renderer(subpixel_scene(), base, device)
+    out = {}
+    for i, pf in enumerate(("box", "centre")):
+        r.set_settings(base.replace(pixel_filter=pf))
+        ref, ref_se = r.reference(REF_SPP, seed=101 + i)
+        assert not any(r.error_totals.values()), r.error_totals
+        est = []
+        for s in range(SEEDS):
+            r.set_settings(base.replace(pixel_filter=pf, seed=s + 1))
+            r.reset()
+            acc = 0.0
+            for _ in range(FRAMES):
+                res = r.render_frame()
+                assert not any(res.errors.values()), res.errors
+                acc = acc + res.image
+            est.append((acc / FRAMES) @ LUM)
+        est = _blocks(np.array(est))
+        out[pf] = {"ref": _blocks(ref @ LUM), "ref_se": _block_se(ref_se @ LUM),
+                   "restir": est.mean(0), "restir_se": est.std(0, ddof=1) / np.sqrt(SEEDS)}
+    return out
+
+
+def _rejected(mean, se, ref, ref_se, df):
+    """Blocks whose difference is significant at family-wise ALPHA (Šidák), and min p."""
+    z = (mean - ref) / np.sqrt(se**2 + ref_se**2 + 1e-30)
+    p = 2 * (stats.t.sf(np.abs(z), df=df) if df else stats.norm.sf(np.abs(z)))
+    return int((p < sidak(ALPHA, p.size)).sum()), float(p.min())
+
+
+@pytest.mark.parametrize("pf", ["box", "centre"])
+def test_restir_agrees_with_the_reference_of_its_filter(runs, pf):
+    r = runs[pf]
+    rejected, pmin = _rejected(r["restir"], r["restir_se"], r["ref"], r["ref_se"], SEEDS - 1)
+    assert rejected == 0, f"{pf}: {rejected} blocks reject (min p {pmin:.2e})"
+
+
+def test_box_restir_is_rejected_against_the_centre_reference(runs):
+    """Negative control: the same test tells the two integrals apart."""
+    b, c = runs["box"], runs["centre"]
+    rejected, pmin = _rejected(b["restir"], b["restir_se"], c["ref"], c["ref_se"], SEEDS - 1)
+    assert rejected > 0, f"box ReSTIR should differ from the centre reference (min p {pmin:.2e})"
+
+
+def test_centre_reference_is_rejected_against_the_box_reference(runs):
+    """Negative control: point-sampling pixel centres misses or over-counts the
+    sub-pixel emitters and the edges; the box reference with an independent seed
+    (same test) agrees with box ReSTIR above, so only the filter differs."""
+    b, c = runs["box"], runs["centre"]
+    rejected, pmin = _rejected(c["ref"], c["ref_se"], b["ref"], b["ref_se"], 0)
+    assert rejected > 0, f"centre and box references should differ (min p {pmin:.2e})"
+
+
+def test_box_jitter_is_uniform_over_the_pixel():
+    """Each frame's offset is marginally uniform on [-1/2, 1/2)^2 over seeds (the
+    condition for unbiasedness, pipeline.pixel_jitter): chi-square on a 4x4 grid for
+    frames 0 and 5, Šidák over the two; the un-rotated Halton offset (the same for
+    every seed) is the negative control."""
+    from stat_tools import chi2_gof
+
+    n = 40000
+    for frame in (0, 5):
+        o = np.array([pixel_jitter("box", s, frame) for s in range(n)])
+        assert np.all((o >= -0.5) & (o < 0.5))
+        h, _, _ = np.histogram2d(o[:, 0], o[:, 1], bins=4, range=[[-0.5, 0.5], [-0.5, 0.5]])
+        res = chi2_gof(h, np.full(h.shape, n / 16))
+        assert res.p_value > sidak(ALPHA, 2), (frame, res)
+    fixed = np.array([pixel_jitter("box", 0, 5)] * n)
+    h, _, _ = np.histogram2d(fixed[:, 0], fixed[:, 1], bins=4, range=[[-0.5, 0.5], [-0.5, 0.5]])
+    assert chi2_gof(h, np.full(h.shape, n / 16)).p_value < sidak(ALPHA, 2)
+    assert pixel_jitter("centre", 3, 7) == (0.0, 0.0)
