@@ -196,6 +196,17 @@ def run_covariance(scene, settings, seeds: int, frames: int, mutations: list[int
                                       **rgb_channels(ref_se.astype(np.float32), "stderr")})
     ref_blur = metrics.gaussian_blur(ref, BLUR_SIGMA_PX)
     radius = max(float(base.spatial_radius), NEAR_DISTANCE)
+    emitted_cache = {}
+
+    def emitted_of_seed(i):
+        """The emission in seed i's last frame: with the box filter each seed's frame is
+        traced through its own sub-pixel jitter (render_stack uses seeds 0 .. S-1)."""
+        if base.pixel_filter == "centre":
+            return emitted
+        if i not in emitted_cache:
+            renderer.set_settings(base.replace(seed=i))
+            emitted_cache[i] = renderer.aovs(frames - 1)["emission"].astype(np.float64)
+        return emitted_cache[i]
     rows, curves, first_loo = [], {}, None
     try:
         for k in mutations:
@@ -211,7 +222,7 @@ def run_covariance(scene, settings, seeds: int, frames: int, mutations: list[int
                 first_loo = near_loo  # same seeds for every setting: jackknife the difference jointly
             per = {"mse": [], "relmse": [], "flip": [], "blur_mse": [], "blur_relmse": [],
                    "denoise_mse": [], "denoise_relmse": [], "denoise_flip": []}
-            for img in stack:
+            for i, img in enumerate(stack):
                 per["mse"].append(metrics.mse(img, ref))
                 per["relmse"].append(metrics.relmse(img, ref))
                 do_flip = len(per["mse"]) <= flip_seeds
@@ -223,7 +234,7 @@ def run_covariance(scene, settings, seeds: int, frames: int, mutations: list[int
                 if denoiser:
                     # the directly seen emission is exact (no noise): denoise only the
                     # reflected light, else OIDN smears bright emitters into their surroundings
-                    dn = metrics.denoise_reflected(img, emitted, albedo, normal)
+                    dn = metrics.denoise_reflected(img, emitted_of_seed(i), albedo, normal)
                     per["denoise_mse"].append(metrics.mse(dn, ref))
                     per["denoise_relmse"].append(metrics.relmse(dn, ref))
                     if do_flip:

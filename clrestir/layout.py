@@ -198,7 +198,7 @@ SURFACE = _s(
     ("shading_normal", "float4", "interpolated shading normal (unit), same hemisphere as geo_normal"),
     ("base_color", "float4", "linear RGB albedo; w = metallic"),
     ("emission", "float4", "emitted radiance towards the camera W/(m^2 sr); w = perceptual roughness"),
-    ("motion", "float2", "offset from this pixel's centre to the point's position in the previous frame's pixel grid, that frame's jitter removed, px"),
+    ("motion", "float2", "offset from this pixel's centre to the previous frame's pixel for history (centre filter: to the point's projection; box: to the centre of the pixel whose jittered sample is nearest it), px"),
     ("depth", "float", "view-space depth along the camera axis, scene units"),
     ("triangle", "int", "hit triangle (BVH order), -1 for a miss"),
 )
@@ -258,8 +258,8 @@ FRAME_PARAMS = _s(
     ("test_flags", "uint", "CLR_TEST_* bits: deliberately wrong variants for negative-control tests"),
     ("mutation_hop_prob", "float", "probability of a triangle hop: same (u,v) on a uniformly chosen emissive triangle"),
     ("pixel_filter", "uint", "CLR_PIXEL_FILTER_BOX (jittered primary rays) or CLR_PIXEL_FILTER_CENTRE"),
-    ("jitter", "float2", "this frame's sub-pixel offset of every primary ray from its pixel centre, px, in [-0.5, 0.5)^2"),
-    ("prev_jitter", "float2", "the previous frame's offset (what its G-buffer was traced with), px"),
+    ("jitter", "float2", "box filter: this frame's Halton point in [0,1)^2, rotated per pixel into its ray's offset (scene/camera.h)"),
+    ("prev_jitter", "float2", "box filter: the previous frame's Halton point (its G-buffer's offsets)"),
     ("hide_emitters", "uint", "reference estimator: 1 leaves out the emission seen at the primary hit"),
     ("pad0", "uint", "padding"),
 )
@@ -306,6 +306,7 @@ CONSTANTS = {
     "CLR_TEST_NO_HASTINGS": 1,
     "CLR_TEST_NO_AREA_JACOBIAN": 2,
     "CLR_TEST_CLAMP_WALK": 4,
+    "CLR_TEST_SHARED_JITTER": 8,  # box filter: pixel 0's ray offset for every pixel (one offset per frame)
     "CLR_BVH_STACK_SIZE": 64,
     # Work-group size of every pass kernel (reqd_work_group_size): fixed, because PoCL
     # compiles a kernel once per local size and specialises its work-item loops to it.

@@ -80,43 +80,32 @@ def _halton(index: int, base: int) -> float:
     return out
 
 
-def _seed_rotation(seed: int) -> tuple[float, float]:
-    """Two uniforms in [0, 1) from ``seed`` (splitmix64; fixed integer arithmetic, so
-    the same on every machine and numpy version)."""
-    z = (seed * 0x9E3779B97F4A7C15 + 0x5049584C4A495454) & 0xFFFFFFFFFFFFFFFF  # "PIXLJITT"
-    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & 0xFFFFFFFFFFFFFFFF
-    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & 0xFFFFFFFFFFFFFFFF
-    z ^= z >> 31
-    return (z >> 40) / 2.0**24, ((z >> 16) & 0xFFFFFF) / 2.0**24
+def halton_point(frame: int) -> tuple[float, float]:
+    """FrameParams.jitter of ReSTIR frame ``frame`` with the box filter: the (2, 3)
+    Halton point H(frame + 1) in [0, 1)^2, which kernels/scene/camera.h rotates by a
+    uniform per pixel and seed into that pixel's ray offset o_f(k) = frac(H(f+1) + r_k) - 1/2.
 
+    Why this keeps ReSTIR unbiased for the box-filtered pixel integral I = ∫_pixel L
+    (pixel area 1): the resampling's random numbers are independent of the offsets, and
+    the GRIS weights are evaluated on the surfaces actually stored (the previous frame's
+    jittered hit for temporal history, the neighbour's for spatial reuse), so
+    conditional on every frame's offsets the frame-f estimate of pixel k has mean
+    L(centre_k + o_f(k)) (the conditions of restir/gris.h). Rotated by a uniform r_k,
+    o_f(k) is itself uniform on the pixel for every f, so the unconditional mean is I;
+    a pixel's consecutive frames stay stratified by the Halton points. (Without the
+    rotation, as in TAA, every frame's mean would be a point sample at H(f), unbiased
+    only in the limit of many frames.)
 
-def pixel_jitter(pixel_filter: str, seed: int, frame: int) -> tuple[float, float]:
-    """Sub-pixel offset (px, in [-0.5, 0.5)^2) of every primary ray of ReSTIR frame
-    ``frame`` from its pixel centre; (0, 0) for the ``centre`` filter.
-
-    Box filter: o_f = frac(H(f + 1) + r_seed) - 1/2, with H the (2, 3) Halton point and
-    r_seed a uniform rotation per seed (Cranley-Patterson). Why this keeps ReSTIR
-    unbiased for the box-filtered pixel integral I = ∫_pixel L (pixel area 1): the resampling's
-    random numbers are independent of the jitter, and the GRIS weights are evaluated on
-    the surfaces actually stored (the previous frame's jittered hit for temporal
-    history, the neighbour's for spatial reuse), so conditional on the jitter of every
-    frame the frame-f estimate has mean L(centre + o_f) (the conditions of
-    restir/gris.h). Rotated by a uniform r_seed, o_f is itself uniform on the pixel for
-    every f, so the unconditional mean is I; consecutive frames of one seed stay
-    stratified by the Halton points. A deterministic Halton sequence without the
-    rotation (common in TAA) would make each frame's mean a point sample at H(f), unbiased
-    only in the limit of many frames. One offset for all pixels, not one per pixel,
-    because then the G-buffer stays a regular grid (a neighbour at d pixels is d
-    pixels away on the image plane, as the spatial radius assumes) and motion vectors
-    remove a single known previous offset (gbuffer.cl); per-pixel offsets would be
-    unbiased too.
+    Why one rotation per pixel, not one offset per frame for all pixels (TAA's choice,
+    equally unbiased): a shared offset is a random number common to every pixel, so the
+    errors of all pixels correlate even without any reuse (measured: mean neighbour
+    correlation 0.163 +- 0.024 without spatial reuse in tests/test_covariance.py, where
+    independent pixels must give ~0), which would mix into every correlation this
+    project measures. Per-pixel offsets keep pixels without reuse independent; motion
+    vectors then pick the previous pixel whose jittered sample is nearest
+    (passes/gbuffer.cl history_motion), using the previous frame's offsets.
     """
-    if pixel_filter == "centre":
-        return 0.0, 0.0
-    rx, ry = _seed_rotation(seed)
-    ox = (_halton(frame + 1, 2) + rx) % 1.0 - 0.5
-    oy = (_halton(frame + 1, 3) + ry) % 1.0 - 0.5
-    return float(np.float32(ox)), float(np.float32(oy))
+    return _halton(frame + 1, 2), _halton(frame + 1, 3)
 
 
 @dataclass
@@ -279,8 +268,8 @@ class Renderer:
 
     Each frame's estimate is unbiased for the pixels' emitted + direct light
     (radiance, W/(m^2 sr) per linear RGB channel; with ``pixel_filter="box"`` its
-    box-filtered pixel integral, the mean over the pixel's area, through a per-frame
-    sub-pixel jitter (``pixel_jitter``); with ``"centre"`` the value at the pixel
+    box-filtered pixel integral, the mean over the pixel's area, through a per-pixel,
+    per-frame sub-pixel jitter (``halton_point``); with ``"centre"`` the value at the pixel
     centre) when ``mis`` is ``balance``,
     ``pairwise`` or ``defensive-pairwise`` and visibility reuse is off; see
     kernels/restir/gris.h for the conditions of each MIS mode.
@@ -352,10 +341,10 @@ class Renderer:
         for k in ("origin", "forward", "right", "up"):
             p[f"cam_{k}"] = cur[k]
             p[f"prev_cam_{k}"] = prev[k]
-        # the previous frame's G-buffer was traced with its own jitter (frame 0 is its
+        # the previous frame's G-buffer was traced with its own offsets (frame 0 is its
         # own "previous": no motion for a static camera)
-        p["jitter"] = pixel_jitter(s.pixel_filter, s.seed, cam_frame)
-        p["prev_jitter"] = pixel_jitter(s.pixel_filter, s.seed, max(cam_frame - 1, 0))
+        p["jitter"] = halton_point(cam_frame)
+        p["prev_jitter"] = halton_point(max(cam_frame - 1, 0))
         from .layout import CONSTANTS, MIS_MODES, PIXEL_FILTERS
 
         vals = dict(

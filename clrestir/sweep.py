@@ -346,6 +346,8 @@ def run_task(scene_arg, resolution, settings_dict: dict, frames: int, device_spe
     indep, _ = r.reference(n, seed=INDEPENDENT_SEED + settings.seed, frame=frames - 1)
     return {
         "image": last.image.copy(),
+        # the emission this sequence's last frame saw (box filter: its own jitter), for the denoised score
+        "emission": r.aovs(frames - 1)["emission"].copy(),
         "ms_per_frame": wall,
         "stage_ms": stage_ms,
         "anomalies": anomalies,
@@ -374,11 +376,13 @@ def _correlation_summary(stack: np.ndarray, radius: int) -> float:
     return float(np.mean(np.abs(vals[sel]))) if sel.any() else float("nan")
 
 
-def score(image, ref: dict) -> dict:
-    """MSE, relMSE, FLIP and relMSE after OIDN of one image against the reference."""
+def score(image, ref: dict, emission=None) -> dict:
+    """MSE, relMSE, FLIP and relMSE after OIDN of one image against the reference;
+    ``emission``: the directly seen emission of ``image``'s frame (default the reference's)."""
     from . import metrics
 
-    den = metrics.denoise_reflected(image, ref["emission"], albedo=ref["albedo"], normal=ref["normal"])
+    emission = ref["emission"] if emission is None else emission
+    den = metrics.denoise_reflected(image, emission, albedo=ref["albedo"], normal=ref["normal"])
     return {
         "mse": float(metrics.mse(image, ref["mean"])),
         "relmse": float(metrics.relmse(image, ref["mean"])),
@@ -485,7 +489,7 @@ def run_sweep(scene_path_or_scene, grid: dict, frames: int = DEFAULT_FRAMES, see
     rows = []
     for ci, config in enumerate(configs):
         per_seed = [outs[i] for i, (c, _) in enumerate(tasks) if c == ci]
-        scores = [score(o["image"], ref) for o in per_seed]
+        scores = [score(o["image"], ref, o.get("emission")) for o in per_seed]
         row = {"config": f"c{ci:02d}", **config}
         row["label"] = config_label(config)
         row["seeds"] = seeds

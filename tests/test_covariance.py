@@ -97,8 +97,12 @@ def test_covariance_spatial_reuse_correlates_neighbours(renderer):
     samples, so their errors correlate; with spatial_neighbors = 0 every pixel's
     estimate depends on its own random numbers only (temporal reuse is per pixel),
     so the mean neighbour correlation must be consistent with 0. One-sided z-test
-    of the difference at α, then the control two-sided at α."""
-    base = RenderSettings(resolution=(16, 16), frames=2, mutations=0, spatial_radius=3.0)
+    of the difference at α, then the control two-sided at α. Centre filter: the box
+    filter's jitter adds independent noise to the pixels (most of these 16x16 pixels
+    straddle an edge), which dilutes the correlation (measured with box: 0.025 ±
+    0.010, z = 1.9 for the difference at 16 seeds); test_box_jitter_keeps_pixels_independent
+    checks the box filter's side."""
+    base = RenderSettings(resolution=(16, 16), frames=2, mutations=0, spatial_radius=3.0, pixel_filter="centre")
     on, _, _, _ = render_stack(renderer, base, seeds=16, frames=2, seed_base=100)
     off, _, _, _ = render_stack(renderer, base.replace(spatial_neighbors=0), seeds=16, frames=2, seed_base=100)
     c_on, se_on = metrics.mean_correlation_jackknife(on, NEAR)
@@ -108,3 +112,24 @@ def test_covariance_spatial_reuse_correlates_neighbours(renderer):
     assert abs(c_off) / se_off < stats.norm.ppf(1 - ALPHA / 2), (c_off, se_off)
     # (0, 0) is exactly 1 for both
     assert metrics.correlation_by_offset(on, 1)[(0, 0)] == pytest.approx(1.0)
+
+
+def test_box_jitter_keeps_pixels_independent(renderer):
+    """Box filter without spatial reuse: each pixel's ray offset is its own random number
+    (kernels/scene/camera.h pixel_offset), so neighbour errors stay uncorrelated
+    (two-sided z-test at α). Negative control, rejected one-sided at α by the same
+    statistic: one offset per frame for all pixels (CLR_TEST_SHARED_JITTER), a random
+    number common to every pixel."""
+    from clrestir import layout
+
+    base = RenderSettings(resolution=(16, 16), frames=2, mutations=0, spatial_neighbors=0, pixel_filter="box")
+    own, _, _, _ = render_stack(renderer, base, seeds=16, frames=2, seed_base=100)
+    renderer.test_flags = layout.CONSTANTS["CLR_TEST_SHARED_JITTER"]
+    try:
+        shared, _, _, _ = render_stack(renderer, base, seeds=16, frames=2, seed_base=100)
+    finally:
+        renderer.test_flags = 0
+    c_own, se_own = metrics.mean_correlation_jackknife(own, NEAR)
+    c_shared, se_shared = metrics.mean_correlation_jackknife(shared, NEAR)
+    assert abs(c_own) / se_own < stats.norm.ppf(1 - ALPHA / 2), (c_own, se_own)
+    assert c_shared / se_shared > stats.norm.ppf(1 - ALPHA), (c_shared, se_shared)

@@ -9,7 +9,7 @@ import pytest
 import toy_scenes
 from clrestir import program
 from clrestir.errors import KernelBuildError
-from clrestir.pipeline import PASS_FILES, Renderer, camera_vectors, pixel_jitter
+from clrestir.pipeline import PASS_FILES, Renderer, camera_vectors
 from clrestir.scene import shapes
 from clrestir.scene.camera_path import CameraPath
 from clrestir.scene.model import Camera, Material
@@ -23,10 +23,43 @@ def _wall_scene(z=-2.0, emissive=False):
     return toy_scenes.build([(*wall, 0)], mats, Camera((0, 0, 0), (0, 0, -1), (0, 1, 0), 60.0))
 
 
+def _project(cam, positions, w, h):
+    """Continuous pixel coordinates (x, y) of world points in camera ``cam``
+    (pipeline.camera_vectors), as kernels/scene/camera.h camera_project."""
+    o, f, rt, up = (cam[k][:3].astype(np.float64) for k in ("origin", "forward", "right", "up"))
+    d = positions.astype(np.float64) - o
+    z = d @ f
+    sx = (d @ rt) / (rt @ rt * z)
+    sy = (d @ up) / (up @ up * z)
+    return (sx + 1) * 0.5 * w, (1 - sy) * 0.5 * h
+
+
+def _nearest_previous_pixel(px, py, prev_x, prev_y, valid):
+    """For each projection (px, py) into the previous frame, the pixel (x, y) of the 3x3
+    around it whose previous sample (prev_x, prev_y: where each previous ray went)
+    is nearest; -1 where none is valid."""
+    h, w = prev_x.shape
+    best = np.full(px.shape, np.inf)
+    out = np.full(px.shape + (2,), -1)
+    bx, by = np.floor(px).astype(int), np.floor(py).astype(int)
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            kx, ky = bx + dx, by + dy
+            ok = (kx >= 0) & (ky >= 0) & (kx < w) & (ky < h)
+            kxc, kyc = np.clip(kx, 0, w - 1), np.clip(ky, 0, h - 1)
+            ok &= valid[kyc, kxc]
+            d = (prev_x[kyc, kxc] - px) ** 2 + (prev_y[kyc, kxc] - py) ** 2
+            better = ok & (d < best)
+            best = np.where(better, d, best)
+            out[better] = np.stack([kx, ky], -1)[better]
+    return out
+
+
 @pytest.mark.parametrize("pixel_filter", ["centre", "box"])
 def test_gbuffer_matches_analytic_plane(device, pixel_filter):
-    r = Renderer(_wall_scene(emissive=True), RenderSettings(resolution=(9, 7), mutations=0,
-                                                            pixel_filter=pixel_filter), device)
+    w, h = 9, 7
+    sc = _wall_scene(emissive=True)
+    r = Renderer(sc, RenderSettings(resolution=(w, h), mutations=0, pixel_filter=pixel_filter), device)
     a = r.aovs()
     assert np.allclose(a["geo_normal"], (0, 0, 1), atol=1e-6)
     assert np.allclose(a["albedo"], (0.25, 0.5, 0.75))
@@ -34,18 +67,28 @@ def test_gbuffer_matches_analytic_plane(device, pixel_filter):
     # view-space depth of a plane perpendicular to the view axis is constant
     assert np.allclose(a["depth"], 2.0, rtol=1e-5)
     assert np.allclose(a["position"][..., 2], -2.0, atol=1e-5)
-    # the centre pixel looks straight ahead, offset by frame 0's sub-pixel jitter (box):
-    # one pixel spans 2 * 2 tan(30 deg) / 7 on the wall, image y points down
-    jx, jy = pixel_jitter(pixel_filter, 0, 0)
-    assert (jx, jy) != (0.0, 0.0) if pixel_filter == "box" else (jx, jy) == (0.0, 0.0)
-    pix = 4.0 * np.tan(np.radians(30.0)) / 7
-    assert np.allclose(a["position"][3, 4, :2], (jx * pix, -jy * pix), atol=1e-5)
+    # where each ray went, relative to its pixel centre: the centre (centre filter),
+    # else a different point of the pixel per pixel and per frame (box)
+    cam = camera_vectors(sc.camera_at(0), w, h)
+    ys, xs = np.mgrid[0:h, 0:w] + 0.5
+    x0, y0 = _project(cam, a["position"], w, h)
+    off0 = np.stack([x0 - xs, y0 - ys], -1)
+    g1 = r.gbuffer(1)
+    x1, y1 = _project(cam, g1["position"][..., :3], w, h)
+    off1 = np.stack([x1 - xs, y1 - ys], -1)
+    if pixel_filter == "centre":
+        assert np.allclose(off0, 0.0, atol=1e-4) and np.allclose(off1, 0.0, atol=1e-4)
+        # the centre pixel looks straight ahead
+        assert np.allclose(a["position"][3, 4, :2], 0.0, atol=1e-5)
+    else:
+        assert np.all(np.abs(off0) <= 0.5 + 1e-4) and np.all(np.abs(off1) <= 0.5 + 1e-4)
+        assert np.abs(off0 - off0[0, 0]).max() > 0.1  # per pixel, not one offset for all
+        assert np.abs(off1 - off0).min() > 1e-3  # and per frame
     # with a static camera every motion vector is zero in frame 0 (its own previous frame)
     assert np.allclose(a["motion"], 0.0, atol=1e-4)
-    # and later the change of jitter: the previous sample nearest the same point
-    jx1, jy1 = pixel_jitter(pixel_filter, 0, 1)
-    m = r.aovs(1)["motion"]
-    assert np.allclose(m[..., 0], jx1 - jx, atol=1e-4) and np.allclose(m[..., 1], jy1 - jy, atol=1e-4)
+    # frame 1: the history pixel is the one whose frame-0 sample is nearest this sample
+    want = _nearest_previous_pixel(x1, y1, x0, y0, np.ones((h, w), bool))
+    assert np.allclose(np.stack([xs, ys], -1) + g1["motion"], want + 0.5, atol=1e-4)
 
 
 def test_gbuffer_misses_are_marked(device):
@@ -55,35 +98,37 @@ def test_gbuffer_misses_are_marked(device):
     assert (r.gbuffer()["triangle"] == -1).all()
 
 
-def test_motion_vectors_follow_the_camera(device):
-    """Dolly sideways: a point's motion vector lands where it projects in the previous frame."""
+@pytest.mark.parametrize("pixel_filter", ["centre", "box"])
+def test_motion_vectors_follow_the_camera(device, pixel_filter):
+    """Dolly sideways: a point's motion vector leads to where it projects in the
+    previous frame (centre filter), or to the previous pixel whose jittered sample is
+    nearest that projection (box filter: the previous frame's offsets are used)."""
     sc = _wall_scene()
     base = Camera((0, 0, 0), (0, 0, -1), (0, 1, 0), 60.0)
     sc.camera_path = CameraPath("dolly", base, to=(0.5, 0.0, 0.0), frames=5)
     w, h = 16, 12
-    r = Renderer(sc, RenderSettings(resolution=(w, h), mutations=0), device)  # box: jittered frames
+    r = Renderer(sc, RenderSettings(resolution=(w, h), mutations=0, pixel_filter=pixel_filter), device)
     g = r.gbuffer(frame=3)
+    g_prev = r.gbuffer(frame=2)
     prev = camera_vectors(sc.camera_at(2), w, h)
-    o, f, rt, up = (prev[k][:3].astype(np.float64) for k in ("origin", "forward", "right", "up"))
-    p = g["position"][..., :3].astype(np.float64)
-    d = p - o
-    z = d @ f
-    sx = (d @ rt) / (rt @ rt * z)
-    sy = (d @ up) / (up @ up * z)
-    px = (sx + 1) * 0.5 * w
-    py = (1 - sy) * 0.5 * h
-    # motion is measured from the pixel centre into the previous frame's pixel grid,
-    # whose rays were shifted by that frame's jitter
-    jx, jy = pixel_jitter("box", 0, 2)
-    px, py = px - jx, py - jy
+    px, py = _project(prev, g["position"][..., :3], w, h)
     ys, xs = np.mgrid[0:h, 0:w] + 0.5
     hit = g["triangle"] >= 0
     assert hit.sum() > w * h // 2
-    assert np.allclose(g["motion"][..., 0][hit], (px - xs)[hit], atol=1e-3)
-    assert np.allclose(g["motion"][..., 1][hit], (py - ys)[hit], atol=1e-3)
-    # the camera did move: more than the change of jitter (the whole motion of a static camera)
-    jx3, _ = pixel_jitter("box", 0, 3)
-    assert np.abs(g["motion"][..., 0][hit] - (jx3 - jx)).min() > 0.1
+    if pixel_filter == "centre":
+        assert np.allclose(g["motion"][..., 0][hit], (px - xs)[hit], atol=1e-3)
+        assert np.allclose(g["motion"][..., 1][hit], (py - ys)[hit], atol=1e-3)
+    else:
+        prev_x, prev_y = _project(prev, g_prev["position"][..., :3], w, h)
+        want = _nearest_previous_pixel(px, py, prev_x, prev_y, g_prev["triangle"] >= 0)
+        inside = hit & (want[..., 0] >= 0)
+        assert inside.sum() > w * h // 2
+        got = np.stack([xs, ys], -1) + g["motion"]
+        assert np.allclose(got[inside], want[inside] + 0.5, atol=1e-4)
+        # the projection alone (no previous offsets) would pick other pixels for some
+        assert (np.floor(np.stack([px, py], -1)[inside]) != want[inside]).any()
+    cur_x, _ = _project(camera_vectors(sc.camera_at(3), w, h), g["position"][..., :3], w, h)
+    assert np.abs(px - cur_x)[hit].min() > 0.1  # the camera did move
 
 
 def test_features_follow_the_scene(device):

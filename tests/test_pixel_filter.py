@@ -24,7 +24,7 @@ from scipy import stats
 import toy_scenes
 from stat_tools import sidak
 from clrestir.metrics import LUMINANCE_WEIGHTS
-from clrestir.pipeline import Renderer, pixel_jitter
+from clrestir.pipeline import Renderer
 from clrestir.scene import shapes
 from clrestir.scene.model import Camera, Material
 from clrestir.settings import RenderSettings
@@ -131,21 +131,35 @@ def test_centre_reference_is_rejected_against_the_box_reference(runs):
     assert rejected > 0, f"centre and box references should differ (min p {pmin:.2e})"
 
 
-def test_box_jitter_is_uniform_over_the_pixel():
-    """Each frame's offset is marginally uniform on [-1/2, 1/2)^2 over seeds (the
-    condition for unbiasedness, pipeline.pixel_jitter): chi-square on a 4x4 grid for
-    frames 0 and 5, Šidák over the two; the un-rotated Halton offset (the same for
-    every seed) is the negative control."""
+def test_box_jitter_is_uniform_over_the_pixel(device):
+    """Each pixel's ray offset in a frame is uniform on [-1/2, 1/2)^2 (the condition for
+    unbiasedness, pipeline.halton_point), measured where the G-buffer rays of 32x32
+    pixels hit a wall facing the camera: chi-square on a 4x4 grid for frames 0 and 5,
+    Šidák over the two. Negative control: the frame's Halton point without the per-pixel
+    rotation (one offset for every pixel) is rejected by the same test."""
     from stat_tools import chi2_gof
 
-    n = 40000
+    from clrestir.pipeline import camera_vectors, halton_point
+
+    w = h = 32
+    wall = shapes.quad((-3, -3, -2), (6, 0, 0), (0, 6, 0))
+    sc = toy_scenes.build([(*wall, 0)], [Material("wall")], Camera((0, 0, 0), (0, 0, -1), (0, 1, 0), 60.0))
+    r = Renderer(sc, RenderSettings(resolution=(w, h), mutations=0), device)
+    cam = camera_vectors(sc.camera, w, h)
+    o, f, rt, up = (cam[k][:3].astype(np.float64) for k in ("origin", "forward", "right", "up"))
+    ys, xs = np.mgrid[0:h, 0:w] + 0.5
+
+    def uniform_p(off):
+        hist, _, _ = np.histogram2d(off[:, 0], off[:, 1], bins=4, range=[[-0.5, 0.5], [-0.5, 0.5]])
+        return chi2_gof(hist, np.full(hist.shape, len(off) / 16)).p_value
+
     for frame in (0, 5):
-        o = np.array([pixel_jitter("box", s, frame) for s in range(n)])
-        assert np.all((o >= -0.5) & (o < 0.5))
-        h, _, _ = np.histogram2d(o[:, 0], o[:, 1], bins=4, range=[[-0.5, 0.5], [-0.5, 0.5]])
-        res = chi2_gof(h, np.full(h.shape, n / 16))
-        assert res.p_value > sidak(ALPHA, 2), (frame, res)
-    fixed = np.array([pixel_jitter("box", 0, 5)] * n)
-    h, _, _ = np.histogram2d(fixed[:, 0], fixed[:, 1], bins=4, range=[[-0.5, 0.5], [-0.5, 0.5]])
-    assert chi2_gof(h, np.full(h.shape, n / 16)).p_value < sidak(ALPHA, 2)
-    assert pixel_jitter("centre", 3, 7) == (0.0, 0.0)
+        d = r.gbuffer(frame)["position"][..., :3].astype(np.float64) - o
+        z = d @ f
+        px = ((d @ rt) / (rt @ rt * z) + 1) * 0.5 * w
+        py = (1 - (d @ up) / (up @ up * z)) * 0.5 * h
+        off = np.stack([px - xs, py - ys], -1).reshape(-1, 2)
+        assert np.all(np.abs(off) <= 0.5 + 1e-4)
+        assert uniform_p(np.clip(off, -0.5, 0.4999)) > sidak(ALPHA, 2), frame
+    shared = np.tile(np.array(halton_point(5)) - 0.5, (w * h, 1))
+    assert uniform_p(shared) < sidak(ALPHA, 2)

@@ -170,18 +170,18 @@ def test_bench_vs_mitsuba_agrees_with_reference_on_diffuse_cornell(tmp_path):
     scene = bench.prune_unused_materials(sweep.load_sweep_scene("cornell-box"))
     assert not any(m.is_glossy for m in scene.materials)
     res = (32, 32)
-    r = Renderer(scene, RenderSettings(resolution=res, mutations=0))
-    ref, _ = r.reference(512, seed=7)
+    r = Renderer(scene, RenderSettings(resolution=res, mutations=0, pixel_filter="box"))  # Mitsuba's box rfilter
+    ref, _ = r.reference(512, seed=7, hide_emitters=True)  # reflected light, as Mitsuba's hide_emitters
     aovs = r.aovs(0)
     mask = bench.interior_mask(aovs)
     assert mask.sum() > 0.4 * mask.size
     bench.set_variant()
     d = bench.mitsuba_scene_dict(scene, res, 512, tmp_path, hide_emitters=True)
     theirs, _ = bench.mitsuba_render(d, 512, seed=3)
-    agree = bench.agreement(ref - aovs["emission"], theirs, mask)
+    agree = bench.agreement(ref, theirs, mask)
     assert abs(agree["signed_rel"]) < 0.02, agree
     assert agree["mean_abs_rel"] < 0.06, agree
-    assert bench.agreement(ref - aovs["emission"], 1.1 * theirs, mask)["signed_rel"] > 0.07
+    assert bench.agreement(ref, 1.1 * theirs, mask)["signed_rel"] > 0.07
 
 
 def test_bench_vs_mitsuba_equal_time_rows():

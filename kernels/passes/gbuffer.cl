@@ -1,15 +1,43 @@
-/* Primary visibility: one ray per pixel, through the pixel centre plus this frame's
- * sub-pixel jitter (the same offset for every pixel; zero for the centre filter, see
- * pipeline.py pixel_jitter); writes the Surface G-buffer with motion vectors into the
- * previous frame's pixel grid. With the box filter the jitter is uniform over the
- * pixel in every frame, so each frame's ReSTIR estimate, unbiased for the radiance
+/* Primary visibility: one ray per pixel, through the pixel centre (centre filter) or
+ * the centre plus the pixel's sub-pixel offset of this frame (box filter,
+ * scene/camera.h pixel_offset); writes the Surface G-buffer with motion vectors to the
+ * history pixel of the previous frame. With the box filter the offset is uniform over
+ * the pixel in every frame, so each frame's ReSTIR estimate, unbiased for the radiance
  * through its jittered point, is unbiased for the box-filtered pixel integral
- * (scene/camera.h). */
+ * (the argument: clrestir/pipeline.py halton_point). */
 #include "clr_layout.h"
 #include "common/math.h"
 #include "scene/bvh8.h"
 #include "scene/camera.h"
 #include "scene/surface.h"
+
+/* Box filter: the offset from this pixel's centre to the centre of the previous
+ * frame's pixel whose sample (k + 0.5 + that frame's pixel_offset) lies nearest the
+ * point's projection `prev` there; temporal.cl reuses floor(centre + motion). The
+ * sample of the pixel containing `prev` is within sqrt(2) px, so the nearest is among
+ * its 3x3 neighbours. (Centre filter: the nearest sample is the pixel containing
+ * `prev`, reached by the continuous prev - centre.) Outside the image: prev - centre,
+ * which temporal.cl rejects. */
+inline float2 history_motion(__global const FrameParams* params, float2 prev, uint w, uint h, float cx, float cy)
+{
+    int bx = (int)floor(prev.x), by = (int)floor(prev.y);
+    float best = INFINITY;
+    float2 motion = prev - (float2)(cx, cy);
+    for (int dy = -1; dy <= 1; ++dy)
+        for (int dx = -1; dx <= 1; ++dx) {
+            int kx = bx + dx, ky = by + dy;
+            if (kx < 0 || ky < 0 || kx >= (int)w || ky >= (int)h)
+                continue;
+            float2 centre = (float2)((float)kx + 0.5f, (float)ky + 0.5f);
+            uint k = (params->test_flags & CLR_TEST_SHARED_JITTER) ? 0u : (uint)ky * w + (uint)kx;
+            float2 d = centre + pixel_offset(params->seed, k, params->prev_jitter) - prev;
+            if (dot(d, d) < best) {
+                best = dot(d, d);
+                motion = centre - (float2)(cx, cy);
+            }
+        }
+    return motion;
+}
 
 CLR_PASS_KERNEL void gbuffer(__global const Bvh8Node* nodes, __global const Triangle4* blocks,
                       __global const Triangle* tris,
@@ -21,7 +49,11 @@ CLR_PASS_KERNEL void gbuffer(__global const Bvh8Node* nodes, __global const Tria
     if (pixel >= w * h)
         return;
     float cx = (float)(pixel % w) + 0.5f, cy = (float)(pixel / w) + 0.5f; /* pixel centre */
-    float px = cx + params->jitter.x, py = cy + params->jitter.y;
+    bool box = params->pixel_filter == CLR_PIXEL_FILTER_BOX;
+    /* CLR_TEST_SHARED_JITTER (negative controls only): every pixel takes pixel 0's offset */
+    uint jitter_pixel = (params->test_flags & CLR_TEST_SHARED_JITTER) ? 0u : pixel;
+    float2 o = box ? pixel_offset(params->seed, jitter_pixel, params->jitter) : (float2)(0.0f);
+    float px = cx + o.x, py = cy + o.y;
     float3 org = params->cam_origin.xyz, fwd = params->cam_forward.xyz;
     float3 dir = camera_ray(fwd, params->cam_right.xyz, params->cam_up.xyz, px, py, w, h);
     Hit hit;
@@ -34,10 +66,7 @@ CLR_PASS_KERNEL void gbuffer(__global const Bvh8Node* nodes, __global const Tria
     float2 prev;
     if (camera_project(params->prev_cam_origin.xyz, params->prev_cam_forward.xyz, params->prev_cam_right.xyz,
                        params->prev_cam_up.xyz, w, h, s.position.xyz, &prev))
-        /* The previous frame traced pixel k through k + 0.5 + prev_jitter: the previous
-         * sample nearest to this point's projection `prev` is pixel floor(prev -
-         * prev_jitter), which temporal.cl reaches as floor(centre + motion). */
-        s.motion = (prev - params->prev_jitter) - (float2)(cx, cy);
+        s.motion = box ? history_motion(params, prev, w, h, cx, cy) : prev - (float2)(cx, cy);
     else
         s.motion = (float2)(INFINITY, INFINITY); /* not visible last frame: no history */
     surfaces[pixel] = s;

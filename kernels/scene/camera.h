@@ -3,8 +3,8 @@
  * with right and up pre-scaled by aspect * tan(fov/2) and tan(fov/2), and (px, py)
  * continuous pixel coordinates: pixel (x, y) covers [x, x+1) x [y, y+1), its centre
  * is (x+0.5, y+0.5). The pixel filter chooses (px, py) inside the pixel: the centre
- * (`centre`), or a point uniform over the pixel (`box`: the ReSTIR G-buffer adds
- * FrameParams.jitter, the reference draws a point per sample). A uniform point makes
+ * (`centre`), or a point uniform over the pixel (`box`: the ReSTIR G-buffer at
+ * pixel_offset below, the reference at a point drawn per sample). A uniform point makes
  * every estimator's expectation the box-filtered pixel integral
  *   I_pixel = \int_pixel L(px, py) dpx dpy   (pixel area 1 in these coordinates),
  * i.e. the mean radiance over the pixel's footprint on the image plane. */
@@ -13,6 +13,21 @@
 
 #include "clr_layout.h"
 #include "common/builtins.h"
+#include "common/rng.h"
+
+/* The box filter's sub-pixel offset of `pixel`'s ReSTIR camera ray in a frame, in
+ * [-1/2, 1/2)^2 px from the pixel centre: the frame's Halton point `halton`
+ * (FrameParams.jitter, the same for all pixels) rotated by a uniform per pixel and
+ * seed that never changes over frames (Cranley-Patterson): o_f(k) = frac(H(f+1) +
+ * r_k) - 1/2. For every frame and pixel o_f(k) is uniform on the pixel, pixels are
+ * independent of each other, and a pixel's frames are stratified by the Halton
+ * points. (Sub-stream 1 of CLR_PASS_PIXEL: the reference uses sub-stream 0.) */
+inline float2 pixel_offset(uint seed, uint pixel, float2 halton)
+{
+    Rng r = rng_init_sub(seed, pixel, 0u, CLR_PASS_PIXEL, 1u);
+    float2 u = halton + rng_next2(&r);
+    return (float2)(u.x - floor(u.x), u.y - floor(u.y)) - 0.5f;
+}
 
 inline float3 camera_ray(float3 fwd, float3 right, float3 up, float px, float py, uint w, uint h)
 {
