@@ -240,8 +240,11 @@ class Outcome:
 
 
 def settings_for(case: Case, **over) -> RenderSettings:
-    # spatial_radius 3 px: the default 20 px would put most neighbours outside 12x12
-    kw = dict(resolution=RES, frames=FRAMES, seed=7, mutations=0, spatial_radius=3.0)
+    # spatial_radius 3 px: the default 20 px would put most neighbours outside 12x12.
+    # Centre filter: the relations and the reference test's power assume rays through
+    # fixed points (a 1x1 image's one ray sees the light; with the box filter its jitter
+    # can miss it); the box filter's checks are in tests/test_pixel_filter.py.
+    kw = dict(resolution=RES, frames=FRAMES, seed=7, mutations=0, spatial_radius=3.0, pixel_filter="centre")
     kw.update(case.settings)
     kw.update(over)
     return RenderSettings(**kw)

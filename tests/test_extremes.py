@@ -61,7 +61,9 @@ def test_extremes_linear_negative_control(device):
 
 # ----------------------------------------------------------------------------- guards
 def _renderer(device, frames=3, **st):
-    st = dict(dict(resolution=(12, 12), frames=frames, seed=3, mutations=0, spatial_radius=3.0), **st)
+    # centre filter: with a static camera every pixel's history is then its own pixel
+    st = dict(dict(resolution=(12, 12), frames=frames, seed=3, mutations=0, spatial_radius=3.0,
+                   pixel_filter="centre"), **st)
     r = Renderer(E.build_scene(), E.RenderSettings(**st), device)
     r.render(frames)
     return r
@@ -165,8 +167,9 @@ def test_guard_light_tested_against_geometric_normal(device, mutations):
 
 
 def test_guard_float32_fields_no_overflow_at_1e8_and_large_confidence(device):
+    # centre filter: a static camera's history chain stays on one pixel, so confidence grows
     st = E.RenderSettings(resolution=(12, 12), frames=24, seed=4, mutations=0, temporal_cap=1e6,
-                          spatial_radius=3.0)
+                          spatial_radius=3.0, pixel_filter="centre")
     r = Renderer(E.build_scene(radiance=5e8), st, device)
     img = r.render(24).image
     res = r.reservoirs().reshape(-1)
