@@ -15,28 +15,30 @@
  * frame's pixel whose sample (k + 0.5 + that frame's pixel_offset) lies nearest the
  * point's projection `prev` there; temporal.cl reuses floor(centre + motion). The
  * sample of the pixel containing `prev` is within sqrt(2) px, so the nearest is among
- * its 3x3 neighbours. (Centre filter: the nearest sample is the pixel containing
- * `prev`, reached by the continuous prev - centre.) Outside the image: prev - centre,
- * which temporal.cl rejects. */
+ * its 3x3 neighbours (branch-free over the nine). (Centre filter: the nearest sample is
+ * the pixel containing `prev`, reached by the continuous prev - centre.) No neighbour
+ * inside the image: prev - centre, which temporal.cl rejects. */
 inline float2 history_motion(__global const FrameParams* params, float2 prev, uint w, uint h, float cx, float cy)
 {
     int bx = (int)floor(prev.x), by = (int)floor(prev.y);
+    uint seed = params->seed, shared = params->test_flags & CLR_TEST_SHARED_JITTER;
+    float2 halton = params->prev_jitter;
     float best = INFINITY;
-    float2 motion = prev - (float2)(cx, cy);
+    int best_x = bx, best_y = by;
     for (int dy = -1; dy <= 1; ++dy)
         for (int dx = -1; dx <= 1; ++dx) {
             int kx = bx + dx, ky = by + dy;
-            if (kx < 0 || ky < 0 || kx >= (int)w || ky >= (int)h)
-                continue;
-            float2 centre = (float2)((float)kx + 0.5f, (float)ky + 0.5f);
-            uint k = (params->test_flags & CLR_TEST_SHARED_JITTER) ? 0u : (uint)ky * w + (uint)kx;
-            float2 d = centre + pixel_offset(params->seed, k, params->prev_jitter) - prev;
-            if (dot(d, d) < best) {
-                best = dot(d, d);
-                motion = centre - (float2)(cx, cy);
+            bool inside = kx >= 0 && ky >= 0 && kx < (int)w && ky < (int)h;
+            uint k = shared ? 0u : (uint)ky * w + (uint)kx;
+            float2 d = (float2)((float)kx + 0.5f, (float)ky + 0.5f) + pixel_offset(seed, k, halton) - prev;
+            float d2 = inside ? d.x * d.x + d.y * d.y : INFINITY;
+            if (d2 < best) {
+                best = d2;
+                best_x = kx;
+                best_y = ky;
             }
         }
-    return motion;
+    return best < INFINITY ? (float2)((float)best_x + 0.5f - cx, (float)best_y + 0.5f - cy) : prev - (float2)(cx, cy);
 }
 
 CLR_PASS_KERNEL void gbuffer(__global const Bvh8Node* nodes, __global const Triangle4* blocks,

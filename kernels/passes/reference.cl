@@ -44,7 +44,7 @@ CLR_PASS_KERNEL void reference(__global const Bvh8Node* nodes, __global const Tr
     }
     float3 acc = (float3)(0.0f), acc2 = (float3)(0.0f);
     Rng rng = rng_init(params->seed, pixel, params->frame, CLR_PASS_REFERENCE);
-    Rng rng_pixel = rng_init_sub(params->seed, pixel, params->frame, CLR_PASS_PIXEL, 0u);
+    Rng rng_pixel = rng_init(params->seed, pixel, params->frame, CLR_PASS_PIXEL);
     for (uint j = 0; j < params->spp; ++j) {
         if (box) {
             /* the primary hit through a uniform point of the pixel, as gbuffer.cl traces it */

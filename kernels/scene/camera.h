@@ -13,7 +13,18 @@
 
 #include "clr_layout.h"
 #include "common/builtins.h"
-#include "common/rng.h"
+
+/* lowbias32 (C. Wellons, "Hash function prospector", 2018): bias 0.17 of the
+ * avalanche ideal, a bijection of uint. */
+inline uint clr_hash32(uint x)
+{
+    x ^= x >> 16;
+    x *= 0x7feb352du;
+    x ^= x >> 15;
+    x *= 0x846ca68bu;
+    x ^= x >> 16;
+    return x;
+}
 
 /* The box filter's sub-pixel offset of `pixel`'s ReSTIR camera ray in a frame, in
  * [-1/2, 1/2)^2 px from the pixel centre: the frame's Halton point `halton`
@@ -21,11 +32,15 @@
  * seed that never changes over frames (Cranley-Patterson): o_f(k) = frac(H(f+1) +
  * r_k) - 1/2. For every frame and pixel o_f(k) is uniform on the pixel, pixels are
  * independent of each other, and a pixel's frames are stratified by the Halton
- * points. (Sub-stream 1 of CLR_PASS_PIXEL: the reference uses sub-stream 0.) */
+ * points. */
 inline float2 pixel_offset(uint seed, uint pixel, float2 halton)
 {
-    Rng r = rng_init_sub(seed, pixel, 0u, CLR_PASS_PIXEL, 1u);
-    float2 u = halton + rng_next2(&r);
+    /* r_k: 2 x 16 bits (1/65536 px) of a 32-bit hash of the pixel keyed by the seed.
+     * gbuffer.cl evaluates 10 of these per pixel; with rng_init + rng_next2 (two pcg4d)
+     * instead, the box G-buffer pass took about twice as long again (256^2 cornell-box:
+     * min 31 ms against 4.9 ms for centre; noisy, loaded 2-core machine). */
+    uint k = clr_hash32(pixel ^ clr_hash32(seed ^ 0x50495845u)); /* "PIXE" */
+    float2 u = halton + (float2)((float)(k >> 16), (float)(k & 0xFFFFu)) * (1.0f / 65536.0f);
     return (float2)(u.x - floor(u.x), u.y - floor(u.y)) - 0.5f;
 }
 
