@@ -12,7 +12,7 @@
 #define CLR_PASS_SHADE 5u
 #define CLR_PASS_REFERENCE 6u
 #define CLR_PASS_TEST 7u
-#define CLR_PASS_PIXEL 8u /* reference, box filter: each sample's point in its pixel */
+#define CLR_PASS_PIXEL 8u /* box filter, a ray's point in its pixel: sub 0 the reference's samples, sub 1 the G-buffer's per-pixel rotation */
 
 typedef struct {
     uint4 key; /* (pixel, frame ^ seed-hash, pass, dimension counter) */

@@ -13,18 +13,7 @@
 
 #include "clr_layout.h"
 #include "common/builtins.h"
-
-/* lowbias32 (C. Wellons, "Hash function prospector", 2018): bias 0.17 of the
- * avalanche ideal, a bijection of uint. */
-inline uint clr_hash32(uint x)
-{
-    x ^= x >> 16;
-    x *= 0x7feb352du;
-    x ^= x >> 15;
-    x *= 0x846ca68bu;
-    x ^= x >> 16;
-    return x;
-}
+#include "common/rng.h"
 
 /* The box filter's sub-pixel offset of `pixel`'s ReSTIR camera ray in a frame, in
  * [-1/2, 1/2)^2 px from the pixel centre: the frame's Halton point `halton`
@@ -35,12 +24,13 @@ inline uint clr_hash32(uint x)
  * points. */
 inline float2 pixel_offset(uint seed, uint pixel, float2 halton)
 {
-    /* r_k: 2 x 16 bits (1/65536 px) of a 32-bit hash of the pixel keyed by the seed.
-     * gbuffer.cl evaluates 10 of these per pixel; with rng_init + rng_next2 (two pcg4d)
-     * instead, the box G-buffer pass took about twice as long again (256^2 cornell-box:
-     * min 31 ms against 4.9 ms for centre; noisy, loaded 2-core machine). */
-    uint k = clr_hash32(pixel ^ clr_hash32(seed ^ 0x50495845u)); /* "PIXE" */
-    float2 u = halton + (float2)((float)(k >> 16), (float)(k & 0xFFFFu)) * (1.0f / 65536.0f);
+    /* r_k: 2 x 24 bits of pcg4d of (pixel, 0, CLR_PASS_PIXEL sub-stream 1, seed), i.e.
+     * the key rng_init_sub would start from, used directly: gbuffer.cl evaluates 10 of
+     * these per pixel, and rng_init + rng_next2 (two pcg4d) made the box G-buffer pass
+     * take about 31 ms at 256^2 on cornell-box against 18 ms with one (4.9 ms centre;
+     * min of 15, loaded 2-core machine). */
+    uint4 k = clr_pcg4d((uint4)(pixel, 0u, CLR_PASS_PIXEL | (1u << 4), seed));
+    float2 u = halton + (float2)((float)(k.x >> 8), (float)(k.y >> 8)) * (1.0f / 16777216.0f);
     return (float2)(u.x - floor(u.x), u.y - floor(u.y)) - 0.5f;
 }
 
