@@ -51,21 +51,26 @@ def _parse_resolution(text: str):
     return (w, h)
 
 
+def knob_option(name: str):
+    """The click option of one render knob of ``clrestir.knobs.KNOBS``: a flag pair for
+    booleans, a choice for knobs with choices, a typed option otherwise; help and
+    default from the table."""
+    k = knobs.BY_NAME[name]
+    opt = "--" + k.option
+    shown = f"{k.help} [default: {k.default}]"
+    if isinstance(k.default, bool):
+        return click.option(f"{opt}/--no-{k.option}", k.name, default=None, help=shown)
+    if k.choices is not None:
+        return click.option(opt, k.name, type=click.Choice(list(k.choices)), default=None, help=shown)
+    return click.option(opt, k.name, type=type(k.default), default=None, help=shown)
+
+
 def knob_options(f):
-    """Add one click option per render knob of ``clrestir.knobs.KNOBS`` (except resolution
-    and device, which scene_options handles): a flag pair for booleans, a choice for
-    knobs with choices, a typed option otherwise; help and default from the table."""
+    """Add one click option per render knob (except resolution and device, which
+    scene_options handles)."""
     for k in reversed(knobs.KNOBS):
-        if k.name in ("resolution", "device"):
-            continue
-        opt = "--" + k.option
-        shown = f"{k.help} [default: {k.default}]"
-        if isinstance(k.default, bool):
-            f = click.option(f"{opt}/--no-{k.option}", k.name, default=None, help=shown)(f)
-        elif k.choices is not None:
-            f = click.option(opt, k.name, type=click.Choice(list(k.choices)), default=None, help=shown)(f)
-        else:
-            f = click.option(opt, k.name, type=type(k.default), default=None, help=shown)(f)
+        if k.name not in ("resolution", "device"):
+            f = knob_option(k.name)(f)
     return f
 
 
@@ -303,6 +308,7 @@ def render(scene, output, aov, every_frame, exposure, gbuffer_only, **kw):
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
 @click.option("--frame", type=click.IntRange(min=0), default=0, show_default=True, help="camera of this frame")
 @click.option("--exposure", type=float, default=0.0)
+@knob_option("pixel_filter")
 @scene_options
 def reference(scene, spp, output, seed, frame, exposure, **kw):
     """Reference estimator: independent light+BSDF MIS sampling, no reuse."""

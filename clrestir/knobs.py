@@ -16,7 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from .layout import CONSTANTS, MIS_MODES
+from .layout import CONSTANTS, MIS_MODES, PIXEL_FILTERS
 
 #: k per reservoir sample and frame; 2^20 steps (a frame of hours at 512^2) keeps the
 #: mutation pass's per-work-group sums of 64 items within 32 bits.
@@ -107,6 +107,8 @@ KNOBS: tuple[Knob, ...] = (
          param="samples_per_pixel"),
     Knob("normal_threshold", 0.5, "reuse needs dot(n_q, n_r) >= this", low=-1.0, high=1.0, param="normal_threshold"),
     Knob("depth_threshold", 0.1, "reuse needs |d_q - d_r| <= this * d_q", low=0.0, high=INF, param="depth_threshold"),
+    Knob("pixel_filter", "box", "box (mean over the pixel's area: jittered primary rays) | centre (one ray "
+         "through the pixel centre)", choices=PIXEL_FILTERS, param="pixel_filter"),
     Knob("device", None, "OpenCL device spec (see clrestir.device)"),
 )
 

@@ -101,8 +101,10 @@ SPATIAL = Pass("spatial", "passes/spatial.cl", "spatial_reuse",
 SHADE = Pass("shade", "passes/shade.cl", "shade",
              ("nodes", "blocks", "lights", "alias", "surfaces", "reservoirs", "image", *COMMON),
              writes=frozenset({"image", "errors"}))
+# The reference writes `surfaces` with the box filter: each sample's own primary hit.
 REFERENCE = Pass("reference", "passes/reference.cl", "reference",
-                 ("nodes", "blocks", "shading", "lights", "alias", "surfaces", "sum", "sum_sq", *COMMON),
-                 writes=frozenset({"sum", "sum_sq", "errors"}))
+                 ("nodes", "blocks", "tris", "shading", "materials", *TEXTURES, "lights", "alias", "surfaces", "sum",
+                  "sum_sq", *COMMON),
+                 writes=frozenset({"surfaces", "sum", "sum_sq", "errors"}), optional=frozenset(TEXTURES))
 
 DI_PASSES = (GBUFFER, INITIAL, TEMPORAL, MUTATE, SPATIAL, SHADE, REFERENCE)

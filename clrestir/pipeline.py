@@ -59,6 +59,44 @@ def camera_vectors(cam: Camera, width: int, height: int) -> dict[str, np.ndarray
     }
 
 
+def _halton(index: int, base: int) -> float:
+    """Radical inverse of ``index`` in ``base`` (van der Corput), in [0, 1)."""
+    out, f = 0.0, 1.0
+    while index > 0:
+        f /= base
+        index, digit = divmod(index, base)
+        out += digit * f
+    return out
+
+
+def halton_point(frame: int) -> tuple[float, float]:
+    """FrameParams.jitter of ReSTIR frame ``frame`` with the box filter: the (2, 3)
+    Halton point H(frame + 1) in [0, 1)^2, which kernels/scene/camera.h rotates by a
+    uniform per pixel and seed into that pixel's ray offset o_f(k) = frac(H(f+1) + r_k) - 1/2.
+
+    Why this keeps ReSTIR unbiased for the box-filtered pixel integral I = ∫_pixel L
+    (pixel area 1): the resampling's random numbers are independent of the offsets, and
+    the GRIS weights are evaluated on the surfaces actually stored (the previous frame's
+    jittered hit for temporal history, the neighbour's for spatial reuse), so
+    conditional on every frame's offsets the frame-f estimate of pixel k has mean
+    L(centre_k + o_f(k)) (the conditions of restir/gris.h). Rotated by a uniform r_k,
+    o_f(k) is itself uniform on the pixel for every f, so the unconditional mean is I;
+    a pixel's consecutive frames stay stratified by the Halton points. (Without the
+    rotation, as in TAA, every frame's mean would be a point sample at H(f), unbiased
+    only in the limit of many frames.)
+
+    Why one rotation per pixel, not one offset per frame for all pixels (TAA's choice,
+    equally unbiased): a shared offset is a random number common to every pixel, so the
+    errors of all pixels correlate even without any reuse (measured: mean neighbour
+    correlation 0.163 +- 0.024 without spatial reuse in tests/test_covariance.py, where
+    independent pixels must give ~0), which would mix into every correlation this
+    project measures. Per-pixel offsets keep pixels without reuse independent; motion
+    vectors then pick the previous pixel whose jittered sample is nearest
+    (passes/gbuffer.cl history_motion), using the previous frame's offsets.
+    """
+    return _halton(frame + 1, 2), _halton(frame + 1, 3)
+
+
 def frame_bytes(settings: RenderSettings) -> int:
     """Device bytes of the per-pixel buffers: 2 G-buffers, 3 reservoir buffers of R
     samples, the image and the reference's two accumulators."""
@@ -87,7 +125,10 @@ class Renderer:
     """ReSTIR DI with MCMC mutations over a frame sequence.
 
     Each frame's estimate is unbiased for the pixels' emitted + direct light
-    (radiance, W/(m^2 sr) per linear RGB channel) when ``mis`` is ``balance``,
+    (radiance, W/(m^2 sr) per linear RGB channel; with ``pixel_filter="box"`` its
+    box-filtered pixel integral, the mean over the pixel's area, through a per-pixel,
+    per-frame sub-pixel jitter (``halton_point``); with ``"centre"`` the value at the pixel
+    centre) when ``mis`` is ``balance``,
     ``pairwise`` or ``defensive-pairwise`` and visibility reuse is off; see
     kernels/restir/gris.h for the conditions of each MIS mode.
     """
@@ -156,6 +197,10 @@ class Renderer:
         for k in ("origin", "forward", "right", "up"):
             p[f"cam_{k}"] = cur[k]
             p[f"prev_cam_{k}"] = prev[k]
+        # the previous frame's G-buffer was traced with its own offsets (frame 0 is its
+        # own "previous": no motion for a static camera)
+        p["jitter"] = halton_point(cam_frame)
+        p["prev_jitter"] = halton_point(max(cam_frame - 1, 0))
         vals = dict(
             knobs.frame_params(s),
             width=self.width,
@@ -167,6 +212,7 @@ class Renderer:
             sample_index=0,
             spp=1,
             test_flags=self.test_flags,
+            hide_emitters=0,
         )
         vals.update(extra)
         for k, v in vals.items():
@@ -302,9 +348,16 @@ class Renderer:
             "triangle": g["triangle"][..., None].astype(np.float32),
         }
 
-    def reference(self, spp: int, seed: int = 0, frame: int = 0, batch: int = 64, on_batch=None):
+    def reference(self, spp: int, seed: int = 0, frame: int = 0, batch: int = 64, on_batch=None,
+                  hide_emitters: bool = False):
         """Reference estimator (no reuse): per-pixel mean and standard error (H, W, 3)
-        of emitted + direct radiance over ``spp`` independent light+BSDF MIS samples."""
+        of emitted + direct radiance over ``spp`` independent light+BSDF MIS samples,
+        filtered by ``settings.pixel_filter``: ``box`` draws each sample's camera ray
+        through a uniform point of the pixel (the mean estimates the box-filtered pixel
+        integral, and the standard error includes the variation over the pixel),
+        ``centre`` uses the pixel centre's G-buffer hit for every sample.
+        ``hide_emitters`` leaves out the emission seen directly (reflected light only,
+        like Mitsuba's ``hide_emitters``)."""
         if spp < 1:
             raise ClrestirError(f"spp: must be >= 1, got {spp}")
         q = self.device.queue
@@ -315,11 +368,12 @@ class Renderer:
         cl.enqueue_fill_buffer(q, sq_buf, np.float32(0), 0, self.pixels * 16)
         self._write_params(frame)
         self._clear_errors()
-        self._gbuffer(self.surfaces[0])
+        if self.settings.pixel_filter == "centre":
+            self._gbuffer(self.surfaces[0])  # box: the kernel traces every sample's own primary ray
         done, launch = 0, 0
         while done < spp:
             n = min(batch, spp - done)
-            self._write_params(frame, seed=seed, frame=launch, spp=n)
+            self._write_params(frame, seed=seed, frame=launch, spp=n, hide_emitters=int(hide_emitters))
             self._run(passes.REFERENCE, self.pixels, surfaces=self.surfaces[0], sum=sum_buf, sum_sq=sq_buf)
             done += n
             launch += 1

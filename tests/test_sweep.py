@@ -103,12 +103,16 @@ def test_sweep_more_candidates_lower_relmse(tmp_path, oidn):
     err[4]``: one machine's realisation). Measured at 78b64c9, PoCL 3.0, AVX2: relMSE
     0.441, 0.246, 0.097; z = 5.1 (1 vs 4) and 5.3 (4 vs 32) against Z_IMPROVES = 2.58,
     so the claims hold with room for another machine's bits; control z = 0.9."""
+    # centre filter: this measures light sampling; with the box filter the per-frame jitter
+    # over the directly seen sub-pixel emitters dominates relMSE (2.1 at N_L = 1 and 4)
     res, frames, seeds = (48, 48), 2, 12
     rows = sweep.run_sweep("cornell-many-lights", {"initial_light_candidates": [1, 4, 32]}, frames=frames,
-                           seeds=seeds, resolution=res, base=NO_REUSE, reference_spp=512, cache_dir=tmp_path,
+                           seeds=seeds, resolution=res, base=NO_REUSE.replace(pixel_filter="centre"),
+                           reference_spp=512, cache_dir=tmp_path,
                            progress=False)
     scene = sweep.load_sweep_scene("cornell-many-lights")
-    ref, _, cached = sweep.load_or_compute_reference(scene.source, scene, res, frames - 1, 512, tmp_path)
+    ref, _, cached = sweep.load_or_compute_reference(scene.source, scene, res, frames - 1, 512, tmp_path,
+                                                     pixel_filter="centre")
     assert cached, "the test must score against the sweep's own reference"
     ref = np.asarray(ref["mean"], np.float64)
     err = {r["initial_light_candidates"]: _pixel_relmse(r["images"], ref) for r in rows}
@@ -229,22 +233,20 @@ def test_bench_vs_mitsuba_agrees_with_reference_on_diffuse_cornell(tmp_path, mit
     Two-sided z-test at alpha = 0.01 with measured standard errors. Old bounds:
     |signed rel. diff| < 2 % and mean |rel. diff| < 6 % (fixed numbers). Measured at
     78b64c9 (scalar_rgb, PoCL 3.0): difference +0.03 % of the mask's light with a
-    standard error of 0.12 % (z = 0.27); the 10 % control has z = 82. Tile-by-tile
-    z-tests are not used yet: our pixel-centre rays against Mitsuba's box filter
-    differ locally (|z| up to 2.6 per 8x8 tile, signs alternating) though not in
-    total."""
+    standard error of 0.12 % (z = 0.27); the 10 % control has z = 82. Both sides now
+    box-filter the pixels (our ``pixel_filter="box"``, Mitsuba's ``box`` rfilter), and
+    our side is the reference with ``hide_emitters``, as Mitsuba's image is."""
     from clrestir.pipeline import Renderer
 
     bench = _bench_vs_mitsuba()
     scene = bench.prune_unused_materials(sweep.load_sweep_scene("cornell-box"))
     assert not any(m.is_glossy for m in scene.materials)
     res = (32, 32)
-    r = Renderer(scene, RenderSettings(resolution=res, mutations=0))
-    ref, ref_se = r.reference(512, seed=7)
-    aovs = r.aovs(0)
+    r = Renderer(scene, RenderSettings(resolution=res, mutations=0, pixel_filter="box"))  # Mitsuba's box rfilter
+    ours, ref_se = r.reference(512, seed=7, hide_emitters=True)  # reflected light, as Mitsuba's hide_emitters
+    aovs = bench.centre_aovs(r)
     mask = bench.interior_mask(aovs)
     assert mask.sum() > 0.4 * mask.size
-    ours = ref - aovs["emission"]
     d = bench.mitsuba_scene_dict(scene, res, 64, tmp_path, hide_emitters=True)
     reps = np.stack([bench.mitsuba_render(d, 64, seed=3 + i)[0] for i in range(8)])  # 8 x 64 = 512 spp
     z_crit = stats.norm.ppf(1.0 - ALPHA / 2)
