@@ -12,7 +12,6 @@ RESULTS markers of docs/covariance.md with the summary tables. About 3-5 minutes
 
 from __future__ import annotations
 
-import shutil
 import sys
 import time
 from pathlib import Path
@@ -38,7 +37,7 @@ MIS = ("pairwise", "constant")  # the renderer's default; the supplement's analy
 def main(seeds, frames, mutations, reference_spp, mis_modes, flip_seeds, out_root):
     from clrestir.cli.main import load_scene_and_settings
     from clrestir.covariance import summary_markdown, run_covariance
-    from clrestir.imageio import atomic_path
+    from clrestir.atomic import copy_file, write_text
 
     muts = [int(x) for x in mutations.split(",")]
     IMG.mkdir(parents=True, exist_ok=True)
@@ -60,7 +59,7 @@ def main(seeds, frames, mutations, reference_spp, mis_modes, flip_seeds, out_roo
                                   reference_spp=reference_spp, out_dir=out, name=name,
                                   flip_seeds=flip_seeds, reference=reference)
             png = IMG / f"covariance-{name}-{mis}.png"
-            shutil.copyfile(out / "correlation_vs_distance.png", png)
+            copy_file(out / "correlation_vs_distance.png", png)
             r0 = rows[0]
             title = (f"{name}, mis={mis}: {res[0]}x{res[1]}, {seeds} seeds, {frames} frames, "
                      f"{r0['spatial_neighbors']} neighbours r={r0['spatial_radius']:g} px, "
@@ -74,8 +73,7 @@ def main(seeds, frames, mutations, reference_spp, mis_modes, flip_seeds, out_roo
     if BEGIN not in text or END not in text:
         raise SystemExit(f"{DOC}: results markers missing")
     a, b = text.index(BEGIN), text.index(END) + len(END)
-    with atomic_path(DOC, ".md") as tmp:
-        tmp.write_text(text[:a] + block + text[b:])
+    write_text(DOC, text[:a] + block + text[b:])
     print(f"wrote {DOC} and {len(sections)} plots in {IMG}", file=sys.stderr)
 
 

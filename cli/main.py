@@ -5,7 +5,10 @@ same name (``initial_light_candidates`` <-> ``--initial-light-candidates``).
 Errors a user can act on print one line and exit 2; an unexpected exception (an
 OpenCL error included) prints one line naming what failed and exits 1; ``--debug``
 shows the traceback instead. Output locations are checked before any work. Ctrl-C
-exits 130 and leaves no partial output file. Success prints only the "wrote ..."
+(SIGINT) exits 130 and SIGTERM exits 143 (128 + the signal number, as a shell reports
+it); both run the same cleanup, so no partial or temporary output file is left
+(clrestir.atomic: every file is complete or absent). A write error (full disk,
+read-only or unwritable folder) is one line naming the file and the cause, exit 2. Success prints only the "wrote ..."
 line; ``--verbose`` (or ``CLRESTIR_VERBOSE=1``) adds the device and kernel build logs.
 """
 
@@ -13,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -142,6 +146,27 @@ def _unexpected(err: BaseException, command: str) -> str:
     return f"{command}: {what}: {msg} (run `clrestir --debug {command} ...` for the traceback)"
 
 
+def _on_sigterm(signum, frame):
+    from clrestir.atomic import Terminated
+
+    raise Terminated()
+
+
+def _interrupted(err: BaseException):
+    """Exit after SIGINT (130) or SIGTERM (143); every atomic write has already
+    removed its temporary on the way here. Further signals are ignored, so a second
+    Ctrl-C cannot turn the exit into a traceback."""
+    from clrestir import atomic
+
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, signal.SIG_IGN)
+    atomic.discard_all()
+    term = isinstance(err, atomic.Terminated) or isinstance(err.__context__, atomic.Terminated)
+    what = "terminated (SIGTERM)" if term else "interrupted"
+    click.echo(f"clrestir: {what}; no partial output left", err=True)
+    sys.exit(143 if term else 130)
+
+
 def _verbose() -> bool:
     return os.environ.get("CLRESTIR_VERBOSE", "") not in ("", "0")
 
@@ -156,9 +181,8 @@ class Main(click.Group):
             if _DEBUG["on"]:
                 raise
             _fail(_one_line(err))
-        except KeyboardInterrupt:
-            click.echo("clrestir: interrupted; no output written", err=True)
-            sys.exit(130)
+        except KeyboardInterrupt as err:
+            _interrupted(err)
         except MemoryError:
             if _DEBUG["on"]:
                 raise
@@ -442,6 +466,9 @@ def main():
     # standalone_mode=False: click's usage errors come back as exceptions, so they can
     # be printed as the one-line "clrestir: error: ..." every other bad input gets
     # (click's own format is a three-line usage block).
+    # SIGTERM (a scheduler, `kill`, a container stop) raises like Ctrl-C, so the same
+    # cleanup runs; without this handler Python would die on the spot.
+    signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         rv = cli.main(prog_name="clrestir", standalone_mode=False)
     except click.UsageError as err:
@@ -454,9 +481,10 @@ def main():
         sys.exit(err.exit_code)
     except click.ClickException as err:
         _fail(err.format_message(), err.exit_code)
-    except click.Abort:
-        click.echo("clrestir: interrupted; no output written", err=True)
-        sys.exit(130)
+    except click.Abort as err:  # an interrupt outside a command (click wraps it)
+        _interrupted(err)
+    except KeyboardInterrupt as err:
+        _interrupted(err)
     sys.exit(rv if isinstance(rv, int) else 0)
 
 

@@ -22,7 +22,8 @@ import numpy as np
 
 from . import metrics
 from .errors import ClrestirError
-from .imageio import atomic_path, rgb_channels, write_exr
+from .atomic import save_figure, write_text
+from .imageio import rgb_channels, write_exr
 from .instruments import duplicate_fraction, shared_fraction
 
 NEAR_DISTANCE = 2.0  # "neighbour" offsets: 0 < |d| <= 2 px
@@ -61,8 +62,7 @@ def render_stack(renderer, settings, seeds: int, frames: int, seed_base: int = 0
 
 
 def _write_text(path: Path, text: str) -> None:
-    with atomic_path(path, path.suffix) as tmp:
-        tmp.write_text(text)
+    write_text(path, text)
 
 
 def _write_csv(path: Path, rows: list[dict], columns) -> None:
@@ -114,8 +114,7 @@ def plot_correlation(curves: dict, path: Path, title: str) -> None:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    with atomic_path(path, ".png") as tmp:
-        fig.savefig(tmp, format="png")
+    save_figure(fig, path, format="png")
     plt.close(fig)
 
 

@@ -1,93 +1,33 @@
 """Image output: multi-channel EXR (OpenEXR 3.x) and a tonemapped PNG (Pillow).
 
-Every file is written to a temporary name in the target folder and renamed into
-place, so a failed or interrupted run never leaves a truncated file.
+Every file goes through ``clrestir.atomic.atomic_path``: complete or absent under
+interrupts, kills and full disks, and one ClrestirError line naming the file and the
+cause on a write error. Each EXR carries a SHA-256 of its pixels in the header
+attribute ``clrestir_sha256``, so ``read_exr(path, verify=True)`` can tell a damaged
+file (a torn cache entry, a bit flip) from a valid one.
 """
 
 from __future__ import annotations
 
-import os
-import tempfile
-from contextlib import contextmanager
+import hashlib
 from pathlib import Path
 
 import numpy as np
 
+from .atomic import atomic_path, cause, check_output_file, check_output_folder  # noqa: F401  (re-exported)
 from .errors import ClrestirError
 
-
-def check_output_file(path) -> Path:
-    """Raise a one-line ClrestirError naming ``path`` unless a file can be written
-    there: its folder exists, is a folder, and accepts a new file (tried for real:
-    ``os.access`` says yes for root in read-only places such as /proc), and ``path``
-    is not a folder or another non-file. Call it before any work."""
-    path, folder = _check_target(path)
-    try:
-        fd, probe = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".check", dir=folder)
-    except OSError as err:
-        raise ClrestirError(f"{path}: cannot create files in {folder} ({err.strerror or err})") from None
-    os.close(fd)
-    os.unlink(probe)
-    return path
+CHECKSUM_ATTR = "clrestir_sha256"
 
 
-def _check_target(path) -> tuple[Path, Path]:
-    path = Path(path)
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.exists():
-        raise ClrestirError(f"{path}: output folder {folder} does not exist")
-    if not folder.is_dir():
-        raise ClrestirError(f"{path}: {folder} is not a folder")
-    if path.is_dir():
-        raise ClrestirError(f"{path}: is a folder, not a file name")
-    if path.exists() and not path.is_file():
-        raise ClrestirError(f"{path}: exists and is not a regular file")
-    return path, folder
-
-
-def check_output_folder(folder) -> Path:
-    """Like check_output_file for a folder that will be created if absent: it is not
-    a file, and its nearest existing ancestor is a folder that accepts new entries."""
-    folder = Path(folder)
-    if folder.exists() and not folder.is_dir():
-        raise ClrestirError(f"{folder}: exists and is not a folder")
-    base = folder
-    while not base.exists():
-        base = base.parent
-    if not base.is_dir():
-        raise ClrestirError(f"{folder}: {base} is not a folder")
-    try:
-        probe = tempfile.mkdtemp(prefix=".clrestir-check-", dir=base)
-    except OSError as err:
-        raise ClrestirError(f"{folder}: cannot create files in {base} ({err.strerror or err})") from None
-    os.rmdir(probe)
-    return folder
-
-
-@contextmanager
-def atomic_path(path: Path, suffix: str):
-    """Yield a temporary path next to ``path``; rename it to ``path`` on success."""
-    path, folder = _check_target(path)
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=folder)
-    except OSError as err:
-        raise ClrestirError(f"{path}: cannot create files in {folder} ({err.strerror or err})") from None
-    # Everything after mkstemp is inside the try: a Ctrl-C (KeyboardInterrupt) can land
-    # on any line, and the temporary file must not outlive it (tests/test_cli.py).
-    try:
-        os.close(fd)
-        # mkstemp creates 0600; give the final file the permissions open() would.
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        yield Path(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+def pixel_digest(channels: dict[str, np.ndarray]) -> str:
+    """SHA-256 over the channel names, shapes, dtypes and float32 bytes, in name order."""
+    h = hashlib.sha256()
+    for name in sorted(channels):
+        a = np.ascontiguousarray(channels[name], dtype=np.float32)
+        h.update(f"{name}:{a.shape}:".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
 
 
 def write_exr(path, channels: dict[str, np.ndarray]) -> None:
@@ -98,17 +38,33 @@ def write_exr(path, channels: dict[str, np.ndarray]) -> None:
     # OpenEXR refuses float64 and writes non-contiguous (flipped) views wrongly
     # without an error: always hand it fresh contiguous float32 arrays.
     data = {k: np.ascontiguousarray(v, dtype=np.float32) for k, v in channels.items()}
-    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage,
+              CHECKSUM_ATTR: pixel_digest(data)}
     with atomic_path(Path(path), ".exr") as tmp:
-        with OpenEXR.File(header, data) as f:
-            f.write(str(tmp))
+        try:
+            with OpenEXR.File(header, data) as f:
+                f.write(str(tmp))
+        except RuntimeError as err:  # OpenEXR reports an OS write error as RuntimeError
+            raise ClrestirError(f"{path}: cannot write ({cause(err)})") from None
 
 
-def read_exr(path) -> dict[str, np.ndarray]:
+def read_exr(path, verify: bool = False) -> dict[str, np.ndarray]:
+    """The channels of an EXR as float32 arrays. ``verify``: raise ClrestirError unless
+    the file carries the pixel checksum write_exr stores and the pixels match it."""
     import OpenEXR
 
-    with OpenEXR.File(str(path), separate_channels=True) as f:
-        return {k: np.array(v.pixels) for k, v in f.channels().items()}
+    try:
+        with OpenEXR.File(str(path), separate_channels=True) as f:
+            chans = {k: np.array(v.pixels) for k, v in f.channels().items()}
+            stored = f.header().get(CHECKSUM_ATTR) if verify else None
+    except (RuntimeError, OSError, ValueError) as err:
+        raise ClrestirError(f"{path}: not a readable EXR ({cause(err)})") from None
+    if verify:
+        if stored is None:
+            raise ClrestirError(f"{path}: no {CHECKSUM_ATTR} checksum in the header")
+        if stored != pixel_digest(chans):
+            raise ClrestirError(f"{path}: pixel checksum mismatch (damaged file)")
+    return chans
 
 
 def rgb_channels(img: np.ndarray, prefix: str = "") -> dict[str, np.ndarray]:

@@ -119,9 +119,9 @@ def validate_grid(grid: dict, base: RenderSettings) -> list[dict]:
         clean[name] = values
     if any(v > 0 for v in clean.get("mutations", [base.mutations])):
         from . import program
-        from .pipeline import MUTATION_FILE
+        from .passes import MUTATE
 
-        if not (program.KERNEL_DIR / MUTATION_FILE).is_file():
+        if not (program.KERNEL_DIR / MUTATE.file).is_file():
             raise ClrestirError("--grid mutations: values > 0 need the mutation kernel (kernels/passes/mutate.cl), "
                                 "which is not in this build")
     configs = [dict(zip(clean, combo)) for combo in itertools.product(*clean.values())]
@@ -206,7 +206,7 @@ def reference_key(scene, resolution, frame: int, spp: int, seed: int = REFERENCE
     cam = scene.camera_at(frame)
     doc = json.dumps(
         {"scene": scene_hash(scene), "camera": dataclasses.astuple(cam), "resolution": list(resolution),
-         "spp": spp, "seed": seed, "kernels": _reference_kernel_hash(), "format": 2},  # 2: + emission AOV
+         "spp": spp, "seed": seed, "kernels": _reference_kernel_hash(), "format": 3},  # 2: + emission AOV; 3: + pixel checksum
         sort_keys=True, default=str,
     )
     return hashlib.sha256(doc.encode()).hexdigest()[:24]
@@ -286,6 +286,32 @@ def _compute_reference(scene_arg, resolution, frame: int, spp: int, seed: int, d
             "emission": aov["emission"].astype(np.float32)}
 
 
+def _read_reference(path: Path, names: dict, resolution) -> dict | None:
+    """A cache entry's arrays, or None (after a one-line warning on stderr) when the
+    entry is not a complete, valid reference: unreadable or truncated EXR, missing
+    checksum (written by an older clrestir or by another tool), pixels that do not
+    match the checksum, a missing channel or the wrong size. Entries are written
+    atomically (clrestir.atomic), so a kill mid-write leaves no entry at all; this
+    check is for what atomicity cannot rule out (a disk or copy that tore the file)."""
+    import sys
+
+    from .imageio import read_exr
+
+    w, h = resolution
+    try:
+        ch = read_exr(path, verify=True)
+        missing = [c for cs in names.values() for c in cs if c not in ch]
+        if missing:
+            raise ClrestirError(f"{path}: no channel {missing[0]!r}")
+        bad = [c for cs in names.values() for c in cs if ch[c].shape != (h, w)]
+        if bad:
+            raise ClrestirError(f"{path}: channel {bad[0]!r} is {ch[bad[0]].shape}, expected {(h, w)}")
+    except ClrestirError as err:
+        print(f"clrestir: warning: reference cache entry damaged, recomputing it: {err}", file=sys.stderr)
+        return None
+    return {k: np.stack([ch[c] for c in cs], -1) for k, cs in names.items()}
+
+
 def load_or_compute_reference(scene_arg, scene, resolution, frame, spp, cache_dir, device_spec=None,
                               progress=False, compute=None) -> tuple[dict, Path, bool]:
     """The reference of ``frame`` from the cache, computing and storing it when absent.
@@ -293,7 +319,7 @@ def load_or_compute_reference(scene_arg, scene, resolution, frame, spp, cache_di
     Returns (arrays, path, was_cached). ``compute`` (a zero-argument callable) replaces
     the local computation, e.g. to run it as a Dask task.
     """
-    from .imageio import read_exr, write_exr
+    from .imageio import write_exr
 
     cache_dir = Path(cache_dir)
     cache_dir.mkdir(parents=True, exist_ok=True)
@@ -302,8 +328,9 @@ def load_or_compute_reference(scene_arg, scene, resolution, frame, spp, cache_di
              "albedo": ("albedo.R", "albedo.G", "albedo.B"), "normal": ("normal.X", "normal.Y", "normal.Z"),
              "emission": ("emission.R", "emission.G", "emission.B")}
     if path.is_file():
-        ch = read_exr(path)
-        return {k: np.stack([ch[c] for c in cs], -1) for k, cs in names.items()}, path, True
+        cached = _read_reference(path, names, resolution)
+        if cached is not None:
+            return cached, path, True
     ref = compute() if compute is not None else _compute_reference(
         scene_arg, resolution, frame, spp, REFERENCE_SEED, device_spec, progress)
     write_exr(path, {c: ref[k][..., i] for k, cs in names.items() for i, c in enumerate(cs)})
@@ -519,10 +546,9 @@ CSV_SKIP = ("images",)
 
 
 def _atomic_text(path: Path, text: str):
-    from .imageio import atomic_path
+    from .atomic import write_text
 
-    with atomic_path(path, path.suffix) as tmp:
-        tmp.write_text(text)
+    write_text(path, text)
 
 
 def rows_to_csv(rows) -> str:
@@ -552,10 +578,9 @@ def rows_to_markdown(rows, knobs) -> str:
 
 
 def _save_fig(fig, path: Path):
-    from .imageio import atomic_path
+    from .atomic import save_figure
 
-    with atomic_path(path, ".png") as tmp:
-        fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight")
+    save_figure(fig, path, format="png", dpi=110, bbox_inches="tight")
 
 
 def plot_pareto(rows, path: Path, title: str = ""):
