@@ -9,10 +9,10 @@ reference cache (clrestir.sweep) and the benchmark reports.
 What holds, and why:
 
 - **Interrupts (SIGINT, SIGTERM) at any moment.** Creating the temporary, publishing
-  it and removing it are each done with SIGINT and SIGTERM *blocked*
-  (``signal.pthread_sigmask``): a signal that arrives then stays pending and is
-  delivered, as KeyboardInterrupt (or ``Terminated``, which the CLI's SIGTERM handler
-  raises), right after the step, where the ``try`` around the whole write sees it.
+  it and removing it are each done with SIGINT and SIGTERM *deferred*
+  (``deferred_signals``): a signal that arrives then is recorded and delivered, as
+  KeyboardInterrupt (or ``Terminated``, which the CLI's SIGTERM handler raises),
+  right after the step, where the ``try`` around the whole write sees it.
   The write itself stays interruptible (a long EXR write is not delayed). So there is
   no instant at which a temporary exists that no cleanup will remove: the bug of
   issue 23 was a SIGINT landing between ``mkstemp`` and the ``try``, or inside the
@@ -50,25 +50,67 @@ class Terminated(KeyboardInterrupt):
 
 
 _DEFERRED = {signal.SIGINT, signal.SIGTERM}
-_CAN_MASK = hasattr(signal, "pthread_sigmask")
 #: live temporaries: name -> None (named files only; O_TMPFILE ones have no name)
 _LIVE: dict[str, None] = {}
 _LIVE_LOCK = threading.Lock()
 
 
+#: signals that arrived inside a critical section and were delivered after it (tests)
+DEFERRED_COUNT = [0]
+
+
 @contextmanager
 def deferred_signals():
-    """Block SIGINT and SIGTERM in this thread for the body; a signal that arrived
-    meanwhile is delivered when the body ends (CPython raises it from
-    ``pthread_sigmask`` itself, i.e. right after the body)."""
-    if not _CAN_MASK:  # pragma: no cover - Windows: no signal masks
+    """Run the body with SIGINT and SIGTERM deferred: a signal that arrives meanwhile
+    is recorded and delivered (its previous handler called: KeyboardInterrupt,
+    ``Terminated``) right after the body.
+
+    Done with Python-level handlers, not ``pthread_sigmask``: a process-directed
+    signal goes to any thread that does not block it (OpenEXR's and PoCL's worker
+    threads), and CPython then runs the Python handler in the main thread, mask or
+    not. Python runs signal handlers only in the main thread, so elsewhere (a Dask
+    worker thread) no interrupt can land in the body and there is nothing to defer.
+    """
+    if threading.current_thread() is not threading.main_thread():
         yield
         return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, _DEFERRED)
+    got: list[int] = []
+
+    def record(signum, frame):
+        got.append(signum)
+
+    previous = {}
     try:
+        for s in _DEFERRED:
+            previous[s] = signal.signal(s, record)
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        # signal.signal runs pending handlers first; one restored already may raise,
+        # which must not leave another signal on ``record`` for good: retry, raise after.
+        raised = None
+        for s, h in previous.items():
+            while True:
+                try:
+                    signal.signal(s, h)
+                    break
+                except BaseException as err:  # noqa: BLE001  re-raised below
+                    raised = raised or err
+        if raised is not None and not got:
+            raise raised
+        if got:
+            DEFERRED_COUNT[0] += len(got)
+            _deliver(got[0], previous.get(got[0]))
+
+
+def _deliver(signum: int, handler) -> None:
+    """Call what ``signum`` would have run had it not been deferred."""
+    if callable(handler):
+        handler(signum, None)
+    elif handler == signal.SIG_DFL or handler is None:
+        if signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        signal.signal(signum, signal.SIG_DFL)
+        os.kill(os.getpid(), signum)  # the default action (terminate), now
 
 
 def cause(err: BaseException) -> str:

@@ -36,20 +36,47 @@ class DaskExecutor:
         self.client = client
 
     def call(self, fn, *args):
-        return self.client.submit(fn, *args, pure=False).result()
+        fut = self.client.submit(fn, *args, pure=False)
+        return _result(fut, f"task {getattr(fn, '__name__', fn)}")
 
     def map(self, calls, progress=True, desc="tasks"):
+        """Results in input order. A task only has a result once its function returned
+        on a worker: a worker that dies mid-task (killed, out of memory) contributes
+        nothing, the scheduler reruns the task on a live worker (a LocalCluster's
+        nanny restarts the dead one), and after ``distributed.scheduler.allowed-failures``
+        deaths the task fails with one ClrestirError naming it. So no result, and no
+        sweep row, ever comes from a partial task."""
         from distributed import as_completed
         from tqdm import tqdm
 
         futures = [self.client.submit(fn, *args, pure=False) for fn, *args in calls]
         index = {f.key: i for i, f in enumerate(futures)}
         out = [None] * len(futures)
-        with tqdm(total=len(futures), desc=desc, unit="task", disable=not progress) as bar:
-            for fut in as_completed(futures):
-                out[index[fut.key]] = fut.result()  # re-raises a task's exception here
-                bar.update(1)
+        done = [False] * len(futures)
+        try:
+            with tqdm(total=len(futures), desc=desc, unit="task", disable=not progress) as bar:
+                for fut in as_completed(futures):
+                    i = index[fut.key]
+                    out[i] = _result(fut, f"task {i} of {len(futures)} ({getattr(calls[i][0], '__name__', '?')})")
+                    done[i] = True
+                    bar.update(1)
+        except BaseException:
+            self.client.cancel(futures)  # an interrupt or a failure: nothing keeps running
+            raise
+        if not all(done):  # as_completed yields each future once; this is a guard, not a path
+            raise ClrestirError(f"{desc}: {done.count(False)} of {len(futures)} tasks returned no result")
         return out
+
+
+def _result(fut, what: str):
+    """A finished future's value; a task whose workers kept dying is one line."""
+    from distributed import KilledWorker
+
+    try:
+        return fut.result()  # re-raises a task's own exception here
+    except KilledWorker as err:
+        raise ClrestirError(f"{what}: its worker died while running it, and again on every retry "
+                            f"(killed, or out of memory): {' '.join(str(err).split())}") from None
 
 
 @contextmanager
