@@ -28,6 +28,7 @@ from clrestir.settings import KNOBS, RenderSettings
 
 DEFAULTS = RenderSettings()
 _DEBUG = {"on": False}
+_EXIT_BY_SIGNAL = {"code": None}  # set by _interrupted: main() then exits at once
 
 
 def _fail(msg: str, code: int = 2):
@@ -164,7 +165,8 @@ def _interrupted(err: BaseException):
     term = isinstance(err, atomic.Terminated) or isinstance(err.__context__, atomic.Terminated)
     what = "terminated (SIGTERM)" if term else "interrupted"
     click.echo(f"clrestir: {what}; no partial output left", err=True)
-    sys.exit(143 if term else 130)
+    _EXIT_BY_SIGNAL["code"] = 143 if term else 130
+    sys.exit(_EXIT_BY_SIGNAL["code"])
 
 
 def _verbose() -> bool:
@@ -463,6 +465,24 @@ import numpy as np  # noqa: E402  (used by commands; kept out of click's import 
 
 
 def main():
+    try:
+        _main()
+    except SystemExit:
+        code = _EXIT_BY_SIGNAL["code"]
+        if code is None:
+            raise
+        # Interrupted: leave now, with that status. Interpreter shutdown is skipped on
+        # purpose: after some interrupts (about 1 in 8 of an interrupted tiny sweep)
+        # CPython's shutdown ended the process by SIGINT (exit -2, no traceback) after
+        # "interrupted" was printed, most likely because the KeyboardInterrupt had
+        # passed through an extension's PyRun_String (pybind11's py::eval), which
+        # flags it as unhandled. Temporaries are gone already (_interrupted).
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+
+
+def _main():
     # standalone_mode=False: click's usage errors come back as exceptions, so they can
     # be printed as the one-line "clrestir: error: ..." every other bad input gets
     # (click's own format is a three-line usage block).
@@ -471,6 +491,10 @@ def main():
     signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         rv = cli.main(prog_name="clrestir", standalone_mode=False)
+        # Done and reported: a signal from here on would only turn the success into
+        # an exit by signal during interpreter shutdown.
+        for s in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(s, signal.SIG_IGN)
     except click.UsageError as err:
         if type(err).__name__ == "NoArgsIsHelpError" and err.ctx is not None:
             click.echo(err.ctx.get_help())  # a bare `clrestir`: the help is the answer

@@ -25,8 +25,10 @@ What holds, and why:
   needs a named link for the few microseconds between ``linkat`` and ``rename``; that
   is the only window in which a kill -9 can leave a ``.NAME.*`` file (a complete one).
   Where ``O_TMPFILE`` is missing (macOS, Windows, some network or overlay file
-  systems) the temporary is a hidden named file ``.NAME.<random>SUFFIX`` beside the
-  target, which only a kill -9 can leave behind.
+  systems) the temporary is a hidden named file ``.NAME.ct-HOST-PID-<random>SUFFIX``
+  beside the target, which only a kill -9 can leave behind. Such leftovers name their
+  writer; ``recover`` (run before the first write into a folder) removes those whose
+  process is gone, as a storage engine's recovery removes orphans at start-up.
 - **Errors** (ENOSPC, EDQUOT, EFBIG, EIO, EACCES, EROFS, EISDIR, ...) become one
   ClrestirError naming the file and the cause; the temporary is removed first.
 """
@@ -34,8 +36,11 @@ What holds, and why:
 from __future__ import annotations
 
 import errno
+import hashlib
 import os
+import re
 import signal
+import socket
 import tempfile
 import threading
 from contextlib import contextmanager
@@ -82,18 +87,21 @@ def deferred_signals():
     previous = {}
     try:
         for s in _DEFERRED:
-            previous[s] = signal.signal(s, record)
+            # None: a handler not installed from Python (an embedding host's): it
+            # could not be put back, so that signal is left alone.
+            if signal.getsignal(s) is not None:
+                previous[s] = signal.signal(s, record)
         yield
     finally:
         # signal.signal runs pending handlers first; one restored already may raise,
         # which must not leave another signal on ``record`` for good: retry, raise after.
         raised = None
         for s, h in previous.items():
-            while True:
+            for _ in range(8):  # each pending signal runs its handler once: a few tries at most
                 try:
                     signal.signal(s, h)
                     break
-                except BaseException as err:  # noqa: BLE001  re-raised below
+                except (KeyboardInterrupt, SystemExit) as err:  # a handler ran: re-raised below
                     raised = raised or err
         if raised is not None and not got:
             raise raised
@@ -146,7 +154,15 @@ def _probe(folder: Path, prefix: str, what) -> None:
     root in read-only places such as /proc); signals deferred so no probe is left."""
     with deferred_signals():
         try:
-            fd, probe = tempfile.mkstemp(prefix=prefix, suffix=".check", dir=folder)
+            flag = getattr(os, "O_TMPFILE", 0)
+            if flag and not _NO_TMPFILE:  # unnamed: even a kill -9 cannot leave the probe
+                try:
+                    os.close(os.open(folder, flag | os.O_WRONLY, 0o600))
+                    return
+                except OSError as err:
+                    if err.errno not in (errno.EOPNOTSUPP, errno.EISDIR, errno.EINVAL, errno.ENOENT):
+                        raise
+            fd, probe = tempfile.mkstemp(prefix=prefix + _tag(), suffix=".check", dir=folder)
         except OSError as err:
             raise ClrestirError(f"{what}: cannot create files in {folder} ({cause(err)})") from None
         os.close(fd)
@@ -178,6 +194,50 @@ def check_output_folder(folder) -> Path:
 
 
 # --------------------------------------------------------------------------- temporaries
+# Every named temporary carries its writer: ``.NAME.ct-HOST-PID-<random>SUFFIX``, so a
+# later run can tell the leftovers of a killed writer from a live writer's file.
+_HOST = hashlib.sha256(socket.gethostname().encode()).hexdigest()[:6]
+_STALE = re.compile(r"^\..*\.ct-([0-9a-f]{6})-(\d+)-[^/]*$")
+_RECOVERED: set = set()
+
+
+def _tag() -> str:
+    return f"ct-{_HOST}-{os.getpid()}-"
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # EPERM: someone else's live process
+        return True
+    return True
+
+
+def recover(folder) -> list[str]:
+    """Remove the named temporaries that writers on this host left when they were
+    killed (kill -9 in the microseconds of a replace, or anywhere where O_TMPFILE is
+    missing): hidden files tagged with a host and a process id that no longer runs.
+    Run once per folder per process, before its first write there. Returns the names."""
+    removed = []
+    try:
+        names = os.listdir(folder)
+    except OSError:
+        return removed
+    for name in names:
+        m = _STALE.match(name)
+        if m and m.group(1) == _HOST and not _alive(int(m.group(2))):
+            try:
+                os.unlink(os.path.join(folder, name))
+                removed.append(name)
+            except OSError:
+                pass
+    return removed
+
+
 def _fsync_folder(folder: Path) -> None:
     """Make the new name durable (a rename is only on disk once its folder is)."""
     try:
@@ -202,7 +262,7 @@ def _unlink(name: str) -> None:
 
 
 def _named(folder: Path, path: Path, suffix: str) -> str:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=folder)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{_tag()}", suffix=suffix, dir=folder)
     with _LIVE_LOCK:
         _LIVE[tmp] = None
     os.close(fd)
@@ -243,7 +303,7 @@ class _Temp:
                 try:  # a new file: one linkat, no name before it is complete
                     os.link(f"/proc/self/fd/{self.fd}", self.path.name, src_dir_fd=dfd, dst_dir_fd=dfd)
                 except FileExistsError:  # replacing: link a hidden name, rename over the old file
-                    base = f".{self.path.name}.{os.urandom(6).hex()}{self.suffix}"
+                    base = f".{self.path.name}.{_tag()}{os.urandom(6).hex()}{self.suffix}"
                     self.name = str(self.folder / base)
                     with _LIVE_LOCK:
                         _LIVE[self.name] = None
@@ -292,6 +352,10 @@ def atomic_path(path, suffix: str = ""):
     ClrestirError naming ``path`` and the cause.
     """
     path, folder = check_target(path)
+    key = os.path.realpath(folder)
+    if key not in _RECOVERED:
+        _RECOVERED.add(key)
+        recover(folder)
     tmp = None
     try:
         with deferred_signals():

@@ -77,7 +77,7 @@ def open_window():
 
 
 img = np.random.default_rng(7).random((8, 6, 3)).astype(np.float32)
-got = {"SIGINT": 0, "SIGTERM": 0, "iterations": 0}
+got = {"SIGINT": 0, "SIGTERM": 0, "iterations": 0, "completed": 0}
 # one write of each kind first: the lazy imports (OpenEXR, Pillow's PNG plugin) must
 # not be what a signal interrupts
 warm = out / ".warm"
@@ -98,6 +98,7 @@ while mode == "forever" or got["SIGINT"] + got["SIGTERM"] < wanted:
             imageio.write_png(f"{stem}.png", img)
             atomic.write_text(f"{stem}.txt", f"frame {i}\n" * 50)
             imageio.write_exr(out / "latest.exr", imageio.rgb_channels(img))  # replaces: the rename path
+            got["completed"] += 1
     except atomic.Terminated:
         got["SIGTERM"] += 1
     except KeyboardInterrupt:

@@ -14,20 +14,23 @@ How the faults are made:
   bytes (Pillow, matplotlib and text writes go through Python file objects).
 - Interrupts: ``tests/fault_child.py`` writes EXR, PNG and text files in a loop while
   this module sends SIGINT and SIGTERM alternately at random delays (uniform 0-4 ms,
-  fixed seed) until the child has taken 300 of them. Why that is enough: the child
-  counts the signals that arrived *inside* the critical windows (create / publish /
-  remove the temporary, deferred by ``clrestir.atomic.deferred_signals``), and the
-  test requires at least 20 of them; measured here, about 1000 of the ~1500 signals
-  sent landed in a window (fsync makes the publish step long), the rest in the writes.
-  The same flood against the pre-issue-23 writer (the negative control) leaves
-  temporaries behind (5 of 300 here), so the check can fail.
+  fixed seed) until the child has taken 300 of them (400-1500 are sent: signals
+  that arrive together coalesce). Why that is enough: the child counts the signals
+  that arrived *inside* the critical windows (create / publish / remove the temporary,
+  deferred by ``clrestir.atomic.deferred_signals``), and the test requires at least
+  20 of them; measured here (2 busy cores, 17 Dec 2026), 300-1800 per run landed in a
+  window (the fsync makes the publish step the longest part of a small write), the
+  rest inside the writes. The same flood against the pre-issue-23 writer (the
+  negative control) left 5-19 temporaries per run, so the check can fail.
 - The CLI end to end: SIGINT, SIGTERM and kill -9 at random delays (fixed seed)
   during ``clrestir render --every-frame`` and ``clrestir sweep`` at 8x8-16x16; one of
   each in the fast run, 6 of each under ``-m slow``.
 - kill -9 on the writer loop at 12 random delays (40 under ``-m slow``): with O_TMPFILE
   the temporary has no name, so nothing can be left.
+- Dask: a task that SIGKILLs its own worker mid-task (rerun elsewhere; rows equal the
+  serial run's), and one that kills every worker (one ClrestirError line).
 
-Takes about 60-80 s on 2 busy cores.
+Takes about 60-80 s on 2 busy cores (the Dask cases about 25 s of it).
 """
 
 from __future__ import annotations
@@ -131,7 +134,8 @@ def test_signal_flood_leaves_only_complete_files(tmp_path, mode):
     # Power: enough signals landed inside the critical windows for a bug there to show.
     assert counts["deferred"] >= 20, counts
     n = assert_complete(out, (8, 6))
-    assert n >= 3 * counts["iterations"] // 4, (n, counts)  # most iterations wrote files
+    # every uninterrupted iteration left its three files (the control that files were written)
+    assert counts["completed"] >= 1 and n >= 3 * counts["completed"], (n, counts)
     print(f"{mode}: {sent} signals sent, {counts} -> {n} complete files, no temporaries")
 
 
@@ -145,8 +149,13 @@ def test_signal_flood_negative_control_old_writer_leaks(tmp_path):
 
 
 def _kill9_loop(tmp_path, kills: int, seed: int):
+    """Kill the writer loop ``kills`` times. A kill in the microseconds between the
+    hidden link and the rename of a *replace* (latest.exr) can leave one complete,
+    tagged ``.latest.exr.ct-HOST-PID-*`` file: allowed only in that form, and
+    ``atomic.recover`` (what the next write into the folder runs) must remove it."""
     rng = random.Random(seed)
     checked = 0
+    orphans = 0
     for k in range(kills):
         out = tmp_path / f"k{k}"
         out.mkdir()
@@ -156,7 +165,14 @@ def _kill9_loop(tmp_path, kills: int, seed: int):
         time.sleep(rng.uniform(0.0, 0.3))
         p.kill()
         p.wait()
+        left = temporaries(out)
+        assert all(n.startswith(f".latest.exr.ct-{atomic._HOST}-{p.pid}-") for n in left), left
+        for n in left:
+            imageio.read_exr(out / n, verify=True)  # complete, only not yet renamed
+        orphans += len(left)
+        assert sorted(atomic.recover(out)) == left
         checked += assert_complete(out, (8, 6))
+    print(f"{kills} kills: {checked} complete files, {orphans} orphaned replace links recovered")
     return checked
 
 
@@ -170,6 +186,19 @@ def test_kill9_at_random_moments_leaves_no_temporary(tmp_path):
 @pytest.mark.skipif(not hasattr(os, "O_TMPFILE"), reason="no O_TMPFILE")
 def test_kill9_many(tmp_path):
     assert _kill9_loop(tmp_path, 40, seed=19) > 0
+
+
+def test_recover_removes_only_dead_writers_temporaries(tmp_path):
+    """Tagged leftovers of a dead process on this host go; a live writer's (ours),
+    another host's and untagged hidden files stay."""
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True).stdout.strip()
+    names = {f".a.exr.ct-{atomic._HOST}-{dead}-x1.exr": False, f".a.exr.ct-{atomic._HOST}-{os.getpid()}-x2.exr": True,
+             f".a.exr.ct-000000-{dead}-x3.exr": True, ".hidden": True, "a.exr": True}
+    for n in names:
+        (tmp_path / n).write_bytes(b"x")
+    assert atomic.recover(tmp_path) == [n for n, keep in names.items() if not keep]
+    assert sorted(os.listdir(tmp_path)) == sorted(n for n, keep in names.items() if keep)
 
 
 # --------------------------------------------------------------------------- full disk, read-only
@@ -462,12 +491,13 @@ EXPECTED = {signal.SIGINT: (130, "interrupted"), signal.SIGTERM: (143, "terminat
 
 
 def _check_cli_exit(rc, err, sig):
+    if rc == 0:  # finished before the signal (sweep): a normal success
+        assert err.startswith("wrote "), err
+        return
     if sig == signal.SIGKILL:
         assert rc == -signal.SIGKILL, (rc, err)
         return
     code, word = EXPECTED[sig]
-    if rc == 0:  # finished before the signal (sweep): a normal success
-        return
     assert rc == code, (rc, err)
     assert "Traceback" not in err and word in err, err
 
@@ -498,7 +528,8 @@ def _sweep_case(tmp_path, sig, delay):
     args = ["sweep", "cornell-box", "--resolution", "8x8", "--frames", "2", "--reference-spp", "4",
             "--mutations", "0", "--grid", "spatial_neighbors=0,1", "-o", str(out), "--cache-dir", str(cache),
             "--no-progress"]
-    rc, err = _signal_cli(tmp_path, args, sig, delay)
+    # from the moment the command is running (it creates the output folder first)
+    rc, err = _signal_cli(tmp_path, args, sig, delay, ready=out.exists)
     _check_cli_exit(rc, err, sig)
     for d in (out, cache):
         if d.exists():
@@ -510,14 +541,14 @@ def _sweep_case(tmp_path, sig, delay):
 def test_cli_sweep_signal_at_a_random_moment(tmp_path, sig):
     """One signal at a random moment of a tiny sweep (startup, reference, tasks or the
     writes): whatever was written is complete, the reference cache entry included."""
-    _sweep_case(tmp_path, sig, random.Random(7 + int(sig)).uniform(1.0, 5.0))
+    _sweep_case(tmp_path, sig, random.Random(7 + int(sig)).uniform(0.0, 4.0))
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL], ids=lambda s: s.name)
 @pytest.mark.parametrize("i", range(6))
 def test_cli_sweep_signal_many(tmp_path, sig, i):
-    _sweep_case(tmp_path, sig, random.Random(1000 * int(sig) + i).uniform(0.5, 8.0))
+    _sweep_case(tmp_path, sig, random.Random(1000 * int(sig) + i).uniform(0.0, 6.0))
 
 
 # --------------------------------------------------------------------------- Dask: a worker killed mid-task
@@ -581,3 +612,34 @@ def test_dask_task_whose_worker_always_dies_is_one_line(monkeypatch):
                 ex.map([(_always_dies,)], progress=False)
     msg = str(e.value)
     assert "\n" not in msg and "task 0 of 1 (_always_dies)" in msg and "worker died" in msg, msg
+
+
+# --------------------------------------------------------------------------- the deferral itself
+def test_deferred_signals_delivers_after_the_body_and_restores_handlers():
+    """A SIGINT or SIGTERM sent inside the section raises only after it; the handlers
+    are the original ones afterwards. Control: the same kill outside raises at once."""
+    def term(signum, frame):
+        raise atomic.Terminated()
+
+    old = signal.signal(signal.SIGTERM, term)
+    try:
+        for sig, exc in ((signal.SIGINT, KeyboardInterrupt), (signal.SIGTERM, atomic.Terminated)):
+            before = (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM))
+            reached = []
+            with pytest.raises(exc):
+                with atomic.deferred_signals():
+                    os.kill(os.getpid(), sig)
+                    for _ in range(1000):  # many eval-breaker checks: the handler would have run
+                        time.sleep(0)
+                    reached.append(True)
+            assert reached == [True]
+            assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == before
+            reached.clear()
+            with pytest.raises(exc):  # control: not deferred outside the section
+                os.kill(os.getpid(), sig)
+                for _ in range(1000):
+                    time.sleep(0)
+                reached.append(True)
+            assert reached == []
+    finally:
+        signal.signal(signal.SIGTERM, old)
