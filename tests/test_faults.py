@@ -134,8 +134,9 @@ def test_signal_flood_leaves_only_complete_files(tmp_path, mode):
     # Power: enough signals landed inside the critical windows for a bug there to show.
     assert counts["deferred"] >= 20, counts
     n = assert_complete(out, (8, 6))
-    # every uninterrupted iteration left its three files (the control that files were written)
-    assert counts["completed"] >= 1 and n >= 3 * counts["completed"], (n, counts)
+    # files were written (an interrupted iteration still publishes the files it finished),
+    # and every uninterrupted iteration left its three
+    assert n >= 1 and n >= 3 * counts["completed"], (n, counts)
     print(f"{mode}: {sent} signals sent, {counts} -> {n} complete files, no temporaries")
 
 
