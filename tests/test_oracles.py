@@ -148,59 +148,6 @@ def test_bsdf_reciprocity(device, bsdf_configs, ggx):
         assert np.mean(_rel_err(bad_a, bad_b) > RTOL) > 0.3
 
 
-FURNACE = [(bc, met, r, t) for (bc, met) in (((1.0, 1.0, 1.0), 0.0), ((1.0, 1.0, 1.0), 1.0), ((0.9, 0.5, 0.2), 0.5))
-           for r in (0.3, 1.0) for t in (0.0, 75.0)]
-N_FURNACE = len(FURNACE) + 2
-ALPHA = sidak(0.01, N_FURNACE)
-
-
-@pytest.fixture(scope="module")
-def ggx_bsdf(device):
-    return Bsdf(device, ggx=True)
-
-
-@pytest.fixture(scope="module")
-def lambert_bsdf(device):
-    return Bsdf(device, ggx=False)
-
-
-def _albedo_estimate(bsdf, params, rough, theta):
-    d, _ = bsdf.sample(params, rough, (0.0, 0.0, 1.0), _wo(theta))
-    ok = d[:, 3] > 0
-    f, _ = bsdf.eval(params, rough, (0.0, 0.0, 1.0), _wo(theta), d[ok, :3])
-    w = np.zeros((len(d), 3))
-    w[ok] = f / d[ok, 3:4].astype(np.float64)
-    return w.mean(0), w.std(0, ddof=1) / np.sqrt(len(d))
-
-
-@pytest.mark.parametrize("bc,met,rough,theta", FURNACE)
-def test_ggx_furnace_matches_oracle_albedo(ggx_bsdf, bc, met, rough, theta):
-    """The importance-sampled albedo E[f cos / pdf] (bsdf_sample, bsdf_eval_cos, the
-    sampled pdf) equals the oracle's quadrature of int f_r cos dw: a z-test per RGB
-    channel (the worst one), two-sided at ALPHA. Single-scattering GGX loses energy,
-    so the expected albedo is the quadrature, not 1. Detects a sampling pdf off by a
-    factor (x2 halves the specular weights) and an f_r that differs from the model
-    (Schlick exponent 4: the negative control below)."""
-    mean, se = _albedo_estimate(ggx_bsdf, (*bc, met), rough, theta)
-    ref = oracles.albedo(bc, met, rough, theta)
-    # the quadrature converged: halving its order moves it by much less than one se
-    assert np.all(np.abs(oracles.albedo(bc, met, rough, theta, order=400) - ref) < 0.25 * se)
-    z = np.abs(mean - ref) / se
-    zc = stats.norm.isf(ALPHA / 2)
-    assert z.max() < zc, (mean, ref, se)
-    if met < 1.0:  # a white metal has F = 1 whatever the exponent
-        bad = oracles.albedo(bc, met, rough, theta, schlick_exp=4)
-        assert (np.abs(mean - bad) / se).max() > zc, (mean, bad, se)
-
-
-def test_lambert_furnace_is_base_color(lambert_bsdf):
-    mean, se = _albedo_estimate(lambert_bsdf, (0.9, 0.5, 0.2, 0.0), 1.0, 40.0)
-    ref = oracles.albedo((0.9, 0.5, 0.2), 0.0, 1.0, 40.0, ggx=False)
-    np.testing.assert_allclose(ref, [0.9, 0.5, 0.2], rtol=1e-9)
-    # cosine sampling is exact importance sampling: every weight equals the base colour
-    np.testing.assert_allclose(mean, ref, rtol=1e-5)
-
-
 # --------------------------------------------------------------------------------------
 # Lights and the integrand
 LIGHTS_SPEC = [
@@ -334,3 +281,58 @@ def test_target_and_light_pdfs_match_oracle(device, ggx):
     assert np.mean(_rel_err(np.array(bad_cos)[lit & tri], ref_t[lit & tri]) > RTOL) > 0.9
     if ggx:
         assert np.mean(_rel_err(np.array(bad_f)[lit], ref_t[lit]) > RTOL) > 0.5
+
+
+# --------------------------------------------------------------------------------------
+# Furnace (statistical; last, as the slowest)
+FURNACE = [(bc, met, r, t) for (bc, met) in (((1.0, 1.0, 1.0), 0.0), ((1.0, 1.0, 1.0), 1.0), ((0.9, 0.5, 0.2), 0.5))
+           for r in (0.3, 1.0) for t in (0.0, 75.0)]
+N_FURNACE = len(FURNACE) + 2
+ALPHA = sidak(0.01, N_FURNACE)
+
+
+@pytest.fixture(scope="module")
+def ggx_bsdf(device):
+    return Bsdf(device, ggx=True)
+
+
+@pytest.fixture(scope="module")
+def lambert_bsdf(device):
+    return Bsdf(device, ggx=False)
+
+
+def _albedo_estimate(bsdf, params, rough, theta):
+    d, _ = bsdf.sample(params, rough, (0.0, 0.0, 1.0), _wo(theta))
+    ok = d[:, 3] > 0
+    f, _ = bsdf.eval(params, rough, (0.0, 0.0, 1.0), _wo(theta), d[ok, :3])
+    w = np.zeros((len(d), 3))
+    w[ok] = f / d[ok, 3:4].astype(np.float64)
+    return w.mean(0), w.std(0, ddof=1) / np.sqrt(len(d))
+
+
+@pytest.mark.parametrize("bc,met,rough,theta", FURNACE)
+def test_ggx_furnace_matches_oracle_albedo(ggx_bsdf, bc, met, rough, theta):
+    """The importance-sampled albedo E[f cos / pdf] (bsdf_sample, bsdf_eval_cos, the
+    sampled pdf) equals the oracle's quadrature of int f_r cos dw: a z-test per RGB
+    channel (the worst one), two-sided at ALPHA. Single-scattering GGX loses energy,
+    so the expected albedo is the quadrature, not 1. Detects a sampling pdf off by a
+    factor (x2 halves the specular weights) and an f_r that differs from the model
+    (Schlick exponent 4: the negative control below)."""
+    mean, se = _albedo_estimate(ggx_bsdf, (*bc, met), rough, theta)
+    ref = oracles.albedo(bc, met, rough, theta)
+    # the quadrature converged: halving its order moves it by much less than one se
+    assert np.all(np.abs(oracles.albedo(bc, met, rough, theta, order=400) - ref) < 0.25 * se)
+    z = np.abs(mean - ref) / se
+    zc = stats.norm.isf(ALPHA / 2)
+    assert z.max() < zc, (mean, ref, se)
+    if met < 1.0:  # a white metal has F = 1 whatever the exponent
+        bad = oracles.albedo(bc, met, rough, theta, schlick_exp=4)
+        assert (np.abs(mean - bad) / se).max() > zc, (mean, bad, se)
+
+
+def test_lambert_furnace_is_base_color(lambert_bsdf):
+    mean, se = _albedo_estimate(lambert_bsdf, (0.9, 0.5, 0.2, 0.0), 1.0, 40.0)
+    ref = oracles.albedo((0.9, 0.5, 0.2), 0.0, 1.0, 40.0, ggx=False)
+    np.testing.assert_allclose(ref, [0.9, 0.5, 0.2], rtol=1e-9)
+    # cosine sampling is exact importance sampling: every weight equals the base colour
+    np.testing.assert_allclose(mean, ref, rtol=1e-5)
