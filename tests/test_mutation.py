@@ -391,36 +391,78 @@ def pixel_pvalues(samples, ref, ref_se):
     return p
 
 
+def aggregate(samples, ref, ref_se, mask, block):
+    """Means over the tested pixels of each block x block tile and of the whole image:
+    (samples (S, n, 1), ref (n, 1), ref_se (n, 1)) for n tiles, and the same for the
+    image (n = 1). Seeds stay independent, so a Welch t-test over seeds stays valid
+    however strongly reuse correlates the pixels within a seed; the reference's pixels
+    are independent (one RNG stream per pixel), so its standard errors add in
+    quadrature."""
+    s, h, w = samples.shape
+    tiles = (np.arange(h)[:, None] // block) * ((w + block - 1) // block) + np.arange(w)[None, :] // block
+    ids = tiles[mask]
+    n = np.bincount(ids)
+    keep = n > 0
+    sm = np.stack([np.bincount(ids, x[mask], minlength=n.size) for x in samples])[:, keep] / n[keep]
+    rm = np.bincount(ids, ref[mask], minlength=n.size)[keep] / n[keep]
+    rse = np.sqrt(np.bincount(ids, ref_se[mask] ** 2, minlength=n.size)[keep]) / n[keep]
+    m = mask.sum()
+    img = (samples[:, mask].mean(axis=1)[:, None, None], np.array([[ref[mask].mean()]]),
+           np.array([[np.sqrt(np.sum(ref_se[mask] ** 2)) / m]]))
+    return (sm[:, :, None], rm[:, None], rse[:, None]), img
+
+
+def scene_decisions(samples, ref, ref_se, tested, alpha):
+    """Three tests of the same seeds, each at Sidak(alpha, 3): per pixel (Sidak over
+    pixels), per 4x4 block (Sidak over blocks) and the image mean. Returns
+    (passed, detail, relative minimum detectable image bias at power 0.5)."""
+    a3 = sidak(alpha, 3)
+    p_pix = pixel_pvalues(samples, ref, ref_se)[tested]
+    blk, img = aggregate(samples, ref, ref_se, tested, 4)
+    p_blk = pixel_pvalues(*blk).ravel()
+    p_img = float(pixel_pvalues(*img).ravel()[0])
+    ok = p_pix.min() > sidak(a3, p_pix.size) and p_blk.min() > sidak(a3, p_blk.size) and p_img > a3
+    se_img = np.sqrt(img[0].var(ddof=1) / samples.shape[0] + img[2][0, 0] ** 2)
+    mde = stats.t.isf(a3 / 2, samples.shape[0] - 1) * se_img / img[1][0, 0]
+    detail = dict(pixel=p_pix.min(), block=p_blk.min(), image=p_img, image_rel=float(img[0].mean() / img[1][0, 0] - 1))
+    return ok, detail, float(mde)
+
+
 def test_mutation_scene_unbiased(cornell):
     """ReSTIR (pairwise MIS, spatial reuse) with every mutation move on matches the
-    reference per pixel (Welch t-tests over independent seeds, Sidak-corrected over
-    pixels at ALPHA). Negative control: the same test rejects mutations whose
-    independence move omits the Hastings ratio."""
+    reference: Welch t-tests over SEEDS independent seeds per pixel, per 4x4 block and
+    of the image mean, each at Sidak(ALPHA, 3) and Sidak-corrected over pixels/blocks.
+    Per-pixel tests over heavy-tailed seed means have little power (a W update
+    inverted, +75 % on the image mean, passed them); the image mean averages the tails.
+    Detectable effect: the image test rejects a relative bias of
+    t(1 - a/2, S-1) se/mean with probability 1/2 -- measured 0.15 % on this scene (we
+    assert it is below 3 %, so the test always has that power). Negative control: the
+    same decisions reject mutations whose independence move omits the Hastings ratio."""
     from clrestir.lights import luminance
 
     r, ref, ref_se = cornell
     ref_l = luminance(ref)
     # luminance's stderr, bounded above by the triangle inequality (channels correlate)
     ref_l_se = ref_se @ np.array([0.2126, 0.7152, 0.0722])
-    # Validity of the t-test: pixels whose direct light is a rare event (per-sample
-    # coefficient of variation of the reference > MAX_CV, e.g. deep penumbrae where
-    # almost every pick is occluded) have heavily skewed seed means; a t-test there
-    # has the wrong size for *any* estimator, so they are left out. The criterion
-    # uses the reference only, never the estimator under test.
+    # Validity of the per-pixel t-test: pixels whose direct light is a rare event
+    # (per-sample coefficient of variation of the reference > MAX_CV, e.g. deep
+    # penumbrae where almost every pick is occluded) have heavily skewed seed means; a
+    # t-test there has the wrong size for *any* estimator, so they are left out. The
+    # criterion uses the reference only, never the estimator under test.
     cv = ref_l_se * np.sqrt(2048) / np.maximum(ref_l, 1e-30)
     tested = (cv < MAX_CV) | (ref_l_se == 0)
     assert tested.mean() > 0.8, f"only {tested.mean():.0%} of the pixels are testable"
-    level = sidak(ALPHA, int(tested.sum()))
     knobs = dict(mutations=3, mutation_independent_prob=0.3, mutation_hop_prob=0.2, mutation_step=0.1)
     good, acc = restir_seed_means(r, **knobs)
-    p = pixel_pvalues(good, ref_l, ref_l_se)[tested]
-    assert p.min() > level, f"min p = {p.min():.3g} over {p.size} pixels (level {level:.3g})"
+    ok, detail, mde = scene_decisions(good, ref_l, ref_l_se, tested, ALPHA)
+    assert ok, detail
+    assert mde < 0.03, f"image-level test too weak: detectable bias {mde:.1%}"
     assert 0.0 < acc < 1.0
     bad, _ = restir_seed_means(
         r, test_flags=C["CLR_TEST_NO_HASTINGS"], mutations=3, mutation_independent_prob=1.0, mutation_hop_prob=0.0
     )
-    pb = pixel_pvalues(bad, ref_l, ref_l_se)[tested]
-    assert pb.min() < level, f"negative control not rejected: min p = {pb.min():.3g}"
+    ok_bad, detail_bad, _ = scene_decisions(bad, ref_l, ref_l_se, tested, ALPHA)
+    assert not ok_bad, f"negative control not rejected: {detail_bad}"
 
 
 def test_mutation_acceptance_rate_falls_with_step(cornell):

@@ -1,10 +1,19 @@
 """Every shipped scene renders: a small ReSTIR render has no NaN, Inf or negative
 pixel, a clean device error buffer, and an image mean that agrees with the
 reference estimator's (a plausible mean checked against an independent estimator,
-not a number copied from a previous run)."""
+not a number copied from a previous run).
+
+The image-mean check is a Welch t-test of SEEDS independent ReSTIR seeds against the
+reference's image mean (Welch-Satterthwaite degrees of freedom: about SEEDS - 1,
+as the reference's standard error is far smaller), two-sided at ALPHA = 0.01, Sidak
+over the scenes. Power: the test rejects a relative bias of MAX_MDE or more with
+probability >= 1/2, checked in the test from the measured standard errors.
+(Until 2026-12-17 the bound was 5 standard errors of 8 seeds under a normal
+approximation, "alpha = 6e-7", really 1.6e-3 under t(7), and 5-9 % of the mean.)"""
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from clrestir.pipeline import Renderer
 from clrestir.scene import load_scene
@@ -13,7 +22,9 @@ from clrestir.settings import RenderSettings
 
 SCENES = {s.name: s.path for s in shipped_scenes()}
 LUM = np.array([0.2126, 0.7152, 0.0722])
-SEEDS = 8
+SEEDS = 24
+ALPHA = 0.01
+MAX_MDE = 0.05  # the test must resolve a 5 % bias of the image mean
 
 
 @pytest.mark.parametrize(
@@ -37,7 +48,15 @@ def test_shipped_scene_renders_plausibly(device, name):
     ref_mean = float((ref @ LUM).mean())
     assert ref_mean > 0, "the camera sees no light at all"
     means = np.array(means)
-    se = np.hypot(means.std(ddof=1) / np.sqrt(SEEDS), float(np.sqrt(((ref_se @ LUM) ** 2).sum())) / ref.size * 3)
-    # image mean within 5 standard errors of the reference mean (|z| < 5, α ≈ 6e-7 per
-    # scene under normality; the heavy tails of ReSTIR estimates make it less strict)
-    assert abs(means.mean() - ref_mean) < 5 * se + 1e-6 * ref_mean, (means.mean(), ref_mean, se)
+    a = means.var(ddof=1) / SEEDS
+    b = float(np.sum((ref_se @ LUM) ** 2)) / (ref.shape[0] * ref.shape[1]) ** 2  # pixels independent
+    dof = (a + b) ** 2 / (a**2 / (SEEDS - 1) + b**2 / (512 - 1))
+    level = 1 - (1 - ALPHA) ** (1 / len(SCENES))  # Sidak over the scenes
+    t_crit = stats.t.isf(level / 2, dof)
+    se = np.sqrt(a + b)
+    t = (means.mean() - ref_mean) / se
+    assert abs(t) < t_crit, (means.mean(), ref_mean, se, t_crit)
+    mde = t_crit * se / ref_mean
+    assert mde < MAX_MDE, f"detectable bias {mde:.1%} > {MAX_MDE:.0%}: more seeds needed"
+    # negative control: the same decision rejects these seeds scaled by 1 + 2 MAX_MDE
+    assert abs(means.mean() * (1 + 2 * MAX_MDE) - ref_mean) / (se * (1 + 2 * MAX_MDE)) > t_crit
