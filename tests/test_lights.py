@@ -4,7 +4,6 @@ Randomised decisions in this module share alpha = 0.01 (Sidak-corrected, ALPHA);
 every chi-square test has a negative control that must be rejected.
 """
 
-import time
 
 import numpy as np
 import pyopencl as cl
@@ -83,13 +82,11 @@ def test_build_lights_without_emitters():
     assert light_kinds_mask(lights) == 0
 
 
-def test_alias_table_exact_and_fast():
+def test_alias_table_exact():
     rng = np.random.default_rng(21)
     w = np.concatenate([rng.pareto(1.0, 200_000), np.zeros(100), [1e7], rng.random(50_000) * 1e-9])
     rng.shuffle(w)
-    t0 = time.perf_counter()
-    thr, al, pmf = alias_table_f64(w)
-    elapsed = time.perf_counter() - t0
+    thr, al, pmf = alias_table_f64(w)  # timed in benchmarks/bench_host_timings.py
     implied = alias_implied_pmf(thr, al)
     # float64 rounding of the cumulative sums ends up in the last columns: ~1e-13 in
     # probability, far below the float32 storage error (6e-8 relative) on the device.
@@ -101,7 +98,6 @@ def test_alias_table_exact_and_fast():
     assert not np.allclose(alias_implied_pmf(thr, moved), pmf, rtol=1e-9, atol=1e-12)
     assert np.all(implied[w == 0] == 0.0)  # zero-power entries are never picked
     assert np.all((thr >= 0) & (thr <= 1))
-    assert elapsed < 2.0, f"alias table of {w.size} took {elapsed:.2f} s"
     with pytest.raises(ValueError):
         alias_table_f64([1.0, -1.0])
 

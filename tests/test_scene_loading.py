@@ -6,7 +6,6 @@ code in this test, not copied from the loader's output.
 
 import json
 import re
-import time
 import warnings
 
 import numpy as np
@@ -32,9 +31,7 @@ def _load(path):
 
 @pytest.fixture(scope="module")
 def spheres(shared_scenes):
-    t = time.perf_counter()
-    s = _load(shared_scenes / SPHERES)
-    return s, time.perf_counter() - t
+    return _load(shared_scenes / SPHERES)  # load time: benchmarks/bench_host_timings.py
 
 
 # --- every shared file -------------------------------------------------------------
@@ -175,8 +172,7 @@ def test_scene_loading_gltf_camera(shared_scenes):
 
 
 def test_scene_loading_instanced_spheres(shared_scenes, spheres):
-    s, seconds = spheres
-    assert seconds < 10.0
+    s = spheres
     doc = json.loads((shared_scenes / SPHERES).read_text())
     acc = doc["accessors"]
     sphere_pos = doc["meshes"][0]["primitives"][0]["attributes"]["POSITION"]

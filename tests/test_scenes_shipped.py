@@ -3,7 +3,6 @@ and camera motion its construction implies. Expected numbers are derived here fr
 each scene is built (12 triangles per box, 20*4^level per icosphere, ...)."""
 
 import math
-import time
 import tomllib
 
 import numpy as np
@@ -256,16 +255,13 @@ def test_veach_mis_numbers(loaded):
     assert s.camera.fov == 28.0 and s.resolution == (768, 512)
 
 
-def test_large_scene_about_a_million_triangles_fast():
-    t0 = time.perf_counter()
-    s = load_scene(by_name()["large"].path)
-    elapsed = time.perf_counter() - t0
+def test_large_scene_about_a_million_triangles():
+    s = load_scene(by_name()["large"].path)  # load time: benchmarks/bench_host_timings.py
     g = generators.large(seed=3, triangles=1_000_000, level=3, emissive_fraction=0.05)
     assert abs(s.triangle_count - 1_000_000) < 20 * 4**3  # within one sphere of the target
     assert s.triangle_count == 2 + g.stats["spheres"] * g.stats["triangles_per_sphere"]
     assert s.emissive_triangle_count == g.stats["emissive_spheres"] * 20 * 4**3 > 0
     assert s.positions.dtype == np.float32 and s.indices.dtype == np.int32 and s.normals.shape == s.positions.shape
-    assert elapsed < 10.0  # "a few seconds"; typically under one
 
 
 def test_generator_bad_param_is_one_line_scene_error(tmp_path):
