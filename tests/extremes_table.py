@@ -12,17 +12,27 @@ Relations (each one can fail):
   linear       image(s * Le) / s == image(Le), same seed (rtol LINEAR_RTOL): every
                weight, target and pdf ratio is homogeneous in Le.
   translate    the scene and camera moved by 1e5 (every coordinate a multiple of
-               1/128, so the float32 geometry is exactly the same triangles): mean
-               image within TRANSLATE_RTOL and per-pixel relative L1 within
-               TRANSLATE_L1 of the untranslated image (hit points lose ~4e-3 absolute
-               precision at 1e5, so exact equality cannot hold).
+               1/128, so the float32 geometry is exactly the same triangles): the
+               translated ReSTIR image over MEAN_SEEDS seeds matches the translated
+               scene's reference (the mean test below). Hit points lose ~4e-3
+               absolute precision at 1e5, so a same-seed comparison cannot be exact;
+               that the reference keeps its mean is tested apart (test_extremes.py).
   scale        geometry and camera scaled by s: radiance is scale-free, so the image
-               equals the unscaled one within LINEAR_RTOL (same seed).
+               equals the unscaled one within LINEAR_RTOL (same seed); below s = 1
+               (fixed-size ray offsets) the mean test against the unscaled reference.
   small-light  image / A is the same for two tiny lights (far-field limit, 1e-6 rel.).
   zero         every pixel exactly 0 (lights facing away, no emitters).
   emission     one emissive triangle alone: pixels show exactly Le or 0.
   reference    ReSTIR over SEEDS independent seeds matches the reference estimator
                per pixel: Welch t-test, Sidak-corrected over pixels at REF_ALPHA.
+
+The mean test (every linear, scale, small-light and translate case, beside its exact
+relation, which a bug that scales with emission would keep): the image mean and
+each 4x4 block mean of ReSTIR's last frame over MEAN_SEEDS independent seeds
+against the reference estimator's (MEAN_REF_SPP samples), Welch t-tests with
+Satterthwaite degrees of freedom, family-wise MEAN_ALPHA over every decision of the
+fast matrix (Sidak). The detail string reports the detectable relative bias of the
+image test (power 1/2).
 """
 
 from __future__ import annotations
@@ -36,26 +46,21 @@ from pathlib import Path
 
 import numpy as np
 
-from clrestir.pipeline import MUTATION_FILE, Renderer
-from clrestir.program import KERNEL_DIR
+from clrestir.pipeline import Renderer
 from clrestir.scene import shapes
 from clrestir.scene.model import Camera, Material, Scene
 from clrestir.settings import RenderSettings
 
-HAS_MUTATION = (Path(KERNEL_DIR) / MUTATION_FILE).is_file()
-
 RES = (12, 12)
 FRAMES = 4
 LINEAR_RTOL = 1e-4  # float32: ~1e-7 per operation, a few hundred operations per pixel
-# float32 spacing at 1e5 is 2^-7: hit points move by up to ~4e-3 (0.4 % of the unit
-# distances here), targets by ~1 %, and at some pixels the same random numbers then
-# pick another candidate; measured: mean 1.7e-2, L1 1.8e-2 (with a 256-ulp ray offset
-# every lit pixel went black: 1.9e-1).
-TRANSLATE_RTOL = 0.03
-TRANSLATE_L1 = 0.05
 SEEDS = 24
 REF_SPP = 4096
 REF_ALPHA = 1e-3  # family-wise, per case
+MEAN_SEEDS = 16
+MEAN_REF_SPP = 1024
+MEAN_ALPHA = 0.01  # family-wise over every mean-test decision of the fast matrix
+MEAN_RELATIONS = ("linear", "scale", "small-light", "translate")
 EXPECTED_ZERO_ERRORS = {"STACK_OVERFLOW": 0, "NAN_DROP": 0, "NEGATIVE_DROP": 0, "NAN_RADIANCE": 0, "BAD_LIGHT": 0}
 CAMERA = dict(origin=(0.0, 0.75, 2.25), target=(0.0, 0.0, -0.25), up=(0.0, 1.0, 0.0), fov=50.0)
 
@@ -143,7 +148,7 @@ class Case:
     relation: str | None = None  # see the module docstring
     relation_args: dict = field(default_factory=dict)
     slow: bool = False
-    needs_mutation: bool = False
+    needs_mutation: bool = False  # a mutation case (its settings already set mutations)
     warns: str | None = None  # substring of an expected warning
 
 
@@ -229,6 +234,8 @@ class Outcome:
     warnings: list
     relation_ok: bool | None = None
     relation_detail: str = ""
+    mean_ok: bool | None = None  # the mean test (module docstring); None when not run
+    mean_detail: str = ""
 
     @property
     def max_pixel(self) -> float:
@@ -263,7 +270,78 @@ def run_case(case: Case, device=None, check_relation: bool = True) -> Outcome:
     if check_relation and case.relation:
         ok, detail = RELATIONS[case.relation](case, scene, settings, out, r, device)
         out.relation_ok, out.relation_detail = bool(ok), detail
+        if case.relation in MEAN_RELATIONS and case.relation != "translate" and not (
+                case.relation == "scale" and not case.relation_args["per_pixel"]):
+            ok, detail, _ = mean_test(scene, settings, device)
+            out.mean_ok, out.mean_detail = bool(ok), detail
     return out
+
+
+def _n_mean_decisions() -> int:
+    """Decisions of the mean test over the fast matrix: 2 per case (image, blocks)."""
+    return 2 * sum(1 for c in CASES if not c.slow and c.relation in MEAN_RELATIONS)
+
+
+def _welch(samples, ref, ref_se, ref_n):
+    """Two-sided Welch t p-values of per-seed means samples (S, n) against reference
+    means ref (n,) with standard errors ref_se from ref_n samples each; with the
+    detectable relative bias (power 1/2) at level `level` computed by the caller."""
+    from scipy import stats
+
+    s = samples.shape[0]
+    a = samples.var(axis=0, ddof=1) / s
+    b = ref_se**2
+    var = a + b
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (samples.mean(axis=0) - ref) / np.sqrt(var)
+        dof = var**2 / (a**2 / (s - 1) + b**2 / (ref_n - 1))
+    dof = np.where(np.isfinite(dof), np.maximum(dof, 1.0), s - 1)
+    p = 2 * stats.t.sf(np.abs(t), dof)
+    exact = var <= 0
+    p[exact] = np.where(np.abs(samples.mean(axis=0) - ref)[exact] <= 1e-6 * max(float(np.max(ref)), 1e-30), 1.0, 0.0)
+    return p, np.sqrt(var), dof
+
+
+def mean_test(scene: Scene, settings: RenderSettings, device=None, reference_scene: Scene | None = None,
+              scale_reference: float = 1.0, seeds: int = MEAN_SEEDS):
+    """Image mean and 4x4 block means of ReSTIR's last frame over ``seeds`` seeds
+    against the reference estimator on ``reference_scene`` (default: the same scene).
+    Each decision at Sidak(MEAN_ALPHA, number of mean-test decisions of the fast
+    matrix); blocks Sidak-corrected over the blocks. Returns (passed, detail,
+    detectable relative bias of the image test). Seeds are independent, so the t-tests
+    hold however reuse correlates pixels within a seed; reference pixels are
+    independent, so their standard errors add in quadrature."""
+    from scipy import stats
+
+    level = 1.0 - (1.0 - MEAN_ALPHA) ** (1.0 / _n_mean_decisions())
+    r = Renderer(scene, settings, device)
+    imgs = []
+    for k in range(seeds):
+        r.set_settings(settings.replace(seed=2000 + k))
+        imgs.append(r.render(settings.frames).image.astype(np.float64).mean(axis=2))
+    imgs = np.array(imgs)
+    rr = r if reference_scene is None else Renderer(reference_scene, settings, device)
+    ref, ref_se = rr.reference(MEAN_REF_SPP, seed=97, frame=settings.frames - 1)
+    # grey scenes: the channel mean's standard error is at most the channels' mean one
+    ref, ref_se = ref.mean(axis=2) * scale_reference, ref_se.mean(axis=2) * scale_reference
+    h, w = ref.shape
+    if ref.mean() <= 0:
+        return False, "reference image black", np.inf
+    tiles = (np.arange(h)[:, None] // 4) * ((w + 3) // 4) + np.arange(w)[None, :] // 4
+    n = np.bincount(tiles.ravel())
+    agg = lambda x: np.bincount(tiles.ravel(), x.ravel(), minlength=n.size) / n
+    blk = np.array([agg(x) for x in imgs])
+    blk_ref = agg(ref)
+    blk_se = np.sqrt(np.bincount(tiles.ravel(), (ref_se**2).ravel(), minlength=n.size)) / n
+    p_img, se_img, dof = _welch(imgs.mean(axis=(1, 2))[:, None], np.array([ref.mean()]),
+                                np.array([np.sqrt(np.sum(ref_se**2)) / ref.size]), MEAN_REF_SPP)
+    p_blk, _, _ = _welch(blk, blk_ref, blk_se, MEAN_REF_SPP)
+    blk_level = 1.0 - (1.0 - level) ** (1.0 / n.size)
+    mde = float(stats.t.isf(level / 2, dof[0]) * se_img[0] / ref.mean())
+    ok = bool(p_img[0] >= level and p_blk.min() >= blk_level)
+    rel = imgs.mean() / ref.mean() - 1
+    return ok, (f"mean test: image {rel:+.2%} (p {p_img[0]:.1e}, level {level:.1e}, detectable {mde:.1%}), "
+                f"blocks min p {p_blk.min():.1e} (level {blk_level:.1e})"), mde
 
 
 def _max_rel(a, b):
@@ -287,12 +365,10 @@ def rel_linear(case, scene, settings, out, r, device):
 def rel_translate(case, scene, settings, out, r, device):
     sc = dict(case.scene)
     sc.pop("translate")
-    _, base, _ = render(build_scene(**sc), settings, device)
-    a, b = out.image.astype(np.float64), base.image.astype(np.float64)
-    mean_rel = abs(a.mean() - b.mean()) / max(b.mean(), 1e-30)
-    l1 = float(np.abs(a - b).sum() / max(np.abs(b).sum(), 1e-30))
-    ok = mean_rel <= TRANSLATE_RTOL and l1 <= TRANSLATE_L1 and b.mean() > 0
-    return ok, f"translate: mean rel {mean_rel:.1e}, L1 rel {l1:.1e}"
+    # against the translated scene's own reference: the reference itself moves by
+    # +1.5 % at 1e5 (tests/test_extremes.py::test_translation_keeps_reference_mean)
+    ok, detail, _ = mean_test(scene, settings, device)
+    return ok, "translated, vs its reference: " + detail
 
 
 def rel_scale(case, scene, settings, out, r, device):
@@ -301,10 +377,8 @@ def rel_scale(case, scene, settings, out, r, device):
     _, base, _ = render(build_scene(**sc), settings, device)
     a, b = out.image.astype(np.float64), base.image.astype(np.float64)
     if not case.relation_args["per_pixel"]:
-        mean_rel = abs(a.mean() - b.mean()) / max(b.mean(), 1e-30)
-        l1 = float(np.abs(a - b).sum() / max(np.abs(b).sum(), 1e-30))
-        ok = mean_rel <= TRANSLATE_RTOL and l1 <= TRANSLATE_L1 and b.mean() > 0
-        return ok, f"scale: mean rel {mean_rel:.1e}, L1 rel {l1:.1e}"
+        ok, detail, _ = mean_test(scene, settings, device, reference_scene=build_scene(**sc))
+        return ok, "scaled vs unscaled reference: " + detail
     err = np.abs(a - b)
     tol = LINEAR_RTOL * np.abs(b) + 1e-6 * max(float(np.max(b)), 1e-30)
     frac = float(np.mean(err > tol))
@@ -405,15 +479,14 @@ def main(argv=None) -> int:
     for case in CASES:
         if (case.slow and not args.all) or args.match not in case.name:
             continue
-        if case.needs_mutation and not HAS_MUTATION:
-            rows.append((case.name, "-", "-", "skipped: no kernels/passes/mutate.cl"))
-            continue
         out = run_case(case)
         ok_err, bad = errors_explained(out)
-        good = out.finite_nonneg and ok_err and out.relation_ok is not False
+        good = out.finite_nonneg and ok_err and out.relation_ok is not False and out.mean_ok is not False
         failed += not good
         errs = ",".join(f"{k}={v}" for k, v in out.errors.items() if v) or "0"
         rel = f"{'ok' if out.relation_ok else 'FAIL'} {out.relation_detail}" if case.relation else "-"
+        if out.mean_ok is not None:
+            rel += f"; {'ok' if out.mean_ok else 'FAIL'} {out.mean_detail}"
         fin = "" if out.finite_nonneg else " NON-FINITE/NEG"
         rows.append((case.name, f"{out.max_pixel:.4g}{fin}", errs, rel))
         print(f"{rows[-1][0]:44s} {rows[-1][1]:>12s} {rows[-1][2]:>8s}  {rows[-1][3]}", file=sys.stderr, flush=True)

@@ -23,8 +23,6 @@ def _param(case):
     marks = []
     if case.slow:
         marks.append(pytest.mark.slow)
-    if case.needs_mutation and not E.HAS_MUTATION:
-        marks.append(pytest.mark.skip(reason="kernels/passes/mutate.cl not present yet"))
     return pytest.param(case, id=case.name.replace(" ", "_"), marks=marks)
 
 
@@ -36,6 +34,8 @@ def test_extremes_case(device, case):
     assert ok, f"{case.name}: unexplained device anomaly counts {bad}"
     if case.relation:
         assert out.relation_ok, f"{case.name}: {out.relation_detail}"
+    if out.mean_ok is not None:
+        assert out.mean_ok, f"{case.name}: {out.mean_detail}"
     if not case.warns:
         assert not [w for w in out.warnings if "emitter" in w], out.warnings
 
@@ -46,6 +46,44 @@ def test_extremes_reference_negative_control(device):
     ok, detail, _ = E.reference_test(E.build_scene(**case.scene), E.settings_for(case), device,
                                      scale_reference=1.03)
     assert not ok, f"a 3 % biased reference passed: {detail}"
+
+
+def test_extremes_mean_negative_control(device):
+    """The mean test rejects a 10 % bias (a reference scaled by 1.1) at the same seeds and
+    level, and its detectable bias is below that: it has power against errors that
+    keep the image linear in the emission."""
+    case = next(c for c in E.CASES if c.name == "mis balance")
+    scene, st = E.build_scene(**case.scene), E.settings_for(case)
+    ok, detail, mde = E.mean_test(scene, st, device, scale_reference=1.1)
+    assert not ok, f"a 10 % biased reference passed: {detail}"
+    assert mde < 0.1, detail
+
+
+def _reference_image_mean(scene, st, device, spp=4096):
+    """Image mean of the reference estimator and its standard error (pixels independent)."""
+    m, se = Renderer(scene, st, device).reference(spp, seed=5)
+    return float(m.mean()), float(np.sqrt(np.sum(se.mean(axis=2) ** 2)) / (m.shape[0] * m.shape[1]))
+
+
+@pytest.mark.xfail(strict=True, reason="reference image mean +1.5 % (~90 standard errors) with the scene moved by "
+                   "1e5 (kernels: hit points / ray origins far from the origin; issue 14 item 6)")
+def test_translation_keeps_reference_mean(device):
+    """The reference estimator's image mean is the same with the scene and camera moved
+    by 1e5 (geometry exactly representable): two-sample z-test of the image means at
+    alpha = 0.01. Float32 hit points snap to 2^-7 there, which moves individual pixels
+    but has no systematic sign on this scene, so any mean shift beyond the standard
+    errors is a bias of the far-from-origin arithmetic. Negative control: the same test
+    rejects a 2 % dimmer light (the size of the shift observed)."""
+    from scipy import stats
+
+    case = next(c for c in E.CASES if c.name == "translated 1e5")
+    st = E.settings_for(case)
+    a, sa = _reference_image_mean(E.build_scene(**case.scene), st, device)
+    b, sb = _reference_image_mean(E.build_scene(), st, device)
+    d, _ = _reference_image_mean(E.build_scene(radiance=5.0 * 0.98), st, device)
+    zc = stats.norm.isf(0.01 / 2)
+    assert abs(d - b) / np.hypot(sb, sb) > zc  # the control is rejected
+    assert abs(a - b) / np.hypot(sa, sb) < zc, (a, b, sa, sb)
 
 
 def test_extremes_linear_negative_control(device):
@@ -121,7 +159,7 @@ def test_guard_pdf_clamped_light_touching_surface(device):
                   np.array([0, 0, 1, 1], np.int32),
                   [Material("floor", roughness=0.3), Material("light", (0, 0, 0), 0, 1, (10, 10, 10))],
                   camera=Camera((0.0, 0.6, 1.6), (0.0, 0.0, 0.0), (0, 1, 0), 60.0))
-    for mut in (0, 1) if E.HAS_MUTATION else (0,):
+    for mut in (0, 1):
         r = Renderer(scene, E.RenderSettings(resolution=(16, 16), frames=4, seed=1, mutations=mut), device)
         img = r.render(4).image
         assert np.all(np.isfinite(img)) and img.min() >= 0 and img.max() > 0
@@ -151,8 +189,6 @@ def _leaning_normal_scene(light_y: float) -> Scene:
 
 @pytest.mark.parametrize("mutations", [0, 1])
 def test_guard_light_tested_against_geometric_normal(device, mutations):
-    if mutations and not E.HAS_MUTATION:
-        pytest.skip("kernels/passes/mutate.cl not present yet")
     st = E.RenderSettings(resolution=(12, 12), frames=4, seed=2, mutations=mutations)
     behind = Renderer(_leaning_normal_scene(-0.1), st, device)
     img = behind.render(4).image
