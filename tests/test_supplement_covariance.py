@@ -42,6 +42,13 @@ Each empirical covariance (mean of centred products over N independent trials, w
 its sample standard error) is z-tested against its formula at α = 0.01 in total,
 Šidák-corrected over the PASS_TESTS tests that must accept. Negative control: the
 swapped formulas must be rejected at the same per-test level.
+
+clrestir's own instrument (clrestir/covariance.py reports metrics.pixel_variance and
+metrics.mean_correlation_jackknife over seeds) is run on the same trials laid out as
+a stack of 1 x 2 images (one trial = one seed): its correlation at offset (1, 0)
+must match the formulas' ρ = Cov / sqrt(Var¹ Var²), z-tested with its own jackknife
+standard error at α = 0.01 (Šidák over INSTRUMENT_TESTS), the swapped formula's ρ
+rejected.
 """
 
 from __future__ import annotations
@@ -50,12 +57,15 @@ import numpy as np
 import pytest
 from scipy import integrate
 
+from clrestir import metrics
 from stat_tools import sidak, z_test
 
 ALPHA = 0.01
 PASS_TESTS = 6  # z-tests below that a correct formula must pass
 ALPHA_EACH = sidak(ALPHA, PASS_TESTS)
 M = 2  # inputs per receiving pixel
+INSTRUMENT_TRIALS = 4000  # the jackknife is O(S^2)
+INSTRUMENT_TESTS = 2
 
 
 def target_s(x):
@@ -174,7 +184,8 @@ def runs():
     out = {}
     for i, (mutation, mc, _, n) in enumerate(CASES):
         f1, f2 = simulate(1000 + i, n, mc, mutation)
-        out[(mutation, mc)] = (empirical_cov(f1, f2), f1.var(ddof=1), f2.var(ddof=1))
+        out[(mutation, mc)] = (empirical_cov(f1, f2), f1.var(ddof=1), f2.var(ddof=1),
+                               np.stack([f1[:INSTRUMENT_TRIALS], f2[:INSTRUMENT_TRIALS]], axis=1)[:, None, :])
     return out
 
 
@@ -205,8 +216,30 @@ def test_supplement_variance_barely_changes_while_covariance_drops(runs):
     with mutations while the covariance between the two pixels collapses. Stated
     thresholds: variance within ±25 %, covariance below 5 % of its no-mutation value
     (predicted here: about +13 % and 0.6 %)."""
-    (cov0, _), v1_0, v2_0 = runs[("none", 4)]
+    (cov0, _), v1_0, v2_0, _ = runs[("none", 4)]
     for key in (("limit", 4), ("mh", 4)):
-        (cov_m, se_m), v1_m, v2_m = runs[key]
+        (cov_m, se_m), v1_m, v2_m, _ = runs[key]
         assert abs(v1_m / v1_0 - 1) < 0.25 and abs(v2_m / v2_0 - 1) < 0.25, (key, v1_0, v1_m, v2_0, v2_m)
         assert cov_m + 3 * se_m < 0.05 * cov0, (key, cov0, cov_m)
+
+
+@pytest.mark.parametrize("mutation,which", [("none", "no-mutation"), ("limit", "many-mutations")])
+def test_covariance_instrument_on_supplement_model(runs, mutation, which):
+    """clrestir's instrument measures the supplement's covariance: on a stack of 1 x 2
+    'images' (F¹, F²) over INSTRUMENT_TRIALS seeds, metrics.pixel_variance equals the
+    per-pixel sample variance and metrics.mean_correlation_jackknife at offset (1, 0)
+    matches rho = formula / sqrt(Var¹ Var²) (variances from all trials) within its
+    jackknife standard error; the swapped formula's rho is rejected. (The sample r is
+    biased towards 0 by ~rho (1 - rho^2) / (2 S) < 1e-4 here, far below the se.)"""
+    from scipy import stats
+
+    (_, _), v1, v2, stack = runs[(mutation, 4)]
+    var = metrics.pixel_variance(stack)
+    np.testing.assert_allclose(var[0], stack[:, 0, :].var(axis=0, ddof=1), rtol=1e-12)
+    r, se = metrics.mean_correlation_jackknife(stack, [(1, 0)])
+    assert r == pytest.approx(metrics.correlation_by_offset(stack, 1.0)[(1, 0)], rel=1e-12)
+    zc = stats.norm.isf(sidak(ALPHA, INSTRUMENT_TESTS) / 2)
+    rho = formula(which, 4)[0] / np.sqrt(v1 * v2)
+    assert abs(r - rho) / se < zc, (r, se, rho)
+    bad = formula(SWAP[which], 4)[0] / np.sqrt(v1 * v2)
+    assert abs(r - bad) / se > zc, (r, se, bad)
