@@ -303,17 +303,18 @@ def _welch(samples, ref, ref_se, ref_n):
 
 
 def mean_test(scene: Scene, settings: RenderSettings, device=None, reference_scene: Scene | None = None,
-              scale_reference: float = 1.0, seeds: int = MEAN_SEEDS):
+              scale_reference: float = 1.0, seeds: int = MEAN_SEEDS, alpha: float = MEAN_ALPHA,
+              n_decisions: int | None = None):
     """Image mean and 4x4 block means of ReSTIR's last frame over ``seeds`` seeds
     against the reference estimator on ``reference_scene`` (default: the same scene).
-    Each decision at Sidak(MEAN_ALPHA, number of mean-test decisions of the fast
-    matrix); blocks Sidak-corrected over the blocks. Returns (passed, detail,
+    Each decision at Sidak(alpha, n_decisions) (default: MEAN_ALPHA over the mean-test
+    decisions of the fast matrix); blocks Sidak-corrected over the blocks. Returns (passed, detail,
     detectable relative bias of the image test). Seeds are independent, so the t-tests
     hold however reuse correlates pixels within a seed; reference pixels are
     independent, so their standard errors add in quadrature."""
     from scipy import stats
 
-    level = 1.0 - (1.0 - MEAN_ALPHA) ** (1.0 / _n_mean_decisions())
+    level = 1.0 - (1.0 - alpha) ** (1.0 / (n_decisions or _n_mean_decisions()))
     r = Renderer(scene, settings, device)
     imgs = []
     for k in range(seeds):
