@@ -225,6 +225,9 @@ def test_bsdf_ggx_white_furnace(ggx, rough):
     if rough == 0.03:
         assert np.all(metal[np.array(FURNACE_THETA) <= 80.0] >= 0.98), metal
     else:
-        lo, _ = _albedo(ggx, (1.0, 1.0, 1.0, 1.0), 0.03, 80.0)
-        hi, _ = _albedo(ggx, (1.0, 1.0, 1.0, 1.0), rough, 80.0)
-        assert hi[1] < lo[1]
+        lo, se_lo = _albedo(ggx, (1.0, 1.0, 1.0, 1.0), 0.03, 80.0)
+        hi, se_hi = _albedo(ggx, (1.0, 1.0, 1.0, 1.0), rough, 80.0)
+        # one-sided z-test of the difference (independent batches? no: the same
+        # uniforms; the se of a difference of positively correlated estimates is at
+        # most the sum of the two)
+        assert (lo[1] - hi[1]) / (se_lo[1] + se_hi[1]) > Z_CRIT, (lo, hi, se_lo, se_hi)

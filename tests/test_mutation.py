@@ -467,17 +467,30 @@ def test_mutation_scene_unbiased(cornell):
 
 def test_mutation_acceptance_rate_falls_with_step(cornell):
     """The pipeline reports the acceptance rate; on a real scene it is strictly
-    between 0 and 1 and falls as the random-walk step grows (walk moves only)."""
+    between 0 and 1 and falls as the random-walk step grows (walk moves only): each
+    consecutive pair of steps by a one-sided Welch t-test over 4 independent seeds
+    (the rate of one seed's 2 frames is one sample), alpha = 0.01 Sidak over the 3
+    pairs. (Until 2026-12-17: a strict decrease of single-seed rates, no error bar.)
+    Negative control: with the pair reversed the same test finds no fall."""
     r = cornell[0]
+    steps = (0.01, 0.05, 0.2, 0.5)
     rates = []
-    for step in (0.01, 0.05, 0.2, 0.5):
-        r.set_settings(r.settings.replace(seed=7, mutations=2, mutation_independent_prob=0.0,
-                                          mutation_hop_prob=0.0, mutation_step=step))
-        acc = []
-        r.render(frames=3, on_frame=lambda fr: acc.append(fr.acceptance_rate))
-        assert all(a is not None for a in acc)
-        rates.append(float(np.mean(acc)))
-    assert all(0.0 < a < 1.0 for a in rates), rates
-    assert all(x > y for x, y in zip(rates, rates[1:])), f"acceptance by step: {rates}"
+    for step in steps:
+        per_seed = []
+        for seed in range(4):
+            r.set_settings(r.settings.replace(seed=7 + seed, mutations=2, mutation_independent_prob=0.0,
+                                              mutation_hop_prob=0.0, mutation_step=step))
+            acc = []
+            r.render(frames=2, on_frame=lambda fr: acc.append(fr.acceptance_rate))
+            assert all(a is not None for a in acc)
+            per_seed.append(float(np.mean(acc)))
+        rates.append(np.array(per_seed))
+    assert all(np.all((0.0 < a) & (a < 1.0)) for a in rates), rates
+    level = sidak(0.01, len(steps) - 1)
+    for x, y in zip(rates, rates[1:]):
+        p = stats.ttest_ind(x, y, equal_var=False, alternative="greater").pvalue
+        assert p < level, f"acceptance by step: {[a.mean() for a in rates]} (p {p:.2g})"
+    # negative control: the same test does not find the rate rising with the step
+    assert stats.ttest_ind(rates[1], rates[0], equal_var=False, alternative="greater").pvalue > level
     r.set_settings(r.settings.replace(mutations=0))
     assert r.render(frames=1).acceptance_rate is None
