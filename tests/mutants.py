@@ -141,12 +141,12 @@ CATALOGUE = [
       "INFINITY, params->mis", "temporal confidence cap skipped", [CONF, UNB]),
     M("temporal-current-eye", "kernels/passes/temporal.cl", "float3 prev_eye = params->prev_cam_origin.xyz;",
       "float3 prev_eye = params->cam_origin.xyz;", "temporal input's target from the current camera", [CONF]),
-    M("temporal-motion-sign", "kernels/passes/temporal.cl", "+ 0.5f + motion.x, py = (float)(pixel / w) + 0.5f + motion.y;",
-      "+ 0.5f - motion.x, py = (float)(pixel / w) + 0.5f - motion.y;", "motion vector followed backwards",
-      [UNB, "tests/test_pipeline.py"]),
+    M("temporal-surface-mismatch", "kernels/passes/temporal.cl", "prev_surfaces, prev_reservoirs, &prev_pixel, &prev_item",
+      "prev_surfaces, prev_reservoirs, &pixel, &prev_item", "history's target on the previous surface at the current pixel",
+      [UNB, CONF]),
     # ---- spatial (kernels/passes/spatial.cl)
-    M("spatial-self-neighbour", "kernels/passes/spatial.cl", "|| (nx == x && ny == y))", ")",
-      "spatial reuse may pick the pixel itself as a neighbour", [CONF, UNB]),
+    M("spatial-neighbour-own-surface", "kernels/passes/spatial.cl", "        nsurf[n] = q;\n", "        nsurf[n] = pixel;\n",
+      "neighbour's target evaluated on the receiving pixel's surface", [CONF, UNB]),
     # ---- mutations (kernels/restir/mutation.h)
     M("mutation-w-inverted", "kernels/restir/mutation.h", "float w_new = w * (tx / ty);", "float w_new = w * (ty / tx);",
       "the mutation's W update inverted", [MUT]),
@@ -163,7 +163,7 @@ CATALOGUE = [
     # ---- RNG (kernels/common/rng.h)
     M("rng-sub-ignored", "kernels/common/rng.h", "return rng_init(seed, pixel, frame, pass | (sub << 4));",
       "return rng_init(seed, pixel, frame, pass);", "the sample index does not change the stream (R samples correlated)",
-      ["tests/test_rng.py", UNB]),
+      ["tests/test_rng.py", "tests/test_duplicates.py", UNB]),
     M("rng-next-not-advanced", "kernels/common/rng.h", "inline float rng_next(Rng* r)\n{\n    r->key.w += 1u;",
       "inline float rng_next(Rng* r)\n{\n    r->key.w += 0u;", "rng_next returns the same number every call",
       ["tests/test_rng.py", "tests/test_ris.py"]),
@@ -175,6 +175,17 @@ CATALOGUE = [
     M("gbuffer-no-half-pixel", "kernels/passes/gbuffer.cl", "float px = (float)(pixel % w) + 0.5f, py = (float)(pixel / w) + 0.5f;",
       "float px = (float)(pixel % w), py = (float)(pixel / w);", "primary rays through pixel corners, motion still for centres",
       ["tests/test_pipeline.py", UNB]),
+]
+
+# Bugs that do not bias any estimate, so no unbiasedness test can catch them; listed
+# here (--list) instead of in the catalogue, with the reason.
+EQUIVALENT = [
+    ("temporal-motion-sign", "kernels/passes/temporal.cl: motion vector followed backwards. The history then comes "
+     "from another pixel, but GRIS evaluates its MIS weights on the surface it came from, so the estimate stays "
+     "unbiased (only less history is reused)."),
+    ("spatial-self-neighbour", "kernels/passes/spatial.cl: the pixel itself accepted as a neighbour. GRIS is "
+     "unbiased for dependent inputs (linearity of expectation over the inputs), so a copy of the canonical input "
+     "changes the variance, not the mean."),
 ]
 
 
@@ -277,6 +288,7 @@ def main(argv=None) -> int:
     if a.list:
         for m in cat:
             print(f"{m.name:32s} {m.file:30s} {m.desc}")
+        print("\nequivalent (not run):\n" + "\n".join(f"  {n}: {why}" for n, why in EQUIVALENT))
         return 0
     if a.only:
         unknown = set(a.only) - {m.name for m in cat}
