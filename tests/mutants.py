@@ -106,7 +106,7 @@ CATALOGUE = [
     M("initial-no-bsdf-mixture", "kernels/passes/initial.cl",
       "        float p_mix = ((float)nl * lp.pdf + (float)nb * bsdf_pdf_area(sp, lp)) / m;\n        float w = p_mix > 0.0f ? t",
       "        float p_mix = ((float)nl * lp.pdf) / m;\n        float w = p_mix > 0.0f ? t",
-      "light candidates ignore the BSDF half of the mixture", [UNB]),
+      "light candidates ignore the BSDF half of the mixture", [UNB, "tests/test_paths.py"]),
     M("initial-confidence-0", "kernels/passes/initial.cl", "    r.confidence = 1.0f;\n", "    r.confidence = 0.5f;\n",
       "initial confidence 0.5 instead of 1", [UNB, CONF]),
     # ---- reservoir (kernels/restir/reservoir.h)
@@ -169,7 +169,7 @@ CATALOGUE = [
       ["tests/test_rng.py", "tests/test_ris.py"]),
     # ---- shading and reference
     M("shade-no-spp-average", "kernels/passes/shade.cl", "L += sum / (float)params->samples_per_pixel;", "L += sum;",
-      "R reservoir samples summed, not averaged", [UNB]),
+      "R reservoir samples summed, not averaged", ["tests/test_paths.py", UNB]),
     M("reference-balance-dropped", "kernels/passes/reference.cl", "float den = lp.pdf + bsdf_pdf_area(sp, lp);",
       "float den = lp.pdf;", "reference light strategy without the MIS denominator", [UNB]),
     M("gbuffer-no-half-pixel", "kernels/passes/gbuffer.cl", "float px = (float)(pixel % w) + 0.5f, py = (float)(pixel / w) + 0.5f;",
