@@ -228,13 +228,17 @@ def test_temporal_confidence_cap(device, cap):
     assert np.all(out["confidence"] <= (cap + 1) * cur["confidence"] * (1 + TOL))
 
 
+@pytest.mark.parametrize("moved", [False, True], ids=["static", "moved"])
 @pytest.mark.parametrize("mode", ["balance", "pairwise"])
-def test_temporal_target_uses_previous_camera(device, mode):
+def test_temporal_target_uses_previous_camera(device, mode, moved):
     """The history's target p_1(x_0) in the canonical's MIS weight is evaluated on the
     previous surface seen from the previous eye (ALGORITHM.md §2.3). With an empty
     history (so only the canonical is streamed) W_out = m_0 = c_0 p_0 / (c_0 p_0 + c_1 p_1)
     for k = 1 in both modes; the eye moves by 1.2 units over glossy surfaces, so p_1
-    from the current eye differs (negative control, same check)."""
+    from the current eye differs (negative control, same check). 'moved': motion
+    vectors of +1 px and a different previous G-buffer, so the history's surface is
+    prev_surfaces[pixel + 1] (the surface at the current pixel index gives another
+    weight: second negative control); the last pixel has no history (unchanged)."""
     rng = np.random.default_rng(2113)
     lights, alias = _lights()
     surf = _floor_surfaces(rng, W)
@@ -244,14 +248,23 @@ def test_temporal_target_uses_previous_camera(device, mode):
     cur["confidence"] = c0
     prev = _reservoirs(W)
     prev["confidence"] = c1
-    out = _temporal(device, lights, alias, surf, surf, prev, cur, cam_origin=eye, prev_cam_origin=prev_eye,
+    prev_surf = _floor_surfaces(np.random.default_rng(2115), W) if moved else surf.copy()
+    if moved:
+        surf["motion"][:, 0] = 1.0
+    out = _temporal(device, lights, alias, surf, prev_surf, prev, cur, cam_origin=eye, prev_cam_origin=prev_eye,
                     temporal_cap=20.0, mis=layout.MIS_MODES[mode])
-    p1 = _targets(device, lights, alias, surf, prev_eye, sel)
-    p1_wrong = _targets(device, lights, alias, surf, eye, sel)
+    hist = np.roll(prev_surf, -1) if moved else prev_surf  # the history's surface of each pixel
+    p1 = _targets(device, lights, alias, hist, prev_eye, sel)
+    p1_wrong = _targets(device, lights, alias, hist, eye, sel)
     m0 = lambda q: c0 * p0 / (c0 * p0 + c1 * q)
-    np.testing.assert_allclose(out["ucw"], m0(p1), rtol=1e-4)
+    n = W - 1 if moved else W
+    np.testing.assert_allclose(out["ucw"][:n], m0(p1)[:n], rtol=1e-4)
     # the configuration discriminates: the current eye's target moves m_0 beyond the tolerance
-    assert np.mean(np.abs(m0(p1_wrong) / m0(p1) - 1) > 1e-3) > 0.8
+    assert np.mean(np.abs(m0(p1_wrong) / m0(p1) - 1)[:n] > 1e-3) > 0.8
+    if moved:
+        assert out["ucw"][-1] == 1.0 and out["confidence"][-1] == c0  # no history beyond the edge
+        p1_here = _targets(device, lights, alias, prev_surf, prev_eye, sel)  # the surface at the current index
+        assert np.mean(np.abs(m0(p1_here) / m0(p1) - 1)[:n] > 1e-3) > 0.8
 
 
 def test_spatial_confidence_adds_accepted_neighbours(device):
