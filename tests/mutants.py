@@ -35,6 +35,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 DESELECT = ["--deselect", "tests/test_sweep.py::test_bench_vs_mitsuba_agrees_with_reference_on_diffuse_cornell"]
+# test_sweep.py is left out of the full-suite runs unless --with-sweep: on 2026-12-17 it
+# failed unmutated (a machine-tuned threshold and Mitsuba's JIT, issue 14), and with -x
+# a failure there would be reported as catching every mutant.
+SKIP_SWEEP = ["--ignore", "tests/test_sweep.py"]
 IGNORE = shutil.ignore_patterns(".venv", ".git", "__pycache__", "*.egg-info", ".pytest_cache", "out", "*.exr", "*.png")
 
 
@@ -259,7 +263,7 @@ def _pytest(tree: Path, paths: list, timeout: float) -> tuple[str, str, float]:
     return "caught", f"pytest exit {proc.returncode} ({out.strip().splitlines()[-1][:60] if out.strip() else ''})", dt
 
 
-def run_one(m: Mutant, quick: bool, timeout: float) -> dict:
+def run_one(m: Mutant, quick: bool, timeout: float, with_sweep: bool = False) -> dict:
     tmp, tree = _scratch(ROOT)
     try:
         if not _apply(tree, m):
@@ -268,7 +272,7 @@ def run_one(m: Mutant, quick: bool, timeout: float) -> dict:
         first = [t for t in m.tests if (tree / t).is_file()]
         status, test, dt = _pytest(tree, first, timeout) if first else ("survived", "", 0.0)
         if status == "survived" and not quick:
-            status, test, dt2 = _pytest(tree, first + ["tests"], timeout)
+            status, test, dt2 = _pytest(tree, first + ["tests"] + ([] if with_sweep else SKIP_SWEEP), timeout)
             dt += dt2
         return dict(name=m.name, status=status, test=test, seconds=dt)
     finally:
@@ -283,6 +287,7 @@ def main(argv=None) -> int:
     ap.add_argument("--jobs", type=int, default=1, help="mutants run at once (default 1)")
     ap.add_argument("--timeout", type=float, default=900.0, help="seconds per pytest run (default 900)")
     ap.add_argument("--no-baseline", action="store_true", help="skip the unmutated run of the listed tests")
+    ap.add_argument("--with-sweep", action="store_true", help="include tests/test_sweep.py in full-suite runs")
     a = ap.parse_args(argv)
     cat = CATALOGUE
     if a.list:
@@ -312,7 +317,7 @@ def main(argv=None) -> int:
     rows = []
 
     def one(m):
-        r = run_one(m, a.quick, a.timeout)
+        r = run_one(m, a.quick, a.timeout, a.with_sweep)
         print(f"{r['name']:32s} {r['status']:15s} {r['seconds']:8.0f}  {r['test']}", flush=True)
         return r
 

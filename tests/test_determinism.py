@@ -18,8 +18,6 @@ def _render(device, seed, mutations=0, frames=4):
 
 @pytest.mark.parametrize("mutations", [0, 1])
 def test_determinism_same_seed_bit_identical(device, mutations):
-    if mutations and not E.HAS_MUTATION:
-        pytest.skip("kernels/passes/mutate.cl not present yet")
     a, b = _render(device, 11, mutations), _render(device, 11, mutations)
     assert a.tobytes() == b.tobytes()
     assert a.max() > 0
@@ -27,8 +25,6 @@ def test_determinism_same_seed_bit_identical(device, mutations):
 
 @pytest.mark.parametrize("mutations", [0, 1])
 def test_determinism_different_seed_differs(device, mutations):
-    if mutations and not E.HAS_MUTATION:
-        pytest.skip("kernels/passes/mutate.cl not present yet")
     a, b = _render(device, 11, mutations), _render(device, 12, mutations)
     assert a.tobytes() != b.tobytes()
     # not just one pixel: most lit pixels change
