@@ -34,6 +34,8 @@ def test_extremes_case(device, case):
     assert ok, f"{case.name}: unexplained device anomaly counts {bad}"
     if case.relation:
         assert out.relation_ok, f"{case.name}: {out.relation_detail}"
+    if out.mean_ok is not None:
+        assert out.mean_ok, f"{case.name}: {out.mean_detail}"
     if not case.warns:
         assert not [w for w in out.warnings if "emitter" in w], out.warnings
 
@@ -44,6 +46,44 @@ def test_extremes_reference_negative_control(device):
     ok, detail, _ = E.reference_test(E.build_scene(**case.scene), E.settings_for(case), device,
                                      scale_reference=1.03)
     assert not ok, f"a 3 % biased reference passed: {detail}"
+
+
+def test_extremes_mean_negative_control(device):
+    """The mean test rejects a 10 % bias (a reference scaled by 1.1) at the same seeds and
+    level, and its detectable bias is below that: it has power against errors that
+    keep the image linear in the emission."""
+    case = next(c for c in E.CASES if c.name == "mis balance")
+    scene, st = E.build_scene(**case.scene), E.settings_for(case)
+    ok, detail, mde = E.mean_test(scene, st, device, scale_reference=1.1)
+    assert not ok, f"a 10 % biased reference passed: {detail}"
+    assert mde < 0.1, detail
+
+
+def _reference_image_mean(scene, st, device, spp=4096):
+    """Image mean of the reference estimator and its standard error (pixels independent)."""
+    m, se = Renderer(scene, st, device).reference(spp, seed=5)
+    return float(m.mean()), float(np.sqrt(np.sum(se.mean(axis=2) ** 2)) / (m.shape[0] * m.shape[1]))
+
+
+@pytest.mark.xfail(strict=True, reason="reference image mean +1.5 % (~90 standard errors) with the scene moved by "
+                   "1e5 (kernels: hit points / ray origins far from the origin; issue 14 item 6)")
+def test_translation_keeps_reference_mean(device):
+    """The reference estimator's image mean is the same with the scene and camera moved
+    by 1e5 (geometry exactly representable): two-sample z-test of the image means at
+    alpha = 0.01. Float32 hit points snap to 2^-7 there, which moves individual pixels
+    but has no systematic sign on this scene, so any mean shift beyond the standard
+    errors is a bias of the far-from-origin arithmetic. Negative control: the same test
+    rejects a 2 % dimmer light (the size of the shift observed)."""
+    from scipy import stats
+
+    case = next(c for c in E.CASES if c.name == "translated 1e5")
+    st = E.settings_for(case)
+    a, sa = _reference_image_mean(E.build_scene(**case.scene), st, device)
+    b, sb = _reference_image_mean(E.build_scene(), st, device)
+    d, _ = _reference_image_mean(E.build_scene(radiance=5.0 * 0.98), st, device)
+    zc = stats.norm.isf(0.01 / 2)
+    assert abs(d - b) / np.hypot(sb, sb) > zc  # the control is rejected
+    assert abs(a - b) / np.hypot(sa, sb) < zc, (a, b, sa, sb)
 
 
 def test_extremes_linear_negative_control(device):
