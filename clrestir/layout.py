@@ -257,7 +257,7 @@ FRAME_PARAMS = _s(
     ("depth_threshold", "float", "reuse rejected if |d_q - d_r| > this * d_q"),
     ("test_flags", "uint", "CLR_TEST_* bits: deliberately wrong variants for negative-control tests"),
     ("mutation_hop_prob", "float", "probability of a triangle hop: same (u,v) on a uniformly chosen emissive triangle"),
-    ("pad0", "uint", "padding"),
+    ("mutation_read_target", "uint", "on-read mutation: CLR_READ_TARGET_NEIGHBOR or _RECEIVER (kernels/restir/mutation.h)"),
     ("pad1", "uint", "padding"),
     ("pad2", "uint", "padding"),
 )
@@ -302,6 +302,9 @@ CONSTANTS = {
     "CLR_TEST_NO_HASTINGS": 1,
     "CLR_TEST_NO_AREA_JACOBIAN": 2,
     "CLR_TEST_CLAMP_WALK": 4,
+    "CLR_TEST_READ_MIXED_TARGET": 8,  # on-read chain: accept with one pixel's p-hat, update W with the other's
+    "CLR_READ_TARGET_NEIGHBOR": 0,
+    "CLR_READ_TARGET_RECEIVER": 1,
     "CLR_BVH_STACK_SIZE": 64,
     # Work-group size of every pass kernel (reqd_work_group_size): fixed, because PoCL
     # compiles a kernel once per local size and specialises its work-item loops to it.

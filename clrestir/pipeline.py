@@ -5,6 +5,9 @@ arrow that reads a neighbour's result is a global barrier:
 
     gbuffer -> initial_candidates -> temporal_reuse -> mutate -> spatial_reuse -> shade
 
+(``mutation_placement`` moves the mutate pass; ``on-read`` replaces it by chains run
+inside spatial reuse on every borrowed copy, kernel ``spatial_reuse_mutate``.)
+
 Reservoir ring (RTXDI-style, three buffers): ``work`` holds the initial
 candidates and is updated in place by temporal reuse and the mutation pass (both
 read only their own pixel there); spatial reuse reads ``work`` at neighbours and
@@ -327,6 +330,8 @@ class Renderer:
             normal_threshold=s.normal_threshold,
             depth_threshold=s.depth_threshold,
             test_flags=self.test_flags,
+            mutation_read_target=CONSTANTS["CLR_READ_TARGET_RECEIVER" if s.mutation_placement == "on-read-receiver"
+                                           else "CLR_READ_TARGET_NEIGHBOR"],
         )
         vals.update(extra)
         for k, v in vals.items():
@@ -398,9 +403,16 @@ class Renderer:
             )
         if s.mutation_placement == "after-temporal":
             self._mutate(self.surfaces[cur], self.work, ev)
-        ev["spatial"] = self._launch(
-            "spatial_reuse", n_items, d.lights, d.alias, self.surfaces[cur], self.work, self.final[cur]
-        )
+        on_read = s.mutation_placement.startswith("on-read") and s.mutations > 0
+        if on_read:  # every borrowed copy mutated by the receiver's chain (restir/mutation.h)
+            ev["spatial"] = self._launch(
+                "spatial_reuse_mutate", n_items, d.nodes8, d.blocks, d.lights, d.alias, self.surfaces[cur], self.work,
+                self.final[cur], self._mut_stats,
+            )
+        else:
+            ev["spatial"] = self._launch(
+                "spatial_reuse", n_items, d.lights, d.alias, self.surfaces[cur], self.work, self.final[cur]
+            )
         if s.mutation_placement == "after-spatial":
             self._mutate(self.surfaces[cur], self.final[cur], ev)
         ev["shade"] = self._launch(
@@ -410,7 +422,7 @@ class Renderer:
         cl.enqueue_copy(q, img, self.image)
         errors = self._read_errors()
         acc = None
-        if "mutation" in ev:
+        if "mutation" in ev or on_read:
             props, accs = layout.mutation_counts(self._read_mutation_stats())
             acc = accs / props if props else 0.0
         stage_ms = {k: (e.profile.end - e.profile.start) * 1e-6 for k, e in ev.items()}

@@ -12,6 +12,7 @@
 #define CLR_PASS_SHADE 5u
 #define CLR_PASS_REFERENCE 6u
 #define CLR_PASS_TEST 7u
+#define CLR_PASS_READ_MUTATION 8u /* on-read mutation chains inside spatial reuse */
 
 typedef struct {
     uint4 key; /* (pixel, frame ^ seed-hash, pass, dimension counter) */

@@ -33,16 +33,6 @@ inline void mutate_item(__global const Bvh8Node* nodes, __global const Triangle4
     reservoirs[item] = r;
 }
 
-/* *lo, *hi += v as one 64-bit number under concurrent adds: the adder whose add
- * wraps the low word (old + v < old) is the one that carries, exactly once. Read only
- * after the kernel has finished. */
-inline void clr_atomic_add64(volatile __global uint* lo, volatile __global uint* hi, uint v)
-{
-    uint old = atomic_add(lo, v);
-    if (old + v < old)
-        atomic_inc(hi);
-}
-
 CLR_PASS_KERNEL void mutate(__global const Bvh8Node* nodes, __global const Triangle4* tris, __global const Light* lights,
                      __global const AliasEntry* alias, __global const Surface* surfaces,
                      __global Reservoir* reservoirs, __global MutationStats* stats, __global uint* errors,
@@ -50,25 +40,8 @@ CLR_PASS_KERNEL void mutate(__global const Bvh8Node* nodes, __global const Trian
 {
     uint proposals = 0u, accepts = 0u;
     mutate_item(nodes, tris, lights, alias, surfaces, reservoirs, errors, params, &proposals, &accepts);
-    /* Counts summed per work-group, one atomic pair per group: an atomic per item on
-     * the same two words cost ~20 % of this pass on a 2-core CPU (cache-line
-     * ping-pong). Every item reaches the barrier (no early return above). A group's
-     * sum is at most CLR_LOCAL_SIZE * mutations per frame (settings cap mutations
-     * so that it fits 32 bits). */
+    /* Counts summed per work-group (mutation_stats_group_add). Every item reaches
+     * the barrier there (no early return above). */
     __local uint wg_props[CLR_LOCAL_SIZE], wg_accs[CLR_LOCAL_SIZE];
-    uint lid = (uint)get_local_id(0);
-    wg_props[lid] = proposals;
-    wg_accs[lid] = accepts;
-    barrier(CLK_LOCAL_MEM_FENCE);
-    if (lid == 0u) {
-        uint p = 0u, a = 0u;
-        for (uint i = 0u; i < (uint)CLR_LOCAL_SIZE; ++i) {
-            p += wg_props[i];
-            a += wg_accs[i];
-        }
-        if (p)
-            clr_atomic_add64(&stats->proposals_lo, &stats->proposals_hi, p);
-        if (a)
-            clr_atomic_add64(&stats->accepts_lo, &stats->accepts_hi, a);
-    }
+    mutation_stats_group_add(wg_props, wg_accs, proposals, accepts, stats);
 }

@@ -3,15 +3,22 @@
  * (golden-angle) spiral with a per-pixel random rotation, so offsets are well spread
  * and independent across pixels. Neighbours whose normal or depth differs are
  * skipped (the decision does not depend on their samples, so no bias).
- * Reads `reservoirs` at other pixels, writes `out`: a separate enqueue. */
+ * Reads `reservoirs` at other pixels, writes `out`: a separate enqueue. With on-read
+ * mutation (spatial_reuse_mutate) every borrowed copy is first mutated by this
+ * pixel's own chain (restir/mutation.h, "On-read mutation"). */
 #include "clr_layout.h"
 #include "common/math.h"
 #include "common/rng.h"
 #include "restir/gris.h"
 
-CLR_PASS_KERNEL void spatial_reuse(__global const Light* lights, __global const AliasEntry* alias,
-                            __global const Surface* surfaces, __global const Reservoir* reservoirs,
-                            __global Reservoir* out, __global uint* errors, __global const FrameParams* params)
+/* One (pixel, sample) item. on_read = 0: plain GRIS; 1: on-read mutation of every
+ * borrowed copy (restir/mutation.h), proposals / accepts counted into *proposals,
+ * *accepts. nodes/tris are read only by on-read chains with visibility. */
+inline void spatial_item(__global const Bvh8Node* nodes, __global const Triangle4* tris,
+                         __global const Light* lights, __global const AliasEntry* alias,
+                         __global const Surface* surfaces, __global const Reservoir* reservoirs,
+                         __global Reservoir* out, __global uint* errors, __global const FrameParams* params,
+                         int on_read, uint* proposals, uint* accepts)
 {
     SampleItem it;
     if (!sample_item(params, &it))
@@ -49,6 +56,32 @@ CLR_PASS_KERNEL void spatial_reuse(__global const Light* lights, __global const 
         nres[n] = sample * pixels + q;
         ++n;
     }
-    out[item] = gris_combine(r0, sp, surfaces, reservoirs, nsurf, nres, n, params->cam_origin.xyz, INFINITY,
-                             params->mis, lights, alias, params->light_count, &rng, errors);
+    ReadMutation rm = on_read ? read_mutation(params, pixel, sample) : read_mutation_off();
+    out[item] = gris_combine_mutated(r0, sp, surfaces, reservoirs, nsurf, nres, n, params->cam_origin.xyz, INFINITY,
+                                     params->mis, lights, alias, params->light_count, &rng, rm, nodes, tris,
+                                     proposals, accepts, errors);
+}
+
+CLR_PASS_KERNEL void spatial_reuse(__global const Light* lights, __global const AliasEntry* alias,
+                            __global const Surface* surfaces, __global const Reservoir* reservoirs,
+                            __global Reservoir* out, __global uint* errors, __global const FrameParams* params)
+{
+    uint proposals = 0u, accepts = 0u;
+    spatial_item(0, 0, lights, alias, surfaces, reservoirs, out, errors, params, 0, &proposals, &accepts);
+}
+
+/* Spatial reuse with on-read mutation (mutation_placement on-read / on-read-receiver):
+ * a separate kernel, so that the plain pass above stays the same code. Adds the
+ * chains' proposals and accepts to *stats once per work-group. */
+CLR_PASS_KERNEL void spatial_reuse_mutate(__global const Bvh8Node* nodes, __global const Triangle4* tris,
+                                   __global const Light* lights, __global const AliasEntry* alias,
+                                   __global const Surface* surfaces, __global const Reservoir* reservoirs,
+                                   __global Reservoir* out, __global MutationStats* stats, __global uint* errors,
+                                   __global const FrameParams* params)
+{
+    uint proposals = 0u, accepts = 0u;
+    spatial_item(nodes, tris, lights, alias, surfaces, reservoirs, out, errors, params, 1, &proposals, &accepts);
+    /* every item reaches the barrier in here (spatial_item returns, never exits) */
+    __local uint wg_props[CLR_LOCAL_SIZE], wg_accs[CLR_LOCAL_SIZE];
+    mutation_stats_group_add(wg_props, wg_accs, proposals, accepts, stats);
 }

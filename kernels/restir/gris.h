@@ -13,6 +13,7 @@
 
 #include "clr_layout.h"
 #include "common/rng.h"
+#include "restir/mutation.h"
 #include "restir/reservoir.h"
 #include "restir/target.h"
 
@@ -78,10 +79,18 @@ inline LightPoint gris_light_point(__global const Light* lights, __global const 
  * besides the index lists; surfaces of other inputs are re-read from memory when
  * the balance heuristic needs them. Returns pixel q's reservoir; confidence = sum of
  * the (capped) input confidences. */
-inline Reservoir gris_combine(Reservoir r0, ShadingPoint sp0, __global const Surface* nsurf,
-                              __global const Reservoir* nres, const uint* nsurf_idx, const uint* nres_idx, int k,
-                              float3 neye, float cap, uint mode, __global const Light* lights,
-                              __global const AliasEntry* alias, uint light_count, Rng* rng, __global uint* errors)
+/* gris_combine_mutated: the same, with on-read mutation (rm.on): each reused input's
+ * copy is mutated by the receiver's own chain before its weight is computed
+ * (mutation_on_read; unbiasedness argument in restir/mutation.h, "On-read
+ * mutation": the MIS weights below are unchanged and read p-hat_i(Y) from `target`).
+ * nodes/tris are read only for a mutation target with visibility. */
+inline Reservoir gris_combine_mutated(Reservoir r0, ShadingPoint sp0, __global const Surface* nsurf,
+                                      __global const Reservoir* nres, const uint* nsurf_idx, const uint* nres_idx,
+                                      int k, float3 neye, float cap, uint mode, __global const Light* lights,
+                                      __global const AliasEntry* alias, uint light_count, Rng* rng,
+                                      ReadMutation rm, __global const Bvh8Node* nodes,
+                                      __global const Triangle4* tris, uint* proposals, uint* accepts,
+                                      __global uint* errors)
 {
     float kf = (float)k;
     float c0 = r0.confidence;
@@ -103,6 +112,8 @@ inline Reservoir gris_combine(Reservoir r0, ShadingPoint sp0, __global const Sur
             m0_acc += mis_pairwise_canonical_term(c0, p0_x0, ri.confidence, pi_x0, kf);
         if (ri.light < 0 || !(ri.ucw > 0.0f))
             continue;
+        if (rm.on) /* receiver's own chain on its copy: (X_i, W_i) -> (Y_i, W_i') */
+            mutation_on_read(&ri, sp0, spi, (uint)i, rm, nodes, tris, lights, alias, proposals, accepts, errors);
         LightPoint lpi = light_at(lights, alias, ri.light, ri.u, ri.v);
         float p0_xi = target_of(sp0, lights, lpi); /* p-hat_q(x_i): identity shift, |J| = 1 */
         if (!(p0_xi > 0.0f))
@@ -151,6 +162,16 @@ inline Reservoir gris_combine(Reservoir r0, ShadingPoint sp0, __global const Sur
     reservoir_finalize(&out);
     out.confidence = csum;
     return out;
+}
+
+inline Reservoir gris_combine(Reservoir r0, ShadingPoint sp0, __global const Surface* nsurf,
+                              __global const Reservoir* nres, const uint* nsurf_idx, const uint* nres_idx, int k,
+                              float3 neye, float cap, uint mode, __global const Light* lights,
+                              __global const AliasEntry* alias, uint light_count, Rng* rng, __global uint* errors)
+{
+    uint unused_p = 0u, unused_a = 0u;
+    return gris_combine_mutated(r0, sp0, nsurf, nres, nsurf_idx, nres_idx, k, neye, cap, mode, lights, alias,
+                                light_count, rng, read_mutation_off(), 0, 0, &unused_p, &unused_a, errors);
 }
 
 /* Reuse is allowed between surfaces whose normals and depths agree. Reads only the

@@ -62,7 +62,48 @@
  * instead of wrapping it. Each makes the chain's stationary density wrong.
  *
  * Light order (clrestir/lights.py): triangle lights first, then punctual lights, so
- * the triangle lights are exactly the indices [0, T). */
+ * the triangle lights are exactly the indices [0, T).
+ *
+ * On-read mutation (mutation_placement = on-read, kernels/passes/spatial.cl). Spatial
+ * reuse at receiver q borrows input i = (X_i, W_i) from neighbour pixel i. Before
+ * resampling it, q runs its own chain (stream CLR_PASS_READ_MUTATION, keyed by q,
+ * the sample and the input's slot, so two receivers never share a chain) of k steps
+ * on its private copy; the neighbour's buffer is not written. This is supplement
+ * S(11)'s model: every copy mutated independently. Two choices of target pi:
+ *   neighbour (on-read):          pi = p-hat_i, at i's surface, W' = W p-hat_i(X)/p-hat_i(Y);
+ *   receiver  (on-read-receiver): pi = p-hat_q * 1[p-hat_i > 0],  W' = W p-hat_q(X)/p-hat_q(Y).
+ * (a) (Y, W') is an unbiased contribution-weight pair for the same domain as (X, W).
+ * Let D_i = supp X_i = supp p-hat_i (input i came out of GRIS at pixel i with target
+ * p-hat_i and light sampling covering every emitter), E[g(X) W] = int_{D_i} g for all g.
+ * The proof above gives E[h(Y) W'] = int_{D_i} pi(x) int K(x, y) h(y) / pi(y) dy dx,
+ * which is int h for h supported in supp pi provided supp pi ⊆ D_i: invariance,
+ * int pi(x) K(x, y) dx = pi(y), integrates over all of supp pi, so the chain's whole
+ * stationary mass must lie where X has density. For
+ * the neighbour's target that holds trivially; for the receiver's it does not
+ * (q can see an emitter below i's horizon), hence the indicator 1[p-hat_i > 0]: a
+ * proposal outside D_i is rejected (one p-hat_i evaluation per proposal that passes
+ * the test). States where the chain does not run (W = 0, pi(X) = 0, X occluded with
+ * visibility) keep (X, W), so over all of D_i:
+ *   E[h(Y) W'] = E[h(X) W 1[chain idle]] + E[h(Y) W' 1[chain runs]] = int_{D_i} h,
+ * because "chain idle" is a function of X alone and the second term is the proof
+ * above applied to g(x) = 1[runs at x] pi(x) E[h(Y)/pi(Y) | X = x] (supported in supp pi).
+ * (b) GRIS stays unbiased with the same MIS weights. GRIS's proof (gris.h) uses only
+ * E[m_i(X_i) f(X_i) W_i] = int_{D_i} m_i f per input, with m_i a fixed function of
+ * the sample (weights depend on confidences and on p-hat_j of the *pixels*, never on
+ * other inputs' samples), and sum_i m_i(x) = 1 on supp p-hat_q over the inputs whose
+ * domain contains x. By (a) the domains are unchanged, so the same partition of unity
+ * works, and dependence between the inputs (shared neighbours, correlated chains) does
+ * not matter by linearity. What the weights need is p-hat_i evaluated at the
+ * *mutated* Y (m_i(Y) ∝ c_i p-hat_i(Y) for balance/pairwise): the neighbour's target,
+ * whatever the chain targeted. With pi = p-hat_i the chain leaves exactly that in
+ * `target`; with the receiver's target the chain tracks p-hat_i(Y) (CLR_CHAIN_TRACK)
+ * and `target` is set to it (so W = weight_sum / target no longer holds for the copy:
+ * GRIS reads W, never weight_sum, of its inputs). Storing p-hat_q(Y) there instead
+ * would break the pairwise/balance partition of unity (the canonical's terms use
+ * p-hat_i).
+ * Negative control CLR_TEST_READ_MIXED_TARGET: the acceptance uses one pixel's p-hat
+ * and the W update the other's (W' = W p-hat_2(X)/p-hat_2(Y)); then
+ * E[f(Y) W'] = int p-hat_2(x) E[f(Y)/p-hat_2(Y) | x] ... ≠ int f unless p-hat_2 ∝ pi. */
 #ifndef CLR_MUTATION_H
 #define CLR_MUTATION_H
 
@@ -152,12 +193,23 @@ inline float2 mutation_walk_offset(uint step_kernel, float step, float2 q)
     return (float2)(r * c, r * s);
 }
 
+/* Second-target bits of mutation_chain (on-read mutation, see the header): */
+#define CLR_CHAIN_RESTRICT 1u /* reject proposals with p-hat_2(y) = 0: target p-hat * 1[p-hat_2 > 0] */
+#define CLR_CHAIN_TRACK 2u    /* track p-hat_2 of the current state in *t2 (in: p-hat_2(X)) */
+
 /* Apply cfg.steps MH steps to reservoir *r at shading point sp. Counts proposals and
  * acceptances into *proposals / *accepts (private counters). nodes/tris are read
- * only when cfg.visibility is set. Leaves *r untouched when W = 0 or p-hat(X) = 0. */
-inline void mutation_run(Reservoir* r, ShadingPoint sp, __global const Bvh8Node* nodes, __global const Triangle4* tris,
-                         __global const Light* lights, __global const AliasEntry* alias, MutationConfig cfg,
-                         Rng* rng, uint* proposals, uint* accepts, __global uint* errors)
+ * only when cfg.visibility is set. Leaves *r untouched when W = 0 or p-hat(X) = 0.
+ * sp2/mode2/t2: a second shading point for on-read mutation (mode2 = 0: unused, and
+ * the chain is exactly mutation_run's). With CLR_CHAIN_RESTRICT the target is
+ * p-hat_sp(y) * 1[p-hat_sp2(y) > 0]; with CLR_CHAIN_TRACK, *t2 follows p-hat_sp2 of
+ * the state (the caller passes p-hat_sp2(X) in). p-hat_sp2 is evaluated only for
+ * proposals that pass the acceptance test (an indicator, like visibility: testing
+ * xi < ratio first and the indicator next is the same decision). */
+inline void mutation_chain(Reservoir* r, ShadingPoint sp, ShadingPoint sp2, uint mode2, float* t2,
+                           __global const Bvh8Node* nodes, __global const Triangle4* tris,
+                           __global const Light* lights, __global const AliasEntry* alias, MutationConfig cfg,
+                           Rng* rng, uint* proposals, uint* accepts, __global uint* errors)
 {
     if (!sp.valid || r->light < 0 || !(r->ucw > 0.0f) || cfg.steps == 0u)
         return;
@@ -175,6 +227,7 @@ inline void mutation_run(Reservoir* r, ShadingPoint sp, __global const Bvh8Node*
         return; /* X outside supp p-hat_V: leave it (see the header) */
     uint ntri = mutation_triangle_lights(lights, cfg.light_count);
     float w = r->ucw;
+    float t2x = *t2; /* p-hat_sp2 of the current state (mode2 != 0 only) */
     uint props = 0u, accs = 0u;
 
     for (uint s = 0u; s < cfg.steps; ++s) {
@@ -221,14 +274,23 @@ inline void mutation_run(Reservoir* r, ShadingPoint sp, __global const Bvh8Node*
             continue; /* p-hat(y) = 0 or non-finite: reject (ratio = +Inf accepts) */
         if (!(c.y < ratio)) /* accept with probability min(1, ratio); c.y in [0, 1) */
             continue;
+        float t2y = 0.0f;
+        if (mode2) {
+            t2y = target_of(sp2, lights, y);
+            if ((mode2 & CLR_CHAIN_RESTRICT) && !(t2y > 0.0f))
+                continue; /* outside supp p-hat_2: the restricted target is 0 */
+        }
         if (cfg.visibility && !bvh8_visible(nodes, tris, sp.p, sp.ng, y.position, y.normal, errors))
             continue; /* p-hat_V(y) = 0 */
-        /* S(1): W' = W p-hat(X) / p-hat(Y), both per unit area (counting for punctual) */
-        float w_new = w * (tx / ty);
+        /* S(1): W' = W p-hat(X) / p-hat(Y), both per unit area (counting for punctual),
+         * with the p-hat the acceptance used (the indicators are 1 at X and Y).
+         * Negative control CLR_TEST_READ_MIXED_TARGET: the other pixel's p-hat_2. */
+        float w_new = (mode2 && (cfg.test_flags & CLR_TEST_READ_MIXED_TARGET)) ? w * (t2x / t2y) : w * (tx / ty);
         if (!(w_new > 0.0f) || !clr_finite(w_new))
             continue;
         x = y;
         tx = ty;
+        t2x = t2y;
         w = w_new;
         ++accs;
     }
@@ -237,8 +299,124 @@ inline void mutation_run(Reservoir* r, ShadingPoint sp, __global const Bvh8Node*
     r->v = x.v;
     r->target = tx;
     r->ucw = w;
+    *t2 = t2x;
     *proposals += props;
     *accepts += accs;
+}
+
+inline void mutation_run(Reservoir* r, ShadingPoint sp, __global const Bvh8Node* nodes, __global const Triangle4* tris,
+                         __global const Light* lights, __global const AliasEntry* alias, MutationConfig cfg,
+                         Rng* rng, uint* proposals, uint* accepts, __global uint* errors)
+{
+    float unused = 0.0f;
+    mutation_chain(r, sp, sp, 0u, &unused, nodes, tris, lights, alias, cfg, rng, proposals, accepts, errors);
+}
+
+/* On-read mutation state of one receiver (see "On-read mutation" in the header). */
+typedef struct {
+    uint on;     /* 0: plain GRIS, no chain */
+    uint target; /* CLR_READ_TARGET_NEIGHBOR or CLR_READ_TARGET_RECEIVER */
+    uint seed, pixel, frame, sample;
+    MutationConfig cfg;
+} ReadMutation;
+
+inline ReadMutation read_mutation_off(void)
+{
+    ReadMutation m;
+    m.on = 0u;
+    m.target = 0u;
+    m.seed = m.pixel = m.frame = m.sample = 0u;
+    m.cfg.steps = 0u;
+    return m;
+}
+
+inline ReadMutation read_mutation(__global const FrameParams* p, uint pixel, uint sample)
+{
+    ReadMutation m;
+    m.on = p->mutations > 0u;
+    m.target = p->mutation_read_target;
+    m.seed = p->seed;
+    m.pixel = pixel;
+    m.frame = p->frame;
+    m.sample = sample;
+    m.cfg = mutation_config(p);
+    return m;
+}
+
+/* Mutate receiver q's private copy *ri of input `slot` (0 .. CLR_MAX_NEIGHBORS-1),
+ * whose pixel's shading point is spi; sp0 is q's. On return ri->target is
+ * p-hat_i(Y), ri->ucw the updated W (header, "On-read mutation"). */
+inline void mutation_on_read(Reservoir* ri, ShadingPoint sp0, ShadingPoint spi, uint slot, ReadMutation rm,
+                             __global const Bvh8Node* nodes, __global const Triangle4* tris,
+                             __global const Light* lights, __global const AliasEntry* alias, uint* proposals,
+                             uint* accepts, __global uint* errors)
+{
+    if (!rm.on || ri->light < 0 || !(ri->ucw > 0.0f))
+        return;
+    /* one stream per (receiver, sample, slot): slot < 32 (CLR_MAX_NEIGHBORS <= 16) */
+    Rng rng = rng_init_sub(rm.seed, rm.pixel, rm.frame, CLR_PASS_READ_MUTATION, rm.sample * 32u + slot);
+    int mixed = (rm.cfg.test_flags & CLR_TEST_READ_MIXED_TARGET) != 0u;
+    if (rm.target == CLR_READ_TARGET_RECEIVER) {
+        /* pi = p-hat_q * 1[p-hat_i > 0]: start from pi(X) = p-hat_q(X), track p-hat_i */
+        float p0 = target_of(sp0, lights, light_at(lights, alias, ri->light, ri->u, ri->v));
+        if (!(p0 > 0.0f) || !clr_finite(p0))
+            return; /* w_i = m_i p-hat_q(X) W = 0 at q either way */
+        Reservoir c = *ri;
+        c.target = p0;
+        float t2 = ri->target; /* p-hat_i(X), stored by pixel i */
+        mutation_chain(&c, sp0, spi, CLR_CHAIN_RESTRICT | CLR_CHAIN_TRACK, &t2, nodes, tris, lights, alias, rm.cfg,
+                       &rng, proposals, accepts, errors);
+        c.target = t2; /* the MIS weights need p-hat_i(Y) */
+        *ri = c;
+    } else {
+        /* pi = p-hat_i at the neighbour's surface: `target` already holds p-hat_i(X) */
+        float t2 = 0.0f;
+        uint mode2 = 0u;
+        if (mixed) { /* negative control only: W updated with p-hat_q */
+            t2 = target_of(sp0, lights, light_at(lights, alias, ri->light, ri->u, ri->v));
+            if (!(t2 > 0.0f))
+                return;
+            mode2 = CLR_CHAIN_TRACK;
+        }
+        mutation_chain(ri, spi, sp0, mode2, &t2, nodes, tris, lights, alias, rm.cfg, &rng, proposals, accepts,
+                       errors);
+    }
+}
+
+/* *lo, *hi += v as one 64-bit number under concurrent adds: the adder whose add
+ * wraps the low word (old + v < old) is the one that carries, exactly once. Read only
+ * after the kernel has finished. */
+inline void clr_atomic_add64(volatile __global uint* lo, volatile __global uint* hi, uint v)
+{
+    uint old = atomic_add(lo, v);
+    if (old + v < old)
+        atomic_inc(hi);
+}
+
+/* Add a work-group's proposals and accepts to *stats, one atomic pair per group: an
+ * atomic per item on the same two words cost ~20 % of the mutation pass on a 2-core
+ * CPU (cache-line ping-pong). Every item of the group must call it (a barrier);
+ * wg_props / wg_accs are __local arrays of CLR_LOCAL_SIZE declared by the kernel. A
+ * group's sum is at most CLR_LOCAL_SIZE * mutations * inputs per frame (settings cap
+ * mutations so that it fits 32 bits). */
+inline void mutation_stats_group_add(__local uint* wg_props, __local uint* wg_accs, uint proposals, uint accepts,
+                                     __global MutationStats* stats)
+{
+    uint lid = (uint)get_local_id(0);
+    wg_props[lid] = proposals;
+    wg_accs[lid] = accepts;
+    barrier(CLK_LOCAL_MEM_FENCE);
+    if (lid == 0u) {
+        uint p = 0u, a = 0u;
+        for (uint i = 0u; i < (uint)CLR_LOCAL_SIZE; ++i) {
+            p += wg_props[i];
+            a += wg_accs[i];
+        }
+        if (p)
+            clr_atomic_add64(&stats->proposals_lo, &stats->proposals_hi, p);
+        if (a)
+            clr_atomic_add64(&stats->accepts_lo, &stats->accepts_hi, a);
+    }
 }
 
 #endif
