@@ -394,7 +394,7 @@ def covariance(scene, seeds, mutation_list, reference_spp, out_dir, no_denoise, 
         click.echo(f"k={r['mutations']}: var {r['mean_variance']:.4g}  corr|d|<=2 {r['corr_near']:.4f} "
                    f"± {r['corr_near_se']:.4f}  MSE {r['mse']:.4g}  OIDN MSE {r['denoise_mse'] or float('nan'):.4g}",
                    err=True)
-    click.echo(f"wrote {out}/covariance.csv, summary.md, correlation_vs_distance.png", err=True)
+    click.echo(f"wrote {out}/covariance.csv, summary.md, correlation_vs_distance.png, image_grid.png", err=True)
 
 
 import numpy as np  # noqa: E402  (used by commands; kept out of click's import path)

@@ -6,7 +6,8 @@ renders the same F-frame sequence with S seeds and reports, over the seeds of th
 last frame: per-pixel luminance variance, the Pearson correlation between pixels as
 a function of offset up to the spatial radius, MSE / relMSE / FLIP against the
 reference estimator (raw, Gaussian-blurred and OIDN-denoised), and the fraction of
-duplicated reservoir samples. Writes EXR maps, CSVs, a Markdown table and PNG plots.
+duplicated reservoir samples. Writes EXR maps, CSVs, a Markdown table, PNG plots
+and an image grid (raw / denoised, full frame / zoomed crop, per setting).
 """
 
 from __future__ import annotations
@@ -119,6 +120,82 @@ def plot_correlation(curves: dict, path: Path, title: str) -> None:
     plt.close(fig)
 
 
+GRID_TILE_PX = 256  # full-frame tiles of the image grid are upscaled (nearest) to about this width
+
+
+def blotch_crop(err_lum, size: int) -> tuple[int, int, int]:
+    """(x0, y0, size): the size x size window with the largest sum of ``err_lum`` (H, W),
+    e.g. the blurred squared error of a denoised frame, where blotches are."""
+    h, w = err_lum.shape
+    size = max(1, min(size, h, w))
+    c = np.nan_to_num(np.asarray(err_lum, np.float64)).cumsum(0).cumsum(1)
+    c = np.pad(c, ((1, 0), (1, 0)))
+    win = c[size:, size:] - c[:-size, size:] - c[size:, :-size] + c[:-size, :-size]
+    y0, x0 = np.unravel_index(int(np.argmax(win)), win.shape)
+    return int(x0), int(y0), size
+
+
+def _label_mask(text: str, width: int, height: int) -> np.ndarray:
+    """(height, width) bool mask of ``text`` in PIL's built-in bitmap font."""
+    from PIL import Image, ImageDraw
+
+    im = Image.new("L", (width, height), 0)
+    ImageDraw.Draw(im).text((3, 2), text, fill=255)
+    return np.asarray(im) > 127
+
+
+def write_image_grid(path: Path, rows: list[tuple[str, np.ndarray, np.ndarray | None]], crop: tuple[int, int, int],
+                     exposure: float) -> None:
+    """PNG grid, one row per (label, raw frame, denoised frame or None) (H, W, 3)
+    linear RGB: full frame | zoomed crop (raw), then the same denoised. The crop
+    window (x0, y0, size) is outlined in the full frames. Written with
+    imageio.write_png (labels are drawn as white pixels into the linear canvas)."""
+    from .imageio import write_png
+
+    h, w = rows[0][1].shape[:2]
+    scale = max(1, GRID_TILE_PX // w)
+    x0, y0, size = crop
+    zoom = max(1, round(w * scale / size))
+    tw, th = max(w * scale, size * zoom), max(h * scale, size * zoom)
+    gap, head = 4, 14
+    denoised = any(r[2] is not None for r in rows)
+    cols = 4 if denoised else 2
+    canvas = np.zeros((head + len(rows) * (th + head + gap), cols * (tw + gap), 3), np.float32)
+    gain = np.float32(2.0**exposure)
+
+    def put(img, c, top, what):
+        if img is None:
+            return
+        x = c * (tw + gap)
+        if what == "full":
+            t = np.repeat(np.repeat(img, scale, 0), scale, 1) * gain
+            # outline of the crop window (pure green is unmistakable in a grey box)
+            bx0, by0, bx1, by1 = x0 * scale, y0 * scale, (x0 + size) * scale - 1, (y0 + size) * scale - 1
+            t[by0:by1 + 1, [bx0, bx1]] = (0.0, 1.0, 0.0)
+            t[[by0, by1], bx0:bx1 + 1] = (0.0, 1.0, 0.0)
+        else:
+            t = np.repeat(np.repeat(img[y0:y0 + size, x0:x0 + size], zoom, 0), zoom, 1) * gain
+        canvas[top:top + t.shape[0], x:x + t.shape[1]] = t
+
+    def label(text, x, top):
+        m = _label_mask(text, min(tw, canvas.shape[1] - x), head)
+        canvas[top:top + head, x:x + m.shape[1]][m] = 1.0
+
+    names = ["raw", f"raw, crop {size}x{size} at ({x0},{y0})", "OIDN", "OIDN, crop"][:cols]
+    for c, n in enumerate(names):
+        label(n, c * (tw + gap), 0)
+    for i, (text, raw, dn) in enumerate(rows):
+        top = head + i * (th + head + gap)
+        label(text, 0, top)
+        top += head
+        put(raw, 0, top, "full")
+        put(raw, 1, top, "crop")
+        if denoised:
+            put(dn, 2, top, "full")
+            put(dn, 3, top, "crop")
+    write_png(path, canvas)
+
+
 def run_covariance(scene, settings, seeds: int, frames: int, mutations: list[int], reference_spp: int, out_dir,
                    progress: bool = True, name: str | None = None, denoiser: bool = True,
                    reference_seed: int = 1_000_003, flip_seeds: int = 8, reference=None) -> list[dict]:
@@ -165,7 +242,9 @@ def run_covariance(scene, settings, seeds: int, frames: int, mutations: list[int
 
     Returns one dict per setting with the keys in ``COLUMNS``; writes into ``out_dir``:
     ``covariance.csv``, ``summary.md``, ``correlation_k{k}.csv``, ``maps_k{k}.exr``,
-    ``reference.exr``, ``correlation_vs_distance.png``.
+    ``reference.exr``, ``correlation_vs_distance.png``, ``image_grid.png`` (seed 0 of
+    every setting, raw and OIDN-denoised, full frame and a zoomed crop where the first
+    setting's denoised error is largest; last row the reference).
     """
     from .pipeline import Renderer
 
@@ -200,7 +279,7 @@ def run_covariance(scene, settings, seeds: int, frames: int, mutations: list[int
                                       **rgb_channels(ref_se.astype(np.float32), "stderr")})
     ref_blur = metrics.gaussian_blur(ref, BLUR_SIGMA_PX)
     radius = max(float(base.spatial_radius), NEAR_DISTANCE)
-    rows, curves, first_loo = [], {}, None
+    rows, curves, first_loo, grid = [], {}, None, []
     try:
         for k in mutations:
             s = base.replace(mutations=k)
@@ -216,6 +295,7 @@ def run_covariance(scene, settings, seeds: int, frames: int, mutations: list[int
             per = {"mse": [], "relmse": [], "flip": [], "blur_mse": [], "blur_relmse": [],
                    "denoise_mse": [], "denoise_relmse": [], "denoise_flip": [], "black_fraction": [],
                    "blotch_fraction": []}
+            grid_dn = None
             for img in stack:
                 black = metrics.black_pixel_report(img, ref, ref_se)
                 per["black_fraction"].append(black["black_fraction"])
@@ -232,6 +312,8 @@ def run_covariance(scene, settings, seeds: int, frames: int, mutations: list[int
                     # the directly seen emission is exact (no noise): denoise only the
                     # reflected light, else OIDN smears bright emitters into their surroundings
                     dn = metrics.denoise_reflected(img, emitted, albedo, normal)
+                    if grid_dn is None:
+                        grid_dn = dn  # seed 0, the image grid's frame
                     per["denoise_mse"].append(metrics.mse(dn, ref))
                     per["denoise_relmse"].append(metrics.relmse(dn, ref))
                     if do_flip:
@@ -254,6 +336,7 @@ def run_covariance(scene, settings, seeds: int, frames: int, mutations: list[int
             for key, vals in per.items():
                 row[key] = float(np.mean(vals)) if vals else None
             rows.append(row)
+            grid.append((k, stack[0], grid_dn))
             curves[f"k={k}"] = metrics.correlation_vs_distance(corr)
 
             lum = metrics.luminance(stack)
@@ -277,4 +360,18 @@ def run_covariance(scene, settings, seeds: int, frames: int, mutations: list[int
              f"{s0['spatial_neighbors']} neighbours r={s0['spatial_radius']:g}, mis={s0['mis']}")
     _write_text(out / "summary.md", summary_markdown(rows, title))
     plot_correlation(curves, out / "correlation_vs_distance.png", title)
+    # Image grid (seed 0 of every setting: the same random numbers up to the
+    # mutations). The crop is where the first setting's denoised frame is furthest
+    # from the reference after a 2 px blur: the low-frequency error, i.e. blotches.
+    first = grid[0][2] if grid[0][2] is not None else grid[0][1]
+    err = metrics.luminance(metrics.gaussian_blur(first - ref, BLUR_SIGMA_PX)) ** 2
+    crop = blotch_crop(err, max(16, min(ref.shape[:2]) // 4))
+    # exposure: the reference's 99th percentile of reflected luminance maps to 0.7
+    # (little clipping, so noise stays visible in the bright regions)
+    refl = metrics.luminance(np.maximum(ref - emitted, 0.0))
+    p99 = float(np.percentile(refl[refl > 0], 99)) if np.any(refl > 0) else 1.0
+    exposure = math.log2(0.7 / p99) if p99 > 0 else 0.0
+    write_image_grid(out / "image_grid.png",
+                     [(f"k={k}, seed 0", raw, dn) for k, raw, dn in grid] + [(f"reference, {reference_spp} spp", ref, ref)],
+                     crop, exposure)
     return rows

@@ -49,7 +49,7 @@ def test_covariance_instrument_writes_all_outputs(cornell, tmp_path):
                           progress=False, name="mcguire", flip_seeds=1)
     assert len(rows) == 1 and set(rows[0]) == set(COLUMNS)
     for name in ("covariance.csv", "summary.md", "correlation_k0.csv", "maps_k0.exr", "reference.exr",
-                 "correlation_vs_distance.png"):
+                 "correlation_vs_distance.png", "image_grid.png"):
         assert (tmp_path / name).stat().st_size > 0, name
     assert not list(tmp_path.glob(".*")), "temporary files left behind"
     with open(tmp_path / "covariance.csv") as f:
@@ -108,3 +108,16 @@ def test_covariance_spatial_reuse_correlates_neighbours(renderer):
     assert abs(c_off) / se_off < stats.norm.ppf(1 - ALPHA / 2), (c_off, se_off)
     # (0, 0) is exactly 1 for both
     assert metrics.correlation_by_offset(on, 1)[(0, 0)] == pytest.approx(1.0)
+
+
+def test_blotch_crop_finds_the_worst_window():
+    """The image grid's crop is the window with the largest error sum; ties and
+    borders: a single bright 3x3 patch must be inside the chosen 8x8 window."""
+    from clrestir.covariance import blotch_crop
+
+    err = np.zeros((32, 40))
+    err[20:23, 30:33] = 1.0
+    err[2, 2] = 2.0  # a larger single pixel loses to the patch's sum of 9
+    x0, y0, size = blotch_crop(err, 8)
+    assert size == 8 and x0 <= 30 and x0 + 8 >= 33 and y0 <= 20 and y0 + 8 >= 23
+    assert blotch_crop(err, 100)[2] == 32  # clamped to the image
