@@ -257,7 +257,7 @@ FRAME_PARAMS = _s(
     ("depth_threshold", "float", "reuse rejected if |d_q - d_r| > this * d_q"),
     ("test_flags", "uint", "CLR_TEST_* bits: deliberately wrong variants for negative-control tests"),
     ("mutation_hop_prob", "float", "probability of a triangle hop: same (u,v) on a uniformly chosen emissive triangle"),
-    ("mutation_read_target", "uint", "on-read mutation: CLR_READ_TARGET_NEIGHBOR or _RECEIVER (kernels/restir/mutation.h)"),
+    ("mutation_read_target", "uint", "on-read mutation: CLR_READ_TARGET_NEIGHBOR or _RECEIVER, | CLR_READ_CANONICAL (kernels/restir/mutation.h)"),
     ("pad1", "uint", "padding"),
     ("pad2", "uint", "padding"),
 )
@@ -305,6 +305,7 @@ CONSTANTS = {
     "CLR_TEST_READ_MIXED_TARGET": 8,  # on-read chain: accept with one pixel's p-hat, update W with the other's
     "CLR_READ_TARGET_NEIGHBOR": 0,
     "CLR_READ_TARGET_RECEIVER": 1,
+    "CLR_READ_CANONICAL": 2,  # bit of mutation_read_target: mutate the receiver's own sample too
     "CLR_BVH_STACK_SIZE": 64,
     # Work-group size of every pass kernel (reqd_work_group_size): fixed, because PoCL
     # compiles a kernel once per local size and specialises its work-item loops to it.

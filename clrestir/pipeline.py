@@ -330,8 +330,9 @@ class Renderer:
             normal_threshold=s.normal_threshold,
             depth_threshold=s.depth_threshold,
             test_flags=self.test_flags,
-            mutation_read_target=CONSTANTS["CLR_READ_TARGET_RECEIVER" if s.mutation_placement == "on-read-receiver"
-                                           else "CLR_READ_TARGET_NEIGHBOR"],
+            mutation_read_target=(CONSTANTS["CLR_READ_TARGET_RECEIVER" if s.mutation_placement == "on-read-receiver"
+                                            else "CLR_READ_TARGET_NEIGHBOR"]
+                                  | (CONSTANTS["CLR_READ_CANONICAL"] if s.mutation_placement == "on-read-all" else 0)),
         )
         vals.update(extra)
         for k, v in vals.items():

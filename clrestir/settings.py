@@ -13,8 +13,10 @@ from .layout import MIS_MODES
 
 #: on-read: inside spatial reuse every borrowed copy gets the receiver's own chain,
 #: targeting the neighbour's p-hat; on-read-receiver: the same, targeting the
-#: receiver's p-hat (kernels/restir/mutation.h, "On-read mutation").
-MUTATION_PLACEMENTS = ("after-temporal", "before-temporal", "after-spatial", "on-read", "on-read-receiver")
+#: receiver's p-hat (kernels/restir/mutation.h, "On-read mutation"); on-read-all: as
+#: on-read, and the pixel's own (canonical) sample gets a chain too.
+MUTATION_PLACEMENTS = ("after-temporal", "before-temporal", "after-spatial", "on-read", "on-read-receiver",
+                       "on-read-all")
 STEP_KERNELS = ("gaussian", "exponential")
 #: k per reservoir sample and frame; 2^20 steps (a frame of hours at 512^2) keeps the
 #: mutation pass's per-work-group sums of 64 items within 32 bits.
@@ -49,7 +51,7 @@ class RenderSettings:
     mutation_visibility: bool = _knob(False, "include visibility in the mutation target (a shadow ray per step)")
     mutation_kernel: str = _knob("gaussian", "gaussian | exponential (Kelemen-style)")
     mutation_placement: str = _knob("after-temporal", "after-temporal | before-temporal | after-spatial | on-read "
-                                    "(every borrowed copy, neighbour's p-hat) | on-read-receiver")
+                                    "(every borrowed copy, neighbour's p-hat) | on-read-receiver | on-read-all")
     samples_per_pixel: int = _knob(1, "R reservoir samples per pixel, each reused on its own")
     normal_threshold: float = _knob(0.5, "reuse needs dot(n_q, n_r) >= this")
     depth_threshold: float = _knob(0.1, "reuse needs |d_q - d_r| <= this * d_q")

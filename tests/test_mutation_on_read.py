@@ -1,6 +1,7 @@
-"""Unbiasedness of on-read mutation (mutation_placement on-read / on-read-receiver):
-inside spatial reuse every receiver mutates its own copy of each borrowed neighbour
-sample (kernels/restir/mutation.h, "On-read mutation", for the argument).
+"""Unbiasedness of on-read mutation (mutation_placement on-read / on-read-receiver /
+on-read-all): inside spatial reuse every receiver mutates its own copy of each
+borrowed neighbour sample (and, with on-read-all, its own sample too);
+kernels/restir/mutation.h, "On-read mutation", has the argument.
 
 The test is test_restir_unbiased.py's, reused rather than copied: on its shadow-edge
 scene (hard shadow, glossy floor, an emitter whose support ends inside the image, so
@@ -30,7 +31,7 @@ from test_restir_unbiased import _rejected_blocks, setup  # noqa: F401  (setup i
 CHAIN = dict(mutations=3, mutation_independent_prob=0.3, mutation_hop_prob=0.1, mutation_step=0.1)
 
 
-@pytest.mark.parametrize("placement", ["on-read", "on-read-receiver"])
+@pytest.mark.parametrize("placement", ["on-read", "on-read-receiver", "on-read-all"])
 @pytest.mark.parametrize("mis", ["pairwise", "balance"])
 def test_on_read_mutation_unbiased(setup, placement, mis):  # noqa: F811
     r, base, ref, ref_se = setup
@@ -38,7 +39,7 @@ def test_on_read_mutation_unbiased(setup, placement, mis):  # noqa: F811
     assert rejected == 0, f"{placement}, {mis}: {rejected} blocks reject (min p {pmin:.2e})"
 
 
-@pytest.mark.parametrize("placement", ["on-read", "on-read-receiver"])
+@pytest.mark.parametrize("placement", ["on-read", "on-read-receiver", "on-read-all"])
 def test_on_read_chains_run_per_copy(setup, placement):  # noqa: F811
     """The chains do run (acceptance strictly between 0 and 1), and they change the
     borrowed copies: fewer final samples are bit-identical copies of another pixel's

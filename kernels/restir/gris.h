@@ -92,6 +92,8 @@ inline Reservoir gris_combine_mutated(Reservoir r0, ShadingPoint sp0, __global c
                                       __global const Triangle4* tris, uint* proposals, uint* accepts,
                                       __global uint* errors)
 {
+    /* on-read-all: the canonical copy gets the receiver's chain before anything reads it */
+    mutation_on_read_canonical(&r0, sp0, rm, nodes, tris, lights, alias, proposals, accepts, errors);
     float kf = (float)k;
     float c0 = r0.confidence;
     float csum = c0; /* accumulated below; constant MIS divides by it at the end */

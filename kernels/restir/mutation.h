@@ -101,6 +101,10 @@
  * GRIS reads W, never weight_sum, of its inputs). Storing p-hat_q(Y) there instead
  * would break the pairwise/balance partition of unity (the canonical's terms use
  * p-hat_i).
+ * on-read-all (CLR_READ_CANONICAL) also gives the receiver's own (canonical) sample a
+ * chain targeting p-hat_q before GRIS reads it: the mutation pass's argument, with
+ * domain supp p-hat_q unchanged; its MIS weight reads p-hat_q(Y_0) from `target` and
+ * the neighbours' p-hat_i(Y_0) from the mutated point.
  * Negative control CLR_TEST_READ_MIXED_TARGET: the acceptance uses one pixel's p-hat
  * and the W update the other's (W' = W p-hat_2(X)/p-hat_2(Y)); then
  * E[f(Y) W'] = int p-hat_2(x) E[f(Y)/p-hat_2(Y) | x] ... ≠ int f unless p-hat_2 ∝ pi. */
@@ -284,7 +288,11 @@ inline void mutation_chain(Reservoir* r, ShadingPoint sp, ShadingPoint sp2, uint
             continue; /* p-hat_V(y) = 0 */
         /* S(1): W' = W p-hat(X) / p-hat(Y), both per unit area (counting for punctual),
          * with the p-hat the acceptance used (the indicators are 1 at X and Y).
-         * Negative control CLR_TEST_READ_MIXED_TARGET: the other pixel's p-hat_2. */
+         * on-read-all (CLR_READ_CANONICAL) also gives the receiver's own (canonical) sample a
+ * chain targeting p-hat_q before GRIS reads it: the mutation pass's argument, with
+ * domain supp p-hat_q unchanged; its MIS weight reads p-hat_q(Y_0) from `target` and
+ * the neighbours' p-hat_i(Y_0) from the mutated point.
+ * Negative control CLR_TEST_READ_MIXED_TARGET: the other pixel's p-hat_2. */
         float w_new = (mode2 && (cfg.test_flags & CLR_TEST_READ_MIXED_TARGET)) ? w * (t2x / t2y) : w * (tx / ty);
         if (!(w_new > 0.0f) || !clr_finite(w_new))
             continue;
@@ -316,6 +324,7 @@ inline void mutation_run(Reservoir* r, ShadingPoint sp, __global const Bvh8Node*
 typedef struct {
     uint on;     /* 0: plain GRIS, no chain */
     uint target; /* CLR_READ_TARGET_NEIGHBOR or CLR_READ_TARGET_RECEIVER */
+    uint canonical; /* 1: the receiver's own (canonical) sample gets a chain too */
     uint seed, pixel, frame, sample;
     MutationConfig cfg;
 } ReadMutation;
@@ -325,6 +334,7 @@ inline ReadMutation read_mutation_off(void)
     ReadMutation m;
     m.on = 0u;
     m.target = 0u;
+    m.canonical = 0u;
     m.seed = m.pixel = m.frame = m.sample = 0u;
     m.cfg.steps = 0u;
     return m;
@@ -334,7 +344,8 @@ inline ReadMutation read_mutation(__global const FrameParams* p, uint pixel, uin
 {
     ReadMutation m;
     m.on = p->mutations > 0u;
-    m.target = p->mutation_read_target;
+    m.target = p->mutation_read_target & CLR_READ_TARGET_RECEIVER;
+    m.canonical = (p->mutation_read_target & CLR_READ_CANONICAL) != 0u;
     m.seed = p->seed;
     m.pixel = pixel;
     m.frame = p->frame;
@@ -381,6 +392,20 @@ inline void mutation_on_read(Reservoir* ri, ShadingPoint sp0, ShadingPoint spi, 
         mutation_chain(ri, spi, sp0, mode2, &t2, nodes, tris, lights, alias, rm.cfg, &rng, proposals, accepts,
                        errors);
     }
+}
+
+/* The receiver's own chain on its canonical sample *r0 (placement on-read-all): an
+ * ordinary mutation targeting p-hat_q (the canonical's target and domain are q's, so
+ * this is the mutation pass's argument), on its own stream (slot 31). */
+inline void mutation_on_read_canonical(Reservoir* r0, ShadingPoint sp0, ReadMutation rm,
+                                       __global const Bvh8Node* nodes, __global const Triangle4* tris,
+                                       __global const Light* lights, __global const AliasEntry* alias,
+                                       uint* proposals, uint* accepts, __global uint* errors)
+{
+    if (!rm.on || !rm.canonical || r0->light < 0 || !(r0->ucw > 0.0f))
+        return;
+    Rng rng = rng_init_sub(rm.seed, rm.pixel, rm.frame, CLR_PASS_READ_MUTATION, rm.sample * 32u + 31u);
+    mutation_run(r0, sp0, nodes, tris, lights, alias, rm.cfg, &rng, proposals, accepts, errors);
 }
 
 /* *lo, *hi += v as one 64-bit number under concurrent adds: the adder whose add
