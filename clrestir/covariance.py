@@ -362,13 +362,16 @@ def run_covariance(scene, settings, seeds: int, frames: int, mutations: list[int
     plot_correlation(curves, out / "correlation_vs_distance.png", title)
     # Image grid (seed 0 of every setting: the same random numbers up to the
     # mutations). The crop is where the first setting's denoised frame is furthest
-    # from the reference after a 2 px blur: the low-frequency error, i.e. blotches.
+    # from the reference after a 2 px blur (the low-frequency error: blotches), in
+    # relative terms e^2 / (r^2 + m^2), r the blurred reference, m the mean reflected
+    # luminance (so a dim wall's blotch counts as much as a bright floor's).
+    refl = metrics.luminance(np.maximum(ref - emitted, 0.0))
     first = grid[0][2] if grid[0][2] is not None else grid[0][1]
     err = metrics.luminance(metrics.gaussian_blur(first - ref, BLUR_SIGMA_PX)) ** 2
+    err = err / (metrics.luminance(metrics.gaussian_blur(ref, BLUR_SIGMA_PX)) ** 2 + float(np.mean(refl)) ** 2 + 1e-30)
     crop = blotch_crop(err, max(16, min(ref.shape[:2]) // 4))
     # exposure: the reference's 99th percentile of reflected luminance maps to 0.7
     # (little clipping, so noise stays visible in the bright regions)
-    refl = metrics.luminance(np.maximum(ref - emitted, 0.0))
     p99 = float(np.percentile(refl[refl > 0], 99)) if np.any(refl > 0) else 1.0
     exposure = math.log2(0.7 / p99) if p99 > 0 else 0.0
     write_image_grid(out / "image_grid.png",

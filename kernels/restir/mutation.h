@@ -101,6 +101,16 @@
  * GRIS reads W, never weight_sum, of its inputs). Storing p-hat_q(Y) there instead
  * would break the pairwise/balance partition of unity (the canonical's terms use
  * p-hat_i).
+ * Which target decorrelates (supplement S(11) vs S(17), notation of docs/covariance.md):
+ * let two receivers j = 1, 2 borrow copies of X (W from a source with target p-hat_s),
+ * and let their chains mix fully, independently. Neighbour target: Y_j ~ p-hat_s and
+ * F_j = f_j(Y_j) W' = [p-hat_s(X) W] (f_j/p-hat_s)(Y_j), so Cov(F_1, F_2) =
+ * Var(p-hat_s(X) W) E[f_1/p-hat_s] E[f_2/p-hat_s]: how well the source sampled its own
+ * target, which temporal and spatial reuse make small (S(11)). Receiver target: Y_j ~
+ * p-hat_j and F_j = [p-hat_j(X) W] (f_j/p-hat_j)(Y_j), so Cov = c_1 c_2
+ * Cov(p-hat_1(X) W, p-hat_2(X) W): the no-mutation term of S(17), which no number of
+ * steps removes, because the shared factor W p-hat_j(X) is fixed before the chain
+ * starts. Hence on-read targets the neighbour's p-hat (measured in docs/covariance.md).
  * on-read-all (CLR_READ_CANONICAL) also gives the receiver's own (canonical) sample a
  * chain targeting p-hat_q before GRIS reads it: the mutation pass's argument, with
  * domain supp p-hat_q unchanged; its MIS weight reads p-hat_q(Y_0) from `target` and
@@ -288,7 +298,17 @@ inline void mutation_chain(Reservoir* r, ShadingPoint sp, ShadingPoint sp2, uint
             continue; /* p-hat_V(y) = 0 */
         /* S(1): W' = W p-hat(X) / p-hat(Y), both per unit area (counting for punctual),
          * with the p-hat the acceptance used (the indicators are 1 at X and Y).
-         * on-read-all (CLR_READ_CANONICAL) also gives the receiver's own (canonical) sample a
+         * Which target decorrelates (supplement S(11) vs S(17), notation of docs/covariance.md):
+ * let two receivers j = 1, 2 borrow copies of X (W from a source with target p-hat_s),
+ * and let their chains mix fully, independently. Neighbour target: Y_j ~ p-hat_s and
+ * F_j = f_j(Y_j) W' = [p-hat_s(X) W] (f_j/p-hat_s)(Y_j), so Cov(F_1, F_2) =
+ * Var(p-hat_s(X) W) E[f_1/p-hat_s] E[f_2/p-hat_s]: how well the source sampled its own
+ * target, which temporal and spatial reuse make small (S(11)). Receiver target: Y_j ~
+ * p-hat_j and F_j = [p-hat_j(X) W] (f_j/p-hat_j)(Y_j), so Cov = c_1 c_2
+ * Cov(p-hat_1(X) W, p-hat_2(X) W): the no-mutation term of S(17), which no number of
+ * steps removes, because the shared factor W p-hat_j(X) is fixed before the chain
+ * starts. Hence on-read targets the neighbour's p-hat (measured in docs/covariance.md).
+ * on-read-all (CLR_READ_CANONICAL) also gives the receiver's own (canonical) sample a
  * chain targeting p-hat_q before GRIS reads it: the mutation pass's argument, with
  * domain supp p-hat_q unchanged; its MIS weight reads p-hat_q(Y_0) from `target` and
  * the neighbours' p-hat_i(Y_0) from the mutated point.
