@@ -5,7 +5,7 @@ sphere of ~100 k and ~1 M triangles; primary, random, one-bounce and occlusion r
 Per set, the tracers run interleaved ``--repeats`` times in one process and the
 median time of each is kept (end to end: ray upload, kernel, read-back); prints rays/s
 and the ratios BVH8/BVH2, BVH2/Embree and BVH8/Embree, and checks that BVH2 and BVH8
-report the same hits. The render passes traverse the BVH8 (``pipeline.SceneData``:
+report the same hits. The render passes traverse the BVH8 (``scene_data.SceneData``:
 ``bvh8.collapse8`` with its defaults). (Until the BVH4 was retired this was
 bench_bvh4.py, with a BVH4 column.)
 
@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_traversal import Embree, ray_sets  # noqa: E402
 from clrestir.scene.benchmark_meshes import displaced_sphere  # noqa: E402
 
-from clrestir import accel  # noqa: E402
+from clrestir import accel, optional  # noqa: E402
 from clrestir.accel import build as B  # noqa: E402
 from clrestir.device import get_device  # noqa: E402
 
@@ -48,6 +48,11 @@ def main(argv=None):
     args = ap.parse_args(argv)
     sizes = args.sizes or ([100_000] if args.quick else [100_000, 1_000_000])
     res = args.res or (256 if args.quick else 512)
+    try:  # probed in a child first: a broken Embree is a message, not a crash mid-run
+        optional.import_embree()
+    except optional.Unavailable as e:
+        print(f"bench_bvh8: {e}", file=sys.stderr)
+        return 1
 
     device = get_device()
     rows = []
@@ -100,4 +105,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import threading
 import time
 
@@ -31,7 +32,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from bvh_yardsticks import METHODS, build_yardstick
-from clrestir import accel
+from clrestir import accel, optional
 from clrestir.accel import build as B
 from clrestir.device import get_device
 from clrestir.scene.benchmark_meshes import displaced_sphere
@@ -154,7 +155,11 @@ def main(argv=None):
     res = args.res or (256 if args.quick else 512)
     repeats = args.repeats or (1 if args.quick else 5)
 
-    import embreex
+    try:  # probed in a child first: a broken Embree is a message, not a crash mid-run
+        embreex = optional.import_embree()
+    except optional.Unavailable as e:
+        print(f"bench_traversal: {e}", file=sys.stderr)
+        return 1
     from importlib.metadata import version
 
     device = get_device()
@@ -198,4 +203,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

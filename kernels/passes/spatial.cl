@@ -73,14 +73,14 @@ CLR_PASS_KERNEL void spatial_reuse(__global const Light* lights, __global const 
 /* Spatial reuse with on-read mutation (mutation_placement on-read / on-read-receiver):
  * a separate kernel, so that the plain pass above stays the same code. Adds the
  * chains' proposals and accepts to *stats once per work-group. */
-CLR_PASS_KERNEL void spatial_reuse_mutate(__global const Bvh8Node* nodes, __global const Triangle4* tris,
+CLR_PASS_KERNEL void spatial_reuse_mutate(__global const Bvh8Node* nodes, __global const Triangle4* blocks,
                                    __global const Light* lights, __global const AliasEntry* alias,
                                    __global const Surface* surfaces, __global const Reservoir* reservoirs,
                                    __global Reservoir* out, __global MutationStats* stats, __global uint* errors,
                                    __global const FrameParams* params)
 {
     uint proposals = 0u, accepts = 0u;
-    spatial_item(nodes, tris, lights, alias, surfaces, reservoirs, out, errors, params, 1, &proposals, &accepts);
+    spatial_item(nodes, blocks, lights, alias, surfaces, reservoirs, out, errors, params, 1, &proposals, &accepts);
     /* every item reaches the barrier in here (spatial_item returns, never exits) */
     __local uint wg_props[CLR_LOCAL_SIZE], wg_accs[CLR_LOCAL_SIZE];
     mutation_stats_group_add(wg_props, wg_accs, proposals, accepts, stats);

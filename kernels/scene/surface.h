@@ -72,6 +72,7 @@ inline Surface surface_at(__global const Triangle* tris, __global const Triangle
     s.motion = (float2)(0.0f);
     s.depth = 0.0f;
     s.triangle = tri;
+    s.shading_normal.w = (float)M.bsdf; /* the material's own BSDF kind (CLR_BSDF_*) */
     return s;
 }
 
