@@ -311,6 +311,7 @@ CONSTANTS = {
     "CLR_TEST_NO_AREA_JACOBIAN": 2,
     "CLR_TEST_CLAMP_WALK": 4,
     "CLR_TEST_READ_MIXED_TARGET": 8,  # on-read chain: accept with one pixel's p-hat, update W with the other's
+    "CLR_TEST_READ_NO_RESTRICT": 16,  # on-read-receiver chain without the indicator 1[p-hat_i > 0]
     "CLR_READ_TARGET_NEIGHBOR": 0,
     "CLR_READ_TARGET_RECEIVER": 1,
     "CLR_READ_CANONICAL": 2,  # bit of mutation_read_target: mutate the receiver's own sample too

@@ -17,6 +17,9 @@ Negative controls (CLR_TEST_READ_MIXED_TARGET): the chain accepts with one pixel
 p-hat but updates W with the other's (neighbour target: W' = W p-hat_q(X)/p-hat_q(Y);
 receiver target: W' = W p-hat_i(X)/p-hat_i(Y)); no longer a contribution weight for
 the copy, the same test must reject both (measured: 8 and 30 of 144 blocks reject).
+CLR_TEST_READ_NO_RESTRICT: the receiver-target chain without its support indicator
+1[p-hat_i > 0], so a copy can leave its domain (the scene's one-sided emitter B is
+below the horizon of the floor points with x < 1): rejected too (10 blocks).
 """
 
 import numpy as np
@@ -85,3 +88,16 @@ def test_default_placement_ignores_mixed_target_flag(setup):  # noqa: F811
         finally:
             r.test_flags = 0
     assert np.array_equal(imgs[0], imgs[1])
+
+
+def test_on_read_receiver_without_support_restriction_is_rejected(setup):  # noqa: F811
+    """Negative control: the receiver's target must be restricted to the neighbour's
+    support (mutation.h, "On-read mutation" (a)); without it the test rejects."""
+    r, base, ref, ref_se = setup
+    r.test_flags = C["CLR_TEST_READ_NO_RESTRICT"]
+    try:
+        rejected, pmin = _rejected_blocks(r, base, ref, ref_se, mis="pairwise", mutation_placement="on-read-receiver",
+                                          **CHAIN)
+    finally:
+        r.test_flags = 0
+    assert rejected > 0, f"the unrestricted receiver chain should be detected as biased (min p {pmin:.2e})"

@@ -78,12 +78,12 @@
  * The proof above gives E[h(Y) W'] = int_{D_i} pi(x) int K(x, y) h(y) / pi(y) dy dx,
  * which is int h for h supported in supp pi provided supp pi ⊆ D_i: invariance,
  * int pi(x) K(x, y) dx = pi(y), integrates over all of supp pi, so the chain's whole
- * stationary mass must lie where X has density. For
- * the neighbour's target that holds trivially; for the receiver's it does not
- * (q can see an emitter below i's horizon), hence the indicator 1[p-hat_i > 0]: a
- * proposal outside D_i is rejected (one p-hat_i evaluation per proposal that passes
- * the test). States where the chain does not run (W = 0, pi(X) = 0, X occluded with
- * visibility) keep (X, W), so over all of D_i:
+ * stationary mass must lie where X has density. For the neighbour's target that
+ * holds trivially; for the receiver's it does not (q can see an emitter below i's
+ * horizon), hence the indicator 1[p-hat_i > 0]: a proposal outside D_i is rejected
+ * (one p-hat_i evaluation per proposal that passes the test; the negative control
+ * CLR_TEST_READ_NO_RESTRICT drops it). States where the chain does not run (W = 0,
+ * pi(X) = 0, X occluded with visibility) keep (X, W), so over all of D_i:
  *   E[h(Y) W'] = E[h(X) W 1[chain idle]] + E[h(Y) W' 1[chain runs]] = int_{D_i} h,
  * because "chain idle" is a function of X alone and the second term is the proof
  * above applied to g(x) = 1[runs at x] pi(x) E[h(Y)/pi(Y) | X = x] (supported in supp pi).
@@ -395,8 +395,9 @@ inline void mutation_on_read(Reservoir* ri, ShadingPoint sp0, ShadingPoint spi, 
         Reservoir c = *ri;
         c.target = p0;
         float t2 = ri->target; /* p-hat_i(X), stored by pixel i */
-        mutation_chain(&c, sp0, spi, CLR_CHAIN_RESTRICT | CLR_CHAIN_TRACK, &t2, nodes, tris, lights, alias, rm.cfg,
-                       &rng, proposals, accepts, errors);
+        /* negative control CLR_TEST_READ_NO_RESTRICT: pi = p-hat_q, whose support may leave D_i */
+        uint mode2 = (rm.cfg.test_flags & CLR_TEST_READ_NO_RESTRICT) ? CLR_CHAIN_TRACK : CLR_CHAIN_RESTRICT | CLR_CHAIN_TRACK;
+        mutation_chain(&c, sp0, spi, mode2, &t2, nodes, tris, lights, alias, rm.cfg, &rng, proposals, accepts, errors);
         c.target = t2; /* the MIS weights need p-hat_i(Y) */
         *ri = c;
     } else {
