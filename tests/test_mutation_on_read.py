@@ -42,6 +42,14 @@ def test_on_read_mutation_unbiased(setup, placement, mis):  # noqa: F811
     assert rejected == 0, f"{placement}, {mis}: {rejected} blocks reject (min p {pmin:.2e})"
 
 
+def test_on_read_mutation_unbiased_with_two_samples_per_pixel(setup):  # noqa: F811
+    """R = 2: every sample plane's copy gets its own chain (stream keyed by sample)."""
+    r, base, ref, ref_se = setup
+    rejected, pmin = _rejected_blocks(r, base, ref, ref_se, mis="pairwise", mutation_placement="on-read",
+                                      samples_per_pixel=2, **CHAIN)
+    assert rejected == 0, f"R = 2: {rejected} blocks reject (min p {pmin:.2e})"
+
+
 @pytest.mark.parametrize("placement", ["on-read", "on-read-receiver", "on-read-all"])
 def test_on_read_chains_run_per_copy(setup, placement):  # noqa: F811
     """The chains do run (acceptance strictly between 0 and 1), and they change the
