@@ -237,7 +237,8 @@ inline void mutation_chain(Reservoir* r, ShadingPoint sp, ShadingPoint sp2, uint
     float tx = r->target;
     if (!(tx > 0.0f) || !clr_finite(tx))
         return;
-    if (cfg.visibility && !bvh8_visible(nodes, tris, sp.p, sp.ng, x.position, x.normal, errors))
+    if (cfg.visibility &&
+        !bvh8_visible(nodes, tris, sp.p, sp.ng, sp.offset, x.position, x.normal, x.offset, x.slope, errors))
         return; /* X outside supp p-hat_V: leave it (see the header) */
     uint ntri = mutation_triangle_lights(lights, cfg.light_count);
     float w = r->ucw;
@@ -294,25 +295,12 @@ inline void mutation_chain(Reservoir* r, ShadingPoint sp, ShadingPoint sp2, uint
             if ((mode2 & CLR_CHAIN_RESTRICT) && !(t2y > 0.0f))
                 continue; /* outside supp p-hat_2: the restricted target is 0 */
         }
-        if (cfg.visibility && !bvh8_visible(nodes, tris, sp.p, sp.ng, y.position, y.normal, errors))
+        if (cfg.visibility &&
+            !bvh8_visible(nodes, tris, sp.p, sp.ng, sp.offset, y.position, y.normal, y.offset, y.slope, errors))
             continue; /* p-hat_V(y) = 0 */
         /* S(1): W' = W p-hat(X) / p-hat(Y), both per unit area (counting for punctual),
          * with the p-hat the acceptance used (the indicators are 1 at X and Y).
-         * Which target decorrelates (supplement S(11) vs S(17), notation of docs/covariance.md):
- * let two receivers j = 1, 2 borrow copies of X (W from a source with target p-hat_s),
- * and let their chains mix fully, independently. Neighbour target: Y_j ~ p-hat_s and
- * F_j = f_j(Y_j) W' = [p-hat_s(X) W] (f_j/p-hat_s)(Y_j), so Cov(F_1, F_2) =
- * Var(p-hat_s(X) W) E[f_1/p-hat_s] E[f_2/p-hat_s]: how well the source sampled its own
- * target, which temporal and spatial reuse make small (S(11)). Receiver target: Y_j ~
- * p-hat_j and F_j = [p-hat_j(X) W] (f_j/p-hat_j)(Y_j), so Cov = c_1 c_2
- * Cov(p-hat_1(X) W, p-hat_2(X) W): the no-mutation term of S(17), which no number of
- * steps removes, because the shared factor W p-hat_j(X) is fixed before the chain
- * starts. Hence on-read targets the neighbour's p-hat (measured in docs/covariance.md).
- * on-read-all (CLR_READ_CANONICAL) also gives the receiver's own (canonical) sample a
- * chain targeting p-hat_q before GRIS reads it: the mutation pass's argument, with
- * domain supp p-hat_q unchanged; its MIS weight reads p-hat_q(Y_0) from `target` and
- * the neighbours' p-hat_i(Y_0) from the mutated point.
- * Negative control CLR_TEST_READ_MIXED_TARGET: the other pixel's p-hat_2. */
+         * Negative control CLR_TEST_READ_MIXED_TARGET: the other pixel's p-hat_2. */
         float w_new = (mode2 && (cfg.test_flags & CLR_TEST_READ_MIXED_TARGET)) ? w * (t2x / t2y) : w * (tx / ty);
         if (!(w_new > 0.0f) || !clr_finite(w_new))
             continue;
