@@ -116,8 +116,9 @@
  * domain supp p-hat_q unchanged; its MIS weight reads p-hat_q(Y_0) from `target` and
  * the neighbours' p-hat_i(Y_0) from the mutated point.
  * Negative control CLR_TEST_READ_MIXED_TARGET: the acceptance uses one pixel's p-hat
- * and the W update the other's (W' = W p-hat_2(X)/p-hat_2(Y)); then
- * E[f(Y) W'] = int p-hat_2(x) E[f(Y)/p-hat_2(Y) | x] ... ≠ int f unless p-hat_2 ∝ pi. */
+ * and the W update the other's (W' = W p-hat_2(X)/p-hat_2(Y)); then, as above,
+ * E[f(Y) W'] = int p-hat_2(x) int K(x, y) f(y) / p-hat_2(y) dy dx, which is int f only
+ * if K leaves p-hat_2 invariant; K leaves pi invariant, so in general it is not. */
 #ifndef CLR_MUTATION_H
 #define CLR_MUTATION_H
 
