@@ -5,9 +5,9 @@ frame 0) and renders each with Mitsuba 3 at several spp, timed in this process a
 a warm-up render (JIT). For each Mitsuba spp it renders a clrestir ReSTIR sequence
 for the same wall time (k = max(1, round(t / ms per frame)) frames) and prints both
 relMSEs and their ratio. It also checks that Mitsuba's converged image and our
-reference estimator agree on reflected light (emitters hidden/subtracted; mean
-relative difference on pixels away from geometric edges: Mitsuba averages over the
-pixel's area, we shoot through its centre).
+reference estimator agree (mean relative difference on pixels away from geometric
+edges; both average over the pixel's area: Mitsuba's ``box`` rfilter, our
+``pixel_filter="box"``).
 
 Material mapping (``Scene`` -> Mitsuba 3), by each material's own ``bsdf``:
   - ``lambert``            -> ``diffuse`` reflectance = base_color (identical BSDFs:
@@ -151,6 +151,19 @@ def mitsuba_render(scene_dict, spp: int, seed: int = 0) -> tuple[np.ndarray, flo
     return img[..., :3], (time.perf_counter() - t0) * 1e3
 
 
+def centre_aovs(r) -> dict:
+    """Frame 0's AOVs from the pixel-centre G-buffer, whatever ``r``'s pixel filter. Masks
+    are judged on pixel centres: a box-filtered pixel's area lies inside the span of its
+    3x3 neighbours' centres, so where those show one surface, so does the whole pixel
+    (the jittered G-buffer of the box filter would wrongly drop pixels beside edges)."""
+    s = r.settings
+    r.set_settings(s.replace(pixel_filter="centre"))
+    try:
+        return r.aovs(0)
+    finally:
+        r.set_settings(s)
+
+
 def interior_mask(aovs: dict) -> np.ndarray:
     """Pixels whose 3x3 neighbourhood shows one surface (same normal, albedo and emission)."""
     keys = [aovs["geo_normal"], aovs["albedo"], aovs["emission"]]
@@ -199,11 +212,12 @@ def bench_scene(name: str, resolution=(128, 128), spps=(1, 2, 4, 8, 16), converg
     scene = prune_unused_materials(sweep.load_sweep_scene(name))
     scene.camera = scene.camera_at(0)  # static camera: both renderers see frame 0
     scene.camera_path = None
-    settings = (settings or RenderSettings()).replace(resolution=tuple(resolution))
+    # box with box: the Mitsuba film below uses the box rfilter
+    settings = (settings or RenderSettings()).replace(resolution=tuple(resolution), pixel_filter="box")
     r = Renderer(scene, settings)
     r.render(2)  # warm-up: lazy kernel compilation
     ref, _ = r.reference(ref_spp, seed=sweep.REFERENCE_SEED)
-    aovs = r.aovs(0)
+    aovs = centre_aovs(r)
     mask = interior_mask(aovs)
 
     # ReSTIR: error of frame k of a sequence started at t = 0, and the frame time.
@@ -219,11 +233,9 @@ def bench_scene(name: str, resolution=(128, 128), spps=(1, 2, 4, 8, 16), converg
     with tempfile.TemporaryDirectory() as tmp:
         d = mitsuba_scene_dict(scene, resolution, converged_spp, Path(tmp))
         conv, conv_ms = mitsuba_render(d, converged_spp, seed=12345)
-        # Agreement on reflected light only: emitters smaller than a pixel are seen by
-        # Mitsuba's pixel-area samples but missed by our pixel-centre rays.
-        hidden = mitsuba_scene_dict(scene, resolution, converged_spp, Path(tmp), hide_emitters=True)
-        conv_reflected, _ = mitsuba_render(hidden, converged_spp, seed=54321)
-        agree = agreement(ref - aovs["emission"], conv_reflected, mask)
+        # Both images box-filter the pixel, so directly seen emitters (even ones smaller
+        # than a pixel) are compared too, not only reflected light.
+        agree = agreement(ref, conv, mask)
         rows = []
         for spp in spps:
             mitsuba_render(d, spp, seed=0)  # warm-up (JIT for this spp)

@@ -23,7 +23,8 @@ import numpy as np
 
 from . import metrics
 from .errors import ClrestirError
-from .imageio import atomic_path, rgb_channels, write_exr
+from .atomic import save_figure, write_text
+from .imageio import rgb_channels, write_exr
 from .instruments import duplicate_fraction, shared_fraction
 
 NEAR_DISTANCE = 2.0  # "neighbour" offsets: 0 < |d| <= 2 px
@@ -62,8 +63,7 @@ def render_stack(renderer, settings, seeds: int, frames: int, seed_base: int = 0
 
 
 def _write_text(path: Path, text: str) -> None:
-    with atomic_path(path, path.suffix) as tmp:
-        tmp.write_text(text)
+    write_text(path, text)
 
 
 def _write_csv(path: Path, rows: list[dict], columns) -> None:
@@ -115,8 +115,7 @@ def plot_correlation(curves: dict, path: Path, title: str) -> None:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    with atomic_path(path, ".png") as tmp:
-        fig.savefig(tmp, format="png")
+    save_figure(fig, path, format="png")
     plt.close(fig)
 
 
@@ -279,6 +278,17 @@ def run_covariance(scene, settings, seeds: int, frames: int, mutations: list[int
                                       **rgb_channels(ref_se.astype(np.float32), "stderr")})
     ref_blur = metrics.gaussian_blur(ref, BLUR_SIGMA_PX)
     radius = max(float(base.spatial_radius), NEAR_DISTANCE)
+    emitted_cache = {}
+
+    def emitted_of_seed(i):
+        """The emission in seed i's last frame: with the box filter each seed's frame is
+        traced through its own sub-pixel jitter (render_stack uses seeds 0 .. S-1)."""
+        if base.pixel_filter == "centre":
+            return emitted
+        if i not in emitted_cache:
+            renderer.set_settings(base.replace(seed=i))
+            emitted_cache[i] = renderer.aovs(frames - 1)["emission"].astype(np.float64)
+        return emitted_cache[i]
     rows, curves, first_loo, grid = [], {}, None, []
     try:
         for k in mutations:
@@ -296,7 +306,7 @@ def run_covariance(scene, settings, seeds: int, frames: int, mutations: list[int
                    "denoise_mse": [], "denoise_relmse": [], "denoise_flip": [], "black_fraction": [],
                    "blotch_fraction": []}
             grid_dn = None
-            for img in stack:
+            for i, img in enumerate(stack):
                 black = metrics.black_pixel_report(img, ref, ref_se)
                 per["black_fraction"].append(black["black_fraction"])
                 per["blotch_fraction"].append(black["blotch_fraction"])
@@ -311,7 +321,7 @@ def run_covariance(scene, settings, seeds: int, frames: int, mutations: list[int
                 if denoiser:
                     # the directly seen emission is exact (no noise): denoise only the
                     # reflected light, else OIDN smears bright emitters into their surroundings
-                    dn = metrics.denoise_reflected(img, emitted, albedo, normal)
+                    dn = metrics.denoise_reflected(img, emitted_of_seed(i), albedo, normal)
                     if grid_dn is None:
                         grid_dn = dn  # seed 0, the image grid's frame
                     per["denoise_mse"].append(metrics.mse(dn, ref))

@@ -202,7 +202,7 @@ SURFACE = _s(
     ("shading_normal", "float4", "interpolated shading normal (unit), same hemisphere as geo_normal"),
     ("base_color", "float4", "linear RGB albedo; w = metallic"),
     ("emission", "float4", "emitted radiance towards the camera W/(m^2 sr); w = perceptual roughness"),
-    ("motion", "float2", "pixel offset to the same point in the previous frame (prev - cur), px"),
+    ("motion", "float2", "offset from this pixel's centre to the previous frame's pixel for history (centre filter: to the point's projection; box: to the centre of the pixel whose jittered sample is nearest it), px"),
     ("depth", "float", "view-space depth along the camera axis, scene units"),
     ("triangle", "int", "hit triangle (BVH order), -1 for a miss"),
 )
@@ -261,9 +261,11 @@ FRAME_PARAMS = _s(
     ("depth_threshold", "float", "reuse rejected if |d_q - d_r| > this * d_q"),
     ("test_flags", "uint", "CLR_TEST_* bits: deliberately wrong variants for negative-control tests"),
     ("mutation_hop_prob", "float", "probability of a triangle hop: same (u,v) on a uniformly chosen emissive triangle"),
+    ("pixel_filter", "uint", "CLR_PIXEL_FILTER_BOX (jittered primary rays) or CLR_PIXEL_FILTER_CENTRE"),
+    ("jitter", "float2", "box filter: this frame's Halton point in [0,1)^2, rotated per pixel into its ray's offset (scene/camera.h)"),
+    ("prev_jitter", "float2", "box filter: the previous frame's Halton point (its G-buffer's offsets)"),
+    ("hide_emitters", "uint", "reference estimator: 1 leaves out the emission seen at the primary hit"),
     ("mutation_read_target", "uint", "on-read mutation: CLR_READ_TARGET_NEIGHBOR or _RECEIVER, | CLR_READ_CANONICAL (kernels/restir/mutation.h)"),
-    ("pad1", "uint", "padding"),
-    ("pad2", "uint", "padding"),
 )
 
 # Anomaly counters in the device error buffer (one uint each, atomically incremented).
@@ -307,11 +309,14 @@ CONSTANTS = {
     "CLR_MIS_DEFENSIVE_PAIRWISE": 3,
     "CLR_STEP_GAUSSIAN": 0,
     "CLR_STEP_EXPONENTIAL": 1,
+    "CLR_PIXEL_FILTER_CENTRE": 0,
+    "CLR_PIXEL_FILTER_BOX": 1,
     "CLR_TEST_NO_HASTINGS": 1,
     "CLR_TEST_NO_AREA_JACOBIAN": 2,
     "CLR_TEST_CLAMP_WALK": 4,
-    "CLR_TEST_READ_MIXED_TARGET": 8,  # on-read chain: accept with one pixel's p-hat, update W with the other's
-    "CLR_TEST_READ_NO_RESTRICT": 16,  # on-read-receiver chain without the indicator 1[p-hat_i > 0]
+    "CLR_TEST_SHARED_JITTER": 8,  # box filter: pixel 0's ray offset for every pixel (one offset per frame)
+    "CLR_TEST_READ_MIXED_TARGET": 16,  # on-read chain: accept with one pixel's p-hat, update W with the other's
+    "CLR_TEST_READ_NO_RESTRICT": 32,  # on-read-receiver chain without the indicator 1[p-hat_i > 0]
     "CLR_READ_TARGET_NEIGHBOR": 0,
     "CLR_READ_TARGET_RECEIVER": 1,
     "CLR_READ_CANONICAL": 2,  # bit of mutation_read_target: mutate the receiver's own sample too
@@ -334,6 +339,11 @@ MIS_MODES = {
     "balance": CONSTANTS["CLR_MIS_BALANCE"],
     "pairwise": CONSTANTS["CLR_MIS_PAIRWISE"],
     "defensive-pairwise": CONSTANTS["CLR_MIS_DEFENSIVE_PAIRWISE"],
+}
+
+PIXEL_FILTERS = {
+    "box": CONSTANTS["CLR_PIXEL_FILTER_BOX"],
+    "centre": CONSTANTS["CLR_PIXEL_FILTER_CENTRE"],
 }
 
 

@@ -12,7 +12,7 @@ from dataclasses import field
 
 from . import knobs
 from .errors import ClrestirError
-from .knobs import MAX_MUTATIONS, MUTATION_PLACEMENTS, STEP_KERNELS  # noqa: F401  (re-exported)
+from .knobs import MAX_MUTATIONS, MUTATION_PLACEMENTS, PIXEL_FILTERS, STEP_KERNELS  # noqa: F401  (re-exported)
 
 
 def _validate(self) -> "RenderSettings":

@@ -65,13 +65,12 @@ def _ours(scene, device):
     standard error; and the interior mask and per-pixel BSDF kind at RES."""
     w, h = RES
     r = Renderer(scene, RenderSettings(resolution=(w * SUPER, h * SUPER), mutations=0), device)
-    mean, se = r.reference(OUR_SPP, seed=7)
-    mean = mean - r.aovs(0)["emission"]  # emission is exact: the stderr is unchanged
+    mean, se = r.reference(OUR_SPP, seed=7, hide_emitters=True)  # reflected light, as Mitsuba's hide_emitters
 
     def down(a):
         return a.reshape(h, SUPER, w, SUPER, -1).mean(axis=(1, 3))
 
-    r.set_settings(r.settings.replace(resolution=RES))
+    r.set_settings(r.settings.replace(resolution=RES, pixel_filter="centre"))  # masks from pixel centres
     return down(mean), np.sqrt(down(se**2) / SUPER**2), r.aovs(0), r.gbuffer()["shading_normal"][..., 3]
 
 
