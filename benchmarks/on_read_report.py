@@ -52,6 +52,7 @@ def main():
     ap.add_argument("--frames", type=int, default=8)
     ap.add_argument("--resolution", default="96x96")
     ap.add_argument("--no-run", action="store_true", help="only tabulate the runs already in OUT")
+    ap.add_argument("--pixel-filter", default=None, help="box | centre (docs/covariance.md's table: centre)")
     a = ap.parse_args()
     out = Path(a.out)
     lines = ["| regime | placement | indep. prob | corr k=0 | corr k=1 | k=1/k=0 ± (paired) | variance | MSE | "
@@ -68,6 +69,8 @@ def main():
                 cmd += AGGRESSIVE
             if ip is not None:
                 cmd += ["--mutation-independent-prob", str(ip)]
+            if a.pixel_filter:
+                cmd += ["--pixel-filter", a.pixel_filter]
             subprocess.run(cmd, check=True)
         with open(d / "covariance.csv") as f:
             r0, r1 = [{k: (float(v) if v not in ("", None) and k not in ("scene", "mis") else v)
