@@ -25,7 +25,12 @@ MAX_MUTATIONS = 1 << 20
 MAX_NEIGHBORS = 16
 
 STEP_KERNELS = {"gaussian": CONSTANTS["CLR_STEP_GAUSSIAN"], "exponential": CONSTANTS["CLR_STEP_EXPONENTIAL"]}
-MUTATION_PLACEMENTS = ("after-temporal", "before-temporal", "after-spatial")
+#: on-read: inside spatial reuse every borrowed copy gets the receiver's own chain,
+#: targeting the neighbour's p-hat; on-read-receiver: the same, targeting the
+#: receiver's p-hat (kernels/restir/mutation.h, "On-read mutation"); on-read-all: as
+#: on-read, and the pixel's own (canonical) sample gets a chain too.
+MUTATION_PLACEMENTS = ("after-temporal", "before-temporal", "after-spatial", "on-read", "on-read-receiver",
+                       "on-read-all")
 INF = float("inf")
 
 
@@ -101,7 +106,7 @@ KNOBS: tuple[Knob, ...] = (
     Knob("mutation_kernel", "gaussian", "random-walk step: gaussian | exponential (Kelemen-style)", choices=STEP_KERNELS,
          param="mutation_kernel"),
     Knob("mutation_placement", "after-temporal", "where the mutation pass runs: after-temporal | before-temporal | "
-         "after-spatial",
+         "after-spatial | on-read (a chain per borrowed copy, inside spatial reuse) | on-read-receiver | on-read-all",
          choices=MUTATION_PLACEMENTS),
     Knob("samples_per_pixel", 1, "R reservoir samples per pixel, each reused on its own", low=1,
          param="samples_per_pixel"),

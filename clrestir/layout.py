@@ -265,7 +265,7 @@ FRAME_PARAMS = _s(
     ("jitter", "float2", "box filter: this frame's Halton point in [0,1)^2, rotated per pixel into its ray's offset (scene/camera.h)"),
     ("prev_jitter", "float2", "box filter: the previous frame's Halton point (its G-buffer's offsets)"),
     ("hide_emitters", "uint", "reference estimator: 1 leaves out the emission seen at the primary hit"),
-    ("pad0", "uint", "padding"),
+    ("mutation_read_target", "uint", "on-read mutation: CLR_READ_TARGET_NEIGHBOR or _RECEIVER, | CLR_READ_CANONICAL (kernels/restir/mutation.h)"),
 )
 
 # Anomaly counters in the device error buffer (one uint each, atomically incremented).
@@ -315,6 +315,11 @@ CONSTANTS = {
     "CLR_TEST_NO_AREA_JACOBIAN": 2,
     "CLR_TEST_CLAMP_WALK": 4,
     "CLR_TEST_SHARED_JITTER": 8,  # box filter: pixel 0's ray offset for every pixel (one offset per frame)
+    "CLR_TEST_READ_MIXED_TARGET": 16,  # on-read chain: accept with one pixel's p-hat, update W with the other's
+    "CLR_TEST_READ_NO_RESTRICT": 32,  # on-read-receiver chain without the indicator 1[p-hat_i > 0]
+    "CLR_READ_TARGET_NEIGHBOR": 0,
+    "CLR_READ_TARGET_RECEIVER": 1,
+    "CLR_READ_CANONICAL": 2,  # bit of mutation_read_target: mutate the receiver's own sample too
     "CLR_BVH_STACK_SIZE": 64,
     # Work-group size of every pass kernel (reqd_work_group_size): fixed, because PoCL
     # compiles a kernel once per local size and specialises its work-item loops to it.

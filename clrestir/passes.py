@@ -98,6 +98,11 @@ MUTATE = Pass("mutation", "passes/mutate.cl", "mutate",
 SPATIAL = Pass("spatial", "passes/spatial.cl", "spatial_reuse",
                ("lights", "alias", "surfaces", "reservoirs", "out", *COMMON),
                writes=frozenset({"out", "errors"}))
+# Spatial reuse with on-read mutation (mutation_placement on-read*): the same file, a
+# second kernel, so that SPATIAL stays the same code.
+SPATIAL_MUTATE = Pass("spatial", "passes/spatial.cl", "spatial_reuse_mutate",
+                      ("nodes", "blocks", "lights", "alias", "surfaces", "reservoirs", "out", "stats", *COMMON),
+                      writes=frozenset({"out", "stats", "errors"}))
 SHADE = Pass("shade", "passes/shade.cl", "shade",
              ("nodes", "blocks", "lights", "alias", "surfaces", "reservoirs", "image", *COMMON),
              writes=frozenset({"image", "errors"}))
@@ -107,4 +112,4 @@ REFERENCE = Pass("reference", "passes/reference.cl", "reference",
                   "sum_sq", *COMMON),
                  writes=frozenset({"surfaces", "sum", "sum_sq", "errors"}), optional=frozenset(TEXTURES))
 
-DI_PASSES = (GBUFFER, INITIAL, TEMPORAL, MUTATE, SPATIAL, SHADE, REFERENCE)
+DI_PASSES = (GBUFFER, INITIAL, TEMPORAL, MUTATE, SPATIAL, SPATIAL_MUTATE, SHADE, REFERENCE)

@@ -7,6 +7,9 @@ arrow that reads a neighbour's result is a global barrier:
 
     gbuffer -> initial_candidates -> temporal_reuse -> mutate -> spatial_reuse -> shade
 
+(``mutation_placement`` moves the mutate pass; ``on-read`` replaces it by chains run
+inside spatial reuse on every borrowed copy, kernel ``spatial_reuse_mutate``.)
+
 Reservoir ring (RTXDI-style, three buffers): ``work`` holds the initial
 candidates and is updated in place by temporal reuse and the mutation pass (both
 read only their own pixel there); spatial reuse reads ``work`` at neighbours and
@@ -142,7 +145,8 @@ class Renderer:
         self.data = SceneData(self.device, scene)
         self.upload_s = time.perf_counter() - t0
         t0 = time.perf_counter()
-        self.program = program.build(self.device, [p.file for p in passes.DI_PASSES], self.data.features)
+        self.program = program.build(self.device, list(dict.fromkeys(p.file for p in passes.DI_PASSES)),
+                                     self.data.features)
         # every pass's declared arguments checked against its kernel's
         self._signatures = {p: p.signature(self.program.kernel(p.kernel)) for p in passes.DI_PASSES}
         self.build_s = time.perf_counter() - t0
@@ -213,6 +217,9 @@ class Renderer:
             spp=1,
             test_flags=self.test_flags,
             hide_emitters=0,
+            mutation_read_target=(layout.CONSTANTS["CLR_READ_TARGET_RECEIVER" if s.mutation_placement == "on-read-receiver"
+                                            else "CLR_READ_TARGET_NEIGHBOR"]
+                                  | (layout.CONSTANTS["CLR_READ_CANONICAL"] if s.mutation_placement == "on-read-all" else 0)),
         )
         vals.update(extra)
         for k, v in vals.items():
@@ -278,8 +285,13 @@ class Renderer:
                                        reservoirs=self.work)
         if s.mutation_placement == "after-temporal":
             self._mutate(self.surfaces[cur], self.work, ev)
-        ev["spatial"] = self._run(passes.SPATIAL, n_items, surfaces=self.surfaces[cur], reservoirs=self.work,
-                                  out=self.final[cur])
+        on_read = s.mutation_placement.startswith("on-read") and s.mutations > 0
+        if on_read:  # every borrowed copy mutated by the receiver's chain (restir/mutation.h)
+            ev["spatial"] = self._run(passes.SPATIAL_MUTATE, n_items, surfaces=self.surfaces[cur],
+                                      reservoirs=self.work, out=self.final[cur], stats=self._mut_stats)
+        else:
+            ev["spatial"] = self._run(passes.SPATIAL, n_items, surfaces=self.surfaces[cur], reservoirs=self.work,
+                                      out=self.final[cur])
         if s.mutation_placement == "after-spatial":
             self._mutate(self.surfaces[cur], self.final[cur], ev)
         ev["shade"] = self._run(passes.SHADE, self.pixels, surfaces=self.surfaces[cur], reservoirs=self.final[cur],
@@ -288,7 +300,7 @@ class Renderer:
         cl.enqueue_copy(q, img, self.image)
         errors = self._read_errors()
         acc = None
-        if "mutation" in ev:
+        if "mutation" in ev or on_read:
             props, accs = layout.mutation_counts(self._read_mutation_stats())
             acc = accs / props if props else 0.0
         stage_ms = {k: (e.profile.end - e.profile.start) * 1e-6 for k, e in ev.items()}
