@@ -22,7 +22,7 @@ from .layout import CONSTANTS, MIS_MODES, PIXEL_FILTERS
 #: mutation pass's per-work-group sums of 64 items within 32 bits.
 MAX_MUTATIONS = 1 << 20
 #: Spatial neighbours per pixel: the kernels hold them in fixed arrays of this size.
-MAX_NEIGHBORS = 16
+MAX_NEIGHBORS = CONSTANTS["CLR_MAX_NEIGHBORS"]
 
 STEP_KERNELS = {"gaussian": CONSTANTS["CLR_STEP_GAUSSIAN"], "exponential": CONSTANTS["CLR_STEP_EXPONENTIAL"]}
 #: on-read: inside spatial reuse every borrowed copy gets the receiver's own chain,

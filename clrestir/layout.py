@@ -292,8 +292,30 @@ STRUCTS: tuple[Struct, ...] = (
     FRAME_PARAMS,
 )
 
+#: Counter-based RNG stream ids, one per stage (kernels/common/rng.h): distinct, so no
+#: two stages ever draw the same numbers, and below 16, since rng_init_sub packs
+#: pass | (sub << 4) (tests/test_layout.py checks both).
+RNG_STREAMS = {
+    "CLR_PASS_INITIAL": 1,
+    "CLR_PASS_TEMPORAL": 2,
+    "CLR_PASS_MUTATION": 3,
+    "CLR_PASS_SPATIAL": 4,
+    "CLR_PASS_SHADE": 5,
+    "CLR_PASS_REFERENCE": 6,
+    "CLR_PASS_TEST": 7,
+    "CLR_PASS_PIXEL": 8,  # box filter, a ray's point in its pixel: sub 0 the reference's samples, sub 1 the G-buffer's rotation
+    "CLR_PASS_READ_MUTATION": 9,  # on-read mutation chains inside spatial reuse
+}
+
+#: Bits of CLR_LIGHT_KINDS (which kinds of light a scene has; clrestir.lights.light_kinds_mask).
+LIGHT_KIND_BITS = {"CLR_LIGHT_KIND_TRIANGLES": 1, "CLR_LIGHT_KIND_POINTS": 2, "CLR_LIGHT_KIND_SPOTS": 4}
+
 # Constants shared by both sides.
 CONSTANTS = {
+    **RNG_STREAMS,
+    **LIGHT_KIND_BITS,
+    # spatial neighbours per pixel (the spatial_neighbors knob's limit, clrestir.knobs)
+    "CLR_MAX_NEIGHBORS": 16,
     "CLR_LIGHT_TRIANGLE": 0,
     "CLR_LIGHT_POINT": 1,
     "CLR_LIGHT_SPOT": 2,

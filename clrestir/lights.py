@@ -17,7 +17,8 @@ import numpy as np
 from . import layout
 
 _C = layout.CONSTANTS
-KIND_BITS = {_C["CLR_LIGHT_TRIANGLE"]: 1, _C["CLR_LIGHT_POINT"]: 2, _C["CLR_LIGHT_SPOT"]: 4}
+KIND_BITS = {_C["CLR_LIGHT_TRIANGLE"]: _C["CLR_LIGHT_KIND_TRIANGLES"], _C["CLR_LIGHT_POINT"]: _C["CLR_LIGHT_KIND_POINTS"],
+             _C["CLR_LIGHT_SPOT"]: _C["CLR_LIGHT_KIND_SPOTS"]}
 
 # Rec. 709 luminance weights, the same as clr_luminance in kernels/common/math.h.
 _LUM = np.array([0.2126, 0.7152, 0.0722])

@@ -70,3 +70,24 @@ def test_generated_header_guards_every_struct_size(device):
         assert "clr_sizeof_Reservoir_matches_layout_py" in str(e)
     else:
         raise AssertionError("a wrong struct size compiled")
+
+
+def test_shared_constants_do_not_collide():
+    """RNG stream ids are distinct (two stages with one id draw the same numbers, a
+    correlation no statistical test of one stage sees), test flags and light-kind bits
+    are distinct single bits. The controls are the collisions two branches once made
+    (the pixel-filter and on-read streams both took 8; their test flags both took 8)."""
+    def distinct(values):
+        return len(set(values)) == len(values)
+
+    def single_bits(values):
+        return distinct(values) and all(v > 0 and v & (v - 1) == 0 for v in values)
+
+    assert distinct(list(layout.RNG_STREAMS.values()))
+    # rng_init_sub packs pass | (sub << 4): a stream id must fit in 4 bits
+    assert all(0 < v < 16 for v in layout.RNG_STREAMS.values())
+    flags = [v for k, v in layout.CONSTANTS.items() if k.startswith("CLR_TEST_")]
+    assert single_bits(flags) and single_bits(list(layout.LIGHT_KIND_BITS.values()))
+    assert not distinct([*layout.RNG_STREAMS.values(), layout.RNG_STREAMS["CLR_PASS_PIXEL"]])
+    assert not single_bits([*flags, layout.CONSTANTS["CLR_TEST_SHARED_JITTER"]])
+    assert not single_bits([3])

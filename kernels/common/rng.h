@@ -4,16 +4,9 @@
 #ifndef CLR_RNG_H
 #define CLR_RNG_H
 
-/* Pass identifiers keep the streams of different stages apart. */
-#define CLR_PASS_INITIAL 1u
-#define CLR_PASS_TEMPORAL 2u
-#define CLR_PASS_MUTATION 3u
-#define CLR_PASS_SPATIAL 4u
-#define CLR_PASS_SHADE 5u
-#define CLR_PASS_REFERENCE 6u
-#define CLR_PASS_TEST 7u
-#define CLR_PASS_PIXEL 8u /* box filter, a ray's point in its pixel: sub 0 the reference's samples, sub 1 the G-buffer's per-pixel rotation */
-#define CLR_PASS_READ_MUTATION 9u /* on-read mutation chains inside spatial reuse */
+/* Pass identifiers (CLR_PASS_INITIAL, ...) keep the streams of different stages apart;
+ * they are defined, distinct, in clr_layout.h (clrestir/layout.py RNG_STREAMS). */
+#include "clr_layout.h"
 
 typedef struct {
     uint4 key; /* (pixel, frame ^ seed-hash, pass, dimension counter) */

@@ -17,9 +17,8 @@
 #include "restir/reservoir.h"
 #include "restir/target.h"
 
-#ifndef CLR_MAX_NEIGHBORS
-#define CLR_MAX_NEIGHBORS 16
-#endif
+/* CLR_MAX_NEIGHBORS (clr_layout.h) is clrestir.knobs.MAX_NEIGHBORS, the spatial_neighbors
+ * knob's limit: the neighbour arrays below are that long. */
 
 /* The MIS weights, written once; every formula is evaluated for one input at its
  * own sample. Notation: c = confidence, p_j(x) = p-hat of input j's pixel at x,

@@ -24,9 +24,8 @@
 #error "CLR_LIGHT_KINDS must be defined (bit mask: 1 triangles, 2 points, 4 spots; see clrestir.lights.light_kinds_mask)"
 #endif
 
-#define CLR_LIGHT_KIND_TRIANGLES 1
-#define CLR_LIGHT_KIND_POINTS 2
-#define CLR_LIGHT_KIND_SPOTS 4
+/* CLR_LIGHT_KIND_TRIANGLES / _POINTS / _SPOTS, the bits of CLR_LIGHT_KINDS, come from
+ * clr_layout.h (clrestir/layout.py), the same table clrestir.lights reads. */
 
 /* Largest float below 1: keeps (u, v) in [0, 1). */
 #define CLR_ONE_MINUS_EPS 0x1.fffffep-1f
