@@ -1,4 +1,4 @@
-"""The covariance instrument (ALGORITHM.md §4): render one frame sequence with S
+"""The covariance instrument (docs/algorithm.md §4): render one frame sequence with S
 independent seeds per setting and measure what the mutation pass is meant to change.
 
 Takes a scene, base RenderSettings and a list of mutation counts; for each count

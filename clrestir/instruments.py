@@ -2,7 +2,7 @@
 ``layout.RESERVOIR``), independent of the Renderer itself.
 
 ``duplicate_fraction`` measures sample impoverishment of multi-sample reservoirs
-(ALGORITHM.md §3): after reuse, several of a pixel's R samples are often copies of
+(docs/algorithm.md §3): after reuse, several of a pixel's R samples are often copies of
 one light point; mutating each copy independently de-duplicates them.
 """
 

@@ -1,5 +1,5 @@
 """Multi-sample reservoirs: duplicate fraction (clrestir/instruments.py) with and
-without mutations (ALGORITHM.md §3, sample impoverishment)."""
+without mutations (docs/algorithm.md §3, sample impoverishment)."""
 
 import numpy as np
 import pytest

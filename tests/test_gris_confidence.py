@@ -233,7 +233,7 @@ def test_temporal_confidence_cap(device, cap):
 @pytest.mark.parametrize("mode", ["balance", "pairwise"])
 def test_temporal_target_uses_previous_camera(device, mode, moved):
     """The history's target p_1(x_0) in the canonical's MIS weight is evaluated on the
-    previous surface seen from the previous eye (ALGORITHM.md §2.3). With an empty
+    previous surface seen from the previous eye (docs/algorithm.md §2.3). With an empty
     history (so only the canonical is streamed) W_out = m_0 = c_0 p_0 / (c_0 p_0 + c_1 p_1)
     for k = 1 in both modes; the eye moves by 1.2 units over glossy surfaces, so p_1
     from the current eye differs (negative control, same check). 'moved': motion

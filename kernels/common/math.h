@@ -14,7 +14,7 @@
 #define CLR_TWO_PI 6.28318530717958647692f
 
 /* Smallest squared distance and cosine*area used in pdf conversions: keeps
- * p_A * d^2 / cos away from 0 and from Inf for coincident points (ALGORITHM.md §5). */
+ * p_A * d^2 / cos away from 0 and from Inf for coincident points (docs/algorithm.md §5). */
 #define CLR_MIN_DIST2 1e-12f
 #define CLR_MIN_COS 1e-6f
 

@@ -1,6 +1,6 @@
 /* Counter-based random numbers: every value is a hash of (seed, pixel, frame, pass,
  * dimension), so per-pixel streams are independent and any pass can be replayed
- * (ALGORITHM.md §2.4). Hash: pcg4d (Jarzynski & Olano, JCGT 2020). */
+ * (docs/algorithm.md §2.4). Hash: pcg4d (Jarzynski & Olano, JCGT 2020). */
 #ifndef CLR_RNG_H
 #define CLR_RNG_H
 

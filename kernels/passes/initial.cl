@@ -1,4 +1,4 @@
-/* Initial candidates (ALGORITHM.md §2.1): N_L light samples and N_B BSDF samples,
+/* Initial candidates (docs/algorithm.md §2.1): N_L light samples and N_B BSDF samples,
  * combined by one-sample MIS with the mixture pdf
  *   p_mix(y) = (N_L p_light(y) + N_B p_bsdf(y)) / (N_L + N_B)   (area measure),
  * streamed into one reservoir with w = p-hat(y) / (M p_mix(y)), M = N_L + N_B.

@@ -1,4 +1,4 @@
-/* MCMC mutation pass (ALGORITHM.md §3): for every (pixel, sample) reservoir with
+/* MCMC mutation pass (docs/algorithm.md §3): for every (pixel, sample) reservoir with
  * W > 0 and p-hat(X) > 0, k = params->mutations Metropolis-Hastings steps that
  * leave p-hat invariant, with W updated by S(1); see restir/mutation.h for the moves,
  * their acceptance ratios and the unbiasedness proof. In place on `reservoirs`

@@ -1,4 +1,4 @@
-/* Spatial reuse (ALGORITHM.md §2.4): combine the pixel's reservoir (canonical)
+/* Spatial reuse (docs/algorithm.md §2.4): combine the pixel's reservoir (canonical)
  * with n neighbours from a disk of radius r px. Neighbour offsets follow a Vogel
  * (golden-angle) spiral with a per-pixel random rotation, so offsets are well spread
  * and independent across pixels. Neighbours whose normal or depth differs are

@@ -1,4 +1,4 @@
-/* Temporal reuse (ALGORITHM.md §2.3): combine the pixel's initial reservoir
+/* Temporal reuse (docs/algorithm.md §2.3): combine the pixel's initial reservoir
  * (canonical) with the previous frame's final reservoir at the reprojected pixel,
  * by GRIS with the chosen MIS mode. The history is accepted when the previous
  * surface's normal and depth agree, and its confidence is capped at

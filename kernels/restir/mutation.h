@@ -1,4 +1,4 @@
-/* MCMC mutations of reservoir samples (Sawhney et al. 2024; ALGORITHM.md §3).
+/* MCMC mutations of reservoir samples (Sawhney et al. 2024; docs/algorithm.md §3).
  * Takes one reservoir (light, u, v, W) at a shading point and applies k
  * Metropolis-Hastings steps that leave the target p-hat invariant; produces the
  * mutated reservoir with its W updated by supplement eq. S(1), plus the number of
@@ -26,7 +26,7 @@
  * triangle light) is a rejected proposal: staying put keeps any density invariant.
  * Proposals with p-hat(y) = 0, a non-finite ratio or a non-finite new W are rejected.
  *
- * Why the result is unbiased (the proof of ALGORITHM.md §3). Let K(x, y) be the
+ * Why the result is unbiased (the proof of docs/algorithm.md §3). Let K(x, y) be the
  * kernel of the k steps; it leaves p-hat invariant, int p-hat(x) K(x, y) dx =
  * p-hat(y). Let W be an unbiased contribution weight for X: E[g(X) W] = int g for
  * every g supported in supp p-hat. On acceptance W' = W p-hat(X) / p-hat(Y) (S(1);

@@ -2,7 +2,7 @@
  * Measure: the sample is a point y on an emitter; `target` is p-hat(y) per unit
  * emitter area (counting measure for punctual lights) and `ucw` W is in the inverse
  * of that measure, so f(y) * W estimates the pixel's direct-light integral
- * (ALGORITHM.md §1, §2.1). */
+ * (docs/algorithm.md §1, §2.1). */
 #ifndef CLR_RESERVOIR_H
 #define CLR_RESERVOIR_H
 
@@ -59,7 +59,7 @@ inline int reservoir_stream(Reservoir* r, float w, int light, float u, float v, 
 }
 
 /* W = weight_sum / p-hat(Y) (GRIS, Lin et al. 2022 eq. 8); W = 0 when the target
- * or the weight sum is 0, or the result is not finite (ALGORITHM.md §5). */
+ * or the weight sum is 0, or the result is not finite (docs/algorithm.md §5). */
 inline void reservoir_finalize(Reservoir* r)
 {
     float w = (r->target > 0.0f && r->weight_sum > 0.0f) ? r->weight_sum / r->target : 0.0f;
@@ -86,7 +86,7 @@ inline int reservoir_check(Reservoir r, uint light_count)
     return 0;
 }
 
-/* Load with the guards of ALGORITHM.md §5: a reservoir whose weights are non-finite
+/* Load with the guards of docs/algorithm.md §5: a reservoir whose weights are non-finite
  * or negative is dropped (replaced by an empty one) and counted. */
 inline Reservoir reservoir_load(__global const Reservoir* buf, uint i, uint light_count, __global uint* errors)
 {

@@ -26,7 +26,7 @@ typedef struct {
 } ShadingPoint;
 
 /* `eye` is the camera position of the frame the surface was rendered in: the
- * temporal input's target uses the previous frame's eye (ALGORITHM.md §2.3). */
+ * temporal input's target uses the previous frame's eye (docs/algorithm.md §2.3). */
 inline ShadingPoint shading_point(__global const Surface* s, float3 eye)
 {
     ShadingPoint sp;

@@ -213,7 +213,7 @@ inline float3 light_emission_towards(__global const Light* lights, LightPoint lp
 }
 
 /* Solid-angle pdf at x of having sampled lp (triangles: p_A d^2 / |cos theta_light|,
- * with d^2 and |cos| clamped away from 0 as in ALGORITHM.md §5; 0 behind a one-sided
+ * with d^2 and |cos| clamped away from 0 as in docs/algorithm.md §5; 0 behind a one-sided
  * emitter, where it emits nothing). Punctual lights have no solid-angle density:
  * returns lp.pdf in the counting measure (the caller must treat lp.delta). */
 inline float light_pdf_solid_angle(__global const Light* lights, LightPoint lp, float3 x)
