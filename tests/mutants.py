@@ -75,8 +75,8 @@ CATALOGUE = [
       "((1.0f - m.metallic) * CLR_INV_PI * td_o * li.z)", "diffuse layer weighted by one transmittance (not reciprocal)",
       [ORACLE]),
     M("f0-no-metallic", "kernels/scene/bsdf.h",
-      "    float3 f0 = mix((float3)(CLR_DIELECTRIC_F0), m.base_color, m.metallic);\n    float3 F = ",
-      "    float3 f0 = (float3)(CLR_DIELECTRIC_F0);\n    float3 F = ", "F0 ignores metallic in f_r", [ORACLE]),
+      "        float3 f0 = mix((float3)(CLR_DIELECTRIC_F0), m.base_color, m.metallic);\n        float3 F = ",
+      "        float3 f0 = (float3)(CLR_DIELECTRIC_F0);\n        float3 F = ", "F0 ignores metallic in f_r", [ORACLE]),
     M("lambert-no-inv-pi", "kernels/scene/bsdf.h", "return m.base_color * (CLR_INV_PI * li.z);",
       "return m.base_color * li.z;", "Lambert without 1/pi", [ORACLE, "tests/test_bsdf.py"]),
     M("cosine-pdf-x2", "kernels/scene/bsdf.h", "float pdf_diff = li.z * CLR_INV_PI;", "float pdf_diff = 2.0f * li.z * CLR_INV_PI;",
@@ -152,7 +152,7 @@ CATALOGUE = [
     M("spatial-neighbour-own-surface", "kernels/passes/spatial.cl", "        nsurf[n] = q;\n", "        nsurf[n] = pixel;\n",
       "neighbour's target evaluated on the receiving pixel's surface", [CONF, UNB]),
     # ---- mutations (kernels/restir/mutation.h)
-    M("mutation-w-inverted", "kernels/restir/mutation.h", "float w_new = w * (tx / ty);", "float w_new = w * (ty / tx);",
+    M("mutation-w-inverted", "kernels/restir/mutation.h", ": w * (tx / ty);", ": w * (ty / tx);",
       "the mutation's W update inverted", [MUT]),
     M("independence-hastings-inverted", "kernels/restir/mutation.h", ": (ty * x.pdf) / (tx * y.pdf);",
       ": (ty * y.pdf) / (tx * x.pdf);", "independence move's Hastings ratio inverted", [MUT]),
@@ -176,8 +176,10 @@ CATALOGUE = [
       "R reservoir samples summed, not averaged", ["tests/test_paths.py", UNB]),
     M("reference-balance-dropped", "kernels/passes/reference.cl", "float den = lp.pdf + bsdf_pdf_area(sp, lp);",
       "float den = lp.pdf;", "reference light strategy without the MIS denominator", [UNB]),
-    M("gbuffer-no-half-pixel", "kernels/passes/gbuffer.cl", "float px = (float)(pixel % w) + 0.5f, py = (float)(pixel / w) + 0.5f;",
-      "float px = (float)(pixel % w), py = (float)(pixel / w);", "primary rays through pixel corners, motion still for centres",
+    M("gbuffer-no-half-pixel", "kernels/passes/gbuffer.cl",
+      "float cx = (float)(pixel % w) + 0.5f, cy = (float)(pixel / w) + 0.5f; /* pixel centre */",
+      "float cx = (float)(pixel % w), cy = (float)(pixel / w); /* pixel centre */",
+      "primary rays and motion vectors from pixel corners instead of centres",
       ["tests/test_pipeline.py", UNB]),
 ]
 

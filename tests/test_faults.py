@@ -18,7 +18,7 @@ How the faults are made:
   that arrive together coalesce). Why that is enough: the child counts the signals
   that arrived *inside* the critical windows (create / publish / remove the temporary,
   deferred by ``clrestir.atomic.deferred_signals``), and the test requires at least
-  20 of them; measured here (2 busy cores, 17 Dec 2026), 300-1800 per run landed in a
+  20 of them; on 17 Dec 2026 (2 busy cores) 300-1800 per run landed in a
   window (the fsync makes the publish step the longest part of a small write), the
   rest inside the writes. The same flood against the pre-issue-23 writer (the
   negative control) left 5-19 temporaries per run, so the check can fail.

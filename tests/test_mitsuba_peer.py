@@ -6,7 +6,7 @@ reflected direct light. Mitsuba averages each pixel over its area, we shoot thro
 pixel centres: our image is rendered at 8x the resolution and box-filtered down (an
 8 x 8 midpoint rule over the pixel), and only interior pixels (one surface over the
 3x3 neighbourhood, bench.interior_mask) are compared. Both estimates come with
-standard errors measured here (ours from the reference's per-pixel variance,
+standard errors measured in the test (ours from the reference's per-pixel variance,
 Mitsuba's from K independent renders), and every 4x4-pixel block of each BSDF kind
 (Lambert walls, the metal block) is z-tested per channel: two-sided, alpha = 0.01
 Sidak over all blocks, channels and regions.

@@ -9,7 +9,7 @@ edges cross pixels at arbitrary fractions.
 
 Statistics, as in test_restir_unbiased.py: for every 2x2-pixel block, the mean over
 S independent seeds of ReSTIR's F-frame averages is compared with a reference's
-mean by a t-test (df = S - 1) on luminance, with the standard errors measured here
+mean by a t-test (df = S - 1) on luminance, with the standard errors measured in the test
 (over seeds, and the reference's per-pixel ones); Šidák-corrected over blocks at
 family-wise α = 0.01. Two references are compared by a z-test from their
 measured standard errors at the same level. Negative controls: the centre
