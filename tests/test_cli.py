@@ -72,13 +72,27 @@ def test_cli_unknown_mis_mode(tmp_path):
     assert _outputs(tmp_path) == []
 
 
+def _kernel_cache_files(cache):
+    """Built programs in a PoCL kernel cache (program.bc per program; PoCL leaves a
+    tempfile_* probe in the folder at start-up, which is not a build)."""
+    return list((cache / "clrestir" / "pocl").rglob("program.bc"))
+
+
 def test_cli_resolution_beyond_device_memory_fails_fast(tmp_path):
-    t0 = time.perf_counter()
-    p = clrestir("render", SCENE, "-o", str(tmp_path / "a.exr"), "--resolution", "300000x300000", "--frames", "1")
-    elapsed = time.perf_counter() - t0
+    """Device memory is checked before any expensive work: with an empty kernel cache,
+    the refused render leaves it empty (no kernel was built). Control: a render that
+    succeeds with another empty cache fills it, so the probe sees builds."""
+    env = {k: v for k, v in os.environ.items() if k != "POCL_CACHE_DIR"}
+    out = tmp_path / "out"
+    out.mkdir()
+    p = clrestir("render", SCENE, "-o", str(out / "a.exr"), "--resolution", "300000x300000", "--frames", "1",
+                 env={**env, "XDG_CACHE_HOME": str(tmp_path / "cold")})
     _one_line_error(p, "300000x300000", "device memory")
-    assert _outputs(tmp_path) == []
-    assert elapsed < 60, f"took {elapsed:.0f} s: memory is checked after expensive work"
+    assert _outputs(out) == []
+    assert _kernel_cache_files(tmp_path / "cold") == [], "kernels were built before the memory check"
+    ok = clrestir("render", SCENE, "-o", str(out / "b.exr"), *SMALL, env={**env, "XDG_CACHE_HOME": str(tmp_path / "warm")})
+    assert ok.returncode == 0, ok.stderr
+    assert _kernel_cache_files(tmp_path / "warm")
 
 
 @pytest.mark.parametrize("where", ["missing-folder", "parent-is-file", "bad-suffix"])
@@ -127,10 +141,13 @@ def test_cli_output_location_checked_before_any_work(tmp_path, where):
         out = Path("/proc/clrestir-test.exr")
         expect = "cannot create files in /proc"
     before = _outputs(tmp_path)
-    t0 = time.perf_counter()
-    p = clrestir("render", SCENE, "-o", str(out), "--resolution", "8x8", "--frames", "20000")
+    cold = tmp_path.with_name(tmp_path.name + "-cache")  # beside tmp_path: its listing is compared
+    env = {**{k: v for k, v in os.environ.items() if k != "POCL_CACHE_DIR"}, "XDG_CACHE_HOME": str(cold)}
+    p = clrestir("render", SCENE, "-o", str(out), "--resolution", "8x8", "--frames", "20000", env=env)
     _one_line_error(p, str(out.with_suffix(".png") if where == "png-is-folder" else out), expect)
-    assert time.perf_counter() - t0 < 60, "the output was checked after rendering"
+    # checked before any work: not a kernel was built (the control that a build shows
+    # in the cache is in test_cli_resolution_beyond_device_memory_fails_fast)
+    assert _kernel_cache_files(cold) == [], "the output was checked after rendering started"
     assert _outputs(tmp_path) == before
 
 
