@@ -138,3 +138,36 @@ def integrate_cells(f, x_edges, y_edges, order: int = 6) -> np.ndarray:
     W = xw[:, None, :, None] * yw[None, :, None, :]
     vals = np.asarray(f(X.ravel(), Y.ravel()), np.float64).reshape(nx, ny, order, order)
     return (vals * W).sum(axis=(2, 3))
+
+
+def block_means(a, block: int) -> np.ndarray:
+    """Mean over block x block pixel tiles of the last two axes of ``a`` (..., H, W)."""
+    a = np.asarray(a)
+    h, w = a.shape[-2:]
+    return a.reshape(*a.shape[:-2], h // block, block, w // block, block).mean(axis=(-1, -3))
+
+
+def block_se(pixel_se, block: int) -> np.ndarray:
+    """Standard error of each tile's mean (``block_means``) from independent per-pixel
+    standard errors (..., H, W)."""
+    return np.sqrt(block_means(np.asarray(pixel_se) ** 2, block) / block**2)
+
+
+def seed_block_stats(renderer, base, seeds: int, frames: int, block: int, weights, **knobs):
+    """Tile means of a frame-averaged estimate over independent seeds: for seeds 1 ..
+    ``seeds``, ``frames`` frames of ``base.replace(seed=s, **knobs)`` from a reset
+    sequence are averaged, reduced to one channel by ``weights`` (e.g. luminance) and
+    to tiles; returns (mean over seeds, standard error of that mean) per tile. Every
+    frame's device error counts must be zero."""
+    est = []
+    for s in range(seeds):
+        renderer.set_settings(base.replace(seed=s + 1, **knobs))
+        renderer.reset()
+        acc = 0.0
+        for _ in range(frames):
+            res = renderer.render_frame()
+            assert not any(res.errors.values()), res.errors
+            acc = acc + res.image
+        est.append((acc / frames) @ weights)
+    est = block_means(np.array(est), block)
+    return est.mean(0), est.std(0, ddof=1) / np.sqrt(seeds)

@@ -22,7 +22,7 @@ import pytest
 from scipy import stats
 
 import toy_scenes
-from stat_tools import sidak
+from stat_tools import block_means, block_se, seed_block_stats, sidak
 from clrestir.metrics import LUMINANCE_WEIGHTS
 from clrestir.pipeline import Renderer
 from clrestir.scene import shapes
@@ -65,13 +65,11 @@ def subpixel_scene():
 
 
 def _blocks(a):
-    h, w = a.shape[-2:]
-    return a.reshape(*a.shape[:-2], h // BLOCK, BLOCK, w // BLOCK, BLOCK).mean(axis=(-1, -3))
+    return block_means(a, BLOCK)
 
 
 def _block_se(pixel_se):
-    """Standard error of a block mean from independent per-pixel standard errors."""
-    return np.sqrt(_blocks(pixel_se**2) / BLOCK**2)
+    return block_se(pixel_se, BLOCK)
 
 
 @pytest.fixture(scope="module")
@@ -85,19 +83,8 @@ def runs(device):
         r.set_settings(base.replace(pixel_filter=pf))
         ref, ref_se = r.reference(REF_SPP, seed=101 + i)
         assert not any(r.error_totals.values()), r.error_totals
-        est = []
-        for s in range(SEEDS):
-            r.set_settings(base.replace(pixel_filter=pf, seed=s + 1))
-            r.reset()
-            acc = 0.0
-            for _ in range(FRAMES):
-                res = r.render_frame()
-                assert not any(res.errors.values()), res.errors
-                acc = acc + res.image
-            est.append((acc / FRAMES) @ LUM)
-        est = _blocks(np.array(est))
-        out[pf] = {"ref": _blocks(ref @ LUM), "ref_se": _block_se(ref_se @ LUM),
-                   "restir": est.mean(0), "restir_se": est.std(0, ddof=1) / np.sqrt(SEEDS)}
+        mean, se = seed_block_stats(r, base, SEEDS, FRAMES, BLOCK, LUM, pixel_filter=pf)
+        out[pf] = {"ref": _blocks(ref @ LUM), "ref_se": _block_se(ref_se @ LUM), "restir": mean, "restir_se": se}
     return out
 
 

@@ -26,6 +26,7 @@ import pytest
 from scipy import stats
 
 import toy_scenes
+from stat_tools import block_means, block_se, seed_block_stats
 from clrestir.pipeline import Renderer
 from clrestir.settings import RenderSettings
 
@@ -48,29 +49,15 @@ def setup(device, request):
 
 
 def _blocks(a):
-    """Mean over BLOCK x BLOCK pixel blocks of the last two axes."""
-    h, w = a.shape[-2:]
-    return a.reshape(*a.shape[:-2], h // BLOCK, BLOCK, w // BLOCK, BLOCK).mean(axis=(-1, -3))
+    return block_means(a, BLOCK)
 
 
 def _block_se(pixel_se):
-    """Standard error of a block mean from independent per-pixel standard errors."""
-    return np.sqrt(_blocks(pixel_se**2) / BLOCK**2)
+    return block_se(pixel_se, BLOCK)
 
 
 def _restir_stats(r, base, **knobs):
-    est = []
-    for s in range(SEEDS):
-        r.set_settings(base.replace(seed=s + 1, **knobs))
-        r.reset()
-        acc = 0.0
-        for _ in range(FRAMES):
-            res = r.render_frame()
-            assert not any(res.errors.values()), res.errors
-            acc = acc + res.image
-        est.append((acc / FRAMES) @ LUM)
-    est = _blocks(np.array(est))
-    return est.mean(0), est.std(0, ddof=1) / np.sqrt(SEEDS)
+    return seed_block_stats(r, base, SEEDS, FRAMES, BLOCK, LUM, **knobs)
 
 
 def _rejected_blocks(r, base, ref, ref_se, **knobs):
