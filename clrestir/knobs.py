@@ -27,7 +27,7 @@ MAX_NEIGHBORS = CONSTANTS["CLR_MAX_NEIGHBORS"]
 STEP_KERNELS = {"gaussian": CONSTANTS["CLR_STEP_GAUSSIAN"], "exponential": CONSTANTS["CLR_STEP_EXPONENTIAL"]}
 #: on-read: inside spatial reuse every borrowed copy gets the receiver's own chain,
 #: targeting the neighbour's p-hat; on-read-receiver: the same, targeting the
-#: receiver's p-hat (kernels/restir/mutation.h, "On-read mutation"); on-read-all: as
+#: receiver's p-hat (kernels/restir/di/mutation.h, "On-read mutation"); on-read-all: as
 #: on-read, and the pixel's own (canonical) sample gets a chain too.
 MUTATION_PLACEMENTS = ("after-temporal", "before-temporal", "after-spatial", "on-read", "on-read-receiver",
                        "on-read-all")

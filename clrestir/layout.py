@@ -184,7 +184,7 @@ ALIAS_ENTRY = _s(
 MUTATION_STATS = _s(
     "MutationStats",
     "The mutation pass's per-frame counts as 64-bit numbers in two uint words each "
-    "(OpenCL 1.2 has no portable 64-bit atomics; kernels/passes/mutate.cl carries "
+    "(OpenCL 1.2 has no portable 64-bit atomics; kernels/passes/di/mutate.cl carries "
     "into the high word): 2^32 proposals are only 1024^2 pixels x 4096 mutations.",
     ("proposals_lo", "uint", "Metropolis-Hastings proposals, low 32 bits"),
     ("proposals_hi", "uint", "high 32 bits"),
@@ -265,7 +265,7 @@ FRAME_PARAMS = _s(
     ("jitter", "float2", "box filter: this frame's Halton point in [0,1)^2, rotated per pixel into its ray's offset (scene/camera.h)"),
     ("prev_jitter", "float2", "box filter: the previous frame's Halton point (its G-buffer's offsets)"),
     ("hide_emitters", "uint", "reference estimator: 1 leaves out the emission seen at the primary hit"),
-    ("mutation_read_target", "uint", "on-read mutation: CLR_READ_TARGET_NEIGHBOR or _RECEIVER, | CLR_READ_CANONICAL (kernels/restir/mutation.h)"),
+    ("mutation_read_target", "uint", "on-read mutation: CLR_READ_TARGET_NEIGHBOR or _RECEIVER, | CLR_READ_CANONICAL (kernels/restir/di/mutation.h)"),
 )
 
 # Anomaly counters in the device error buffer (one uint each, atomically incremented).

@@ -85,25 +85,25 @@ class Pass:
 GBUFFER = Pass("gbuffer", "passes/gbuffer.cl", "gbuffer",
                ("nodes", "blocks", "tris", "shading", "materials", *TEXTURES, "surfaces", *COMMON),
                writes=frozenset({"surfaces", "errors"}), optional=frozenset(TEXTURES))
-INITIAL = Pass("initial", "passes/initial.cl", "initial_candidates",
+INITIAL = Pass("initial", "passes/di/initial.cl", "initial_candidates",
                ("nodes", "blocks", "light_nodes", "light_blocks", "light_tri_light", "lights", "alias", "surfaces",
                 "reservoirs", *COMMON),
                writes=frozenset({"reservoirs", "errors"}))
-TEMPORAL = Pass("temporal", "passes/temporal.cl", "temporal_reuse",
+TEMPORAL = Pass("temporal", "passes/di/temporal.cl", "temporal_reuse",
                 ("lights", "alias", "surfaces", "prev_surfaces", "prev_reservoirs", "reservoirs", *COMMON),
                 writes=frozenset({"reservoirs", "errors"}))
-MUTATE = Pass("mutation", "passes/mutate.cl", "mutate",
+MUTATE = Pass("mutation", "passes/di/mutate.cl", "mutate",
               ("nodes", "blocks", "lights", "alias", "surfaces", "reservoirs", "stats", *COMMON),
               writes=frozenset({"reservoirs", "stats", "errors"}))
-SPATIAL = Pass("spatial", "passes/spatial.cl", "spatial_reuse",
+SPATIAL = Pass("spatial", "passes/di/spatial.cl", "spatial_reuse",
                ("lights", "alias", "surfaces", "reservoirs", "out", *COMMON),
                writes=frozenset({"out", "errors"}))
 # Spatial reuse with on-read mutation (mutation_placement on-read*): the same file, a
 # second kernel, so that SPATIAL stays the same code.
-SPATIAL_MUTATE = Pass("spatial", "passes/spatial.cl", "spatial_reuse_mutate",
+SPATIAL_MUTATE = Pass("spatial", "passes/di/spatial.cl", "spatial_reuse_mutate",
                       ("nodes", "blocks", "lights", "alias", "surfaces", "reservoirs", "out", "stats", *COMMON),
                       writes=frozenset({"out", "stats", "errors"}))
-SHADE = Pass("shade", "passes/shade.cl", "shade",
+SHADE = Pass("shade", "passes/di/shade.cl", "shade",
              ("nodes", "blocks", "lights", "alias", "surfaces", "reservoirs", "image", *COMMON),
              writes=frozenset({"image", "errors"}))
 # The reference writes `surfaces` with the box filter: each sample's own primary hit.

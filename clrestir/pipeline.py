@@ -82,7 +82,7 @@ def halton_point(frame: int) -> tuple[float, float]:
     the GRIS weights are evaluated on the surfaces actually stored (the previous frame's
     jittered hit for temporal history, the neighbour's for spatial reuse), so
     conditional on every frame's offsets the frame-f estimate of pixel k has mean
-    L(centre_k + o_f(k)) (the conditions of restir/gris.h). Rotated by a uniform r_k,
+    L(centre_k + o_f(k)) (the conditions of restir/di/gris.h). Rotated by a uniform r_k,
     o_f(k) is itself uniform on the pixel for every f, so the unconditional mean is I;
     a pixel's consecutive frames stay stratified by the Halton points. (Without the
     rotation, as in TAA, every frame's mean would be a point sample at H(f), unbiased
@@ -133,7 +133,7 @@ class Renderer:
     per-frame sub-pixel jitter (``halton_point``); with ``"centre"`` the value at the pixel
     centre) when ``mis`` is ``balance``,
     ``pairwise`` or ``defensive-pairwise`` and visibility reuse is off; see
-    kernels/restir/gris.h for the conditions of each MIS mode.
+    kernels/restir/di/gris.h for the conditions of each MIS mode.
     """
 
     def __init__(self, scene: Scene, settings: RenderSettings | None = None, device: Device | None = None):
@@ -286,7 +286,7 @@ class Renderer:
         if s.mutation_placement == "after-temporal":
             self._mutate(self.surfaces[cur], self.work, ev)
         on_read = s.mutation_placement.startswith("on-read") and s.mutations > 0
-        if on_read:  # every borrowed copy mutated by the receiver's chain (restir/mutation.h)
+        if on_read:  # every borrowed copy mutated by the receiver's chain (restir/di/mutation.h)
             ev["spatial"] = self._run(passes.SPATIAL_MUTATE, n_items, surfaces=self.surfaces[cur],
                                       reservoirs=self.work, out=self.final[cur], stats=self._mut_stats)
         else:

@@ -91,7 +91,7 @@ class SceneData:
             mats[i]["base_color_texture"] = m.base_color_texture if m.base_color_texture < len(scene.textures) else -1
             mats[i]["flags"] = layout.CONSTANTS["CLR_MATERIAL_DOUBLE_SIDED"] if m.double_sided else 0
 
-        # Emitter-only BVH for BSDF candidates (see passes/initial.cl for why).
+        # Emitter-only BVH for BSDF candidates (see passes/di/initial.cl for why).
         emissive = np.nonzero(tri_light >= 0)[0]
         if len(emissive):
             lb = build_bvh(tri[emissive, 0], tri[emissive, 1], tri[emissive, 2])

@@ -123,7 +123,7 @@ def validate_grid(grid: dict, base: RenderSettings) -> list[dict]:
         from .passes import MUTATE
 
         if not (program.KERNEL_DIR / MUTATE.file).is_file():
-            raise ClrestirError("--grid mutations: values > 0 need the mutation kernel (kernels/passes/mutate.cl), "
+            raise ClrestirError("--grid mutations: values > 0 need the mutation kernel (kernels/passes/di/mutate.cl), "
                                 "which is not in this build")
     configs = [dict(zip(clean, combo)) for combo in itertools.product(*clean.values())]
     for c in configs:  # combinations can violate joint constraints (e.g. candidate sums)

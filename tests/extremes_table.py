@@ -192,7 +192,7 @@ def _cases() -> list[Case]:
     out.append(Case("lights facing away", {"light_facing": "up"}, relation="zero"))
     for mis in ("constant", "balance", "defensive-pairwise"):
         out.append(Case(f"mis {mis}", settings={"mis": mis}, relation="linear", relation_args={"s": 1e5}))
-    # Mutation cases: need kernels/passes/mutate.cl.
+    # Mutation cases: need kernels/passes/di/mutate.cl.
     for k in (1, 8, 1000):
         out.append(Case(f"mutations {k}", settings={"mutations": k}, relation="linear", relation_args={"s": 1e6},
                         needs_mutation=True, slow=k == 1000))

@@ -95,74 +95,74 @@ CATALOGUE = [
     M("one-sided-emits-back", "kernels/scene/lights.h",
       "if ((lp.flags & CLR_LIGHT_DOUBLE_SIDED) ? c != 0.0f : c > 0.0f)", "if (c != 0.0f)",
       "one-sided emitters emit from the back", [ORACLE, "tests/test_lights.py"]),
-    # ---- target (kernels/restir/target.h)
-    M("light-cos-dropped", "kernels/restir/target.h", "float g = (lp.delta ? 1.0f : fabs(dot(lp.normal, wi))) / d2;",
+    # ---- target (kernels/restir/di/target.h)
+    M("light-cos-dropped", "kernels/restir/di/target.h", "float g = (lp.delta ? 1.0f : fabs(dot(lp.normal, wi))) / d2;",
       "float g = 1.0f / d2;", "the cosine at the light dropped from the integrand", [ORACLE]),
-    M("target-no-d2", "kernels/restir/target.h", "float g = (lp.delta ? 1.0f : fabs(dot(lp.normal, wi))) / d2;",
+    M("target-no-d2", "kernels/restir/di/target.h", "float g = (lp.delta ? 1.0f : fabs(dot(lp.normal, wi))) / d2;",
       "float g = (lp.delta ? 1.0f : fabs(dot(lp.normal, wi)));", "inverse-square falloff dropped", [ORACLE]),
-    M("bsdf-area-no-cos", "kernels/restir/target.h", "return shading_bsdf_pdf(sp, wi) * fabs(dot(lp.normal, wi)) / d2;",
+    M("bsdf-area-no-cos", "kernels/restir/di/target.h", "return shading_bsdf_pdf(sp, wi) * fabs(dot(lp.normal, wi)) / d2;",
       "return shading_bsdf_pdf(sp, wi) / d2;", "BSDF pdf to area without the light cosine", [ORACLE, UNB]),
-    M("target-no-ng-test", "kernels/restir/target.h", "dot(wi, sp.ng) > 0.0f && li.z > 0.0f", "li.z > 0.0f",
+    M("target-no-ng-test", "kernels/restir/di/target.h", "dot(wi, sp.ng) > 0.0f && li.z > 0.0f", "li.z > 0.0f",
       "light from below the geometric surface leaks through shading normals", [ORACLE]),
-    # ---- initial candidates (kernels/passes/initial.cl)
-    M("initial-no-1-over-m", "kernels/passes/initial.cl", "float w = p_mix > 0.0f ? t / (m * p_mix) : 0.0f;",
+    # ---- initial candidates (kernels/passes/di/initial.cl)
+    M("initial-no-1-over-m", "kernels/passes/di/initial.cl", "float w = p_mix > 0.0f ? t / (m * p_mix) : 0.0f;",
       "float w = p_mix > 0.0f ? t / p_mix : 0.0f;", "RIS weight without 1/M", [UNB, "tests/test_pipeline.py"]),
-    M("initial-no-bsdf-mixture", "kernels/passes/initial.cl",
+    M("initial-no-bsdf-mixture", "kernels/passes/di/initial.cl",
       "        float p_mix = ((float)nl * lp.pdf + (float)nb * bsdf_pdf_area(sp, lp)) / m;\n        float w = p_mix > 0.0f ? t",
       "        float p_mix = ((float)nl * lp.pdf) / m;\n        float w = p_mix > 0.0f ? t",
       "light candidates ignore the BSDF half of the mixture", [UNB, "tests/test_paths.py"]),
-    M("initial-confidence-0", "kernels/passes/initial.cl", "    r.confidence = 1.0f;\n", "    r.confidence = 0.5f;\n",
+    M("initial-confidence-0", "kernels/passes/di/initial.cl", "    r.confidence = 1.0f;\n", "    r.confidence = 0.5f;\n",
       "initial confidence 0.5 instead of 1", [UNB, CONF]),
-    # ---- reservoir (kernels/restir/reservoir.h)
-    M("stream-pick-inverted", "kernels/restir/reservoir.h", "if (rnd * r->weight_sum < w) {", "if (rnd * r->weight_sum > w) {",
+    # ---- reservoir (kernels/restir/di/reservoir.h)
+    M("stream-pick-inverted", "kernels/restir/di/reservoir.h", "if (rnd * r->weight_sum < w) {", "if (rnd * r->weight_sum > w) {",
       "reservoir keeps a candidate with probability 1 - w/sum", ["tests/test_ris.py", UNB]),
-    M("finalize-no-target", "kernels/restir/reservoir.h", "? r->weight_sum / r->target : 0.0f;", "? r->weight_sum : 0.0f;",
+    M("finalize-no-target", "kernels/restir/di/reservoir.h", "? r->weight_sum / r->target : 0.0f;", "? r->weight_sum : 0.0f;",
       "W = sum(w) without 1/p-hat(Y)", ["tests/test_ris.py", UNB]),
-    # ---- GRIS (kernels/restir/gris.h)
-    M("pairwise-no-k-split", "kernels/restir/gris.h", "return mis_ratio(ci * pi_xi, ci * pi_xi + (c0 / k) * p0_xi) / k;",
+    # ---- GRIS (kernels/restir/di/gris.h)
+    M("pairwise-no-k-split", "kernels/restir/mis.h", "return mis_ratio(ci * pi_xi, ci * pi_xi + (c0 / k) * p0_xi) / k;",
       "return mis_ratio(ci * pi_xi, ci * pi_xi + c0 * p0_xi) / k;", "pairwise reused weight: c0 not split k ways",
       [CONF, UNB]),
-    M("pairwise-no-confidence", "kernels/restir/gris.h", "return mis_ratio(ci * pi_xi, ci * pi_xi + (c0 / k) * p0_xi) / k;",
+    M("pairwise-no-confidence", "kernels/restir/mis.h", "return mis_ratio(ci * pi_xi, ci * pi_xi + (c0 / k) * p0_xi) / k;",
       "return mis_ratio(pi_xi, pi_xi + p0_xi / k) / k;", "confidence dropped from the pairwise reused weight",
       [CONF, UNB]),
-    M("balance-canonical-no-c0", "kernels/restir/gris.h", "m0 = mis_ratio(c0 * p0_x0, c0 * p0_x0 + m0_acc);",
+    M("balance-canonical-no-c0", "kernels/restir/di/gris.h", "m0 = mis_ratio(c0 * p0_x0, c0 * p0_x0 + m0_acc);",
       "m0 = mis_ratio(p0_x0, p0_x0 + m0_acc);", "balance canonical weight without c0", [CONF, UNB]),
-    M("defensive-canonical-share", "kernels/restir/gris.h", "return canonical ? (1.0f + k * m_pairwise) / (k + 1.0f)",
+    M("defensive-canonical-share", "kernels/restir/mis.h", "return canonical ? (1.0f + k * m_pairwise) / (k + 1.0f)",
       "return canonical ? (1.0f + m_pairwise) / (k + 1.0f)", "defensive pairwise: canonical term not scaled by k",
       [CONF, UNB]),
-    M("constant-no-normalise", "kernels/restir/gris.h",
+    M("constant-no-normalise", "kernels/restir/di/gris.h",
       "out.weight_sum = csum > 0.0f ? out.weight_sum / csum : 0.0f;", "out.weight_sum = out.weight_sum;",
       "constant MIS without 1/sum(c)", [CONF, UNB]),
-    M("gris-reused-own-target", "kernels/restir/gris.h", "reservoir_stream(&out, m * p0_xi * ri.ucw,",
+    M("gris-reused-own-target", "kernels/restir/di/gris.h", "reservoir_stream(&out, m * p0_xi * ri.ucw,",
       "reservoir_stream(&out, m * pi_xi * ri.ucw,", "reused input weighted by its own pixel's target, not the receiver's",
       [CONF, UNB]),
-    M("confidence-not-summed", "kernels/restir/gris.h", "    out.confidence = csum;\n", "    out.confidence = c0;\n",
+    M("confidence-not-summed", "kernels/restir/di/gris.h", "    out.confidence = csum;\n", "    out.confidence = c0;\n",
       "combined confidence is the canonical's only", [CONF, UNB]),
-    M("cap-ignored-in-input", "kernels/restir/gris.h", "r.confidence = fmin(r.confidence, cap);", "r.confidence = r.confidence;",
+    M("cap-ignored-in-input", "kernels/restir/di/gris.h", "r.confidence = fmin(r.confidence, cap);", "r.confidence = r.confidence;",
       "confidence cap never applied to reused inputs", [CONF]),
-    # ---- temporal (kernels/passes/temporal.cl)
-    M("temporal-cap-skipped", "kernels/passes/temporal.cl", "params->temporal_cap * cur.confidence, params->mis",
+    # ---- temporal (kernels/passes/di/temporal.cl)
+    M("temporal-cap-skipped", "kernels/passes/di/temporal.cl", "params->temporal_cap * cur.confidence, params->mis",
       "INFINITY, params->mis", "temporal confidence cap skipped", [CONF, UNB]),
-    M("temporal-current-eye", "kernels/passes/temporal.cl", "float3 prev_eye = params->prev_cam_origin.xyz;",
+    M("temporal-current-eye", "kernels/passes/di/temporal.cl", "float3 prev_eye = params->prev_cam_origin.xyz;",
       "float3 prev_eye = params->cam_origin.xyz;", "temporal input's target from the current camera", [CONF]),
-    M("temporal-surface-mismatch", "kernels/passes/temporal.cl", "prev_surfaces, prev_reservoirs, &prev_pixel, &prev_item",
+    M("temporal-surface-mismatch", "kernels/passes/di/temporal.cl", "prev_surfaces, prev_reservoirs, &prev_pixel, &prev_item",
       "prev_surfaces, prev_reservoirs, &pixel, &prev_item", "history's target on the previous surface at the current pixel",
       [UNB, CONF]),
-    # ---- spatial (kernels/passes/spatial.cl)
-    M("spatial-neighbour-own-surface", "kernels/passes/spatial.cl", "        nsurf[n] = q;\n", "        nsurf[n] = pixel;\n",
+    # ---- spatial (kernels/passes/di/spatial.cl)
+    M("spatial-neighbour-own-surface", "kernels/passes/di/spatial.cl", "        nsurf[n] = q;\n", "        nsurf[n] = pixel;\n",
       "neighbour's target evaluated on the receiving pixel's surface", [CONF, UNB]),
-    # ---- mutations (kernels/restir/mutation.h)
-    M("mutation-w-inverted", "kernels/restir/mutation.h", ": w * (tx / ty);", ": w * (ty / tx);",
+    # ---- mutations (kernels/restir/di/mutation.h)
+    M("mutation-w-inverted", "kernels/restir/di/mutation.h", ": w * (tx / ty);", ": w * (ty / tx);",
       "the mutation's W update inverted", [MUT]),
-    M("independence-hastings-inverted", "kernels/restir/mutation.h", ": (ty * x.pdf) / (tx * y.pdf);",
+    M("independence-hastings-inverted", "kernels/restir/di/mutation.h", ": (ty * x.pdf) / (tx * y.pdf);",
       ": (ty * y.pdf) / (tx * x.pdf);", "independence move's Hastings ratio inverted", [MUT]),
-    M("hop-no-area-jacobian", "kernels/restir/mutation.h", ": (ty * aj) / (tx * ai);", ": ty / tx;",
+    M("hop-no-area-jacobian", "kernels/restir/di/mutation.h", ": (ty * aj) / (tx * ai);", ": ty / tx;",
       "triangle hop without the area Jacobian", [MUT]),
-    M("mutation-accept-inverted", "kernels/restir/mutation.h", "if (!(c.y < ratio))", "if (!(c.y > ratio))",
+    M("mutation-accept-inverted", "kernels/restir/di/mutation.h", "if (!(c.y < ratio))", "if (!(c.y > ratio))",
       "accept with probability 1 - min(1, ratio)", [MUT]),
-    M("exp-step-one-sided", "kernels/restir/mutation.h", "d.x = step * exp(-l * t0) * (q.x < 0.5f ? -1.0f : 1.0f);",
+    M("exp-step-one-sided", "kernels/restir/di/mutation.h", "d.x = step * exp(-l * t0) * (q.x < 0.5f ? -1.0f : 1.0f);",
       "d.x = step * exp(-l * t0);", "exponential step kernel always steps right in u (not symmetric)", [MUT]),
-    M("mutation-rng-shared", "kernels/passes/mutate.cl", "CLR_PASS_MUTATION, sample);", "CLR_PASS_INITIAL, sample);",
+    M("mutation-rng-shared", "kernels/passes/di/mutate.cl", "CLR_PASS_MUTATION, sample);", "CLR_PASS_INITIAL, sample);",
       "mutation RNG stream collides with the initial pass's", [MUT, "tests/test_rng.py"]),
     # ---- RNG (kernels/common/rng.h)
     M("rng-sub-ignored", "kernels/common/rng.h", "return rng_init(seed, pixel, frame, pass | (sub << 4));",
@@ -172,7 +172,7 @@ CATALOGUE = [
       "inline float rng_next(Rng* r)\n{\n    r->key.w += 0u;", "rng_next returns the same number every call",
       ["tests/test_rng.py", "tests/test_ris.py"]),
     # ---- shading and reference
-    M("shade-no-spp-average", "kernels/passes/shade.cl", "L += sum / (float)params->samples_per_pixel;", "L += sum;",
+    M("shade-no-spp-average", "kernels/passes/di/shade.cl", "L += sum / (float)params->samples_per_pixel;", "L += sum;",
       "R reservoir samples summed, not averaged", ["tests/test_paths.py", UNB]),
     M("reference-balance-dropped", "kernels/passes/reference.cl", "float den = lp.pdf + bsdf_pdf_area(sp, lp);",
       "float den = lp.pdf;", "reference light strategy without the MIS denominator", [UNB]),
@@ -186,10 +186,10 @@ CATALOGUE = [
 # Bugs that do not bias any estimate, so no unbiasedness test can catch them; listed
 # here (--list) instead of in the catalogue, with the reason.
 EQUIVALENT = [
-    ("temporal-motion-sign", "kernels/passes/temporal.cl: motion vector followed backwards. The history then comes "
+    ("temporal-motion-sign", "kernels/passes/di/temporal.cl: motion vector followed backwards. The history then comes "
      "from another pixel, but GRIS evaluates its MIS weights on the surface it came from, so the estimate stays "
      "unbiased (only less history is reused)."),
-    ("spatial-self-neighbour", "kernels/passes/spatial.cl: the pixel itself accepted as a neighbour. GRIS is "
+    ("spatial-self-neighbour", "kernels/passes/di/spatial.cl: the pixel itself accepted as a neighbour. GRIS is "
      "unbiased for dependent inputs (linearity of expectation over the inputs), so a copy of the canonical input "
      "changes the variance, not the mean."),
 ]

@@ -1,7 +1,7 @@
 """Independent float64 host formulas for the device code every estimator shares.
 
 Written from the model the headers document (kernels/scene/bsdf.h, kernels/scene/
-lights.h, kernels/restir/target.h) and from the papers, not from the device code:
+lights.h, kernels/restir/di/target.h) and from the papers, not from the device code:
 world-space dot products instead of the device's tangent frame, float64 throughout.
 The ReSTIR-vs-reference tests compare two estimators built on the same target_rgb,
 light_at and bsdf_eval_cos, so a bug there moves both; these formulas are the

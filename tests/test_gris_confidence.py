@@ -1,7 +1,7 @@
 """Confidence bookkeeping, the temporal input's camera and MIS partition of unity.
 
-Deterministic unit tests of kernels/restir/gris.h (through tests/kernels/
-oracle_probe.cl's probe_gris) and of the real kernels/passes/temporal.cl and
+Deterministic unit tests of kernels/restir/di/gris.h (through tests/kernels/
+oracle_probe.cl's probe_gris) and of the real kernels/passes/di/temporal.cl and
 spatial.cl passes on host-made G-buffers and reservoirs; no image statistics.
 
 * MIS partition of unity: every input holds the *same* light point x with W = 1 for
@@ -195,7 +195,7 @@ def _run_pass(device, name, files, lights, alias, args, params, out_idx):
 def _temporal(device, lights, alias, surf, prev_surf, prev_res, cur_res, **kw):
     params = _params(lights, **kw)
     args = [surf, prev_surf, prev_res, cur_res]
-    return _run_pass(device, "temporal_reuse", ["passes/temporal.cl"], lights, alias, args, params, 3)
+    return _run_pass(device, "temporal_reuse", ["passes/di/temporal.cl"], lights, alias, args, params, 3)
 
 
 def _canonical(device, lights, alias, surf, eye, rng):
@@ -283,7 +283,7 @@ def test_spatial_confidence_adds_accepted_neighbours(device):
     params["width"], params["height"] = 8, 8
     x, y = np.arange(W) % 8, np.arange(W) // 8
     res["confidence"] = np.where((x + y) % 2 == 0, 0.25, 1.0)
-    out = _run_pass(device, "spatial_reuse", ["passes/spatial.cl"], lights, alias, [surf, res, layout.RESERVOIR.zeros(W)],
+    out = _run_pass(device, "spatial_reuse", ["passes/di/spatial.cl"], lights, alias, [surf, res, layout.RESERVOIR.zeros(W)],
                     params, 2)
     extra = out["confidence"] - res["confidence"]
     assert np.all(extra >= -TOL) and np.all(extra <= n + TOL)

@@ -1,4 +1,4 @@
-"""MCMC mutation pass (kernels/restir/mutation.h, kernels/passes/mutate.cl).
+"""MCMC mutation pass (kernels/restir/di/mutation.h, kernels/passes/di/mutate.cl).
 
 Toy tests run the production ``mutate`` kernel on many independent chains that share
 one hand-made shading point (a 1-row "image" whose every pixel holds the same
@@ -146,7 +146,7 @@ class Toy:
         # the passes' tree: BVH8 nodes and Triangle4 leaf blocks
         self.bufs = [up(b8.nodes), up(leaf_blocks(b8, t32[:, 0], t32[:, 1], t32[:, 2])), up(self.lights), up(self.alias)]
         # Built like the pipeline, but with the Lambert-only BSDF (the CLR_BSDF_KINDS default).
-        self.kernel = program.build(device, ["passes/mutate.cl"], {"CLR_LIGHT_KINDS": 1}).kernel("mutate")
+        self.kernel = program.build(device, ["passes/di/mutate.cl"], {"CLR_LIGHT_KINDS": 1}).kernel("mutate")
         self.errors = cl.Buffer(ctx, MF.READ_WRITE, 4 * C["CLR_ERR_COUNT"])
         self.stats = cl.Buffer(ctx, MF.READ_WRITE, layout.MUTATION_STATS.dtype.itemsize)
 

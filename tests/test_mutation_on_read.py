@@ -1,7 +1,7 @@
 """Unbiasedness of on-read mutation (mutation_placement on-read / on-read-receiver /
 on-read-all): inside spatial reuse every receiver mutates its own copy of each
 borrowed neighbour sample (and, with on-read-all, its own sample too);
-kernels/restir/mutation.h, "On-read mutation", has the argument.
+kernels/restir/di/mutation.h, "On-read mutation", has the argument.
 
 The test is test_restir_unbiased.py's, reused rather than copied: on its shadow-edge
 scene (hard shadow, glossy floor, an emitter whose support ends inside the image, so

@@ -40,7 +40,7 @@ def test_swapped_arguments_are_refused(prog):
     i, j = args.index("surfaces"), args.index("prev_surfaces")
     args[i], args[j] = args[j], args[i]
     wrong = dataclasses.replace(passes.TEMPORAL, args=tuple(args))
-    with pytest.raises(KernelBuildError, match=r"passes/temporal\.cl: kernel temporal_reuse takes"):
+    with pytest.raises(KernelBuildError, match=r"passes/di/temporal\.cl: kernel temporal_reuse takes"):
         wrong.signature(prog.kernel("temporal_reuse"))
 
 

@@ -1,4 +1,4 @@
-"""Resampling (restir/reservoir.h): the streaming pick is distributed exactly ∝ w
+"""Resampling (restir/di/reservoir.h): the streaming pick is distributed exactly ∝ w
 (χ²), and f(Y)·W is unbiased on a 1-D toy domain (z-test), each with negative
 controls that the same tests must reject. α = 0.01, Šidák over the module's tests."""
 

@@ -71,8 +71,8 @@ class _DeviceTree:
 class DeviceBvh(_DeviceTree):
     """A BVH2's nodes and its BVH-ordered ``Triangle`` records on a device."""
 
-    closest_kernel = ("passes/trace_closest.cl", "trace_closest")
-    occluded_kernel = ("passes/trace_occluded.cl", "trace_occluded")
+    closest_kernel = ("passes/trace/trace_closest.cl", "trace_closest")
+    occluded_kernel = ("passes/trace/trace_occluded.cl", "trace_occluded")
 
     def __init__(self, device, bvh: Bvh, v0, v1, v2):
         self.bvh = bvh
@@ -85,8 +85,8 @@ class DeviceBvh(_DeviceTree):
 class DeviceBvh8(_DeviceTree):
     """A BVH8's nodes and its ``Triangle4`` leaf blocks on a device."""
 
-    closest_kernel = ("passes/trace8_closest.cl", "trace8_closest")
-    occluded_kernel = ("passes/trace8_occluded.cl", "trace8_occluded")
+    closest_kernel = ("passes/trace/trace8_closest.cl", "trace8_closest")
+    occluded_kernel = ("passes/trace/trace8_occluded.cl", "trace8_occluded")
 
     def __init__(self, device, b8: Bvh8, v0, v1, v2):
         self.bvh8 = b8

@@ -2,7 +2,7 @@
  * one light point (power-proportional) and one BSDF direction and combines them
  * with the balance heuristic (Veach 1997), all in area measure:
  *   L_j = Le + f(y_l) V / (p_l(y_l) + p_b(y_l)) + f(y_b) V / (p_l(y_b) + p_b(y_b)),
- * with f the integrand of restir/target.h, at the primary hit of the sample's camera
+ * with f the integrand of restir/di/target.h, at the primary hit of the sample's camera
  * ray. With the centre filter that ray goes through the pixel centre (the G-buffer's
  * hit, `surfaces`); with the box filter each sample traces its own ray through a point
  * (px, py) uniform over the pixel (own stream CLR_PASS_PIXEL, so the light and BSDF
@@ -18,7 +18,7 @@
 #include "scene/bvh8.h"
 #include "scene/camera.h"
 #include "scene/surface.h"
-#include "restir/target.h"
+#include "restir/di/target.h"
 
 /* `surfaces`: the centre filter's G-buffer; with the box filter, each work item's
  * own entry is overwritten with each sample's primary hit (shading_point reads a

@@ -1,15 +1,15 @@
 /* Probe kernels for the shared device code that every estimator uses: the BSDF
  * (kernels/scene/bsdf.h: bsdf_params, bsdf_eval_cos, bsdf_pdf), the light records
  * (kernels/scene/lights.h: light_at, light_emission_towards, light_pdf_solid_angle)
- * and the integrand (kernels/restir/target.h: shading_point, target_rgb,
- * bsdf_pdf_area), plus gris_combine (kernels/restir/gris.h) on host-made inputs.
+ * and the integrand (kernels/restir/di/target.h: shading_point, target_rgb,
+ * bsdf_pdf_area), plus gris_combine (kernels/restir/di/gris.h) on host-made inputs.
  * Each work item maps one host-given configuration; tests/oracles.py holds the
  * independent float64 formulas the host compares with. Kept small on purpose: only
  * the function-level API is called, so a change of the material model touches the
  * few lines that make a BsdfParams. */
 #include "clr_layout.h"
 #include "common/rng.h"
-#include "restir/gris.h"
+#include "restir/di/gris.h"
 
 /* Per item: mat = (base_color.xyz, metallic), rough[i]; n, wo, wi unit (xyz).
  * out_f = (bsdf_eval_cos(wo, wi).xyz, bsdf_pdf(wo, wi));

@@ -1,8 +1,8 @@
-/* Test kernels for restir/reservoir.h: the streaming pick for a fixed candidate set,
+/* Test kernels for restir/di/reservoir.h: the streaming pick for a fixed candidate set,
  * and f(Y) W on a 1-D toy domain. The host checks distributions and means. */
 #include "clr_layout.h"
 #include "common/rng.h"
-#include "restir/reservoir.h"
+#include "restir/di/reservoir.h"
 
 /* Stream k candidates with fixed weights w[j]; write the picked index per item.
  * wrong != 0: a deliberately wrong rule (uniform reservoir sampling, ignoring w). */

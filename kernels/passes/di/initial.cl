@@ -18,8 +18,8 @@
 #include "common/math.h"
 #include "common/rng.h"
 #include "scene/bvh8.h"
-#include "restir/reservoir.h"
-#include "restir/target.h"
+#include "restir/di/reservoir.h"
+#include "restir/di/target.h"
 
 CLR_PASS_KERNEL void initial_candidates(__global const Bvh8Node* nodes, __global const Triangle4* blocks,
                                  __global const Bvh8Node* light_nodes, __global const Triangle4* light_blocks,

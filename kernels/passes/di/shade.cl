@@ -5,8 +5,8 @@
 #include "clr_layout.h"
 #include "common/math.h"
 #include "scene/bvh8.h"
-#include "restir/reservoir.h"
-#include "restir/target.h"
+#include "restir/di/reservoir.h"
+#include "restir/di/target.h"
 
 CLR_PASS_KERNEL void shade(__global const Bvh8Node* nodes, __global const Triangle4* blocks,
                     __global const Light* lights, __global const AliasEntry* alias, __global const Surface* surfaces,

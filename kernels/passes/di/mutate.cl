@@ -1,6 +1,6 @@
 /* MCMC mutation pass (docs/algorithm.md §3): for every (pixel, sample) reservoir with
  * W > 0 and p-hat(X) > 0, k = params->mutations Metropolis-Hastings steps that
- * leave p-hat invariant, with W updated by S(1); see restir/mutation.h for the moves,
+ * leave p-hat invariant, with W updated by S(1); see restir/di/mutation.h for the moves,
  * their acceptance ratios and the unbiasedness proof. In place on `reservoirs`
  * (reads only its own item). Adds its proposals and accepts to *stats (64-bit
  * counts in two words, MutationStats) once per work-group.
@@ -9,7 +9,7 @@
 #include "clr_layout.h"
 #include "common/math.h"
 #include "common/rng.h"
-#include "restir/mutation.h"
+#include "restir/di/mutation.h"
 
 /* One (pixel, sample) item; adds its MH proposals and acceptances to *proposals,
  * *accepts. */

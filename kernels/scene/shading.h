@@ -1,16 +1,13 @@
-/* The direct-light integrand and the ReSTIR target at a shading point.
- *
- * Integrand (area measure on emitters, counting measure for punctual lights):
- *   f(y) = f_r(wo, wi) |cos(n_s, wi)| * Le(y -> x) * G(x, y) * V(x, y),
- *   G = |cos(n_y, wi)| / d^2 for emissive triangles, 1 / d^2 for punctual lights.
- * Target p-hat(y) = luminance of f without V (so reuse needs no shadow rays). */
-#ifndef CLR_TARGET_H
-#define CLR_TARGET_H
+/* A shading point: what the G-buffer (a Surface record) says about a primary hit,
+ * seen from one eye, with its BSDF parameters and tangent frame made once, and the
+ * BSDF evaluated there (f_r cos and its solid-angle pdf). Shared by every integrator;
+ * the direct-light target of ReSTIR DI is in restir/di/target.h. */
+#ifndef CLR_SHADING_H
+#define CLR_SHADING_H
 
 #include "clr_layout.h"
 #include "common/math.h"
 #include "scene/bsdf.h"
-#include "scene/lights.h"
 
 typedef struct {
     float3 p;  /* world position */
@@ -71,41 +68,6 @@ inline float shading_bsdf_pdf(ShadingPoint sp, float3 wi)
     if (!(sp.lo.z > 0.0f) || !(li.z > 0.0f))
         return 0.0f;
     return bsdf_pdf_local(sp.m, sp.lo, li);
-}
-
-/* Unshadowed contribution f(y)/V in RGB of the light point lp at sp. Light from
- * below the geometric surface is 0 (shading normals must not leak light). */
-inline float3 target_rgb(ShadingPoint sp, __global const Light* lights, LightPoint lp)
-{
-    /* Straight-line code with one mask at the end: work-items then run in lock-step
-     * (PoCL vectorises across them; GPUs avoid divergence), measured ~1.5x faster
-     * than early returns here. */
-    float3 d = lp.position - sp.p;
-    float d2 = fmax(dot(d, d), CLR_MIN_DIST2);
-    float3 wi = d * rsqrt(d2);
-    float3 le = light_emission_towards(lights, lp, sp.p);
-    float g = (lp.delta ? 1.0f : fabs(dot(lp.normal, wi))) / d2;
-    float3 li = shading_local(sp, wi);
-    float3 f = bsdf_eval_cos_local(sp.m, sp.lo, li) * le * g;
-    bool ok = sp.valid && lp.light >= 0 && dot(wi, sp.ng) > 0.0f && li.z > 0.0f && sp.lo.z > 0.0f;
-    return (ok && clr_finite3(f)) ? f : (float3)(0.0f);
-}
-
-inline float target_of(ShadingPoint sp, __global const Light* lights, LightPoint lp)
-{
-    return clr_luminance(target_rgb(sp, lights, lp));
-}
-
-/* Solid-angle -> area conversion of a BSDF pdf towards light point lp:
- * p_A = p_omega * |cos theta_y| / d^2 (0 for punctual lights: a BSDF never hits them). */
-inline float bsdf_pdf_area(ShadingPoint sp, LightPoint lp)
-{
-    if (lp.delta)
-        return 0.0f;
-    float3 d = lp.position - sp.p;
-    float d2 = fmax(dot(d, d), CLR_MIN_DIST2);
-    float3 wi = d * rsqrt(d2);
-    return shading_bsdf_pdf(sp, wi) * fabs(dot(lp.normal, wi)) / d2;
 }
 
 #endif

@@ -8,7 +8,7 @@
 #include "clr_layout.h"
 #include "common/math.h"
 #include "common/rng.h"
-#include "restir/gris.h"
+#include "restir/di/gris.h"
 
 CLR_PASS_KERNEL void temporal_reuse(__global const Light* lights, __global const AliasEntry* alias,
                              __global const Surface* surfaces, __global const Surface* prev_surfaces,

@@ -2,7 +2,7 @@
  * Takes one reservoir (light, u, v, W) at a shading point and applies k
  * Metropolis-Hastings steps that leave the target p-hat invariant; produces the
  * mutated reservoir with its W updated by supplement eq. S(1), plus the number of
- * proposals and acceptances. Used by kernels/passes/mutate.cl and test kernels.
+ * proposals and acceptances. Used by kernels/passes/di/mutate.cl and test kernels.
  *
  * Measure. The state is a light point y = (light, u, v). W and p-hat are per unit
  * emitter area on triangles and in the counting measure on punctual lights (the
@@ -64,7 +64,7 @@
  * Light order (clrestir/lights.py): triangle lights first, then punctual lights, so
  * the triangle lights are exactly the indices [0, T).
  *
- * On-read mutation (mutation_placement = on-read, kernels/passes/spatial.cl). Spatial
+ * On-read mutation (mutation_placement = on-read, kernels/passes/di/spatial.cl). Spatial
  * reuse at receiver q borrows input i = (X_i, W_i) from neighbour pixel i. Before
  * resampling it, q runs its own chain (stream CLR_PASS_READ_MUTATION, keyed by q,
  * the sample and the input's slot, so two receivers never share a chain) of k steps
@@ -127,8 +127,8 @@
 #include "common/rng.h"
 #include "scene/bvh8.h"
 #include "scene/lights.h"
-#include "restir/reservoir.h"
-#include "restir/target.h"
+#include "restir/di/reservoir.h"
+#include "restir/di/target.h"
 
 /* Ratio of the Kelemen exponential step's largest to smallest magnitude. */
 #define CLR_MUTATION_KELEMEN_RANGE 64.0f

@@ -5,14 +5,14 @@
  * skipped (the decision does not depend on their samples, so no bias).
  * Reads `reservoirs` at other pixels, writes `out`: a separate enqueue. With on-read
  * mutation (spatial_reuse_mutate) every borrowed copy is first mutated by this
- * pixel's own chain (restir/mutation.h, "On-read mutation"). */
+ * pixel's own chain (restir/di/mutation.h, "On-read mutation"). */
 #include "clr_layout.h"
 #include "common/math.h"
 #include "common/rng.h"
-#include "restir/gris.h"
+#include "restir/di/gris.h"
 
 /* One (pixel, sample) item. on_read = 0: plain GRIS; 1: on-read mutation of every
- * borrowed copy (restir/mutation.h), proposals / accepts counted into *proposals,
+ * borrowed copy (restir/di/mutation.h), proposals / accepts counted into *proposals,
  * *accepts. nodes/tris are read only by on-read chains with visibility. */
 inline void spatial_item(__global const Bvh8Node* nodes, __global const Triangle4* tris,
                          __global const Light* lights, __global const AliasEntry* alias,
