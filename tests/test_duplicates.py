@@ -57,14 +57,35 @@ def test_duplicates_drop_with_mutations(cornell):
     The copies are across pixels: after temporal reuse of last frame's spatially
     reused samples, many pixels hold the same light point (shared_fraction of the
     buffer the mutation pass works on); one mutation per sample with per-pixel
-    random numbers removes nearly all of them."""
+    random numbers removes nearly all of them.
+
+    The two claims are effect sizes, tested over SEEDS independent seeds by one-sided
+    t-tests (alpha 0.01, Sidak over the two): impoverishment without mutations, mean
+    shared fraction > 0.2; and one mutation keeps less than a tenth of it, mean
+    shared_1 - 0.1 shared_0 < 0 (paired by seed). Negative control: the second test
+    does not accept k = 0 values of other seeds as the k = 1 result. (Until
+    2026-12-17: shared_0 > 0.2 and shared_1 < 0.1 shared_0 on one seed.)"""
+    from scipy import stats
+
+    from stat_tools import sidak
+
+    seeds = 6
     r = cornell
-    shared, within = {}, {}
-    for k in (0, 1):
-        r.set_settings(r.settings.replace(mutations=k))
-        r.render(frames=4)
-        shared[k] = shared_fraction(r.reservoirs(final=False))
-        within[k] = duplicate_fraction(r.reservoirs())
-    assert within[0] == 0.0 and within[1] == 0.0
-    assert shared[0] > 0.2, f"expected impoverishment without mutations, got {shared[0]:.3f}"
-    assert shared[1] < 0.1 * shared[0], f"shared samples {shared[0]:.3f} -> {shared[1]:.3f} with one mutation"
+    base = r.settings
+    shared = {0: [], 1: []}
+    for seed in range(seeds):
+        for k in (0, 1):
+            r.set_settings(base.replace(mutations=k, seed=3 + seed))
+            r.render(frames=4)
+            shared[k].append(shared_fraction(r.reservoirs(final=False)))
+            assert duplicate_fraction(r.reservoirs()) == 0.0
+    r.set_settings(base)
+    s0, s1 = np.array(shared[0]), np.array(shared[1])
+    level = sidak(0.01, 2)
+    p_imp = stats.ttest_1samp(s0, 0.2, alternative="greater").pvalue
+    assert p_imp < level, f"expected impoverishment without mutations: {s0} (p {p_imp:.2g})"
+    p_cut = stats.ttest_1samp(s1 - 0.1 * s0, 0.0, alternative="less").pvalue
+    assert p_cut < level, f"shared samples {s0.mean():.3f} -> {s1.mean():.3f} with one mutation (p {p_cut:.2g})"
+    # negative control: "mutations did nothing" (k = 0 values of other seeds in place of
+    # k = 1) must not pass the cut test
+    assert stats.ttest_1samp(np.roll(s0, 1) - 0.1 * s0, 0.0, alternative="less").pvalue > level
