@@ -40,35 +40,31 @@ def shared_scenes():
     return require_shared_scenes()
 
 
+def _optional(importer: str):
+    """The module ``clrestir.optional.<importer>()`` returns, or a skip with its reason
+    (which names the fix)."""
+    from clrestir import optional
+
+    try:
+        return getattr(optional, importer)()
+    except optional.Unavailable as e:
+        pytest.skip(str(e))
+
+
 @pytest.fixture(scope="session")
 def mitsuba():
     """The ``mitsuba`` module with a working variant set (llvm_ad_rgb, else scalar_rgb:
     ``mitsuba.variant()`` says which), or a skip naming the fix."""
-    from clrestir import optional
-
-    try:
-        return optional.import_mitsuba()
-    except optional.Unavailable as e:
-        pytest.skip(str(e))
+    return _optional("import_mitsuba")
 
 
 @pytest.fixture(scope="session")
 def oidn():
     """The ``pyoidn`` module once a child process denoised with it, or a skip naming the fix."""
-    from clrestir import optional
-
-    try:
-        return optional.import_oidn()
-    except optional.Unavailable as e:
-        pytest.skip(str(e))
+    return _optional("import_oidn")
 
 
 @pytest.fixture(scope="session")
 def embree():
     """The ``embreex`` module once a child process traced rays with it, or a skip naming the fix."""
-    from clrestir import optional
-
-    try:
-        return optional.import_embree()
-    except optional.Unavailable as e:
-        pytest.skip(str(e))
+    return _optional("import_embree")
