@@ -163,7 +163,7 @@ CATALOGUE = [
     M("exp-step-one-sided", "kernels/restir/di/mutation.h", "d.x = step * exp(-l * t0) * (q.x < 0.5f ? -1.0f : 1.0f);",
       "d.x = step * exp(-l * t0);", "exponential step kernel always steps right in u (not symmetric)", [MUT]),
     M("mutation-rng-shared", "kernels/passes/di/mutate.cl", "CLR_PASS_MUTATION, sample);", "CLR_PASS_INITIAL, sample);",
-      "mutation RNG stream collides with the initial pass's", [MUT, "tests/test_rng.py"]),
+      "mutation RNG stream collides with the initial pass's", ["tests/test_mutation_streams.py", MUT]),
     # ---- RNG (kernels/common/rng.h)
     M("rng-sub-ignored", "kernels/common/rng.h", "return rng_init(seed, pixel, frame, pass | (sub << 4));",
       "return rng_init(seed, pixel, frame, pass);", "the sample index does not change the stream (R samples correlated)",

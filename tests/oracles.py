@@ -210,3 +210,36 @@ def light_pdfs(surf, eye, L, u, v, pmf, ggx=True):
     pb = bsdf_pdf(surf["base"][None], np.array([surf["metallic"]]), np.array([surf["roughness"]]),
                   surf["ns"][None], wo[None], wi[None], ggx=ggx)[0]
     return pa, pw, pb * abs(c) / d2
+
+
+# ---------------------------------------------------------------- RNG (kernels/common/rng.h)
+def pcg4d(v):
+    """Host pcg4d (Jarzynski & Olano 2020) on uint32 arrays of shape (..., 4): the hash
+    rng.h draws every number from, written out from the paper, so a test can say which
+    stream a kernel's number came from."""
+    v = np.array(v, dtype=np.uint32).copy()
+    with np.errstate(over="ignore"):
+        v = v * np.uint32(1664525) + np.uint32(1013904223)
+        for _ in range(2):
+            x, y, z, w = (v[..., i].copy() for i in range(4))
+            x += y * w
+            y += z * x
+            z += x * y
+            w += y * z
+            v = np.stack([x, y, z, w], axis=-1)
+            if _ == 0:
+                v ^= v >> np.uint32(16)
+    return v
+
+
+def rng_uniforms(seed, pixel, frame, pass_id, sub, draw):
+    """The four uniforms of draw number ``draw`` (1 = the first rng_next*) of the stream
+    rng_init_sub(seed, pixel, frame, pass_id, sub): (h >> 8) / 2^24, exactly as float32."""
+    pixel = np.asarray(pixel, np.uint32)
+    key = np.stack(np.broadcast_arrays(pixel, np.uint32(frame), np.uint32(pass_id | (sub << 4)),
+                                       np.uint32(seed)), axis=-1)
+    key = pcg4d(key)
+    with np.errstate(over="ignore"):
+        key[..., 3] += np.uint32(draw)
+    h = pcg4d(key)
+    return ((h >> np.uint32(8)).astype(np.float32) * np.float32(1.0 / 16777216.0))
