@@ -197,7 +197,7 @@ MUTATION_STATS = _s(
 SURFACE = _s(
     "Surface",
     "G-buffer entry: the primary hit of a pixel. shading_normal.w = the material's bsdf (CLR_BSDF_*) as a float.",
-    ("position", "float4", "world-space hit point; w = hit distance t along the primary ray"),
+    ("position", "float4", "render-space hit point (world minus Renderer.world_origin); w = hit distance t along the primary ray"),
     ("geo_normal", "float4", "geometric normal (unit), facing the camera ray; w: ray origin offset (bvh_hit_point)"),
     ("shading_normal", "float4", "interpolated shading normal (unit), same hemisphere as geo_normal"),
     ("base_color", "float4", "linear RGB albedo; w = metallic"),

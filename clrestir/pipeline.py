@@ -100,6 +100,24 @@ def halton_point(frame: int) -> tuple[float, float]:
     return _halton(frame + 1, 2), _halton(frame + 1, 3)
 
 
+def render_origin(scene: Scene) -> np.ndarray:
+    """The world point the renderer moves to the origin (see ``Renderer.__init__``): the
+    bounds' centre rounded to a multiple of G = 2^ceil(log2(diagonal)), in every
+    coordinate where that centre is at least 2G from the origin (zero elsewhere).
+
+    Why every subtraction x - o is then exact in float32: |x - o| <= diagonal/2 + G/2
+    <= G, while |x| >= 2G - G/2 > G. o is a multiple of G and x of its own float32
+    spacing u_x: if u_x <= G, x - o is a multiple of u_x smaller than |x|, so it has no
+    more significant bits than x; if u_x > G, x - o is a multiple of G no larger than G.
+    Representable either way."""
+    if not scene.indices.size:
+        return np.zeros(3)
+    lo, hi = (b.astype(np.float64) for b in scene.bounds())
+    g = 2.0 ** np.ceil(np.log2(max(float(np.linalg.norm(hi - lo)), 2.0**-60)))
+    centre = (lo + hi) / 2
+    return np.where(np.abs(centre) >= 2 * g, np.round(centre / g) * g, 0.0)
+
+
 def frame_bytes(settings: RenderSettings) -> int:
     """Device bytes of the per-pixel buffers: 2 G-buffers, 3 reservoir buffers of R
     samples, the image and the reference's two accumulators."""
@@ -136,13 +154,26 @@ class Renderer:
     kernels/restir/di/gris.h for the conditions of each MIS mode.
     """
 
-    def __init__(self, scene: Scene, settings: RenderSettings | None = None, device: Device | None = None):
+    def __init__(self, scene: Scene, settings: RenderSettings | None = None, device: Device | None = None,
+                 recentre: bool = True):
         self.settings = (settings or RenderSettings()).validate()
         self.device = device or get_device(self.settings.device)
         check_memory(self.settings, self.device)
-        self.scene = scene
+        # Render space: a scene far from the world origin relative to its size (a city
+        # model in survey coordinates, the extremes scene at 1e5) is moved near it, so the
+        # float32 arithmetic of intersection and shading keeps its precision: at 1e5 the
+        # float32 spacing is 2^-7, and triangle edges, hence pixel coverage, moved by up to
+        # that much (+0.13 % image mean, z = 6, on the extremes scene at 1e5). The offset,
+        # world_origin, is the bounds' centre rounded to a multiple of a power of two
+        # G >= the scene's diagonal, so every subtraction is exact (render_origin says
+        # why), and a scene within 2G of the origin is not moved at all (its bits
+        # unchanged). Positions returned to the caller (gbuffer, aovs) are world space
+        # again. recentre=False keeps world space (tests of the kernels' far-from-origin
+        # arithmetic).
+        self.world_origin = render_origin(scene) if recentre else np.zeros(3)
+        self.scene = scene.translated(-self.world_origin)
         t0 = time.perf_counter()
-        self.data = SceneData(self.device, scene)
+        self.data = SceneData(self.device, self.scene)
         self.upload_s = time.perf_counter() - t0
         t0 = time.perf_counter()
         self.program = program.build(self.device, list(dict.fromkeys(p.file for p in passes.DI_PASSES)),
@@ -340,6 +371,8 @@ class Renderer:
         self._gbuffer(self.surfaces[0])
         out = layout.SURFACE.zeros(self.pixels)
         cl.enqueue_copy(self.device.queue, out, self.surfaces[0])
+        hit = out["triangle"] >= 0  # world space for the caller (render space on the device)
+        out["position"][hit, :3] = (out["position"][hit, :3].astype(np.float64) + self.world_origin).astype(np.float32)
         self._read_errors()
         self.frame = 0  # the surfaces ring was overwritten: restart the sequence
         return out.reshape(self.height, self.width)

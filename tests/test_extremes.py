@@ -59,31 +59,55 @@ def test_extremes_mean_negative_control(device):
     assert mde < 0.1, detail
 
 
-def _reference_image_mean(scene, st, device, spp=4096):
+def _reference_image_mean(scene, st, device, spp=4096, recentre=True):
     """Image mean of the reference estimator and its standard error (pixels independent)."""
-    m, se = Renderer(scene, st, device).reference(spp, seed=5)
+    m, se = Renderer(scene, st, device, recentre=recentre).reference(spp, seed=5)
     return float(m.mean()), float(np.sqrt(np.sum(se.mean(axis=2) ** 2)) / (m.shape[0] * m.shape[1]))
 
 
-@pytest.mark.xfail(strict=True, reason="reference image mean +1.5 % (~90 standard errors) with the scene moved by "
-                   "1e5 (kernels: hit points / ray origins far from the origin; issue 14 item 6)")
 def test_translation_keeps_reference_mean(device):
     """The reference estimator's image mean is the same with the scene and camera moved
     by 1e5 (geometry exactly representable): two-sample z-test of the image means at
-    alpha = 0.01. Float32 hit points snap to 2^-7 there, which moves individual pixels
-    but has no systematic sign on this scene, so any mean shift beyond the standard
-    errors is a bias of the far-from-origin arithmetic. Negative control: the same test
-    rejects a 2 % dimmer light (the size of the shift observed)."""
+    alpha = 0.01, with the Renderer's default render space, which moves the scene back
+    near the origin exactly (pipeline.render_origin). Negative controls: the same test
+    rejects a 2 % dimmer light, and rejects the 1e5 scene rendered in world space
+    (recentre=False), where float32 spacing 2^-7 moves triangle edges, hence the
+    coverage of edge pixels (measured: +0.13 %, z = 6, 40 % of it in one pixel beside
+    the occluder)."""
     from scipy import stats
 
     case = next(c for c in E.CASES if c.name == "translated 1e5")
     st = E.settings_for(case)
-    a, sa = _reference_image_mean(E.build_scene(**case.scene), st, device)
+    far = E.build_scene(**case.scene)
+    a, sa = _reference_image_mean(far, st, device)
     b, sb = _reference_image_mean(E.build_scene(), st, device)
     d, _ = _reference_image_mean(E.build_scene(radiance=5.0 * 0.98), st, device)
+    w, sw = _reference_image_mean(far, st, device, recentre=False)
     zc = stats.norm.isf(0.01 / 2)
-    assert abs(d - b) / np.hypot(sb, sb) > zc  # the control is rejected
+    assert abs(d - b) / np.hypot(sb, sb) > zc  # the dimmer light is rejected
+    assert abs(w - b) / np.hypot(sw, sb) > zc, (w, b, sw, sb)  # world space at 1e5 is rejected
     assert abs(a - b) / np.hypot(sa, sb) < zc, (a, b, sa, sb)
+
+
+def test_render_origin_moves_far_scenes_exactly(device):
+    """The render-space move is exact and happens only far from the origin: the 1e5 scene
+    reaches the device with exactly the untranslated scene's positions and camera; a
+    scene near the origin (every shipped scene's position) is not moved; G-buffer
+    positions come back in world space."""
+    from clrestir.pipeline import render_origin
+
+    case = next(c for c in E.CASES if c.name == "translated 1e5")
+    st = E.settings_for(case)
+    far, near = E.build_scene(**case.scene), E.build_scene()
+    assert not render_origin(near).any()
+    rf, rn = Renderer(far, st, device), Renderer(near, st, device)
+    assert np.array_equal(rf.scene.positions, near.positions)
+    assert rf.scene.camera_at(0) == near.camera_at(0)
+    assert np.array_equal(rf.world_origin, [1e5, 1e5, 1e5])
+    gf, gn = rf.gbuffer(), rn.gbuffer()
+    hit = gn["triangle"] >= 0
+    assert hit.any() and np.array_equal(gf["triangle"], gn["triangle"])
+    assert np.allclose(gf["position"][hit, :3], gn["position"][hit, :3] + 1e5, atol=2.0**-7)
 
 
 def test_extremes_linear_negative_control(device):

@@ -14,7 +14,8 @@ light there (shadow rays re-hit their own surface or start beyond a nearby one).
 The estimates (Renderer.reference: per-pixel emitted + direct radiance, light + BSDF
 MIS, 256 samples) are compared per 4x4-pixel block of luminance by a two-sided z-test
 over independent seeds, Sidak-corrected over all blocks and cases to a family-wise
-alpha of 0.01; a fixed tiny offset (CLR_TEST_RAY_OFFSET, compiled in only here) is
+alpha of 0.01 (with Renderer(recentre=False): by default the renderer moves a scene
+far from the origin near it, exactly, before the kernels see it); a fixed tiny offset (CLR_TEST_RAY_OFFSET, compiled in only here) is
 the negative control that the same test must reject. Measured with the offsets of 78b64c9
 (Waechter-Binder offsets: 32 ulps, 2^-16 below |p| = 1/32): translated 1e5 p = 8e-132
 (-2.3 %), scaled 2^-14 p = 4e-125 (-2.4 %), against a per-block alpha of 3.9e-5.
@@ -73,7 +74,9 @@ def _translated(room, offset, scale=1.0):
 
 
 def _reference(device, scene, seed, control):
-    r = Renderer(scene, RenderSettings(resolution=(RES, RES), frames=1, seed=seed), device)
+    # recentre=False: the kernels see the coordinates at 1e5 (the renderer would otherwise
+    # move the room to the origin first; tests/test_extremes.py checks that move)
+    r = Renderer(scene, RenderSettings(resolution=(RES, RES), frames=1, seed=seed), device, recentre=False)
     if control:  # the same program with a fixed offset in ray_offset
         opts = r.program.options + [f"-DCLR_TEST_RAY_OFFSET={CONTROL_OFFSET}"]
         r.program = program.Program(device.context, r.program.source, opts, "control: fixed ray offset")

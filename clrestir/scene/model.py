@@ -8,7 +8,7 @@ transforms and instances are already applied by the loader.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -117,6 +117,39 @@ class Scene:
         if self.camera_path is not None:
             return self.camera_path.at(frame)
         return self.camera if self.camera is not None else default_camera(self)
+
+    def translated(self, offset) -> "Scene":
+        """This scene moved by ``offset`` (float64 arithmetic, rounded once to float32):
+        positions, punctual lights and every frame's camera. Directions, normals and
+        everything else are shared, not copied."""
+        off = np.asarray(offset, dtype=np.float64)
+        if not off.any():
+            return self
+        cam = self.camera_at(0) if self.camera_path is None else None
+        return replace(
+            self,
+            positions=(self.positions.astype(np.float64) + off).astype(np.float32),
+            lights=[replace(L, position=tuple((np.asarray(L.position, np.float64) + off).tolist()))
+                    for L in self.lights],
+            camera=_moved(cam, off) if cam is not None else None,
+            camera_path=_MovedPath(self.camera_path, off) if self.camera_path is not None else None,
+        )
+
+
+def _moved(cam: Camera, off: np.ndarray) -> Camera:
+    o = (np.asarray(cam.origin, np.float64) + off).tolist()
+    t = (np.asarray(cam.target, np.float64) + off).tolist()
+    return Camera(tuple(o), tuple(t), tuple(cam.up), cam.fov)
+
+
+class _MovedPath:
+    """A camera path seen from a moved scene: ``at(frame)`` moved by ``offset``."""
+
+    def __init__(self, path, offset: np.ndarray):
+        self.path, self.offset = path, offset
+
+    def at(self, frame) -> Camera:
+        return _moved(self.path.at(frame), self.offset)
 
 
 def default_camera(scene: Scene, fov: float = 45.0) -> Camera:
