@@ -4,11 +4,11 @@ Timing asserts on shared CPUs fail by load, not by regression, so the tests chec
 only results and this script measures (best of ``--repeats``):
 
   alias     clrestir.lights.alias_table_f64 on 250 k heavy-tailed weights
-            (tests/test_lights.py::test_alias_table_exact; the old bound was 2 s)
+            (tests/scene/test_lights.py::test_alias_table_exact; the old bound was 2 s)
   spheres   loading MetalRoughSpheresNoTextures.gltf from ../shared/scenes
-            (tests/test_scene_loading.py; old bound 10 s)
+            (tests/scene/test_scene_loading.py; old bound 10 s)
   large     loading the shipped ~1 M-triangle "large" scene
-            (tests/test_scenes_shipped.py; old bound 10 s)
+            (tests/scene/test_scenes_shipped.py; old bound 10 s)
 
     python benchmarks/bench_host_timings.py [--repeats 3] [--only alias]
 """

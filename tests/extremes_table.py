@@ -2,7 +2,7 @@
 
 Takes nothing but the package and the default OpenCL device; produces, for every
 case, the rendered image's maximum, the device error counts and the outcome of the
-exact relation that holds for that case. ``tests/test_extremes.py`` asserts on the
+exact relation that holds for that case. ``tests/extremes/test_extremes.py`` asserts on the
 same outcomes; this module prints them:
 
     python -m tests.extremes_table            # the CI-sized cases
@@ -247,7 +247,7 @@ def settings_for(case: Case, **over) -> RenderSettings:
     # spatial_radius 3 px: the default 20 px would put most neighbours outside 12x12.
     # Centre filter: the relations and the reference test's power assume rays through
     # fixed points (a 1x1 image's one ray sees the light; with the box filter its jitter
-    # can miss it); the box filter's checks are in tests/test_pixel_filter.py.
+    # can miss it); the box filter's checks are in tests/di/test_pixel_filter.py.
     kw = dict(resolution=RES, frames=FRAMES, seed=7, mutations=0, spatial_radius=3.0, pixel_filter="centre")
     kw.update(case.settings)
     kw.update(over)
@@ -367,7 +367,7 @@ def rel_translate(case, scene, settings, out, r, device):
     sc = dict(case.scene)
     sc.pop("translate")
     # against the translated scene's own reference: the reference itself moves by
-    # +1.5 % at 1e5 (tests/test_extremes.py::test_translation_keeps_reference_mean)
+    # +1.5 % at 1e5 (tests/extremes/test_extremes.py::test_translation_keeps_reference_mean)
     ok, detail, _ = mean_test(scene, settings, device)
     return ok, "translated, vs its reference: " + detail
 

@@ -34,11 +34,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-DESELECT = ["--deselect", "tests/test_sweep.py::test_bench_vs_mitsuba_agrees_with_reference_on_diffuse_cornell"]
+DESELECT = ["--deselect", "tests/host/test_sweep.py::test_bench_vs_mitsuba_agrees_with_reference_on_diffuse_cornell"]
 # test_sweep.py is left out of the full-suite runs unless --with-sweep: on 2026-12-17 it
 # failed unmutated (a machine-tuned threshold and Mitsuba's JIT, issue 14), and with -x
 # a failure there would be reported as catching every mutant.
-SKIP_SWEEP = ["--ignore", "tests/test_sweep.py"]
+SKIP_SWEEP = ["--ignore", "tests/host/test_sweep.py"]
 IGNORE = shutil.ignore_patterns(".venv", ".git", "__pycache__", "*.egg-info", ".pytest_cache", "out", "*.exr", "*.png")
 
 
@@ -53,21 +53,21 @@ class Mutant:
 
 
 M = Mutant
-ORACLE = "tests/test_oracles.py"
-CONF = "tests/test_gris_confidence.py"
-UNB = "tests/test_restir_unbiased.py"
-MUT = "tests/test_mutation.py"
+ORACLE = "tests/scene/test_oracles.py"
+CONF = "tests/di/test_gris_confidence.py"
+UNB = "tests/di/test_restir_unbiased.py"
+MUT = "tests/di/test_mutation.py"
 CATALOGUE = [
     # ---- BSDF (kernels/scene/bsdf.h)
     M("schlick-exp4", "kernels/scene/bsdf.h", "return m2 * m2 * m;", "return m2 * m2;",
-      "Schlick's exponent 4 instead of 5", [ORACLE, "tests/test_bsdf.py"]),
+      "Schlick's exponent 4 instead of 5", [ORACLE, "tests/scene/test_bsdf.py"]),
     M("ggx-pdf-x2", "kernels/scene/bsdf.h", "float pdf_spec = g1 * bsdf_ggx_d(h, a2) / (4.0f * lo.z);",
       "float pdf_spec = 2.0f * g1 * bsdf_ggx_d(h, a2) / (4.0f * lo.z);", "GGX sampling pdf doubled",
-      [ORACLE, "tests/test_bsdf.py"]),
+      [ORACLE, "tests/scene/test_bsdf.py"]),
     M("ggx-g1-not-g2", "kernels/scene/bsdf.h", "float g2 = 1.0f / (1.0f + bsdf_ggx_lambda(lo, a2) + bsdf_ggx_lambda(li, a2));",
       "float g2 = 1.0f / (1.0f + bsdf_ggx_lambda(lo, a2));", "G1(wo) in place of the height-correlated G2", [ORACLE]),
     M("ggx-d-no-pi", "kernels/scene/bsdf.h", "return a2 / (CLR_PI * t * t);", "return a2 / (t * t);",
-      "GGX D without 1/pi", [ORACLE, "tests/test_bsdf.py"]),
+      "GGX D without 1/pi", [ORACLE, "tests/scene/test_bsdf.py"]),
     M("spec-4cos-i", "kernels/scene/bsdf.h", "float3 spec = F * (bsdf_ggx_d(h, a2) * g2 / (4.0f * lo.z));",
       "float3 spec = F * (bsdf_ggx_d(h, a2) * g2 / (4.0f * li.z));", "f_spec cos: divides by cos_i instead of cos_o",
       [ORACLE]),
@@ -78,9 +78,9 @@ CATALOGUE = [
       "        float3 f0 = mix((float3)(CLR_DIELECTRIC_F0), m.base_color, m.metallic);\n        float3 F = ",
       "        float3 f0 = (float3)(CLR_DIELECTRIC_F0);\n        float3 F = ", "F0 ignores metallic in f_r", [ORACLE]),
     M("lambert-no-inv-pi", "kernels/scene/bsdf.h", "return m.base_color * (CLR_INV_PI * li.z);",
-      "return m.base_color * li.z;", "Lambert without 1/pi", [ORACLE, "tests/test_bsdf.py"]),
+      "return m.base_color * li.z;", "Lambert without 1/pi", [ORACLE, "tests/scene/test_bsdf.py"]),
     M("cosine-pdf-x2", "kernels/scene/bsdf.h", "float pdf_diff = li.z * CLR_INV_PI;", "float pdf_diff = 2.0f * li.z * CLR_INV_PI;",
-      "cosine-sampling pdf doubled", [ORACLE, "tests/test_bsdf.py"]),
+      "cosine-sampling pdf doubled", [ORACLE, "tests/scene/test_bsdf.py"]),
     # ---- lights (kernels/scene/lights.h)
     M("light-pdf-no-pmf", "kernels/scene/lights.h", "lp.pdf = pmf / L.area;", "lp.pdf = 1.0f / L.area;",
       "triangle pdf without the pmf", [ORACLE, UNB]),
@@ -91,10 +91,10 @@ CATALOGUE = [
     M("solid-angle-no-d2", "kernels/scene/lights.h", "return lp.pdf * d2 / fmax(fabs(c), CLR_MIN_COS);",
       "return lp.pdf / fmax(fabs(c), CLR_MIN_COS);", "solid-angle light pdf without d^2", [ORACLE]),
     M("warp-linear", "kernels/scene/lights.h", "    float s = sqrt(u);\n    float b1 = v * s;", "    float s = u;\n    float b1 = v * s;",
-      "triangle warp without the square root (not uniform)", [ORACLE, "tests/test_lights.py"]),
+      "triangle warp without the square root (not uniform)", [ORACLE, "tests/scene/test_lights.py"]),
     M("one-sided-emits-back", "kernels/scene/lights.h",
       "if ((lp.flags & CLR_LIGHT_DOUBLE_SIDED) ? c != 0.0f : c > 0.0f)", "if (c != 0.0f)",
-      "one-sided emitters emit from the back", [ORACLE, "tests/test_lights.py"]),
+      "one-sided emitters emit from the back", [ORACLE, "tests/scene/test_lights.py"]),
     # ---- target (kernels/restir/di/target.h)
     M("light-cos-dropped", "kernels/restir/di/target.h", "float g = (lp.delta ? 1.0f : fabs(dot(lp.normal, wi))) / d2;",
       "float g = 1.0f / d2;", "the cosine at the light dropped from the integrand", [ORACLE]),
@@ -106,18 +106,18 @@ CATALOGUE = [
       "light from below the geometric surface leaks through shading normals", [ORACLE]),
     # ---- initial candidates (kernels/passes/di/initial.cl)
     M("initial-no-1-over-m", "kernels/passes/di/initial.cl", "float w = p_mix > 0.0f ? t / (m * p_mix) : 0.0f;",
-      "float w = p_mix > 0.0f ? t / p_mix : 0.0f;", "RIS weight without 1/M", [UNB, "tests/test_pipeline.py"]),
+      "float w = p_mix > 0.0f ? t / p_mix : 0.0f;", "RIS weight without 1/M", [UNB, "tests/host/test_pipeline.py"]),
     M("initial-no-bsdf-mixture", "kernels/passes/di/initial.cl",
       "        float p_mix = ((float)nl * lp.pdf + (float)nb * bsdf_pdf_area(sp, lp)) / m;\n        float w = p_mix > 0.0f ? t",
       "        float p_mix = ((float)nl * lp.pdf) / m;\n        float w = p_mix > 0.0f ? t",
-      "light candidates ignore the BSDF half of the mixture", [UNB, "tests/test_paths.py"]),
+      "light candidates ignore the BSDF half of the mixture", [UNB, "tests/di/test_paths.py"]),
     M("initial-confidence-0", "kernels/passes/di/initial.cl", "    r.confidence = 1.0f;\n", "    r.confidence = 0.5f;\n",
       "initial confidence 0.5 instead of 1", [UNB, CONF]),
     # ---- reservoir (kernels/restir/di/reservoir.h)
     M("stream-pick-inverted", "kernels/restir/di/reservoir.h", "if (rnd * r->weight_sum < w) {", "if (rnd * r->weight_sum > w) {",
-      "reservoir keeps a candidate with probability 1 - w/sum", ["tests/test_ris.py", UNB]),
+      "reservoir keeps a candidate with probability 1 - w/sum", ["tests/di/test_ris.py", UNB]),
     M("finalize-no-target", "kernels/restir/di/reservoir.h", "? r->weight_sum / r->target : 0.0f;", "? r->weight_sum : 0.0f;",
-      "W = sum(w) without 1/p-hat(Y)", ["tests/test_ris.py", UNB]),
+      "W = sum(w) without 1/p-hat(Y)", ["tests/di/test_ris.py", UNB]),
     # ---- GRIS (kernels/restir/di/gris.h)
     M("pairwise-no-k-split", "kernels/restir/mis.h", "return mis_ratio(ci * pi_xi, ci * pi_xi + (c0 / k) * p0_xi) / k;",
       "return mis_ratio(ci * pi_xi, ci * pi_xi + c0 * p0_xi) / k;", "pairwise reused weight: c0 not split k ways",
@@ -163,24 +163,24 @@ CATALOGUE = [
     M("exp-step-one-sided", "kernels/restir/di/mutation.h", "d.x = step * exp(-l * t0) * (q.x < 0.5f ? -1.0f : 1.0f);",
       "d.x = step * exp(-l * t0);", "exponential step kernel always steps right in u (not symmetric)", [MUT]),
     M("mutation-rng-shared", "kernels/passes/di/mutate.cl", "CLR_PASS_MUTATION, sample);", "CLR_PASS_INITIAL, sample);",
-      "mutation RNG stream collides with the initial pass's", [MUT, "tests/test_rng.py"]),
+      "mutation RNG stream collides with the initial pass's", [MUT, "tests/common/test_rng.py"]),
     # ---- RNG (kernels/common/rng.h)
     M("rng-sub-ignored", "kernels/common/rng.h", "return rng_init(seed, pixel, frame, pass | (sub << 4));",
       "return rng_init(seed, pixel, frame, pass);", "the sample index does not change the stream (R samples correlated)",
-      ["tests/test_rng.py", "tests/test_duplicates.py", UNB]),
+      ["tests/common/test_rng.py", "tests/di/test_duplicates.py", UNB]),
     M("rng-next-not-advanced", "kernels/common/rng.h", "inline float rng_next(Rng* r)\n{\n    r->key.w += 1u;",
       "inline float rng_next(Rng* r)\n{\n    r->key.w += 0u;", "rng_next returns the same number every call",
-      ["tests/test_rng.py", "tests/test_ris.py"]),
+      ["tests/common/test_rng.py", "tests/di/test_ris.py"]),
     # ---- shading and reference
     M("shade-no-spp-average", "kernels/passes/di/shade.cl", "L += sum / (float)params->samples_per_pixel;", "L += sum;",
-      "R reservoir samples summed, not averaged", ["tests/test_paths.py", UNB]),
+      "R reservoir samples summed, not averaged", ["tests/di/test_paths.py", UNB]),
     M("reference-balance-dropped", "kernels/passes/reference.cl", "float den = lp.pdf + bsdf_pdf_area(sp, lp);",
       "float den = lp.pdf;", "reference light strategy without the MIS denominator", [UNB]),
     M("gbuffer-no-half-pixel", "kernels/passes/gbuffer.cl",
       "float cx = (float)(pixel % w) + 0.5f, cy = (float)(pixel / w) + 0.5f; /* pixel centre */",
       "float cx = (float)(pixel % w), cy = (float)(pixel / w); /* pixel centre */",
       "primary rays and motion vectors from pixel corners instead of centres",
-      ["tests/test_pipeline.py", UNB]),
+      ["tests/host/test_pipeline.py", UNB]),
 ]
 
 # Bugs that do not bias any estimate, so no unbiasedness test can catch them; listed
@@ -289,7 +289,7 @@ def main(argv=None) -> int:
     ap.add_argument("--jobs", type=int, default=1, help="mutants run at once (default 1)")
     ap.add_argument("--timeout", type=float, default=900.0, help="seconds per pytest run (default 900)")
     ap.add_argument("--no-baseline", action="store_true", help="skip the unmutated run of the listed tests")
-    ap.add_argument("--with-sweep", action="store_true", help="include tests/test_sweep.py in full-suite runs")
+    ap.add_argument("--with-sweep", action="store_true", help="include tests/host/test_sweep.py in full-suite runs")
     a = ap.parse_args(argv)
     cat = CATALOGUE
     if a.list:

@@ -5,7 +5,7 @@ lights.h, kernels/restir/di/target.h) and from the papers, not from the device c
 world-space dot products instead of the device's tangent frame, float64 throughout.
 The ReSTIR-vs-reference tests compare two estimators built on the same target_rgb,
 light_at and bsdf_eval_cos, so a bug there moves both; these formulas are the
-independent side (tests/test_oracles.py). Each formula has keyword knobs that
+independent side (tests/scene/test_oracles.py). Each formula has keyword knobs that
 reproduce a plausible bug (Schlick exponent, the light cosine, a GGX pdf factor):
 the tests use them as negative controls the comparison must reject.
 """

@@ -25,7 +25,7 @@
  * layering is not energy bounded; it reflects up to ~1.9 of the incident energy at
  * grazing incidence (specular ~F(grazing) plus an almost untouched diffuse part).
  * Weighting the diffuse by the transmittance at both ends keeps the reflectance <= 1
- * and reciprocal (tests/test_bsdf.py, white furnace).
+ * and reciprocal (tests/scene/test_bsdf.py, white furnace).
  *
  * Lambert sampling: cosine-weighted, pdf cos_i / pi.
  * Metallic-roughness sampling: the specular lobe by the GGX distribution of visible

@@ -1,7 +1,7 @@
 """Stationarity of the mutation chain whose target includes visibility
 (``mutation_visibility``): started from exact samples of p-hat * V, k steps of the
 production ``mutate`` kernel must leave them distributed by p-hat * V. The toy of
-tests/test_mutation.py gains one non-emissive blocker triangle that hides a large
+tests/di/test_mutation.py gains one non-emissive blocker triangle that hides a large
 part of the biggest emitter from the shading point. Two-sample chi-square
 (homogeneity) between the kernel's output and a fresh host sample of p-hat * V,
 alpha = 0.01; negative control: the same chain with visibility off drifts back into

@@ -1,7 +1,7 @@
 """BVH8 specifics (clrestir/accel/bvh8.py, kernels/scene/bvh8.h): the portable lane mask
 traverses like the AVX one; accel.collapse.merge_small_subtrees (the collapse's leaf
 merge) against a recursive reference. The parametrized checks (structure, hits and
-occlusion against the BVH2, stack overflow) are in tests/test_bvh_wide.py."""
+occlusion against the BVH2, stack overflow) are in tests/accel/test_bvh_wide.py."""
 
 from __future__ import annotations
 

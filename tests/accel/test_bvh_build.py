@@ -1,6 +1,6 @@
 """Host BVH build at scale (clrestir.accel.build_bvh): the same input gives
 the same tree, and its SAH cost stays within 10 % of the full binned-SAH build's on
-~50 k-triangle meshes. (tests/test_bvh.py tests small and degenerate inputs and the
+~50 k-triangle meshes. (tests/accel/test_bvh.py tests small and degenerate inputs and the
 traversal; benchmarks/bench_build.py times 100 k and 1 M triangles.)"""
 
 from __future__ import annotations

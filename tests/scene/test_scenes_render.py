@@ -52,7 +52,7 @@ def test_shipped_scene_renders_plausibly(device, name, pixel_filter):
             # G-buffer), but with the box filter it is the radiance at one jittered point,
             # heavy-tailed where an emitter is much smaller than a pixel (veach-mis: 8 seeds
             # had a standard deviation of 0.018 against 0.22 over 256). That tests the
-            # jitter, not ReSTIR; tests/test_pixel_filter.py does.
+            # jitter, not ReSTIR; tests/di/test_pixel_filter.py does.
             emitted = r.aovs(settings.frames - 1)["emission"]
             out.append(float(((img - emitted) @ LUM).mean()))
         return out

@@ -1,4 +1,4 @@
-"""Child process of tests/test_faults.py: write files in a loop through
+"""Child process of tests/host/test_faults.py: write files in a loop through
 clrestir.atomic while the parent sends signals, count where they landed.
 
 usage: fault_child.py OUT_DIR MODE SIGNALS

@@ -27,7 +27,7 @@ from clrestir import layout, program
 from clrestir.lights import build_lights
 from clrestir.scene.model import Material
 from conftest import TEST_KERNELS
-from test_oracles import _buf, _f4, _probe_target
+from probes import f4, probe_target, upload
 
 C = layout.CONSTANTS
 MF = cl.mem_flags
@@ -49,11 +49,11 @@ def _floor_surfaces(rng, m, glossy=True):
     p = np.c_[rng.uniform(-1, 1, m), rng.uniform(0, 0.3, m), rng.uniform(-1, 1, m)]
     n = np.array([0.0, 1.0, 0.0]) + 0.1 * rng.normal(size=(m, 3))
     n /= np.linalg.norm(n, axis=1, keepdims=True)
-    s["position"] = _f4(p)
-    s["geo_normal"] = _f4(n)
+    s["position"] = f4(p)
+    s["geo_normal"] = f4(n)
     # the BSDF kind rides in shading_normal.w (scene/surface.h)
-    s["shading_normal"] = _f4(n, layout.CONSTANTS["CLR_BSDF_METALLIC_ROUGHNESS" if glossy else "CLR_BSDF_LAMBERT"])
-    s["base_color"] = _f4(rng.uniform(0.2, 1.0, (m, 3)), 0.0)
+    s["shading_normal"] = f4(n, layout.CONSTANTS["CLR_BSDF_METALLIC_ROUGHNESS" if glossy else "CLR_BSDF_LAMBERT"])
+    s["base_color"] = f4(rng.uniform(0.2, 1.0, (m, 3)), 0.0)
     s["base_color"][:, 3] = rng.choice([0.0, 1.0], m) if glossy else 0.0
     s["emission"][:, 3] = rng.uniform(0.3, 0.6, m) if glossy else 1.0
     s["depth"] = 1.0
@@ -67,7 +67,7 @@ def _reservoirs(n):
 
 
 def _targets(device, lights, alias, surf, eye, sel):
-    t, pd, _ = _probe_target(device, True, lights, alias, surf, np.broadcast_to(eye, (len(surf), 3)), sel)
+    t, pd, _ = probe_target(device, True, lights, alias, surf, np.broadcast_to(eye, (len(surf), 3)), sel)
     return pd[:, 2]  # target_of, float32 values as the device computes them
 
 
@@ -81,9 +81,9 @@ def _combine(device, prog, lights, alias, surf, res, k, cap, mode, eye, seed=5):
     out = layout.RESERVOIR.zeros(g)
     ob = cl.Buffer(device.context, MF.WRITE_ONLY, out.nbytes)
     eb = cl.Buffer(device.context, MF.READ_WRITE | MF.COPY_HOST_PTR, hostbuf=np.zeros(C["CLR_ERR_COUNT"], np.uint32))
-    prog.kernel("probe_gris")(device.queue, (g,), None, _buf(device, lights), _buf(device, alias), _buf(device, surf),
-                              _buf(device, res), np.uint32(k), np.float32(cap), np.uint32(layout.MIS_MODES[mode]),
-                              _f4(eye)[None][0], np.uint32(len(lights)), np.uint32(seed), ob, eb)
+    prog.kernel("probe_gris")(device.queue, (g,), None, upload(device, lights), upload(device, alias), upload(device, surf),
+                              upload(device, res), np.uint32(k), np.float32(cap), np.uint32(layout.MIS_MODES[mode]),
+                              f4(eye)[None][0], np.uint32(len(lights)), np.uint32(seed), ob, eb)
     cl.enqueue_copy(device.queue, out, ob)
     return out
 
@@ -173,7 +173,7 @@ def _params(lights, **kw):
     p["normal_threshold"], p["depth_threshold"] = 0.5, 0.5
     p["seed"], p["frame"] = 3, 1
     for key, v in kw.items():
-        p[key] = _f4(v)[None] if key.endswith("origin") else v
+        p[key] = f4(v)[None] if key.endswith("origin") else v
     return p
 
 
@@ -182,7 +182,7 @@ def _run_pass(device, name, files, lights, alias, args, params, out_idx):
     bufs = [cl.Buffer(device.context, MF.READ_WRITE | MF.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(a)) for a in args]
     eb = cl.Buffer(device.context, MF.READ_WRITE | MF.COPY_HOST_PTR, hostbuf=np.zeros(C["CLR_ERR_COUNT"], np.uint32))
     pb = cl.Buffer(device.context, MF.READ_ONLY | MF.COPY_HOST_PTR, hostbuf=params)
-    prog.kernel(name)(device.queue, (W,), (C["CLR_LOCAL_SIZE"],), _buf(device, lights), _buf(device, alias),
+    prog.kernel(name)(device.queue, (W,), (C["CLR_LOCAL_SIZE"],), upload(device, lights), upload(device, alias),
                       *bufs, eb, pb)
     out = np.empty_like(args[out_idx])
     cl.enqueue_copy(device.queue, out, bufs[out_idx])
@@ -275,7 +275,7 @@ def test_spatial_confidence_adds_accepted_neighbours(device):
     rng = np.random.default_rng(2114)
     lights, alias = _lights()
     surf = _floor_surfaces(rng, W, glossy=False)
-    surf["shading_normal"] = surf["geo_normal"] = _f4(np.tile([0.0, 1.0, 0.0], (W, 1)))
+    surf["shading_normal"] = surf["geo_normal"] = f4(np.tile([0.0, 1.0, 0.0], (W, 1)))
     eye = np.array([0.0, 1.5, 2.0])
     res, _, _ = _canonical(device, lights, alias, surf, eye, rng)
     n = 4

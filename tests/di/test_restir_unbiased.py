@@ -17,7 +17,7 @@ negative control must be rejected (it is, at ~25 of 144 blocks).
 Every test runs with both pixel filters, ReSTIR and the reference always with the
 same one: ``box`` (the default; both estimate the box-filtered pixel integral, ReSTIR
 through a per-frame jitter of its G-buffer, the reference by jittering each sample)
-and ``centre`` (the radiance through the pixel centre). tests/test_pixel_filter.py
+and ``centre`` (the radiance through the pixel centre). tests/di/test_pixel_filter.py
 shows that the two integrals differ measurably.
 """
 

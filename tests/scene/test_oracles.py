@@ -29,31 +29,17 @@ import pytest
 from scipy import stats
 
 import oracles
-from clrestir import layout, program
+from clrestir import layout
 from clrestir.lights import build_lights, light_kinds_mask
 from clrestir.scene.model import Material, PunctualLight
-from conftest import TEST_KERNELS
+from probes import f4, oracle_program, probe_target, upload
 from stat_tools import sidak, z_test
 from test_bsdf import Bsdf, _wo
 
-KERNEL = TEST_KERNELS / "oracle_probe.cl"
 MF = cl.mem_flags
 RTOL = 1e-3
 M = 4096  # random configurations per comparison
 MIN_ROUGH = 0.3
-
-
-def _build(device, ggx):
-    kind = layout.CONSTANTS["CLR_BSDF_METALLIC_ROUGHNESS" if ggx else "CLR_BSDF_LAMBERT"]
-    return program.build(device, [KERNEL], {"CLR_BSDF_KINDS": 1 << kind, "CLR_LIGHT_KINDS": 7})
-
-
-def _buf(device, a):
-    return cl.Buffer(device.context, MF.READ_ONLY | MF.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(a))
-
-
-def _f4(a, w=0.0):
-    return layout.pack_float4(np.asarray(a, np.float64), w)
 
 
 def _rand_unit(rng, m):
@@ -86,13 +72,13 @@ def _materials(rng, m):
 
 
 def _probe_bsdf(device, ggx, base, met, rough, n, wo, wi):
-    prog = _build(device, ggx)
+    prog = oracle_program(device, ggx)
     m = len(n)
     out_f, out_r = np.empty((m, 4), np.float32), np.empty((m, 4), np.float32)
     bf, br = cl.Buffer(device.context, MF.WRITE_ONLY, out_f.nbytes), cl.Buffer(device.context, MF.WRITE_ONLY, out_r.nbytes)
-    prog.kernel("probe_bsdf")(device.queue, (m,), None, _buf(device, _f4(base, met)),
-                              _buf(device, np.asarray(rough, np.float32)), _buf(device, _f4(n)),
-                              _buf(device, _f4(wo)), _buf(device, _f4(wi)), bf, br)
+    prog.kernel("probe_bsdf")(device.queue, (m,), None, upload(device, f4(base, met)),
+                              upload(device, np.asarray(rough, np.float32)), upload(device, f4(n)),
+                              upload(device, f4(wo)), upload(device, f4(wi)), bf, br)
     cl.enqueue_copy(device.queue, out_f, bf)
     cl.enqueue_copy(device.queue, out_r, br)
     return out_f.astype(np.float64), out_r.astype(np.float64)
@@ -194,10 +180,10 @@ def _surfaces(rng, m):
     ns = np.where(np.sum(ns * ng, 1, keepdims=True) < 0, -ns, ns)
     eye = p + rng.uniform(0.5, 4.0, (m, 1)) * _hemi(rng, ng, 0.1)
     base, met, rough = _materials(rng, m)
-    s["position"] = _f4(p)
-    s["geo_normal"] = _f4(ng)
-    s["shading_normal"] = _f4(ns)
-    s["base_color"] = _f4(base, 0.0)
+    s["position"] = f4(p)
+    s["geo_normal"] = f4(ng)
+    s["shading_normal"] = f4(ns)
+    s["base_color"] = f4(base, 0.0)
     s["base_color"][:, 3] = met
     s["emission"][:, 3] = rough
     s["depth"] = 1.0
@@ -209,18 +195,6 @@ def _surf_dict(s, i):
     f = lambda k: s[k][i, :3].astype(np.float64)
     return dict(p=f("position"), ng=f("geo_normal"), ns=f("shading_normal"), base=f("base_color"),
                 metallic=float(s["base_color"][i, 3]), roughness=float(s["emission"][i, 3]))
-
-
-def _probe_target(device, ggx, lights, alias, surf, eye, sel):
-    prog = _build(device, ggx)
-    m = len(surf)
-    outs = [np.empty((m, 4), np.float32) for _ in range(3)]
-    bufs = [cl.Buffer(device.context, MF.WRITE_ONLY, o.nbytes) for o in outs]
-    prog.kernel("probe_target")(device.queue, (m,), None, _buf(device, lights), _buf(device, alias), _buf(device, surf),
-                                _buf(device, _f4(eye)), _buf(device, sel.astype(np.float32)), *bufs)
-    for o, b in zip(outs, bufs):
-        cl.enqueue_copy(device.queue, o, b)
-    return [o.astype(np.float64) for o in outs]
 
 
 def _margin(s, eye, L, u, v):
@@ -252,7 +226,7 @@ def test_target_and_light_pdfs_match_oracle(device, ggx):
     sel[:, 0] = rng.integers(0, len(LIGHTS_SPEC), M)
     sel[:, 1:3] = rng.random((M, 2))
     sel[:, 1:3] = sel[:, 1:3].astype(np.float32)
-    t, pd, y = _probe_target(device, ggx, lights, alias, surf, eye.astype(np.float32), sel)
+    t, pd, y = probe_target(device, ggx, lights, alias, surf, eye.astype(np.float32), sel)
     eye = eye.astype(np.float32).astype(np.float64)
     pmf = oracles.light_power(LIGHTS_SPEC)
     pmf = pmf / pmf.sum()

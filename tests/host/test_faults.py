@@ -12,7 +12,7 @@ How the faults are made:
   possible, RLIMIT_FSIZE on a child (EFBIG from the C++ EXR writer itself, no root)
   and an ``open`` shim whose file objects fail with ENOSPC/EACCES/EIO/EDQUOT after N
   bytes (Pillow, matplotlib and text writes go through Python file objects).
-- Interrupts: ``tests/fault_child.py`` writes EXR, PNG and text files in a loop while
+- Interrupts: ``tests/host/fault_child.py`` writes EXR, PNG and text files in a loop while
   this module sends SIGINT and SIGTERM alternately at random delays (uniform 0-4 ms,
   fixed seed) until the child has taken 300 of them (400-1500 are sent: signals
   that arrive together coalesce). Why that is enough: the child counts the signals

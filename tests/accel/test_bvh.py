@@ -11,10 +11,7 @@ from clrestir import accel
 from clrestir.accel import build as B
 from bvh_yardsticks import build_yardstick
 from clrestir import layout, program
-
-from pathlib import Path
-
-TEST_KERNELS = Path(__file__).resolve().parent / "kernels"
+from conftest import TEST_KERNELS
 
 # ---------------------------------------------------------------------------------
 # Mesh generators

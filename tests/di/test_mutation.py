@@ -340,7 +340,7 @@ def cornell(device, shared_scenes):
     from clrestir.settings import RenderSettings
 
     # Pixel-centre rays: these tests are about the chain; the box filter's variation over
-    # each pixel's area (tests/test_pixel_filter.py) would add variance that takes the
+    # each pixel's area (tests/di/test_pixel_filter.py) would add variance that takes the
     # image-level check below its stated power (7.7 % detectable instead of < 3 %).
     r = Renderer(cornell_two_lights(shared_scenes), RenderSettings(resolution=SCENE_RES, mis="pairwise",
                                                                    pixel_filter="centre"), device=device)

@@ -4,7 +4,6 @@ materials, lights, camera paths, generators and load_scene overrides."""
 import math
 import sys
 import types
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,7 +12,8 @@ from clrestir.errors import SceneError
 from clrestir.scene import Camera, CameraPath, load_scene
 from clrestir.scene.model import Material, Scene
 
-ROOT = Path(__file__).resolve().parent.parent
+from conftest import ROOT
+
 CORNELL = "cornell-box-mcguire/CornellBox-Original.obj"
 CAMERAS = "gltf/Cameras/glTF/Cameras.gltf"
 QUAD = 'kind = "quad"\nmaterial = "white"\ncorner = [0, 0, 0]\nedge_u = [1, 0, 0]\nedge_v = [0, 0, 1]\n'

@@ -83,7 +83,7 @@ def test_missing_shared_scenes_skip_saying_where_to_put_them(tmp_path):
 
     env = dict(os.environ, CLRESTIR_SHARED_SCENES=str(tmp_path / "no-scenes-here"))
     p = subprocess.run([sys.executable, "-m", "pytest", "-q", "-rs", "-p", "no:cacheprovider",
-                        "tests/test_render_cli.py"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+                        "tests/host/test_render_cli.py"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stdout + p.stderr
     assert "4 skipped" in p.stdout and "passed" not in p.stdout and "failed" not in p.stdout, p.stdout
     assert "../shared/scenes" in p.stdout and "CLRESTIR_SHARED_SCENES" in p.stdout, p.stdout
