@@ -48,6 +48,7 @@ import numpy as np
 from clrestir.pipeline import Renderer
 from clrestir.scene import shapes
 from clrestir.scene.model import Camera, Material, Scene
+from stat_tools import sidak
 from clrestir.settings import RenderSettings
 
 RES = (12, 12)
@@ -302,6 +303,16 @@ def _welch(samples, ref, ref_se, ref_n):
     return p, np.sqrt(var), dof
 
 
+def _seed_images(r, settings, seeds, first_seed):
+    """ReSTIR's last frame (channel mean, float64) after ``settings.frames`` frames, for
+    seeds first_seed, first_seed + 1, ...: one row a seed."""
+    imgs = []
+    for k in range(seeds):
+        r.set_settings(settings.replace(seed=first_seed + k))
+        imgs.append(r.render(settings.frames).image.astype(np.float64).mean(axis=2))
+    return np.array(imgs)
+
+
 def mean_test(scene: Scene, settings: RenderSettings, device=None, reference_scene: Scene | None = None,
               scale_reference: float = 1.0, seeds: int = MEAN_SEEDS, alpha: float = MEAN_ALPHA,
               n_decisions: int | None = None):
@@ -314,13 +325,9 @@ def mean_test(scene: Scene, settings: RenderSettings, device=None, reference_sce
     independent, so their standard errors add in quadrature."""
     from scipy import stats
 
-    level = 1.0 - (1.0 - alpha) ** (1.0 / (n_decisions or _n_mean_decisions()))
+    level = sidak(alpha, n_decisions or _n_mean_decisions())
     r = Renderer(scene, settings, device)
-    imgs = []
-    for k in range(seeds):
-        r.set_settings(settings.replace(seed=2000 + k))
-        imgs.append(r.render(settings.frames).image.astype(np.float64).mean(axis=2))
-    imgs = np.array(imgs)
+    imgs = _seed_images(r, settings, seeds, 2000)
     rr = r if reference_scene is None else Renderer(reference_scene, settings, device)
     ref, ref_se = rr.reference(MEAN_REF_SPP, seed=97, frame=settings.frames - 1)
     # grey scenes: the channel mean's standard error is at most the channels' mean one
@@ -337,7 +344,7 @@ def mean_test(scene: Scene, settings: RenderSettings, device=None, reference_sce
     p_img, se_img, dof = _welch(imgs.mean(axis=(1, 2))[:, None], np.array([ref.mean()]),
                                 np.array([np.sqrt(np.sum(ref_se**2)) / ref.size]), MEAN_REF_SPP)
     p_blk, _, _ = _welch(blk, blk_ref, blk_se, MEAN_REF_SPP)
-    blk_level = 1.0 - (1.0 - level) ** (1.0 / n.size)
+    blk_level = sidak(level, n.size)
     mde = float(stats.t.isf(level / 2, dof[0]) * se_img[0] / ref.mean())
     ok = bool(p_img[0] >= level and p_blk.min() >= blk_level)
     rel = imgs.mean() / ref.mean() - 1
@@ -421,11 +428,7 @@ def reference_test(scene: Scene, settings: RenderSettings, device=None, seeds: i
     from scipy import stats
 
     r = Renderer(scene, settings, device)
-    imgs = []
-    for s in range(seeds):
-        r.set_settings(settings.replace(seed=1000 + s))
-        imgs.append(r.render(settings.frames).image.astype(np.float64).mean(axis=2))
-    imgs = np.array(imgs)
+    imgs = _seed_images(r, settings, seeds, 1000)
     mean_r = imgs.mean(axis=0)
     var_r = imgs.var(axis=0, ddof=1) / seeds
     ref, ref_se = r.reference(REF_SPP, seed=99)
@@ -442,7 +445,7 @@ def reference_test(scene: Scene, settings: RenderSettings, device=None, seeds: i
     dof = var[tested] ** 2 / (var_r[tested] ** 2 / (seeds - 1) + var_f[tested] ** 2 / (REF_SPP - 1) + 1e-300)
     p = 2 * stats.t.sf(np.abs(t), np.maximum(dof, 1.0))
     n = int(tested.sum())
-    level = 1.0 - (1.0 - alpha) ** (1.0 / max(n, 1))
+    level = sidak(alpha, max(n, 1))
     pmin = float(p.min()) if n else 1.0
     ok = n > 0 and pmin >= level
     return ok, f"t-test over {seeds} seeds, {n} px: min p {pmin:.1e} vs Sidak level {level:.1e}", pmin

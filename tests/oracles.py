@@ -14,7 +14,9 @@ from __future__ import annotations
 
 import numpy as np
 
-LUM = np.array([0.2126, 0.7152, 0.0722])  # Rec. 709 luminance (metrics.LUMINANCE_WEIGHTS)
+from clrestir.metrics import LUMINANCE_WEIGHTS
+
+LUM = LUMINANCE_WEIGHTS  # Rec. 709 luminance
 F0_DIELECTRIC = 0.04
 MIN_ALPHA = 1e-3
 MIN_DIST2 = 1e-12

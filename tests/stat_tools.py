@@ -1,5 +1,6 @@
 """Statistical helpers shared by the tests: chi-square goodness of fit (Mitsuba
-style), Sidak correction, z-tests of means, and per-cell pdf integration.
+style) and a 2-D sampler adapter for it, Sidak correction, z-tests of means, per-cell
+pdf integration, and pixel-block means with their standard errors.
 
 Use: histogram samples into cells, integrate the pdf over each cell (``integrate_cells``)
 to get expected counts, then ``chi2_gof(observed, expected)``; compare the p-value
@@ -94,6 +95,21 @@ def chi2_gof(observed, expected, min_expected: float = 5.0, zero_pdf_samples: in
     return Chi2Result(float(stats.chi2.sf(stat, dof)), stat, dof, int(e.size))
 
 
+def chi2_sampler(x, y, x_edges, y_edges, cell_mass, n: int, zero_pdf_samples: int = 0) -> Chi2Result:
+    """chi-square test of a 2-D sampler in the manner of Mitsuba's ``chi2.py``
+    (``ChiSquareTest``: histogram the samples, integrate the pdf over the same cells,
+    compare). Of ``n`` draws, the ones that returned a sample lie at (``x``, ``y``) in
+    the grid ``x_edges`` x ``y_edges``; the other ``n - len(x)`` fall in one extra
+    failure cell. ``cell_mass`` is the pdf integrated over each cell (shape (nx, ny),
+    e.g. ``integrate_cells``; the pdf in the (x, y) measure); the failure cell expects
+    the mass the cells miss, n (1 - sum), at least 0. ``zero_pdf_samples``: draws at
+    which the evaluated pdf is 0 (the test then fails outright)."""
+    obs, _, _ = np.histogram2d(x, y, bins=[x_edges, y_edges])
+    expected = np.asarray(cell_mass, np.float64).ravel() * n
+    fail_exp = max(n - expected.sum(), 0.0)
+    return chi2_gof(np.append(obs.ravel(), n - len(x)), np.append(expected, fail_exp), zero_pdf_samples=zero_pdf_samples)
+
+
 def z_test_mean(values, expected_mean: float) -> tuple[float, float]:
     """Two-sided z-test that the mean of i.i.d. ``values`` equals ``expected_mean``,
     with the sample standard error. Returns (z, p_value). Needs >= 2 values; a zero
@@ -113,6 +129,23 @@ def z_test(mean: float, stderr: float, expected_mean: float) -> tuple[float, flo
         return (0.0, 1.0) if diff == 0 else (np.inf, 0.0)
     z = diff / stderr
     return float(z), float(2.0 * stats.norm.sf(abs(z)))
+
+
+def sidak_z(alpha: float, tests: int) -> float:
+    """Critical |z| of ``tests`` two-sided normal tests with family-wise level ``alpha``
+    (Sidak): a correct implementation exceeds it anywhere with probability ``alpha``."""
+    return float(stats.norm.isf(sidak(alpha, tests) / 2))
+
+
+def block_t_test(mean, se, ref, ref_se, df: int, alpha: float) -> tuple[int, float]:
+    """Two-sided tests that each block's estimate ``mean`` (standard error ``se``)
+    equals the reference ``ref`` (standard error ``ref_se``), Sidak-corrected to
+    family-wise ``alpha`` over the blocks: z = (mean - ref) / sqrt(se^2 + ref_se^2),
+    referred to Student's t with ``df`` degrees of freedom (``mean`` over df + 1
+    seeds; df = 0: the normal). Returns (blocks rejected, smallest p)."""
+    z = (mean - ref) / np.sqrt(se**2 + ref_se**2 + 1e-30)
+    p = 2 * (stats.t.sf(np.abs(z), df=df) if df else stats.norm.sf(np.abs(z)))
+    return int((p < sidak(alpha, p.size)).sum()), float(p.min())
 
 
 def gauss_legendre(a, b, order: int):

@@ -19,10 +19,9 @@ estimate (and the same test must accept like with like).
 
 import numpy as np
 import pytest
-from scipy import stats
 
 import toy_scenes
-from stat_tools import block_means, block_se, seed_block_stats, sidak
+from stat_tools import block_means, block_se, block_t_test, seed_block_stats, sidak
 from clrestir.metrics import LUMINANCE_WEIGHTS
 from clrestir.pipeline import Renderer
 from clrestir.scene import shapes
@@ -90,9 +89,7 @@ def runs(device):
 
 def _rejected(mean, se, ref, ref_se, df):
     """Blocks whose difference is significant at family-wise ALPHA (Šidák), and min p."""
-    z = (mean - ref) / np.sqrt(se**2 + ref_se**2 + 1e-30)
-    p = 2 * (stats.t.sf(np.abs(z), df=df) if df else stats.norm.sf(np.abs(z)))
-    return int((p < sidak(ALPHA, p.size)).sum()), float(p.min())
+    return block_t_test(mean, se, ref, ref_se, df, ALPHA)
 
 
 @pytest.mark.parametrize("pf", ["box", "centre"])

@@ -23,10 +23,10 @@ shows that the two integrals differ measurably.
 
 import numpy as np
 import pytest
-from scipy import stats
 
 import toy_scenes
-from stat_tools import block_means, block_se, seed_block_stats
+from stat_tools import block_means, block_se, block_t_test, seed_block_stats
+from clrestir.metrics import LUMINANCE_WEIGHTS
 from clrestir.pipeline import Renderer
 from clrestir.settings import RenderSettings
 
@@ -35,7 +35,7 @@ SEEDS = 128
 BLOCK = 2  # block side in pixels (see the module docstring)
 FRAMES = 4
 RES = 24
-LUM = np.array([0.2126, 0.7152, 0.0722])
+LUM = LUMINANCE_WEIGHTS
 
 
 @pytest.fixture(scope="module", params=["box", "centre"])
@@ -62,10 +62,7 @@ def _restir_stats(r, base, **knobs):
 
 def _rejected_blocks(r, base, ref, ref_se, **knobs):
     mean, se = _restir_stats(r, base, **knobs)
-    z = (mean - _blocks(ref)) / np.sqrt(se**2 + _block_se(ref_se) ** 2 + 1e-30)
-    p = 2 * stats.t.sf(np.abs(z), df=SEEDS - 1)
-    per_block_alpha = 1 - (1 - ALPHA) ** (1 / p.size)  # Šidák
-    return int((p < per_block_alpha).sum()), float(p.min())
+    return block_t_test(mean, se, _blocks(ref), _block_se(ref_se), SEEDS - 1, ALPHA)
 
 
 @pytest.mark.parametrize("mis", ["balance", "pairwise", "defensive-pairwise"])
@@ -117,9 +114,8 @@ def test_restir_unbiased_under_camera_motion(device, pixel_filter):
         est.append(last.image @ LUM)
     est = _blocks(np.array(est))
     mean, se = est.mean(0), est.std(0, ddof=1) / np.sqrt(SEEDS)
-    z = (mean - _blocks(ref)) / np.sqrt(se**2 + _block_se(ref_se) ** 2 + 1e-30)
-    p = 2 * stats.t.sf(np.abs(z), df=SEEDS - 1)
-    assert (p < 1 - (1 - ALPHA) ** (1 / p.size)).sum() == 0, f"min p {p.min():.2e}"
+    rejected, pmin = block_t_test(mean, se, _blocks(ref), _block_se(ref_se), SEEDS - 1, ALPHA)
+    assert rejected == 0, f"min p {pmin:.2e}"
     # temporal reuse did happen under motion: without spatial reuse, confidence above 1
     # can only come from accepted history
     r.set_settings(base.replace(seed=1, spatial_neighbors=0))

@@ -32,7 +32,7 @@ from clrestir.pipeline import Renderer
 from clrestir.scene.generators import many_lights
 from clrestir.scene.model import Camera
 from clrestir.settings import RenderSettings
-from stat_tools import sidak, z_test
+from stat_tools import block_means, block_se, sidak, z_test
 
 OFFSETS = (0.0, 1e3, 1e4, 1e5)
 TINY = 2.0**-14  # the scale of the tiny copy (at the origin)
@@ -82,10 +82,6 @@ def _reference(device, scene, seed, control):
     return mean, se
 
 
-def _blocks(x):
-    return x.reshape(RES // BLOCK, BLOCK, RES // BLOCK, BLOCK).mean((1, 3))
-
-
 CASES = [(f"translated {o:g}", o, 1.0) for o in OFFSETS[1:]] + [(f"scaled 2^{np.log2(TINY):.0f}", 0.0, TINY)]
 
 
@@ -101,7 +97,7 @@ def _compare(device, control=False):
         # standard deviation of a sum is at most the sum of the deviations), so the z
         # below is conservative. Pixels are independent: a block's error adds in squares.
         lum, lum_se = mean @ w, se @ w
-        est[name] = (_blocks(lum), np.sqrt(_blocks(lum_se**2) / BLOCK**2), lum.mean())
+        est[name] = (block_means(lum, BLOCK), block_se(lum_se, BLOCK), lum.mean())
     m0, s0, mean0 = est["origin"]
     alpha_block = sidak(ALPHA, len(CASES) * m0.size)
     worst, rel = {}, {}

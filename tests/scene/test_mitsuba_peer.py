@@ -29,13 +29,12 @@ import importlib.util
 
 import numpy as np
 import pytest
-from scipy import stats
 
 from clrestir import sweep
 from clrestir.pipeline import Renderer
 from clrestir.settings import RenderSettings
 from conftest import ROOT
-from stat_tools import sidak
+from stat_tools import sidak_z
 
 ALPHA = 0.01
 RES = (32, 32)
@@ -106,7 +105,7 @@ def _block_z(ours, theirs, regions):
 
 def _z_crit(zs):
     tests = sum(z.size for z in zs.values())
-    return stats.norm.isf(sidak(ALPHA, tests) / 2)
+    return sidak_z(ALPHA, tests)
 
 
 def _regions(aovs, kind):

@@ -17,13 +17,15 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from clrestir.metrics import LUMINANCE_WEIGHTS
 from clrestir.pipeline import Renderer
 from clrestir.scene import load_scene
 from clrestir.scene.catalog import shipped_scenes
 from clrestir.settings import RenderSettings
+from stat_tools import sidak
 
 SCENES = {s.name: s.path for s in shipped_scenes()}
-LUM = np.array([0.2126, 0.7152, 0.0722])
+LUM = LUMINANCE_WEIGHTS
 SEEDS = 32  # the pilot stage
 MAX_SEEDS = 512
 ALPHA = 0.01
@@ -60,7 +62,7 @@ def test_shipped_scene_renders_plausibly(device, name, pixel_filter):
     ref, ref_se = r.reference(512, seed=99, frame=settings.frames - 1, hide_emitters=True)
     ref_mean = float((ref @ LUM).mean())
     assert ref_mean > 0, "the camera sees no lit surface at all"
-    level = 1 - (1 - ALPHA) ** (1 / (2 * len(SCENES)))  # Sidak over the scenes and both filters
+    level = sidak(ALPHA, 2 * len(SCENES))  # over the scenes and both filters
     # Two stages (Stein): the pilot's spread fixes how many seeds reach MAX_MDE, so the
     # power holds on scenes whose reflected light is noisy (glossy highlights of small
     # lights, city-lights' occluders) without a per-scene constant. The seeds only depend

@@ -58,7 +58,7 @@ import pytest
 from scipy import integrate
 
 from clrestir import metrics
-from stat_tools import sidak, z_test
+from stat_tools import sidak, sidak_z, z_test
 
 ALPHA = 0.01
 PASS_TESTS = 6  # z-tests below that a correct formula must pass
@@ -231,14 +231,12 @@ def test_covariance_instrument_on_supplement_model(runs, mutation, which):
     matches rho = formula / sqrt(Var¹ Var²) (variances from all trials) within its
     jackknife standard error; the swapped formula's rho is rejected. (The sample r is
     biased towards 0 by ~rho (1 - rho^2) / (2 S) < 1e-4 here, far below the se.)"""
-    from scipy import stats
-
     (_, _), v1, v2, stack = runs[(mutation, 4)]
     var = metrics.pixel_variance(stack)
     np.testing.assert_allclose(var[0], stack[:, 0, :].var(axis=0, ddof=1), rtol=1e-12)
     r, se = metrics.mean_correlation_jackknife(stack, [(1, 0)])
     assert r == pytest.approx(metrics.correlation_by_offset(stack, 1.0)[(1, 0)], rel=1e-12)
-    zc = stats.norm.isf(sidak(ALPHA, INSTRUMENT_TESTS) / 2)
+    zc = sidak_z(ALPHA, INSTRUMENT_TESTS)
     rho = formula(which, 4)[0] / np.sqrt(v1 * v2)
     assert abs(r - rho) / se < zc, (r, se, rho)
     bad = formula(SWAP[which], 4)[0] / np.sqrt(v1 * v2)
