@@ -1,5 +1,6 @@
 """Shared fixtures: one OpenCL device for the whole run (PoCL CPU by default), the
-third-party scenes, and the optional native libraries (Mitsuba 3, OIDN, Embree).
+third-party scenes, the optional native libraries (Mitsuba 3, OIDN, Embree) and the
+BSDF probe builds (tests/probes.py).
 
 Optional libraries are probed once in a child process (clrestir/optional.py): a test
 that needs one that is missing or crashes here is skipped with a reason that names the
@@ -19,6 +20,9 @@ SHARED_SCENES = Path(os.environ.get("CLRESTIR_SHARED_SCENES") or SHARED / "scene
 SHARED_SCENES_MISSING = (f"third-party scenes not found at {SHARED_SCENES}: put them in ../shared/scenes "
                          "beside the checkout or set CLRESTIR_SHARED_SCENES to their folder")
 TEST_KERNELS = Path(__file__).resolve().parent / "kernels"
+#: McGuire's Cornell box under SHARED_SCENES, and the camera the tests view it with.
+MCGUIRE_CORNELL = "cornell-box-mcguire/CornellBox-Original.obj"
+MCGUIRE_CAMERA = dict(origin=(0.0, 1.0, 6.8), target=(0.0, 1.0, 0.0), up=(0.0, 1.0, 0.0), fov=19.5)
 
 
 def require_shared_scenes() -> Path:
@@ -26,6 +30,17 @@ def require_shared_scenes() -> Path:
     if not SHARED_SCENES.is_dir():
         pytest.skip(SHARED_SCENES_MISSING)
     return SHARED_SCENES
+
+
+def load_mcguire_cornell(shared_scenes: Path):
+    """A freshly loaded McGuire Cornell box (the caller may change it) seen through
+    MCGUIRE_CAMERA."""
+    from clrestir.scene import load_scene
+    from clrestir.scene.model import Camera
+
+    sc = load_scene(shared_scenes / MCGUIRE_CORNELL)
+    sc.camera = Camera(**MCGUIRE_CAMERA)
+    return sc
 
 
 @pytest.fixture(scope="session")
@@ -68,3 +83,19 @@ def oidn():
 def embree():
     """The ``embreex`` module once a child process traced rays with it, or a skip naming the fix."""
     return _optional("import_embree")
+
+
+@pytest.fixture(scope="module")
+def lambert_bsdf(device):
+    """tests/kernels/sampling_bsdf.cl built with the Lambert BSDF only (probes.Bsdf)."""
+    from probes import Bsdf
+
+    return Bsdf(device, ggx=False)
+
+
+@pytest.fixture(scope="module")
+def ggx_bsdf(device):
+    """tests/kernels/sampling_bsdf.cl built with the metallic-roughness (GGX) BSDF only."""
+    from probes import Bsdf
+
+    return Bsdf(device, ggx=True)

@@ -12,6 +12,7 @@ from clrestir.accel import build as B
 from bvh_yardsticks import build_yardstick
 from clrestir import layout, program
 from conftest import TEST_KERNELS
+from probes import upload
 
 # ---------------------------------------------------------------------------------
 # Mesh generators
@@ -463,8 +464,8 @@ def _run(device, kernel, n, args, outs):
     mf = cl.mem_flags
     ctx, q = device.context, device.queue
     errors = np.zeros(layout.CONSTANTS["CLR_ERR_COUNT"], np.uint32)
-    bufs = [cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(a)) for a in args]
-    ebuf = cl.Buffer(ctx, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=errors)
+    bufs = [upload(device, a) for a in args]
+    ebuf = upload(device, errors, mf.READ_WRITE)
     hosts = [np.empty(shape, dt) for shape, dt in outs]
     obufs = [cl.Buffer(ctx, mf.WRITE_ONLY, h.nbytes) for h in hosts]
     g = (n + 63) // 64 * 64

@@ -19,6 +19,7 @@ import pytest
 from clrestir import program
 
 from conftest import TEST_KERNELS
+from probes import upload
 
 N_OUT = 47
 INT_COLS = list(range(27, 47))  # min / max of int, uint, int8: bit patterns
@@ -59,7 +60,7 @@ def results(device):
     a, b, s, t = _inputs(rng, n)
     ctx, q = device.context, device.queue
     mf = cl.mem_flags
-    bufs = [cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(x)) for x in (a, b, s, t)]
+    bufs = [upload(device, x) for x in (a, b, s, t)]
     outs = {}
     for name in ("builtins_ref", "builtins_clr"):
         ob = cl.Buffer(ctx, mf.WRITE_ONLY, n * N_OUT * 4)

@@ -22,12 +22,11 @@ import numpy as np
 import pyopencl as cl
 import pytest
 
-import oracles
-from clrestir import layout, program
+from clrestir import layout, passes, program
 from clrestir.lights import build_lights
 from clrestir.scene.model import Material
 from conftest import TEST_KERNELS
-from probes import f4, probe_target, upload
+from probes import DeclaredPass, f4, probe_target, upload
 
 C = layout.CONSTANTS
 MF = cl.mem_flags
@@ -80,7 +79,7 @@ def _combine(device, prog, lights, alias, surf, res, k, cap, mode, eye, seed=5):
     g = len(surf) // (k + 1)
     out = layout.RESERVOIR.zeros(g)
     ob = cl.Buffer(device.context, MF.WRITE_ONLY, out.nbytes)
-    eb = cl.Buffer(device.context, MF.READ_WRITE | MF.COPY_HOST_PTR, hostbuf=np.zeros(C["CLR_ERR_COUNT"], np.uint32))
+    eb = upload(device, np.zeros(C["CLR_ERR_COUNT"], np.uint32), MF.READ_WRITE)
     prog.kernel("probe_gris")(device.queue, (g,), None, upload(device, lights), upload(device, alias), upload(device, surf),
                               upload(device, res), np.uint32(k), np.float32(cap), np.uint32(layout.MIS_MODES[mode]),
                               f4(eye)[None][0], np.uint32(len(lights)), np.uint32(seed), ob, eb)
@@ -177,25 +176,26 @@ def _params(lights, **kw):
     return p
 
 
-def _run_pass(device, name, files, lights, alias, args, params, out_idx):
-    prog = program.build(device, files, {"CLR_BSDF_KINDS": 2, "CLR_LIGHT_KINDS": 1})
-    bufs = [cl.Buffer(device.context, MF.READ_WRITE | MF.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(a)) for a in args]
-    eb = cl.Buffer(device.context, MF.READ_WRITE | MF.COPY_HOST_PTR, hostbuf=np.zeros(C["CLR_ERR_COUNT"], np.uint32))
-    pb = cl.Buffer(device.context, MF.READ_ONLY | MF.COPY_HOST_PTR, hostbuf=params)
-    prog.kernel(name)(device.queue, (W,), (C["CLR_LOCAL_SIZE"],), upload(device, lights), upload(device, alias),
-                      *bufs, eb, pb)
-    out = np.empty_like(args[out_idx])
-    cl.enqueue_copy(device.queue, out, bufs[out_idx])
+def _run_pass(device, p, lights, alias, params, out, **inputs):
+    """Launch the declared pass ``p`` (clrestir/passes.py) on one row of W pixels with
+    the host arrays ``inputs`` bound by name; returns the array named ``out``."""
+    launch = DeclaredPass(device, p, {"CLR_BSDF_KINDS": 2, "CLR_LIGHT_KINDS": 1})
+    bufs = {k: upload(device, a, MF.READ_WRITE) for k, a in inputs.items()}
+    eb = upload(device, np.zeros(C["CLR_ERR_COUNT"], np.uint32), MF.READ_WRITE)
+    launch(W, C["CLR_LOCAL_SIZE"], lights=upload(device, lights), alias=upload(device, alias), **bufs, errors=eb,
+           params=upload(device, params))
+    result = np.empty_like(inputs[out])
+    cl.enqueue_copy(device.queue, result, bufs[out])
     errs = np.empty(C["CLR_ERR_COUNT"], np.uint32)
     cl.enqueue_copy(device.queue, errs, eb)
     assert not errs.any(), errs
-    return out
+    return result
 
 
 def _temporal(device, lights, alias, surf, prev_surf, prev_res, cur_res, **kw):
     params = _params(lights, **kw)
-    args = [surf, prev_surf, prev_res, cur_res]
-    return _run_pass(device, "temporal_reuse", ["passes/di/temporal.cl"], lights, alias, args, params, 3)
+    return _run_pass(device, passes.TEMPORAL, lights, alias, params, "reservoirs", surfaces=surf,
+                     prev_surfaces=prev_surf, prev_reservoirs=prev_res, reservoirs=cur_res)
 
 
 def _canonical(device, lights, alias, surf, eye, rng):
@@ -283,8 +283,8 @@ def test_spatial_confidence_adds_accepted_neighbours(device):
     params["width"], params["height"] = 8, 8
     x, y = np.arange(W) % 8, np.arange(W) // 8
     res["confidence"] = np.where((x + y) % 2 == 0, 0.25, 1.0)
-    out = _run_pass(device, "spatial_reuse", ["passes/di/spatial.cl"], lights, alias, [surf, res, layout.RESERVOIR.zeros(W)],
-                    params, 2)
+    out = _run_pass(device, passes.SPATIAL, lights, alias, params, "out", surfaces=surf, reservoirs=res,
+                    out=layout.RESERVOIR.zeros(W))
     extra = out["confidence"] - res["confidence"]
     assert np.all(extra >= -TOL) and np.all(extra <= n + TOL)
     # every accepted neighbour adds 1 or 0.25: the sum is a multiple of 0.25 no larger than n

@@ -16,10 +16,13 @@ import pyopencl as cl
 import pytest
 from scipy import stats
 
-from clrestir import layout, program
+from clrestir import layout, passes
 from clrestir.accel import build_bvh, collapse8, leaf_blocks
 from clrestir.lights import build_lights
+from clrestir.metrics import LUMINANCE_WEIGHTS
 from clrestir.scene.model import Material
+from conftest import load_mcguire_cornell
+from probes import DeclaredPass, upload
 from stat_tools import chi2_gof, integrate_cells, sidak, z_test
 
 C = layout.CONSTANTS
@@ -60,7 +63,7 @@ TRIS = _orient_down(TRIS)
 
 
 def lum(rgb):
-    return float(np.dot(rgb, [0.2126, 0.7152, 0.0722]))
+    return float(np.dot(rgb, LUMINANCE_WEIGHTS))
 
 
 def warp(i, u, v):
@@ -142,11 +145,11 @@ class Toy:
         np.testing.assert_allclose(self.lights["area"], AREAS, rtol=1e-5)
         b8 = collapse8(build_bvh(t32[:, 0], t32[:, 1], t32[:, 2]))
         ctx = device.context
-        up = lambda a: cl.Buffer(ctx, MF.READ_ONLY | MF.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(a))  # noqa: E731
         # the passes' tree: BVH8 nodes and Triangle4 leaf blocks
-        self.bufs = [up(b8.nodes), up(leaf_blocks(b8, t32[:, 0], t32[:, 1], t32[:, 2])), up(self.lights), up(self.alias)]
+        self.scene = {"nodes": upload(device, b8.nodes), "blocks": upload(device, leaf_blocks(b8, t32[:, 0], t32[:, 1], t32[:, 2])),
+                      "lights": upload(device, self.lights), "alias": upload(device, self.alias)}
         # Built like the pipeline, but with the Lambert-only BSDF (the CLR_BSDF_KINDS default).
-        self.kernel = program.build(device, ["passes/di/mutate.cl"], {"CLR_LIGHT_KINDS": 1}).kernel("mutate")
+        self.mutate = DeclaredPass(device, passes.MUTATE, {"CLR_LIGHT_KINDS": 1})
         self.errors = cl.Buffer(ctx, MF.READ_WRITE, 4 * C["CLR_ERR_COUNT"])
         self.stats = cl.Buffer(ctx, MF.READ_WRITE, layout.MUTATION_STATS.dtype.itemsize)
 
@@ -159,7 +162,7 @@ class Toy:
         The kernel adds to 64-bit counts starting at ``stats_start`` (proposals,
         accepts); the raw MutationStats record is kept in ``self.last_stats``."""
         n = light.size
-        ctx, q = self.device.context, self.device.queue
+        q = self.device.queue
         surf = layout.SURFACE.zeros(n)
         surf["position"] = (0.0, 0.0, 0.0, 1.0)
         surf["geo_normal"] = (*NX, 0.0)
@@ -185,16 +188,15 @@ class Toy:
         p["mutation_kernel"] = C["CLR_STEP_EXPONENTIAL"] if knobs.get("exponential") else C["CLR_STEP_GAUSSIAN"]
         p["test_flags"] = knobs.get("test_flags", 0)
         p["mutation_visibility"] = int(knobs.get("visibility", False))
-        sbuf = cl.Buffer(ctx, MF.READ_ONLY | MF.COPY_HOST_PTR, hostbuf=surf)
-        rbuf = cl.Buffer(ctx, MF.READ_WRITE | MF.COPY_HOST_PTR, hostbuf=res)
-        pbuf = cl.Buffer(ctx, MF.READ_ONLY | MF.COPY_HOST_PTR, hostbuf=p)
+        rbuf = upload(self.device, res, MF.READ_WRITE)
         cl.enqueue_fill_buffer(q, self.errors, np.uint32(0), 0, 4 * C["CLR_ERR_COUNT"])
         ms = layout.MUTATION_STATS.zeros(1)
         for name, v0 in zip(("proposals", "accepts"), stats_start):
             ms[f"{name}_lo"], ms[f"{name}_hi"] = v0 & 0xFFFFFFFF, v0 >> 32
         cl.enqueue_copy(q, self.stats, ms)
         g = (n + LOCAL - 1) // LOCAL * LOCAL
-        self.kernel(q, (g,), (LOCAL,), *self.bufs, sbuf, rbuf, self.stats, self.errors, pbuf)
+        self.mutate(g, LOCAL, **self.scene, surfaces=upload(self.device, surf), reservoirs=rbuf, stats=self.stats,
+                    errors=self.errors, params=upload(self.device, p))
         cl.enqueue_copy(q, res, rbuf)
         err = np.zeros(C["CLR_ERR_COUNT"], np.uint32)
         cl.enqueue_copy(q, ms, self.stats)
@@ -309,18 +311,13 @@ def test_mutation_mixture_keeps_ucw_unbiased(toy):
 # wall (its radiance and area differ from the ceiling light's, so that the light
 # sampler is not uniform in area and triangle areas differ: without it the Hastings
 # ratio and the hop's area Jacobian would both be 1 and their controls could not fail).
-CORNELL = "cornell-box-mcguire/CornellBox-Original.obj"
 SCENE_RES = (24, 24)
 SEEDS, FRAMES = 24, 4
 MAX_CV = 4.0  # see test_mutation_scene_unbiased
 
 
 def cornell_two_lights(shared_scenes):
-    from clrestir.scene import load_scene
-    from clrestir.scene.model import Camera
-
-    sc = load_scene(shared_scenes / CORNELL)
-    sc.camera = Camera(origin=(0.0, 1.0, 6.8), target=(0.0, 1.0, 0.0), fov=19.5)
+    sc = load_mcguire_cornell(shared_scenes)
     base = len(sc.positions)
     extra = np.array([[0.45, 1.45, -1.0], [0.85, 1.45, -1.0], [0.45, 1.75, -1.0]], np.float32)  # faces +z
     sc.positions = np.concatenate([sc.positions, extra]).astype(np.float32)
@@ -446,7 +443,7 @@ def test_mutation_scene_unbiased(cornell):
     r, ref, ref_se = cornell
     ref_l = luminance(ref)
     # luminance's stderr, bounded above by the triangle inequality (channels correlate)
-    ref_l_se = ref_se @ np.array([0.2126, 0.7152, 0.0722])
+    ref_l_se = ref_se @ LUMINANCE_WEIGHTS
     # Validity of the per-pixel t-test: pixels whose direct light is a rare event
     # (per-sample coefficient of variation of the reference > MAX_CV, e.g. deep
     # penumbrae where almost every pick is occluded) have heavily skewed seed means; a

@@ -8,12 +8,12 @@ alpha = 0.01; negative control: the same chain with visibility off drifts back i
 the shadowed region and must be rejected."""
 
 import numpy as np
-import pyopencl as cl
 import pytest
 from scipy import stats
 
 import test_mutation as tm
 from clrestir.accel import build_bvh, collapse8, leaf_blocks
+from probes import upload
 
 ALPHA = 0.01
 N = 100_000
@@ -58,9 +58,8 @@ class BlockedToy(tm.Toy):
         super().__init__(device)
         tri = np.concatenate([tm.TRIS, BLOCKER[None]]).astype(np.float32)
         b8 = collapse8(build_bvh(tri[:, 0], tri[:, 1], tri[:, 2]))
-        up = lambda a: cl.Buffer(device.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,  # noqa: E731
-                                 hostbuf=np.ascontiguousarray(a))
-        self.bufs = [up(b8.nodes), up(leaf_blocks(b8, tri[:, 0], tri[:, 1], tri[:, 2])), self.bufs[2], self.bufs[3]]
+        self.scene = {**self.scene, "nodes": upload(device, b8.nodes),
+                      "blocks": upload(device, leaf_blocks(b8, tri[:, 0], tri[:, 1], tri[:, 2]))}
 
 
 def _homogeneity(a, b):

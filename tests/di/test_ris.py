@@ -8,6 +8,7 @@ import pytest
 
 from clrestir import program
 from conftest import TEST_KERNELS
+from probes import upload
 from stat_tools import chi2_gof, sidak, z_test_mean
 
 N_TESTS = 6
@@ -22,7 +23,7 @@ def prog(device):
 
 def _pick(device, prog, w, wrong):
     mf = cl.mem_flags
-    wbuf = cl.Buffer(device.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=np.asarray(w, np.float32))
+    wbuf = upload(device, np.asarray(w, np.float32))
     out = np.empty(N, np.int32)
     obuf = cl.Buffer(device.context, mf.WRITE_ONLY, out.nbytes)
     prog.kernel("ris_pick")(device.queue, (N,), (64,), wbuf, np.uint32(len(w)), np.uint32(7), np.uint32(wrong), obuf)

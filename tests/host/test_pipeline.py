@@ -15,6 +15,7 @@ from clrestir.scene import shapes
 from clrestir.scene.camera_path import CameraPath
 from clrestir.scene.model import Camera, Material, PunctualLight
 from clrestir.settings import RenderSettings
+from probes import bvh_order
 
 
 def _wall_scene(z=-2.0, emissive=False):
@@ -212,19 +213,11 @@ def _permutation_images(device, features, wall_a=None):
     assert r.data.features == features  # the scene selects this permutation
     g = r.gbuffer()
     names = np.array([m.name for m in r.scene.materials] + ["miss"])
-    order = r.scene.material_ids[_bvh_order(r)]
+    order = r.scene.material_ids[bvh_order(r.scene)]
     tri = g["triangle"]
     mat = np.where(tri >= 0, order[np.maximum(tri, 0)], len(names) - 1)
     ref, _ = r.reference(8, seed=11)
     return names[mat], ref, r.render(2).image
-
-
-def _bvh_order(r):
-    """Scene triangle index of each BVH-order triangle (what Surface.triangle counts)."""
-    from clrestir.accel import build_bvh
-
-    tri = r.scene.positions[r.scene.indices].astype(np.float32)
-    return build_bvh(tri[:, 0], tri[:, 1], tri[:, 2]).order
 
 
 def _shared_mismatch(p, q):

@@ -9,11 +9,10 @@ cases; the negative control (the pdf of a 15 % rougher lobe) must be rejected.
 """
 
 import numpy as np
-import pyopencl as cl
 import pytest
 
-from stat_tools import chi2_gof, integrate_cells, sidak
-from test_bsdf import MF, N, Z, Bsdf, _wo
+from probes import BSDF_SAMPLES as N, Z, Bsdf, upload, wo_at
+from stat_tools import chi2_sampler, integrate_cells, sidak
 
 CASES = [(r, t) for r in (0.02, 0.05, 0.1, 0.2) for t in (0.0, 30.0, 60.0)]
 ALPHA = sidak(0.01, len(CASES))
@@ -27,7 +26,7 @@ class SeededBsdf(Bsdf):
         rng = np.random.default_rng(seed)
         self.u = np.zeros((N, 4), np.float32)
         self.u[:, :3] = rng.random((N, 3), dtype=np.float32)
-        self.u_buf = cl.Buffer(device.context, MF.READ_ONLY | MF.COPY_HOST_PTR, hostbuf=self.u)
+        self.u_buf = upload(device, self.u)
 
 
 @pytest.fixture(scope="module")
@@ -57,7 +56,7 @@ def _dirs(psi, phi, frame):
 
 
 def _chi2(pilot, test, rough, theta, pdf_rough=None):
-    wo = np.array(_wo(theta))
+    wo = np.array(wo_at(theta))
     r = 2 * wo[2] * np.array(Z) - wo  # mirror direction about the normal z
     frame = _frame(r)
     dp, _ = pilot.sample(PARAMS, rough, Z, tuple(wo))
@@ -68,7 +67,6 @@ def _chi2(pilot, test, rough, theta, pdf_rough=None):
     d, p_eval = test.sample(PARAMS, rough, Z, tuple(wo))
     ok = d[:, 3] > 0
     psi, phi = _coords(d[ok, :3].astype(np.float64), frame)
-    obs, _, _ = np.histogram2d(psi, phi, bins=[psi_edges, phi_edges])
     rr = rough if pdf_rough is None else pdf_rough
 
     def density(ps, ph):
@@ -86,10 +84,8 @@ def _chi2(pilot, test, rough, theta, pdf_rough=None):
     sub_int = integrate_cells(density, fine, phi_edges, order=8)
     expected = np.zeros((PSI_BINS, PHI_BINS))
     np.add.at(expected, np.array(owner), sub_int)
-    expected = expected.ravel() * N
-    fail_exp = max(N - expected.sum(), 0.0)
     zero = int(np.sum(ok & (p_eval <= 0)))
-    return chi2_gof(np.append(obs.ravel(), N - ok.sum()), np.append(expected, fail_exp), zero_pdf_samples=zero)
+    return chi2_sampler(psi, phi, psi_edges, phi_edges, expected, N, zero_pdf_samples=zero)
 
 
 @pytest.mark.parametrize("rough,theta", CASES)

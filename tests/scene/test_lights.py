@@ -22,6 +22,7 @@ from clrestir.lights import (
     luminance,
 )
 from clrestir.scene.model import Material, PunctualLight
+from probes import upload
 from stat_tools import chi2_gof, sidak
 
 ALPHA = sidak(0.01, 6)  # 6 chi-square acceptances in this module
@@ -124,16 +125,12 @@ def _prog(device, kinds):
     return program.build(device, [KERNEL], {"CLR_LIGHT_KINDS": kinds})
 
 
-def _buf(device, a):
-    return cl.Buffer(device.context, MF.READ_ONLY | MF.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(a))
-
-
 def _run_sample(device, lights, alias, u, kinds=7):
     k = _prog(device, kinds).kernel("test_light_sample")
     n = u.shape[0]
     outs = [np.empty((n, 4), np.float32) for _ in range(4)]
     bufs = [cl.Buffer(device.context, MF.WRITE_ONLY, o.nbytes) for o in outs]
-    k(device.queue, (n,), None, _buf(device, lights), _buf(device, alias), np.uint32(lights.size), _buf(device, u), *bufs)
+    k(device.queue, (n,), None, upload(device, lights), upload(device, alias), np.uint32(lights.size), upload(device, u), *bufs)
     for o, b in zip(outs, bufs):
         cl.enqueue_copy(device.queue, o, b)
     return outs
@@ -240,7 +237,7 @@ def test_triangle_warp_roundtrip(device):
     k = _prog(device, 1).kernel("test_triangle_warp")
     out = np.empty((uv.shape[0], 4), np.float32)
     ob = cl.Buffer(device.context, MF.WRITE_ONLY, out.nbytes)
-    k(device.queue, (uv.shape[0],), None, _buf(device, uv), ob)
+    k(device.queue, (uv.shape[0],), None, upload(device, uv), ob)
     cl.enqueue_copy(device.queue, out, ob)
     u, v = uv[:, 0].astype(np.float64), uv[:, 1].astype(np.float64)
     # documented convention: b1 = v sqrt(u), b2 = (1 - v) sqrt(u)
@@ -258,8 +255,8 @@ def _emission(device, lights, alias, light, x, u=0.3, v=0.4, kinds=7):
     x4[:, :3] = x
     out = np.empty_like(x4)
     ob = cl.Buffer(device.context, MF.WRITE_ONLY, out.nbytes)
-    k(device.queue, (len(x),), None, _buf(device, lights), _buf(device, alias), np.int32(light),
-      np.float32(u), np.float32(v), _buf(device, x4), ob)
+    k(device.queue, (len(x),), None, upload(device, lights), upload(device, alias), np.int32(light),
+      np.float32(u), np.float32(v), upload(device, x4), ob)
     cl.enqueue_copy(device.queue, out, ob)
     return out
 

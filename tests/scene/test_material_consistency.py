@@ -17,7 +17,6 @@ import json
 
 import numpy as np
 import pytest
-from scipy import stats
 
 import toy_scenes
 from clrestir.errors import SceneError
@@ -27,7 +26,8 @@ from clrestir.scene import load_scene, shapes
 from clrestir.scene.catalog import shipped_scenes
 from clrestir.scene.model import Camera, Material
 from clrestir.settings import RenderSettings
-from stat_tools import sidak
+from probes import bvh_order
+from stat_tools import block_means, block_se, sidak_z
 
 ALPHA = 0.01  # family-wise, per z-test decision (Sidak over blocks x channels)
 BLOCK = 8  # block side in pixels: 8x8 pixel means pooled per block
@@ -178,32 +178,19 @@ def _render(wall, glossy, seed, device):
     g = r.gbuffer()
     assert (g["triangle"] >= 0).all()  # the wall fills the view
     # the wall (the first two scene triangles) and nothing else is seen
-    wall_tris = np.isin(g["triangle"], np.nonzero(np.isin(_bvh_order(r), (0, 1)))[0])
+    wall_tris = np.isin(g["triangle"], np.nonzero(np.isin(bvh_order(r.scene), (0, 1)))[0])
     assert wall_tris.all()
     mean, se = r.reference(SPP, seed=seed)
     return r.data.features["CLR_BSDF_KINDS"], mean, se
-
-
-def _bvh_order(r):
-    from clrestir.accel import build_bvh
-
-    tri = r.scene.positions[r.scene.indices].astype(np.float32)
-    return build_bvh(tri[:, 0], tri[:, 1], tri[:, 2]).order
-
-
-def _blocks(a):
-    h, w = a.shape[:2]
-    return a.reshape(h // BLOCK, BLOCK, w // BLOCK, BLOCK, -1).mean(axis=(1, 3))
 
 
 def _block_z(a, b):
     """z of the difference of two independent renders' block means, per block and
     channel: block mean = mean of its pixels' means, its stderr from the pixels'
     (independent) standard errors."""
-    (ma, sa), (mb, sb) = a, b
-    se_a = np.sqrt(_blocks(sa**2) / BLOCK**2)
-    se_b = np.sqrt(_blocks(sb**2) / BLOCK**2)
-    return (_blocks(ma) - _blocks(mb)) / np.sqrt(se_a**2 + se_b**2)
+    (ma, sa), (mb, sb) = (tuple(np.moveaxis(x, -1, 0) for x in render) for render in (a, b))  # (C, H, W)
+    se_a, se_b = block_se(sa, BLOCK), block_se(sb, BLOCK)
+    return (block_means(ma, BLOCK) - block_means(mb, BLOCK)) / np.sqrt(se_a**2 + se_b**2)
 
 
 @pytest.fixture(scope="module")
@@ -214,7 +201,7 @@ def alone(device):
 
 
 def _z_crit(z):
-    return stats.norm.isf(sidak(ALPHA, z.size) / 2)  # two-sided, Sidak over blocks x channels
+    return sidak_z(ALPHA, z.size)  # two-sided, Sidak over blocks x channels
 
 
 def test_lambert_wall_is_the_same_beside_a_glossy_object(device, alone):

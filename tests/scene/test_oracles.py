@@ -30,11 +30,10 @@ from scipy import stats
 
 import oracles
 from clrestir import layout
-from clrestir.lights import build_lights, light_kinds_mask
+from clrestir.lights import build_lights
 from clrestir.scene.model import Material, PunctualLight
 from probes import f4, oracle_program, probe_target, upload
-from stat_tools import sidak, z_test
-from test_bsdf import Bsdf, _wo
+from stat_tools import sidak
 
 MF = cl.mem_flags
 RTOL = 1e-3
@@ -268,25 +267,6 @@ N_FURNACE = len(FURNACE) + 2
 ALPHA = sidak(0.01, N_FURNACE)
 
 
-@pytest.fixture(scope="module")
-def ggx_bsdf(device):
-    return Bsdf(device, ggx=True)
-
-
-@pytest.fixture(scope="module")
-def lambert_bsdf(device):
-    return Bsdf(device, ggx=False)
-
-
-def _albedo_estimate(bsdf, params, rough, theta):
-    d, _ = bsdf.sample(params, rough, (0.0, 0.0, 1.0), _wo(theta))
-    ok = d[:, 3] > 0
-    f, _ = bsdf.eval(params, rough, (0.0, 0.0, 1.0), _wo(theta), d[ok, :3])
-    w = np.zeros((len(d), 3))
-    w[ok] = f / d[ok, 3:4].astype(np.float64)
-    return w.mean(0), w.std(0, ddof=1) / np.sqrt(len(d))
-
-
 @pytest.mark.parametrize("bc,met,rough,theta", FURNACE)
 def test_ggx_furnace_matches_oracle_albedo(ggx_bsdf, bc, met, rough, theta):
     """The importance-sampled albedo E[f cos / pdf] (bsdf_sample, bsdf_eval_cos, the
@@ -295,7 +275,7 @@ def test_ggx_furnace_matches_oracle_albedo(ggx_bsdf, bc, met, rough, theta):
     so the expected albedo is the quadrature, not 1. Detects a sampling pdf off by a
     factor (x2 halves the specular weights) and an f_r that differs from the model
     (Schlick exponent 4: the negative control below)."""
-    mean, se = _albedo_estimate(ggx_bsdf, (*bc, met), rough, theta)
+    mean, se = ggx_bsdf.albedo((*bc, met), rough, theta)
     ref = oracles.albedo(bc, met, rough, theta)
     # the quadrature converged: halving its order moves it by much less than one se
     assert np.all(np.abs(oracles.albedo(bc, met, rough, theta, order=400) - ref) < 0.25 * se)
@@ -308,7 +288,7 @@ def test_ggx_furnace_matches_oracle_albedo(ggx_bsdf, bc, met, rough, theta):
 
 
 def test_lambert_furnace_is_base_color(lambert_bsdf):
-    mean, se = _albedo_estimate(lambert_bsdf, (0.9, 0.5, 0.2, 0.0), 1.0, 40.0)
+    mean, se = lambert_bsdf.albedo((0.9, 0.5, 0.2, 0.0), 1.0, 40.0)
     ref = oracles.albedo((0.9, 0.5, 0.2), 0.0, 1.0, 40.0, ggx=False)
     np.testing.assert_allclose(ref, [0.9, 0.5, 0.2], rtol=1e-9)
     # cosine sampling is exact importance sampling: every weight equals the base colour
