@@ -6,8 +6,8 @@ import pytest
 
 from clrestir import layout
 from clrestir.instruments import duplicate_fraction, duplicate_mask, shared_fraction
+from conftest import load_mcguire_cornell
 
-CORNELL = "cornell-box-mcguire/CornellBox-Original.obj"
 
 
 def _res(samples):
@@ -32,12 +32,9 @@ def test_duplicate_fraction_counts():
 @pytest.fixture(scope="module")
 def cornell(device, shared_scenes):
     from clrestir.pipeline import Renderer
-    from clrestir.scene import load_scene
-    from clrestir.scene.model import Camera
     from clrestir.settings import RenderSettings
 
-    sc = load_scene(shared_scenes / CORNELL)
-    sc.camera = Camera(origin=(0.0, 1.0, 6.8), target=(0.0, 1.0, 0.0), fov=19.5)
+    sc = load_mcguire_cornell(shared_scenes)
     s = RenderSettings(resolution=(32, 32), samples_per_pixel=4, spatial_neighbors=4, mis="pairwise", seed=3)
     return Renderer(sc, s, device=device)
 

@@ -8,9 +8,9 @@ from click.testing import CliRunner
 
 from clrestir.cli.main import cli
 from clrestir.imageio import read_exr
-from conftest import SHARED_SCENES
+from conftest import MCGUIRE_CORNELL, SHARED_SCENES
 
-CORNELL = SHARED_SCENES / "cornell-box-mcguire" / "CornellBox-Original.obj"
+CORNELL = SHARED_SCENES / MCGUIRE_CORNELL
 CAM = ["--camera-origin", "0,1,6.8", "--camera-target", "0,1,0", "--fov", "19.5"]
 
 

@@ -13,8 +13,8 @@ import pytest
 
 from clrestir.errors import SceneError
 from clrestir.scene import load_scene
+from conftest import MCGUIRE_CORNELL
 
-CORNELL = "cornell-box-mcguire/CornellBox-Original.obj"
 EMISSIVE = "gltf/EmissiveStrengthTest/glTF/EmissiveStrengthTest.gltf"
 EMISSIVE_GLB = "gltf/EmissiveStrengthTest/glTF-Binary/EmissiveStrengthTest.glb"
 LAMP = "gltf/LightsPunctualLamp/glTF/LightsPunctualLamp.gltf"
@@ -74,7 +74,7 @@ def _obj_triangle_count(path) -> int:
 def test_scene_loading_cornell_bounds_light_and_walls(shared_scenes):
     import trimesh
 
-    path = shared_scenes / CORNELL
+    path = shared_scenes / MCGUIRE_CORNELL
     s = load_scene(path)
     assert _cornell_bounds_ok(*s.bounds())
     # Negative control: trimesh collapses the walls, and the bounds check notices.
@@ -261,10 +261,10 @@ def test_scene_loading_obj_normals_and_texture(tmp_path):
 
 
 def test_scene_loading_obj_utf16_same_as_utf8(shared_scenes, tmp_path):
-    text = (shared_scenes / CORNELL).read_text()
-    (tmp_path / "CornellBox-Original.mtl").write_bytes((shared_scenes / CORNELL).with_suffix(".mtl").read_bytes())
+    text = (shared_scenes / MCGUIRE_CORNELL).read_text()
+    (tmp_path / "CornellBox-Original.mtl").write_bytes((shared_scenes / MCGUIRE_CORNELL).with_suffix(".mtl").read_bytes())
     (tmp_path / "u16.obj").write_text(text.replace("CornellBox-Original.mtl", "CornellBox-Original.mtl"), encoding="utf-16")
-    a, b = load_scene(shared_scenes / CORNELL), load_scene(tmp_path / "u16.obj")
+    a, b = load_scene(shared_scenes / MCGUIRE_CORNELL), load_scene(tmp_path / "u16.obj")
     np.testing.assert_array_equal(a.positions, b.positions)
     np.testing.assert_array_equal(a.indices, b.indices)
     assert a.materials == b.materials

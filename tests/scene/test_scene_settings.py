@@ -11,10 +11,8 @@ import pytest
 from clrestir.errors import SceneError
 from clrestir.scene import Camera, CameraPath, load_scene
 from clrestir.scene.model import Material, Scene
+from conftest import MCGUIRE_CORNELL, ROOT
 
-from conftest import ROOT
-
-CORNELL = "cornell-box-mcguire/CornellBox-Original.obj"
 CAMERAS = "gltf/Cameras/glTF/Cameras.gltf"
 QUAD = 'kind = "quad"\nmaterial = "white"\ncorner = [0, 0, 0]\nedge_u = [1, 0, 0]\nedge_v = [0, 0, 1]\n'
 MATS = '[[materials]]\nname = "white"\n[[materials]]\nname = "light"\nemission = [2, 1, 0.5]\nemission_strength = 4.0\n'
@@ -53,7 +51,7 @@ def test_scene_settings_unknown_keys_name_their_path(tmp_path):
 
 
 def test_scene_settings_value_errors(tmp_path, shared_scenes):
-    cornell = shared_scenes / CORNELL
+    cornell = shared_scenes / MCGUIRE_CORNELL
     cases = {
         "invalid TOML": "[render\n",
         "render.resolution: must be [width, height]": "[render]\nresolution = 512\n",
@@ -95,7 +93,7 @@ target = [0, 1, 0]
 fov = 19.5
 {MATS}
 [[meshes]]
-file = "{shared_scenes / CORNELL}"
+file = "{shared_scenes / MCGUIRE_CORNELL}"
 scale = 2.0
 rotate = [0, 90, 0]
 translate = [10, 0, 0]
@@ -122,7 +120,7 @@ outer_cone = 30.0
 """,
     )
     s = load_scene(p)
-    ref = load_scene(shared_scenes / CORNELL)
+    ref = load_scene(shared_scenes / MCGUIRE_CORNELL)
     assert s.description == "test scene" and s.resolution == (64, 32) and s.frames == 4
     assert s.triangle_count == ref.triangle_count + 4
     assert s.camera == Camera((0.0, 1.0, 6.8), (0.0, 1.0, 0.0), (0.0, 1.0, 0.0), 19.5)
@@ -222,12 +220,12 @@ def test_scene_settings_generator(tmp_path, monkeypatch):
 
 def test_scene_settings_overrides(shared_scenes, tmp_path):
     cam = Camera((0.0, 1.0, 6.8), (0.0, 1.0, 0.0), (0.0, 1.0, 0.0), 19.5)
-    s = load_scene(shared_scenes / CORNELL, {"resolution": (32, 16), "frames": 3, "camera": cam})
+    s = load_scene(shared_scenes / MCGUIRE_CORNELL, {"resolution": (32, 16), "frames": 3, "camera": cam})
     assert (s.resolution, s.frames, s.camera_at(2)) == ((32, 16), 3, cam)
     with pytest.raises(SceneError, match=r"overrides\.fps: unknown key"):
-        load_scene(shared_scenes / CORNELL, {"fps": 3})
+        load_scene(shared_scenes / MCGUIRE_CORNELL, {"fps": 3})
     with pytest.raises(SceneError, match=r"overrides\.frames: must be an int >= 1"):
-        load_scene(shared_scenes / CORNELL, {"frames": 0})
+        load_scene(shared_scenes / MCGUIRE_CORNELL, {"frames": 0})
 
 
 def test_scene_settings_shipped_scenes_load():

@@ -20,18 +20,15 @@ from clrestir import metrics
 from clrestir.covariance import COLUMNS, render_stack, run_covariance
 from clrestir.imageio import read_exr
 from clrestir.settings import RenderSettings
+from conftest import MCGUIRE_CORNELL, load_mcguire_cornell
 
 ALPHA = 0.01
 NEAR = [(1, 0), (0, 1), (1, 1), (-1, 1)]  # one of each ±d with |d| <= sqrt(2)
-CAMERA = dict(origin=(0.0, 1.0, 6.8), target=(0.0, 1.0, 0.0), up=(0.0, 1.0, 0.0), fov=19.5)
 
 
 @pytest.fixture(scope="module")
 def cornell(shared_scenes):
-    from clrestir.scene import Camera, load_scene
-
-    sc = load_scene(shared_scenes / "cornell-box-mcguire" / "CornellBox-Original.obj")
-    sc.camera = Camera(**CAMERA)
+    sc = load_mcguire_cornell(shared_scenes)
     sc.camera_path = None
     return sc
 
@@ -79,7 +76,7 @@ def test_covariance_instrument_writes_all_outputs(cornell, tmp_path, oidn):
 def test_covariance_cli_runs(shared_scenes, tmp_path):
     from clrestir.cli.main import cli
 
-    obj = shared_scenes / "cornell-box-mcguire" / "CornellBox-Original.obj"
+    obj = shared_scenes / MCGUIRE_CORNELL
     res = CliRunner().invoke(cli, [
         "covariance", str(obj), "--camera-origin", "0,1,6.8", "--camera-target", "0,1,0", "--fov", "19.5",
         "--resolution", "8x8", "--seeds", "2", "--frames", "1", "--mutations", "0", "--reference-spp", "4",
