@@ -176,16 +176,16 @@ def _params(lights, **kw):
     return p
 
 
-def _run_pass(device, p, lights, alias, params, out, **inputs):
+def _run_pass(device, p, lights, alias, params, returned, **inputs):
     """Launch the declared pass ``p`` (clrestir/passes.py) on one row of W pixels with
-    the host arrays ``inputs`` bound by name; returns the array named ``out``."""
+    the host arrays ``inputs`` bound by name; returns the array named ``returned``."""
     launch = DeclaredPass(device, p, {"CLR_BSDF_KINDS": 2, "CLR_LIGHT_KINDS": 1})
     bufs = {k: upload(device, a, MF.READ_WRITE) for k, a in inputs.items()}
     eb = upload(device, np.zeros(C["CLR_ERR_COUNT"], np.uint32), MF.READ_WRITE)
     launch(W, C["CLR_LOCAL_SIZE"], lights=upload(device, lights), alias=upload(device, alias), **bufs, errors=eb,
            params=upload(device, params))
-    result = np.empty_like(inputs[out])
-    cl.enqueue_copy(device.queue, result, bufs[out])
+    result = np.empty_like(inputs[returned])
+    cl.enqueue_copy(device.queue, result, bufs[returned])
     errs = np.empty(C["CLR_ERR_COUNT"], np.uint32)
     cl.enqueue_copy(device.queue, errs, eb)
     assert not errs.any(), errs
