@@ -65,15 +65,16 @@ def _reference_image_mean(scene, st, device, spp=4096):
     return float(m.mean()), float(np.sqrt(np.sum(se.mean(axis=2) ** 2)) / (m.shape[0] * m.shape[1]))
 
 
-@pytest.mark.xfail(strict=True, reason="reference image mean +1.5 % (~90 standard errors) with the scene moved by "
-                   "1e5 (kernels: hit points / ray origins far from the origin; issue 14 item 6)")
+@pytest.mark.xfail(strict=True, reason="reference image mean +0.13 % (6 standard errors; +1.5 % when this test was "
+                   "written) with the scene moved by 1e5 (kernels: hit points / ray origins far from the origin; "
+                   "issue 14 item 6)")
 def test_translation_keeps_reference_mean(device):
     """The reference estimator's image mean is the same with the scene and camera moved
     by 1e5 (geometry exactly representable): two-sample z-test of the image means at
     alpha = 0.01. Float32 hit points snap to 2^-7 there, which moves individual pixels
     but has no systematic sign on this scene, so any mean shift beyond the standard
     errors is a bias of the far-from-origin arithmetic. Negative control: the same test
-    rejects a 2 % dimmer light (the size of the shift observed)."""
+    rejects a 2 % dimmer light (the size of the shift first observed)."""
     from scipy import stats
 
     case = next(c for c in E.CASES if c.name == "translated 1e5")

@@ -309,31 +309,31 @@ def _err(path, contains):
     return msg
 
 
+#: (file name, its content (None: the file does not exist), what the one-line error says)
+BAD_FILES = [
+    ("missing.obj", None, "file not found"),
+    ("missing.toml", None, "file not found"),
+    ("x.fbx", "x", "unknown scene file extension"),
+    ("bad.gltf", "{ not json", "not valid glTF JSON"),
+    ("empty.obj", "# nothing\nv 0 0 0\n", "empty scene"),
+    ("nan.obj", "v 0 0 0\nv nan 0 0\nv 0 1 0\nf 1 2 3\n", "NaN/Inf"),
+    ("inf.obj", "v 0 0 0\nv inf 0 0\nv 0 1 0\nf 1 2 3\n", "NaN/Inf"),
+    ("range.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 4\n", "line 4: vertex index 4 out of range (3 defined)"),
+    ("neg.obj", "v 0 0 0\nv 1 0 0\nf -1 -2 -3\n", "vertex index -3 out of range"),
+    ("word.obj", "v 0 zero 0\n", "line 1: 'v' has a non-numeric value"),
+    ("bin.obj", b"v\x000 0 0\n", "NUL bytes"),
+    ("onlydegenerate.obj", "v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n", "empty scene"),
+    ("bad.ply", "ply\nformat ascii 1.0\nelement vertex 3\nend_header\n1 2\n", ""),
+]
+
+
 def test_scene_loading_errors_files(tmp_path):
-    _err(tmp_path / "missing.obj", "file not found")
-    _err(tmp_path / "missing.toml", "file not found")
-    (tmp_path / "x.fbx").write_text("x")
-    _err(tmp_path / "x.fbx", "unknown scene file extension")
-    (tmp_path / "bad.gltf").write_text("{ not json")
-    _err(tmp_path / "bad.gltf", "not valid glTF JSON")
-    (tmp_path / "empty.obj").write_text("# nothing\nv 0 0 0\n")
-    _err(tmp_path / "empty.obj", "empty scene")
-    (tmp_path / "nan.obj").write_text("v 0 0 0\nv nan 0 0\nv 0 1 0\nf 1 2 3\n")
-    _err(tmp_path / "nan.obj", "NaN/Inf")
-    (tmp_path / "inf.obj").write_text("v 0 0 0\nv inf 0 0\nv 0 1 0\nf 1 2 3\n")
-    _err(tmp_path / "inf.obj", "NaN/Inf")
-    (tmp_path / "range.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 4\n")
-    _err(tmp_path / "range.obj", "line 4: vertex index 4 out of range (3 defined)")
-    (tmp_path / "neg.obj").write_text("v 0 0 0\nv 1 0 0\nf -1 -2 -3\n")
-    _err(tmp_path / "neg.obj", "vertex index -3 out of range")
-    (tmp_path / "word.obj").write_text("v 0 zero 0\n")
-    _err(tmp_path / "word.obj", "line 1: 'v' has a non-numeric value")
-    (tmp_path / "bin.obj").write_bytes(b"v\x000 0 0\n")
-    _err(tmp_path / "bin.obj", "NUL bytes")
-    (tmp_path / "onlydegenerate.obj").write_text("v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n")
-    _err(tmp_path / "onlydegenerate.obj", "empty scene")
-    (tmp_path / "bad.ply").write_text("ply\nformat ascii 1.0\nelement vertex 3\nend_header\n1 2\n")
-    _err(tmp_path / "bad.ply", "")
+    for name, content, says in BAD_FILES:
+        if isinstance(content, bytes):
+            (tmp_path / name).write_bytes(content)
+        elif content is not None:
+            (tmp_path / name).write_text(content)
+        _err(tmp_path / name, says)
 
 
 def test_scene_loading_errors_glb(shared_scenes, tmp_path):
