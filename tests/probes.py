@@ -1,5 +1,7 @@
-"""Host side of the test-only kernels in tests/kernels/: buffer uploads, float4
-packing and the launchers that more than one test module uses.
+"""Host side of the device tests: buffer uploads, float4 packing, the launchers of
+the test-only kernels in tests/kernels/ that more than one module uses (the oracle
+probe, the BSDF probe ``Bsdf``) and ``DeclaredPass``, which launches a production
+pass kernel through its declaration in clrestir/passes.py.
 
 ``upload`` is the one way the tests copy a host array to the device; ``f4`` packs
 xyz (+ w) rows into the 16-byte float4 the kernels read (``float3`` is 16 bytes in

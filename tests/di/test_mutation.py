@@ -134,7 +134,8 @@ def histogram(light, u, v):
 
 
 class Toy:
-    """The production mutate kernel on n chains at the toy shading point."""
+    """The production mutate kernel on n chains at the toy shading point, launched
+    through its declaration (passes.MUTATE) with buffers bound by name."""
 
     def __init__(self, device):
         self.device = device
