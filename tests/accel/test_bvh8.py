@@ -10,7 +10,7 @@ import numpy as np
 from clrestir import accel
 from clrestir.accel import build as B
 from clrestir.accel import collapse as BC
-from test_bvh import random_dirs, soup
+from meshes import random_dirs, soup
 from test_bvh_wide import build
 
 

@@ -19,7 +19,7 @@ from clrestir import accel
 from clrestir.accel import build as B
 from bvh_yardsticks import build_yardstick
 from clrestir import layout
-from test_bvh import closed_mesh_interior, edge_targets, random_dirs, soup, tri_arrays
+from meshes import closed_mesh_interior, edge_targets, random_dirs, soup, tri_arrays
 
 # ---------------------------------------------------------------------------------
 # Structure checks

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-import test_mutation as tm
+import mutation_toy as tm
 from clrestir.accel import build_bvh, collapse8, leaf_blocks
 from probes import upload
 
