@@ -3,7 +3,7 @@
 Each struct is declared once here as a list of fields with explicit padding; from it
 we derive the numpy dtype used on the host and the C declaration used by the kernels
 (``clr_layout.h``, generated when a program is built and never committed).
-``tests/test_layout.py`` checks every struct against the device's own ``sizeof`` and
+``tests/host/test_layout.py`` checks every struct against the device's own ``sizeof`` and
 ``offsetof``.
 
 Only 4-byte scalars, ``float4``/``uint4``/``int4`` and fixed arrays of 4-byte scalars
@@ -294,7 +294,7 @@ STRUCTS: tuple[Struct, ...] = (
 
 #: Counter-based RNG stream ids, one per stage (kernels/common/rng.h): distinct, so no
 #: two stages ever draw the same numbers, and below 16, since rng_init_sub packs
-#: pass | (sub << 4) (tests/test_layout.py checks both).
+#: pass | (sub << 4) (tests/host/test_layout.py checks both).
 RNG_STREAMS = {
     "CLR_PASS_INITIAL": 1,
     "CLR_PASS_TEMPORAL": 2,

@@ -91,7 +91,7 @@ def halton_point(frame: int) -> tuple[float, float]:
     Why one rotation per pixel, not one offset per frame for all pixels (TAA's choice,
     equally unbiased): a shared offset is a random number common to every pixel, so the
     errors of all pixels correlate even without any reuse (measured: mean neighbour
-    correlation 0.163 +- 0.024 without spatial reuse in tests/test_covariance.py, where
+    correlation 0.163 +- 0.024 without spatial reuse in tests/stats/test_covariance.py, where
     independent pixels must give ~0), which would mix into every correlation this
     project measures. Per-pixel offsets keep pixels without reuse independent; motion
     vectors then pick the previous pixel whose jittered sample is nearest

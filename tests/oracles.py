@@ -5,7 +5,7 @@ lights.h, kernels/restir/di/target.h) and from the papers, not from the device c
 world-space dot products instead of the device's tangent frame, float64 throughout.
 The ReSTIR-vs-reference tests compare two estimators built on the same target_rgb,
 light_at and bsdf_eval_cos, so a bug there moves both; these formulas are the
-independent side (tests/test_oracles.py). Each formula has keyword knobs that
+independent side (tests/scene/test_oracles.py). Each formula has keyword knobs that
 reproduce a plausible bug (Schlick exponent, the light cosine, a GGX pdf factor):
 the tests use them as negative controls the comparison must reject.
 """
@@ -14,7 +14,9 @@ from __future__ import annotations
 
 import numpy as np
 
-LUM = np.array([0.2126, 0.7152, 0.0722])  # Rec. 709 luminance (metrics.LUMINANCE_WEIGHTS)
+from clrestir.metrics import LUMINANCE_WEIGHTS
+
+LUM = LUMINANCE_WEIGHTS  # Rec. 709 luminance
 F0_DIELECTRIC = 0.04
 MIN_ALPHA = 1e-3
 MIN_DIST2 = 1e-12
