@@ -75,7 +75,7 @@ def _translated(room, offset, scale=1.0):
 
 def _reference(device, scene, seed, control):
     # recentre=False: the kernels see the coordinates at 1e5 (the renderer would otherwise
-    # move the room to the origin first; tests/test_extremes.py checks that move)
+    # move the room to the origin first; tests/extremes/test_extremes.py checks that move)
     r = Renderer(scene, RenderSettings(resolution=(RES, RES), frames=1, seed=seed), device, recentre=False)
     if control:  # the same program with a fixed offset in ray_offset
         opts = r.program.options + [f"-DCLR_TEST_RAY_OFFSET={CONTROL_OFFSET}"]
