@@ -6,7 +6,8 @@ passes traverse, and the device upload and trace helpers tests and benchmarks us
     bvh8.py      the 8-wide node records and Triangle4 leaf blocks
     device.py    ``DeviceBvh`` / ``DeviceBvh8`` and ``trace`` / ``occluded``
 
-Traversal itself is OpenCL C: ``kernels/scene/bvh.h`` (binary) and ``bvh8.h``.
+Traversal itself is OpenCL C: ``kernels/scene/bvh2.h`` (binary) and ``bvh8.h``, their
+query interface in ``bvh.h``.
 """
 
 from .build import MAX_SAH_DEPTH, Bvh, build_bvh, sah_cost

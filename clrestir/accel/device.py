@@ -1,6 +1,6 @@
 """Trees on the device: upload a BVH2 or BVH8 and trace buffers of rays through it.
 
-``DeviceBvh`` (binary tree, ``kernels/scene/bvh.h``) and ``DeviceBvh8`` (the 8-wide
+``DeviceBvh`` (binary tree, ``kernels/scene/bvh2.h``) and ``DeviceBvh8`` (the 8-wide
 tree the render passes traverse, ``kernels/scene/bvh8.h``) hold read-only node and
 triangle buffers. ``trace`` (closest hit) and ``occluded`` (any hit) run either tree's
 ``passes/trace*_closest.cl`` / ``trace*_occluded.cl`` kernel through one launcher;

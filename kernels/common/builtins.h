@@ -38,7 +38,7 @@
  * interprets LLVM IR and lacks intrinsics that clang emits for the code below
  * (llvm.sqrt.f32, ...) and for always_inline / flatten inlining
  * (llvm.experimental.noalias.scope.decl): under it the kernels keep the plain
- * builtins and attributes (CLR_OCLGRIND, also read by scene/bvh.h, bvh8.h).
+ * builtins and attributes (CLR_OCLGRIND, also read by scene/triangle.h, bvh8.h).
  * PyOpenCL defines PYOPENCL_USING_OCLGRIND on that platform. */
 #if defined(PYOPENCL_USING_OCLGRIND) && !defined(CLR_OCLGRIND)
 #define CLR_OCLGRIND 1

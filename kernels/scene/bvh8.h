@@ -1,6 +1,6 @@
-/* BVH8 traversal over Bvh8Node/Triangle4 buffers built by clrestir/bvh8.py: closest
+/* BVH8 traversal over Bvh8Node/Triangle4 buffers built by clrestir/accel/bvh8.py: closest
  * hit and any hit with the semantics of bvh_intersect / bvh_occluded
- * (kernels/scene/bvh.h). The leaf test bvh8_triangle8 does the arithmetic of
+ * (the interface: kernels/scene/bvh.h). The leaf test bvh8_triangle8 does the arithmetic of
  * bvh_triangle4 on the same values, so a ray hits the same triangles at the same t.
  * Only the visiting order differs: of two triangles hit at exactly the same t, either
  * may be reported. Stack overflows are counted in errors[CLR_ERR_STACK_OVERFLOW],
@@ -17,6 +17,7 @@
 
 #include "clr_layout.h"
 #include "scene/bvh.h"
+#include "scene/triangle.h"
 
 /* Bvh8Node: clrestir/layout.py BVH8_NODE, read as float8 b[0..5] = min x, y, z,
  * max x, y, z lanes, b[6] = child (int8), b[7] = count (uint8). */
@@ -117,7 +118,7 @@ typedef struct {
  * every lane computes exactly bvh_triangle4's values (p - org per coordinate, then
  * the same expressions in the same order, FP_CONTRACT off, the same fp64 retry).
  * Lanes with id < 0 are unused, and so are lanes 4-7 when two is false (b1 may
- * then repeat b0); the edge test itself is bvh.h's bvh_edges8. Returns the mask of
+ * then repeat b0); the edge test itself is triangle.h's bvh_edges8. Returns the mask of
  * lanes hit in (0, tmax). */
 inline int8 bvh8_triangle8(Bvh8Ray q, __global const Triangle4* restrict b0, __global const Triangle4* restrict b1,
                            bool two, float tmax, float8* tt_out, float8* det_out, float8* v_out, float8* w_out)
@@ -375,7 +376,7 @@ done:
     return bvh_hit_out(hit, best, fb1, fb2, found, overflow, errors);
 }
 
-/* bvh8_intersect, bvh8_occluded, bvh8_visible (see CLR_BVH_QUERIES in bvh.h) */
+/* bvh8_intersect, bvh8_occluded, bvh8_visible: the interface in scene/bvh.h */
 CLR_BVH_QUERIES(bvh8, Bvh8Node, Triangle4)
 
 #endif

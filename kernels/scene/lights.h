@@ -18,7 +18,7 @@
 
 #include "clr_layout.h"
 #include "common/math.h"
-#include "scene/bvh.h"
+#include "scene/ray.h"
 
 #ifndef CLR_LIGHT_KINDS
 #error "CLR_LIGHT_KINDS must be defined (bit mask: 1 triangles, 2 points, 4 spots; see clrestir.lights.light_kinds_mask)"

@@ -5,7 +5,7 @@
 
 #include "clr_layout.h"
 #include "common/math.h"
-#include "scene/bvh.h"
+#include "scene/ray.h"
 
 #ifdef CLR_TEXTURES
 /* Textures packed in one float4 buffer; tex_info[i] = (offset, width, height, 0).

@@ -1,9 +1,9 @@
-/* Test kernels for kernels/scene/bvh.h: rays that leave a surface point through
+/* Test kernels for kernels/scene/ray.h and bvh2.h: rays that leave a surface point through
  * ray_offset, and bvh_visible between two surface points. The host supplies the
  * surface points as (BVH triangle, b1, b2) so the point is computed in float on the
  * device, exactly as a renderer would from a Hit. */
 #include "clr_layout.h"
-#include "scene/bvh.h"
+#include "scene/bvh2.h"
 
 inline float3 bvh_probe_point(__global const Triangle* tris, int tri, float b1, float b2, float3* n, float* off)
 {

@@ -1,8 +1,8 @@
-/* Closest hits of a buffer of rays through the BVH2 (kernels/scene/bvh.h), buffers as
+/* Closest hits of a buffer of rays through the BVH2 (kernels/scene/bvh2.h), buffers as
  * in scene/trace_buffers.h. Used by tests and benchmarks as the BVH8's cross-check,
  * through clrestir.accel.device.trace. */
 #include "clr_layout.h"
-#include "scene/bvh.h"
+#include "scene/bvh2.h"
 #include "scene/trace_buffers.h"
 
 __kernel void trace_closest(__global const BvhNode* nodes, __global const Triangle* tris,
