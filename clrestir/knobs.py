@@ -3,12 +3,14 @@
 One row per knob: its name (the same in the Python API, the scene file's ``[render]``
 table and the CLI: ``initial_light_candidates`` <-> ``--initial-light-candidates``),
 its default, its help (meaning, unit, cost: what ``clrestir render --help`` shows), its
-validation limits or choices, and the ``FrameParams`` field the kernels read it from
-with the converter that fills it. ``clrestir.settings.RenderSettings`` is built from
-this table, ``RenderSettings.validate`` checks every row's limits, the CLI makes one
-option per row, and ``Renderer`` fills the parameter struct from the rows that name a
-field. A new knob is one row here plus the kernel code that reads its field (and the
-field in ``clrestir/layout.py``).
+validation limits or choices, and the parameter-struct fields the kernels read it from
+(``"argument.field"``: a struct of ``clrestir.layout.PARAMS`` named by the kernel
+argument that carries it, ``params`` for the frame, ``spatial``, ``mutation``, ... for a
+stage) with the converter that fills them. ``clrestir.settings.RenderSettings`` is
+built from this table, ``RenderSettings.validate`` checks every row's limits, the CLI
+makes one option per row, and the integrators fill the parameter structs from the rows
+that name fields (``param_values``). A new knob is one row here plus the kernel code
+that reads its field (and the field in its stage's struct in ``clrestir/layout.py``).
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from .layout import CONSTANTS, MIS_MODES, PIXEL_FILTERS
+from .layout import CONSTANTS, MIS_MODES, PARAMS, PIXEL_FILTERS
 
 #: k per reservoir sample and frame; 2^20 steps (a frame of hours at 512^2) keeps the
 #: mutation pass's per-work-group sums of 64 items within 32 bits.
@@ -34,6 +36,19 @@ MUTATION_PLACEMENTS = ("after-temporal", "before-temporal", "after-spatial", "on
 INF = float("inf")
 
 
+def _read_target(placement: str, features) -> int:
+    """MutationParams.read_target of a placement: which p-hat the on-read chains target,
+    and whether the canonical sample gets a chain (kernels/restir/di/mutation.h)."""
+    target = CONSTANTS["CLR_READ_TARGET_RECEIVER" if placement == "on-read-receiver" else "CLR_READ_TARGET_NEIGHBOR"]
+    return target | (CONSTANTS["CLR_READ_CANONICAL"] if placement == "on-read-all" else 0)
+
+
+def _bsdf_candidates(n: int, features) -> int:
+    """N_B as the kernel sees it: BSDF rays can only find triangle emitters, so 0 for a
+    scene without them (the mixture pdf of initial.cl then has no BSDF term)."""
+    return n if features["CLR_LIGHT_KINDS"] & CONSTANTS["CLR_LIGHT_KIND_TRIANGLES"] else 0
+
+
 @dataclass(frozen=True)
 class Knob:
     """One runtime knob.
@@ -43,9 +58,12 @@ class Knob:
     help : meaning, unit and cost, one line.
     low, high : inclusive limits of a number (None: unbounded on that side).
     choices : the allowed strings of a str knob; a dict maps each to its device value.
-    param : the ``FrameParams`` field the kernels read, or None for a host-side knob.
-    to_param : value -> field value; default: int() for bools, ``choices[value]`` for
-        dict choices, the value itself otherwise.
+    param : the field the kernels read, as ``"argument.field"`` (a struct of
+        ``layout.PARAMS`` and its field), a tuple of them for a knob that several stages
+        read, or None for a host-side knob.
+    to_param : (value, features) -> field value, ``features`` being the scene build's
+        ``CLR_*`` defines (``SceneData.features``); default: int() for bools,
+        ``choices[value]`` for dict choices, the value itself otherwise.
     note : words after the upper limit in its error message (" per frame").
     """
 
@@ -55,7 +73,7 @@ class Knob:
     low: float | None = None
     high: float | None = None
     choices: tuple | dict | None = None
-    param: str | None = None
+    param: str | tuple[str, ...] | None = None
     to_param: Callable | None = None
     note: str = ""
 
@@ -63,10 +81,15 @@ class Knob:
     def option(self) -> str:
         return self.name.replace("_", "-")
 
-    def device_value(self, value):
+    @property
+    def targets(self) -> tuple[str, ...]:
+        """The ``"argument.field"`` names of ``param`` (none for a host-side knob)."""
+        return (self.param,) if isinstance(self.param, str) else tuple(self.param or ())
+
+    def device_value(self, value, features=None):
         """The value the kernels see in ``param``."""
         if self.to_param is not None:
-            return self.to_param(value)
+            return self.to_param(value, features)
         if isinstance(self.choices, dict):
             return self.choices[value]
         if isinstance(self.default, bool):
@@ -78,46 +101,63 @@ class Knob:
 KNOBS: tuple[Knob, ...] = (
     Knob("resolution", (512, 512), "(width, height) [px]"),
     Knob("frames", 8, "frames in the sequence; the last is the result", low=1),
-    Knob("seed", 0, "user seed, hashed with pixel, frame, pass and dimension", low=0, param="seed"),
+    Knob("seed", 0, "user seed, hashed with pixel, frame, pass and dimension", low=0, param="params.seed"),
     Knob("initial_light_candidates", 8, "N_L per pixel and sample; cost ~ N_L target evaluations", low=0,
-         param="initial_light_candidates"),
-    # N_B is zeroed by the renderer when the scene has no triangle emitters (BSDF rays
-    # can only find triangle lights), so its field is filled there, not here.
-    Knob("initial_bsdf_candidates", 1, "N_B per pixel and sample; cost ~ N_B rays (emitter BVH)", low=0),
-    Knob("visibility_reuse", False, "one shadow ray on the initial pick", param="visibility_reuse"),
-    Knob("temporal", True, "temporal reuse every frame", param="temporal"),
+         param="initial.light_candidates"),
+    Knob("initial_bsdf_candidates", 1, "N_B per pixel and sample; cost ~ N_B rays (emitter BVH)", low=0,
+         param="initial.bsdf_candidates", to_param=_bsdf_candidates),
+    Knob("visibility_reuse", False, "one shadow ray on the initial pick", param="initial.visibility_reuse"),
+    Knob("temporal", True, "temporal reuse every frame"),
     Knob("temporal_cap", 20.0, "H: history confidence capped at H x current", low=0.0, high=INF,
-         param="temporal_cap"),
+         param="temporal.cap"),
     Knob("spatial_neighbors", 4, "n per pixel and sample; cost O(n) (pairwise) or O(n^2) (balance)", low=0,
-         high=MAX_NEIGHBORS, param="spatial_neighbors"),
-    Knob("spatial_radius", 20.0, "r [px]", low=0.0, high=1e5, param="spatial_radius"),
+         high=MAX_NEIGHBORS, param="spatial.neighbors"),
+    Knob("spatial_radius", 20.0, "r [px]", low=0.0, high=1e5, param="spatial.radius"),
     Knob("mis", "pairwise", "resampling MIS weights: constant (biased at edges) | balance (O(n^2)) | pairwise | "
-         "defensive-pairwise", choices=MIS_MODES, param="mis"),
+         "defensive-pairwise", choices=MIS_MODES, param=("temporal.mis", "spatial.mis")),
     Knob("mutations", 1, "k Metropolis-Hastings steps per reservoir sample per frame", low=0, high=MAX_MUTATIONS,
-         note=" per frame", param="mutations"),
+         note=" per frame", param="mutation.steps"),
     Knob("mutation_step", 0.05, "random-walk scale in the emitter's (u, v) square", low=0.0, high=1.0,
-         param="mutation_step"),
+         param="mutation.step"),
     Knob("mutation_independent_prob", 0.1, "probability of an independence move", low=0.0, high=1.0,
-         param="mutation_independent_prob"),
+         param="mutation.independent_prob"),
     Knob("mutation_hop_prob", 0.0, "probability of a triangle hop (experiments; needs the area Jacobian)",
-         low=0.0, high=1.0, param="mutation_hop_prob"),
+         low=0.0, high=1.0, param="mutation.hop_prob"),
     Knob("mutation_visibility", False, "include visibility in the mutation target (a shadow ray per step)",
-         param="mutation_visibility"),
+         param="mutation.visibility"),
     Knob("mutation_kernel", "gaussian", "random-walk step: gaussian | exponential (Kelemen-style)", choices=STEP_KERNELS,
-         param="mutation_kernel"),
+         param="mutation.step_kernel"),
     Knob("mutation_placement", "after-temporal", "where the mutation pass runs: after-temporal | before-temporal | "
          "after-spatial | on-read (a chain per borrowed copy, inside spatial reuse) | on-read-receiver | on-read-all",
-         choices=MUTATION_PLACEMENTS),
+         choices=MUTATION_PLACEMENTS, param="mutation.read_target", to_param=_read_target),
     Knob("samples_per_pixel", 1, "R reservoir samples per pixel, each reused on its own", low=1,
-         param="samples_per_pixel"),
-    Knob("normal_threshold", 0.5, "reuse needs dot(n_q, n_r) >= this", low=-1.0, high=1.0, param="normal_threshold"),
-    Knob("depth_threshold", 0.1, "reuse needs |d_q - d_r| <= this * d_q", low=0.0, high=INF, param="depth_threshold"),
+         param="params.samples_per_pixel"),
+    Knob("normal_threshold", 0.5, "reuse needs dot(n_q, n_r) >= this", low=-1.0, high=1.0, param=("temporal.normal_threshold", "spatial.normal_threshold")),
+    Knob("depth_threshold", 0.1, "reuse needs |d_q - d_r| <= this * d_q", low=0.0, high=INF, param=("temporal.depth_threshold", "spatial.depth_threshold")),
     Knob("pixel_filter", "box", "box (mean over the pixel's area: jittered primary rays) | centre (one ray "
-         "through the pixel centre)", choices=PIXEL_FILTERS, param="pixel_filter"),
+         "through the pixel centre)", choices=PIXEL_FILTERS, param="params.pixel_filter"),
     Knob("device", None, "OpenCL device spec (see clrestir.device)"),
 )
 
 BY_NAME = {k.name: k for k in KNOBS}
+
+
+def _check_targets() -> None:
+    """Every row's fields exist, and no field is filled by two rows (a merge that kept a
+    row of the one flat struct fails here, at import, naming the row)."""
+    seen = {}
+    for k in KNOBS:
+        for t in k.targets:
+            arg, _, name = t.partition(".")
+            if arg not in PARAMS or name not in PARAMS[arg].dtype.names:
+                raise ValueError(f"clrestir/knobs.py: knob {k.name}: no parameter field {t!r} in clrestir/layout.py "
+                                 f"PARAMS (use 'argument.field', argument one of {', '.join(PARAMS)})")
+            if t in seen:
+                raise ValueError(f"clrestir/knobs.py: knobs {seen[t]} and {k.name} both fill {t}")
+            seen[t] = k.name
+
+
+_check_targets()
 
 
 def _limit_error(k: Knob, value) -> str | None:
@@ -168,6 +208,7 @@ def validate(values: dict) -> None:
         raise ClrestirError("mutation-independent-prob + mutation-hop-prob must be <= 1")
 
 
-def frame_params(settings) -> dict:
-    """The ``FrameParams`` fields filled from knobs: {field: device value}."""
-    return {k.param: k.device_value(getattr(settings, k.name)) for k in KNOBS if k.param}
+def param_values(settings, features) -> dict:
+    """The parameter fields filled from knobs: {"argument.field": device value}, for a
+    scene built with ``features`` (its ``CLR_*`` defines)."""
+    return {t: k.device_value(getattr(settings, k.name), features) for k in KNOBS for t in k.targets}

@@ -233,40 +233,84 @@ def _camera_fields(prefix: str, what: str):
 
 FRAME_PARAMS = _s(
     "FrameParams",
-    "Runtime knobs of one frame; changing them never rebuilds a kernel.",
+    "What every pass of a frame reads (kernel argument `params`); runtime values, changing "
+    "them never rebuilds a kernel. Each stage's own knobs are in its stage struct below.",
     *_camera_fields("cam_", "current"),
     *_camera_fields("prev_cam_", "previous frame's"),
     ("width", "uint", "image width, px"),
     ("height", "uint", "image height, px"),
-    ("frame", "uint", "frame index in the sequence"),
+    ("frame", "uint", "frame index in the sequence (the reference: the launch index)"),
     ("seed", "uint", "user seed; hashed with pixel, frame, pass and dimension"),
     ("light_count", "uint", "number of entries in the Light buffer"),
-    ("initial_light_candidates", "uint", "N_L: light-sampled candidates per pixel"),
-    ("initial_bsdf_candidates", "uint", "N_B: BSDF-sampled candidates per pixel"),
-    ("visibility_reuse", "uint", "1: trace a shadow ray to the initial pick and drop it if occluded"),
-    ("temporal", "uint", "1: temporal reuse enabled"),
-    ("temporal_cap", "float", "H: previous confidence capped at H * current confidence"),
-    ("spatial_neighbors", "uint", "n: spatial neighbours per pixel (0 disables spatial reuse)"),
-    ("spatial_radius", "float", "r: radius of the neighbour disk, px"),
-    ("mis", "uint", "CLR_MIS_CONSTANT, _BALANCE, _PAIRWISE or _DEFENSIVE_PAIRWISE"),
-    ("mutations", "uint", "k: Metropolis-Hastings steps per reservoir sample"),
-    ("mutation_step", "float", "random-walk step size in the emitter's (u,v) square"),
-    ("mutation_independent_prob", "float", "probability of an independence move (fresh light sample)"),
-    ("mutation_visibility", "uint", "1: the mutation target includes visibility (one shadow ray per step)"),
-    ("mutation_kernel", "uint", "CLR_STEP_GAUSSIAN or CLR_STEP_EXPONENTIAL"),
-    ("samples_per_pixel", "uint", "R: reservoir samples per pixel"),
-    ("sample_index", "uint", "which of the R samples this launch works on"),
-    ("spp", "uint", "reference estimator: samples per pixel in this launch"),
-    ("normal_threshold", "float", "reuse rejected if dot(n_q, n_r) < this"),
-    ("depth_threshold", "float", "reuse rejected if |d_q - d_r| > this * d_q"),
+    ("samples_per_pixel", "uint", "R: reservoir samples per pixel (work item = sample * pixels + pixel)"),
     ("test_flags", "uint", "CLR_TEST_* bits: deliberately wrong variants for negative-control tests"),
-    ("mutation_hop_prob", "float", "probability of a triangle hop: same (u,v) on a uniformly chosen emissive triangle"),
     ("pixel_filter", "uint", "CLR_PIXEL_FILTER_BOX (jittered primary rays) or CLR_PIXEL_FILTER_CENTRE"),
     ("jitter", "float2", "box filter: this frame's Halton point in [0,1)^2, rotated per pixel into its ray's offset (scene/camera.h)"),
     ("prev_jitter", "float2", "box filter: the previous frame's Halton point (its G-buffer's offsets)"),
-    ("hide_emitters", "uint", "reference estimator: 1 leaves out the emission seen at the primary hit"),
-    ("mutation_read_target", "uint", "on-read mutation: CLR_READ_TARGET_NEIGHBOR or _RECEIVER, | CLR_READ_CANONICAL (kernels/restir/di/mutation.h)"),
 )
+
+# Per-stage structs (RTXDI's ReSTIRDIParameters.h has one per stage): each pass kernel
+# takes `params` and its own stage's struct, under the argument name PARAMS gives it,
+# so a stage's knobs are read only where they are meant. Filled from the knob table
+# (clrestir/knobs.py), whose rows name "argument.field".
+INITIAL_PARAMS = _s(
+    "InitialParams",
+    "Initial candidates (passes/di/initial.cl; kernel argument `initial`).",
+    ("light_candidates", "uint", "N_L: light-sampled candidates per pixel"),
+    ("bsdf_candidates", "uint", "N_B: BSDF-sampled candidates per pixel (0 without triangle emitters)"),
+    ("visibility_reuse", "uint", "1: trace a shadow ray to the initial pick and drop it if occluded"),
+)
+
+TEMPORAL_PARAMS = _s(
+    "TemporalParams",
+    "Temporal reuse (passes/di/temporal.cl; kernel argument `temporal`).",
+    ("cap", "float", "H: previous confidence capped at H * current confidence"),
+    ("mis", "uint", "CLR_MIS_CONSTANT, _BALANCE, _PAIRWISE or _DEFENSIVE_PAIRWISE"),
+    ("normal_threshold", "float", "history rejected if dot(n_q, n_r) < this"),
+    ("depth_threshold", "float", "history rejected if |d_q - d_r| > this * d_q"),
+)
+
+SPATIAL_PARAMS = _s(
+    "SpatialParams",
+    "Spatial reuse (passes/di/spatial.cl; kernel argument `spatial`).",
+    ("neighbors", "uint", "n: spatial neighbours per pixel (0 disables spatial reuse)"),
+    ("radius", "float", "r: radius of the neighbour disk, px"),
+    ("mis", "uint", "CLR_MIS_CONSTANT, _BALANCE, _PAIRWISE or _DEFENSIVE_PAIRWISE"),
+    ("normal_threshold", "float", "neighbour rejected if dot(n_q, n_r) < this"),
+    ("depth_threshold", "float", "neighbour rejected if |d_q - d_r| > this * d_q"),
+)
+
+MUTATION_PARAMS = _s(
+    "MutationParams",
+    "MCMC mutations (passes/di/mutate.cl, and the on-read chains of spatial_reuse_mutate; "
+    "kernel argument `mutation`; kernels/restir/di/mutation.h).",
+    ("steps", "uint", "k: Metropolis-Hastings steps per reservoir sample"),
+    ("step", "float", "random-walk step size in the emitter's (u,v) square"),
+    ("independent_prob", "float", "probability of an independence move (fresh light sample)"),
+    ("hop_prob", "float", "probability of a triangle hop: same (u,v) on a uniformly chosen emissive triangle"),
+    ("visibility", "uint", "1: the mutation target includes visibility (one shadow ray per step)"),
+    ("step_kernel", "uint", "CLR_STEP_GAUSSIAN or CLR_STEP_EXPONENTIAL"),
+    ("read_target", "uint", "on-read mutation: CLR_READ_TARGET_NEIGHBOR or _RECEIVER, | CLR_READ_CANONICAL"),
+)
+
+REFERENCE_PARAMS = _s(
+    "ReferenceParams",
+    "The reference estimator (passes/reference.cl; kernel argument `reference`).",
+    ("spp", "uint", "samples per pixel in this launch"),
+    ("hide_emitters", "uint", "1 leaves out the emission seen at the primary hit"),
+)
+
+#: The parameter structs by the kernel argument that carries them (clrestir/passes.py
+#: lists each pass's). A new integrator adds its own stage structs here (ReSTIR PT:
+#: its own, beside DI's), and knob rows name them by these keys.
+PARAMS: dict[str, Struct] = {
+    "params": FRAME_PARAMS,
+    "initial": INITIAL_PARAMS,
+    "temporal": TEMPORAL_PARAMS,
+    "spatial": SPATIAL_PARAMS,
+    "mutation": MUTATION_PARAMS,
+    "reference": REFERENCE_PARAMS,
+}
 
 # Anomaly counters in the device error buffer (one uint each, atomically incremented).
 ERRORS = (
@@ -289,7 +333,7 @@ STRUCTS: tuple[Struct, ...] = (
     MUTATION_STATS,
     SURFACE,
     RESERVOIR,
-    FRAME_PARAMS,
+    *PARAMS.values(),
 )
 
 #: Counter-based RNG stream ids, one per stage (kernels/common/rng.h): distinct, so no

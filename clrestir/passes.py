@@ -8,6 +8,11 @@ or renamed kernel parameter fails at build time with a message naming the file a
 pass, instead of running with the wrong buffers. ``Pass.arguments`` then binds buffers
 by name: a launch names its buffers, never their positions.
 
+Each pass kernel takes the frame's parameters (``params``, ``layout.FRAME_PARAMS``) and
+its own stage's struct (``initial``, ``temporal``, ``spatial``, ``mutation``,
+``reference``: ``layout.PARAMS``) under those names, declared like buffers; the check
+also makes sure such an argument has its struct's type.
+
 Arguments in ``optional`` exist only in some builds (texture buffers without
 ``CLR_TEXTURES``); a launch supplies them, and they are passed when the kernel has them.
 """
@@ -19,8 +24,10 @@ from dataclasses import dataclass, field
 import pyopencl as cl
 
 from .errors import ClrestirError, KernelBuildError
+from .layout import PARAMS
 
-#: The arguments every pass kernel ends with, which the launcher supplies itself.
+#: The arguments every pass kernel ends with, which the launcher supplies itself (after
+#: its stage's parameter struct, if it has one).
 COMMON = ("errors", "params")
 #: The scene's texture buffers, in the order CLR_TEXTURE_ARGS declares them.
 TEXTURES = ("texels", "tex_info")
@@ -32,7 +39,7 @@ class Pass:
 
     stage : the name of its timing in ``FrameResult.stage_ms``.
     file, kernel : the kernel's file under ``kernels/`` and its ``__kernel`` name.
-    args : every argument, in the kernel's order (``COMMON`` last).
+    args : every argument, in the kernel's order (its stage structs, then ``COMMON``, last).
     writes : the arguments the kernel writes (non-const pointers); all others are
         read-only (const) inputs.
     optional : arguments that only some builds declare.
@@ -45,6 +52,11 @@ class Pass:
     writes: frozenset = field(default_factory=frozenset)
     optional: frozenset = field(default_factory=frozenset)
 
+    @property
+    def params(self) -> tuple[str, ...]:
+        """The parameter structs the pass reads (names of ``layout.PARAMS``)."""
+        return tuple(a for a in self.args if a in PARAMS)
+
     def signature(self, kernel: cl.Kernel) -> tuple[str, ...]:
         """The kernel's argument names, checked against the declaration; raises
         KernelBuildError naming the difference."""
@@ -52,6 +64,7 @@ class Pass:
         try:
             names = tuple(kernel.get_arg_info(i, cl.kernel_arg_info.NAME) for i in range(n))
             quals = tuple(kernel.get_arg_info(i, cl.kernel_arg_info.TYPE_QUALIFIER) for i in range(n))
+            types = tuple(kernel.get_arg_info(i, cl.kernel_arg_info.TYPE_NAME) for i in range(n))
         except cl.Error as e:  # a driver without argument info: nothing to check against
             raise KernelBuildError(f"{self.file}: {self.kernel}: no kernel argument info ({e})", "") from None
         expected = tuple(a for a in self.args if a in names or a not in self.optional)
@@ -59,7 +72,11 @@ class Pass:
             raise KernelBuildError(
                 f"{self.file}: kernel {self.kernel} takes ({', '.join(names)}) but clrestir/passes.py declares "
                 f"({', '.join(expected)})", "")
-        for name, q in zip(names, quals):
+        for name, q, t in zip(names, quals, types):
+            if name in PARAMS and t.replace(" ", "") != PARAMS[name].name + "*":
+                raise KernelBuildError(
+                    f"{self.file}: {self.kernel}: '{name}' is a {t} but clrestir/layout.py PARAMS gives it "
+                    f"{PARAMS[name].name}", "")
             const = bool(q & cl.kernel_arg_type_qualifier.CONST)
             if name in self.writes and const:
                 raise KernelBuildError(f"{self.file}: {self.kernel}: '{name}' is declared written but is const", "")
@@ -87,21 +104,22 @@ GBUFFER = Pass("gbuffer", "passes/gbuffer.cl", "gbuffer",
                writes=frozenset({"surfaces", "errors"}), optional=frozenset(TEXTURES))
 INITIAL = Pass("initial", "passes/di/initial.cl", "initial_candidates",
                ("nodes", "blocks", "light_nodes", "light_blocks", "light_tri_light", "lights", "alias", "surfaces",
-                "reservoirs", *COMMON),
+                "reservoirs", "initial", *COMMON),
                writes=frozenset({"reservoirs", "errors"}))
 TEMPORAL = Pass("temporal", "passes/di/temporal.cl", "temporal_reuse",
-                ("lights", "alias", "surfaces", "prev_surfaces", "prev_reservoirs", "reservoirs", *COMMON),
+                ("lights", "alias", "surfaces", "prev_surfaces", "prev_reservoirs", "reservoirs", "temporal", *COMMON),
                 writes=frozenset({"reservoirs", "errors"}))
 MUTATE = Pass("mutation", "passes/di/mutate.cl", "mutate",
-              ("nodes", "blocks", "lights", "alias", "surfaces", "reservoirs", "stats", *COMMON),
+              ("nodes", "blocks", "lights", "alias", "surfaces", "reservoirs", "stats", "mutation", *COMMON),
               writes=frozenset({"reservoirs", "stats", "errors"}))
 SPATIAL = Pass("spatial", "passes/di/spatial.cl", "spatial_reuse",
-               ("lights", "alias", "surfaces", "reservoirs", "out", *COMMON),
+               ("lights", "alias", "surfaces", "reservoirs", "out", "spatial", *COMMON),
                writes=frozenset({"out", "errors"}))
 # Spatial reuse with on-read mutation (mutation_placement on-read*): the same file, a
 # second kernel, so that SPATIAL stays the same code.
 SPATIAL_MUTATE = Pass("spatial", "passes/di/spatial.cl", "spatial_reuse_mutate",
-                      ("nodes", "blocks", "lights", "alias", "surfaces", "reservoirs", "out", "stats", *COMMON),
+                      ("nodes", "blocks", "lights", "alias", "surfaces", "reservoirs", "out", "stats", "spatial",
+                       "mutation", *COMMON),
                       writes=frozenset({"out", "stats", "errors"}))
 SHADE = Pass("shade", "passes/di/shade.cl", "shade",
              ("nodes", "blocks", "lights", "alias", "surfaces", "reservoirs", "image", *COMMON),
@@ -109,7 +127,7 @@ SHADE = Pass("shade", "passes/di/shade.cl", "shade",
 # The reference writes `surfaces` with the box filter: each sample's own primary hit.
 REFERENCE = Pass("reference", "passes/reference.cl", "reference",
                  ("nodes", "blocks", "tris", "shading", "materials", *TEXTURES, "lights", "alias", "surfaces", "sum",
-                  "sum_sq", *COMMON),
+                  "sum_sq", "reference", *COMMON),
                  writes=frozenset({"surfaces", "sum", "sum_sq", "errors"}), optional=frozenset(TEXTURES))
 
 DI_PASSES = (GBUFFER, INITIAL, TEMPORAL, MUTATE, SPATIAL, SPATIAL_MUTATE, SHADE, REFERENCE)

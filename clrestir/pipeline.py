@@ -150,8 +150,9 @@ class Renderer:
         # every pass's declared arguments checked against its kernel's
         self._signatures = {p: p.signature(self.program.kernel(p.kernel)) for p in passes.DI_PASSES}
         self.build_s = time.perf_counter() - t0
-        self._params_host = layout.FRAME_PARAMS.zeros(1)
-        self._params = cl.Buffer(self.device.context, MF.READ_ONLY, self._params_host.nbytes)
+        # one buffer per parameter struct, bound by its kernel argument name (layout.PARAMS)
+        self._params = {name: cl.Buffer(self.device.context, MF.READ_ONLY, st.dtype.itemsize)
+                        for name, st in layout.PARAMS.items()}
         self._errors = cl.Buffer(self.device.context, MF.READ_WRITE, 4 * layout.CONSTANTS["CLR_ERR_COUNT"])
         self._mut_stats = cl.Buffer(self.device.context, MF.READ_WRITE, layout.MUTATION_STATS.dtype.itemsize)
         self._alloc()
@@ -193,43 +194,42 @@ class Renderer:
         self.frame = 0
 
     # ----------------------------------------------------------------- params
-    def _write_params(self, cam_frame: int, **extra) -> None:
-        s = self.settings
-        p = self._params_host
+    def _param_values(self, cam_frame: int) -> dict:
+        """{"argument.field": value} of frame ``cam_frame``: the knob table's fields
+        (clrestir.knobs), then what the frame itself fixes (cameras, image, jitter)."""
         cur = camera_vectors(self.scene.camera_at(cam_frame), self.width, self.height)
         prev = camera_vectors(self.scene.camera_at(max(cam_frame - 1, 0)), self.width, self.height)
+        vals = knobs.param_values(self.settings, self.data.features)
         for k in ("origin", "forward", "right", "up"):
-            p[f"cam_{k}"] = cur[k]
-            p[f"prev_cam_{k}"] = prev[k]
-        # the previous frame's G-buffer was traced with its own offsets (frame 0 is its
-        # own "previous": no motion for a static camera)
-        p["jitter"] = halton_point(cam_frame)
-        p["prev_jitter"] = halton_point(max(cam_frame - 1, 0))
-        vals = dict(
-            knobs.frame_params(s),
-            width=self.width,
-            height=self.height,
-            frame=cam_frame,
-            light_count=self.data.light_count,
-            # BSDF candidates can only find triangle emitters
-            initial_bsdf_candidates=s.initial_bsdf_candidates if self.data.features["CLR_LIGHT_KINDS"] & 1 else 0,
-            sample_index=0,
-            spp=1,
-            test_flags=self.test_flags,
-            hide_emitters=0,
-            mutation_read_target=(layout.CONSTANTS["CLR_READ_TARGET_RECEIVER" if s.mutation_placement == "on-read-receiver"
-                                            else "CLR_READ_TARGET_NEIGHBOR"]
-                                  | (layout.CONSTANTS["CLR_READ_CANONICAL"] if s.mutation_placement == "on-read-all" else 0)),
-        )
-        vals.update(extra)
-        for k, v in vals.items():
-            p[k] = v
-        cl.enqueue_copy(self.device.queue, self._params, p)
+            vals[f"params.cam_{k}"] = cur[k]
+            vals[f"params.prev_cam_{k}"] = prev[k]
+        vals.update({
+            "params.width": self.width,
+            "params.height": self.height,
+            "params.frame": cam_frame,
+            "params.light_count": self.data.light_count,
+            "params.test_flags": self.test_flags,
+            # the previous frame's G-buffer was traced with its own offsets (frame 0 is its
+            # own "previous": no motion for a static camera)
+            "params.jitter": halton_point(cam_frame),
+            "params.prev_jitter": halton_point(max(cam_frame - 1, 0)),
+        })
+        return vals
+
+    def _write_params(self, cam_frame: int, overrides: dict | None = None) -> None:
+        """Fill every parameter struct for frame ``cam_frame`` (``overrides``:
+        {"argument.field": value} on top) and upload them; fields nothing names are 0."""
+        host = {name: st.zeros(1) for name, st in layout.PARAMS.items()}
+        for key, v in {**self._param_values(cam_frame), **(overrides or {})}.items():
+            arg, _, name = key.partition(".")
+            host[arg][name] = v
+        for name, h in host.items():
+            cl.enqueue_copy(self.device.queue, self._params[name], h)
 
     def _run(self, p: passes.Pass, n: int, **frame_buffers) -> cl.Event:
         """Launch pass ``p`` over ``n`` work items with the scene's buffers, the error
         buffer, the parameters and ``frame_buffers``, all bound by name."""
-        bufs = {**self.data.buffers, **frame_buffers, "errors": self._errors, "params": self._params}
+        bufs = {**self.data.buffers, **frame_buffers, "errors": self._errors, **self._params}
         names = self._signatures[p]
         gsize = ((n + LOCAL_SIZE - 1) // LOCAL_SIZE) * LOCAL_SIZE
         args = p.arguments(names, {k: v for k, v in bufs.items() if k in names or k in frame_buffers})
@@ -385,7 +385,8 @@ class Renderer:
         done, launch = 0, 0
         while done < spp:
             n = min(batch, spp - done)
-            self._write_params(frame, seed=seed, frame=launch, spp=n, hide_emitters=int(hide_emitters))
+            self._write_params(frame, {"params.seed": seed, "params.frame": launch, "reference.spp": n,
+                                       "reference.hide_emitters": int(hide_emitters)})
             self._run(passes.REFERENCE, self.pixels, surfaces=self.surfaces[0], sum=sum_buf, sum_sq=sq_buf)
             done += n
             launch += 1

@@ -166,24 +166,26 @@ def test_gris_confidence_cap(device, gris_prog):
 W = 64  # one row of pixels: one work group
 
 
-def _params(lights, **kw):
-    p = layout.FRAME_PARAMS.zeros(1)
+def _params(lights, stage, **kw):
+    """The frame's parameters and the ``stage``'s (a struct of layout.PARAMS), each
+    ``kw`` set in whichever of the two has that field."""
+    p, s = layout.FRAME_PARAMS.zeros(1), layout.PARAMS[stage].zeros(1)
     p["width"], p["height"], p["samples_per_pixel"] = W, 1, 1
     p["light_count"] = len(lights)
-    p["normal_threshold"], p["depth_threshold"] = 0.5, 0.5
+    s["normal_threshold"], s["depth_threshold"] = 0.5, 0.5
     p["seed"], p["frame"] = 3, 1
     for key, v in kw.items():
-        p[key] = _f4(v)[None] if key.endswith("origin") else v
-    return p
+        (p if key in p.dtype.names else s)[key] = _f4(v)[None] if key.endswith("origin") else v
+    return p, s
 
 
 def _run_pass(device, name, files, lights, alias, args, params, out_idx):
     prog = program.build(device, files, {"CLR_BSDF_KINDS": 2, "CLR_LIGHT_KINDS": 1})
     bufs = [cl.Buffer(device.context, MF.READ_WRITE | MF.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(a)) for a in args]
     eb = cl.Buffer(device.context, MF.READ_WRITE | MF.COPY_HOST_PTR, hostbuf=np.zeros(C["CLR_ERR_COUNT"], np.uint32))
-    pb = cl.Buffer(device.context, MF.READ_ONLY | MF.COPY_HOST_PTR, hostbuf=params)
+    pb, sb = (cl.Buffer(device.context, MF.READ_ONLY | MF.COPY_HOST_PTR, hostbuf=p) for p in params)
     prog.kernel(name)(device.queue, (W,), (C["CLR_LOCAL_SIZE"],), _buf(device, lights), _buf(device, alias),
-                      *bufs, eb, pb)
+                      *bufs, sb, eb, pb)
     out = np.empty_like(args[out_idx])
     cl.enqueue_copy(device.queue, out, bufs[out_idx])
     errs = np.empty(C["CLR_ERR_COUNT"], np.uint32)
@@ -193,7 +195,7 @@ def _run_pass(device, name, files, lights, alias, args, params, out_idx):
 
 
 def _temporal(device, lights, alias, surf, prev_surf, prev_res, cur_res, **kw):
-    params = _params(lights, **kw)
+    params = _params(lights, "temporal", **kw)
     args = [surf, prev_surf, prev_res, cur_res]
     return _run_pass(device, "temporal_reuse", ["passes/di/temporal.cl"], lights, alias, args, params, 3)
 
@@ -223,7 +225,7 @@ def test_temporal_confidence_cap(device, cap):
     prev = _reservoirs(W)
     prev["confidence"] = np.where(np.arange(W) % 2 == 0, 1000.0, 0.5)
     out = _temporal(device, lights, alias, surf, surf, prev, cur, cam_origin=eye, prev_cam_origin=eye,
-                    temporal_cap=cap, mis=layout.MIS_MODES["pairwise"])
+                    cap=cap, mis=layout.MIS_MODES["pairwise"])
     expect = cur["confidence"] + np.minimum(prev["confidence"], cap * cur["confidence"])
     np.testing.assert_allclose(out["confidence"], expect, rtol=TOL)
     assert np.all(out["confidence"] <= (cap + 1) * cur["confidence"] * (1 + TOL))
@@ -253,7 +255,7 @@ def test_temporal_target_uses_previous_camera(device, mode, moved):
     if moved:
         surf["motion"][:, 0] = 1.0
     out = _temporal(device, lights, alias, surf, prev_surf, prev, cur, cam_origin=eye, prev_cam_origin=prev_eye,
-                    temporal_cap=20.0, mis=layout.MIS_MODES[mode])
+                    cap=20.0, mis=layout.MIS_MODES[mode])
     hist = np.roll(prev_surf, -1) if moved else prev_surf  # the history's surface of each pixel
     p1 = _targets(device, lights, alias, hist, prev_eye, sel)
     p1_wrong = _targets(device, lights, alias, hist, eye, sel)
@@ -279,8 +281,8 @@ def test_spatial_confidence_adds_accepted_neighbours(device):
     eye = np.array([0.0, 1.5, 2.0])
     res, _, _ = _canonical(device, lights, alias, surf, eye, rng)
     n = 4
-    params = _params(lights, cam_origin=eye, spatial_neighbors=n, spatial_radius=1.6, mis=layout.MIS_MODES["pairwise"])
-    params["width"], params["height"] = 8, 8
+    params = _params(lights, "spatial", cam_origin=eye, neighbors=n, radius=1.6, mis=layout.MIS_MODES["pairwise"])
+    params[0]["width"], params[0]["height"] = 8, 8
     x, y = np.arange(W) % 8, np.arange(W) // 8
     res["confidence"] = np.where((x + y) % 2 == 0, 0.25, 1.0)
     out = _run_pass(device, "spatial_reuse", ["passes/di/spatial.cl"], lights, alias, [surf, res, layout.RESERVOIR.zeros(W)],

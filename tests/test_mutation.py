@@ -178,23 +178,25 @@ class Toy:
         p["cam_origin"] = (0.3, 0.2, 5.0, 0.0)
         p["width"], p["height"], p["samples_per_pixel"] = n, 1, 1
         p["seed"], p["frame"], p["light_count"] = seed, 0, 3
-        p["mutations"] = steps
-        p["mutation_step"] = knobs.get("step", 0.1)
-        p["mutation_independent_prob"] = knobs.get("independent_prob", 0.0)
-        p["mutation_hop_prob"] = knobs.get("hop_prob", 0.0)
-        p["mutation_kernel"] = C["CLR_STEP_EXPONENTIAL"] if knobs.get("exponential") else C["CLR_STEP_GAUSSIAN"]
+        m = layout.MUTATION_PARAMS.zeros(1)
+        m["steps"] = steps
+        m["step"] = knobs.get("step", 0.1)
+        m["independent_prob"] = knobs.get("independent_prob", 0.0)
+        m["hop_prob"] = knobs.get("hop_prob", 0.0)
+        m["step_kernel"] = C["CLR_STEP_EXPONENTIAL"] if knobs.get("exponential") else C["CLR_STEP_GAUSSIAN"]
         p["test_flags"] = knobs.get("test_flags", 0)
-        p["mutation_visibility"] = int(knobs.get("visibility", False))
+        m["visibility"] = int(knobs.get("visibility", False))
         sbuf = cl.Buffer(ctx, MF.READ_ONLY | MF.COPY_HOST_PTR, hostbuf=surf)
         rbuf = cl.Buffer(ctx, MF.READ_WRITE | MF.COPY_HOST_PTR, hostbuf=res)
         pbuf = cl.Buffer(ctx, MF.READ_ONLY | MF.COPY_HOST_PTR, hostbuf=p)
+        mbuf = cl.Buffer(ctx, MF.READ_ONLY | MF.COPY_HOST_PTR, hostbuf=m)
         cl.enqueue_fill_buffer(q, self.errors, np.uint32(0), 0, 4 * C["CLR_ERR_COUNT"])
         ms = layout.MUTATION_STATS.zeros(1)
         for name, v0 in zip(("proposals", "accepts"), stats_start):
             ms[f"{name}_lo"], ms[f"{name}_hi"] = v0 & 0xFFFFFFFF, v0 >> 32
         cl.enqueue_copy(q, self.stats, ms)
         g = (n + LOCAL - 1) // LOCAL * LOCAL
-        self.kernel(q, (g,), (LOCAL,), *self.bufs, sbuf, rbuf, self.stats, self.errors, pbuf)
+        self.kernel(q, (g,), (LOCAL,), *self.bufs, sbuf, rbuf, self.stats, mbuf, self.errors, pbuf)
         cl.enqueue_copy(q, res, rbuf)
         err = np.zeros(C["CLR_ERR_COUNT"], np.uint32)
         cl.enqueue_copy(q, ms, self.stats)
@@ -351,8 +353,7 @@ def cornell(device, shared_scenes):
 
 def with_test_flags(renderer, flags):
     """Make every frame's FrameParams carry ``flags`` (negative controls only)."""
-    orig = type(renderer)._write_params.__get__(renderer)
-    renderer._write_params = lambda cam_frame, **extra: orig(cam_frame, **{"test_flags": flags, **extra})
+    renderer.test_flags = flags
 
 
 def restir_seed_means(renderer, test_flags=0, **knobs):
@@ -373,7 +374,7 @@ def restir_seed_means(renderer, test_flags=0, **knobs):
                 acc.append(fr.acceptance_rate)
             out.append(np.mean(frames, axis=0))
     finally:
-        del renderer._write_params
+        renderer.test_flags = 0
     return np.array(out), (float(np.mean(acc)) if None not in acc else None)
 
 

@@ -62,3 +62,21 @@ def test_launch_binds_by_name_and_refuses_missing_or_unknown_buffers(prog):
         p.arguments(names, {k: v for k, v in bufs.items() if k != "out"})
     with pytest.raises(ClrestirError, match="no argument named outt"):
         p.arguments(names, {**bufs, "outt": object()})
+
+
+def test_parameter_arguments_must_have_their_structs_type(device):
+    """An argument named after a parameter struct (layout.PARAMS) must have that struct's
+    type. Control: the same kernel with the right type passes."""
+    import pyopencl as cl
+
+    from clrestir import layout
+
+    def kernel(ctype):
+        src = layout.c_header() + (f"__kernel void k(__global const {ctype}* spatial, __global uint* errors, "
+                                   "__global const FrameParams* params) { errors[0] = params->seed; }\n")
+        return cl.Program(device.context, src).build(options=program.options_for({})).k
+
+    p = passes.Pass("spatial", "probe.cl", "k", ("spatial", *passes.COMMON), writes=frozenset({"errors"}))
+    assert p.signature(kernel("SpatialParams")) == ("spatial", *passes.COMMON)
+    with pytest.raises(KernelBuildError, match="'spatial' is a TemporalParams"):
+        p.signature(kernel("TemporalParams"))

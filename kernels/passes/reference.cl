@@ -9,7 +9,7 @@
  * draws are the centre filter's), and E[L_j] = \int_pixel (Le + direct)(px, py) dpx dpy,
  * the box-filtered pixel integral of emitted + direct radiance (scene/camera.h): the
  * quantity every ReSTIR estimator here targets with the same filter (without Le when
- * params->hide_emitters: reflected light only). Accumulates the sum and
+ * reference->hide_emitters: reflected light only). Accumulates the sum and
  * the sum of squares of L_j (for standard errors) over `spp` samples per launch;
  * the launch index (params->frame) keeps the streams of launches apart. */
 #include "clr_layout.h"
@@ -27,8 +27,8 @@ CLR_PASS_KERNEL void reference(__global const Bvh8Node* nodes, __global const Tr
                         __global const Triangle* tris, __global const TriangleShading* shading,
                         __global const Material* materials CLR_TEXTURE_ARGS, __global const Light* lights,
                         __global const AliasEntry* alias, __global Surface* surfaces,
-                        __global float4* sum, __global float4* sum_sq, __global uint* errors,
-                        __global const FrameParams* params)
+                        __global float4* sum, __global float4* sum_sq, __global const ReferenceParams* reference,
+                        __global uint* errors, __global const FrameParams* params)
 {
     uint pixel = get_global_id(0);
     uint w = params->width, h = params->height;
@@ -45,7 +45,7 @@ CLR_PASS_KERNEL void reference(__global const Bvh8Node* nodes, __global const Tr
     float3 acc = (float3)(0.0f), acc2 = (float3)(0.0f);
     Rng rng = rng_init(params->seed, pixel, params->frame, CLR_PASS_REFERENCE);
     Rng rng_pixel = rng_init(params->seed, pixel, params->frame, CLR_PASS_PIXEL);
-    for (uint j = 0; j < params->spp; ++j) {
+    for (uint j = 0; j < reference->spp; ++j) {
         if (box) {
             /* the primary hit through a uniform point of the pixel, as gbuffer.cl traces it */
             float2 u = rng_next2(&rng_pixel);
@@ -62,7 +62,7 @@ CLR_PASS_KERNEL void reference(__global const Bvh8Node* nodes, __global const Tr
             sp = shading_point(&surfaces[pixel], org);
             le = s.emission.xyz;
         }
-        float3 L = params->hide_emitters ? (float3)(0.0f) : le;
+        float3 L = reference->hide_emitters ? (float3)(0.0f) : le;
         if (sp.valid && params->light_count > 0) {
             /* light strategy */
             LightPoint lp = light_sample(lights, alias, params->light_count, rng_next3(&rng));

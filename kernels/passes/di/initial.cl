@@ -25,8 +25,8 @@ CLR_PASS_KERNEL void initial_candidates(__global const Bvh8Node* nodes, __global
                                  __global const Bvh8Node* light_nodes, __global const Triangle4* light_blocks,
                                  __global const int* light_tri_light, __global const Light* lights,
                                  __global const AliasEntry* alias, __global const Surface* surfaces,
-                                 __global Reservoir* reservoirs, __global uint* errors,
-                                 __global const FrameParams* params)
+                                 __global Reservoir* reservoirs, __global const InitialParams* initial,
+                                 __global uint* errors, __global const FrameParams* params)
 {
     SampleItem it;
     if (!sample_item(params, &it))
@@ -40,7 +40,7 @@ CLR_PASS_KERNEL void initial_candidates(__global const Bvh8Node* nodes, __global
         return;
     }
     Rng rng = rng_init_sub(params->seed, pixel, params->frame, CLR_PASS_INITIAL, sample);
-    uint nl = params->initial_light_candidates, nb = params->initial_bsdf_candidates;
+    uint nl = initial->light_candidates, nb = initial->bsdf_candidates;
     float m = (float)(nl + nb);
 
     for (uint i = 0; i < nl; ++i) {
@@ -77,7 +77,7 @@ CLR_PASS_KERNEL void initial_candidates(__global const Bvh8Node* nodes, __global
     }
 #endif
     reservoir_finalize(&r);
-    if (params->visibility_reuse && r.light >= 0) {
+    if (initial->visibility_reuse && r.light >= 0) {
         LightPoint lp = light_at(lights, alias, r.light, r.u, r.v);
         if (!bvh8_visible(nodes, blocks, sp.p, sp.ng, sp.offset, lp.position, lp.normal, lp.offset, lp.slope,
                           errors)) {

@@ -1,5 +1,5 @@
 /* MCMC mutation pass (docs/algorithm.md §3): for every (pixel, sample) reservoir with
- * W > 0 and p-hat(X) > 0, k = params->mutations Metropolis-Hastings steps that
+ * W > 0 and p-hat(X) > 0, k = mutation->steps Metropolis-Hastings steps that
  * leave p-hat invariant, with W updated by S(1); see restir/di/mutation.h for the moves,
  * their acceptance ratios and the unbiasedness proof. In place on `reservoirs`
  * (reads only its own item). Adds its proposals and accepts to *stats (64-bit
@@ -16,7 +16,7 @@
 inline void mutate_item(__global const Bvh8Node* nodes, __global const Triangle4* blocks, __global const Light* lights,
                         __global const AliasEntry* alias, __global const Surface* surfaces,
                         __global Reservoir* reservoirs, __global uint* errors, __global const FrameParams* params,
-                        uint* proposals, uint* accepts)
+                        __global const MutationParams* mutation, uint* proposals, uint* accepts)
 {
     SampleItem it;
     if (!sample_item(params, &it))
@@ -29,17 +29,18 @@ inline void mutate_item(__global const Bvh8Node* nodes, __global const Triangle4
     if (r.light < 0 || !(r.ucw > 0.0f))
         return;
     Rng rng = rng_init_sub(params->seed, pixel, params->frame, CLR_PASS_MUTATION, sample);
-    mutation_run(&r, sp, nodes, blocks, lights, alias, mutation_config(params), &rng, proposals, accepts, errors);
+    mutation_run(&r, sp, nodes, blocks, lights, alias, mutation_config(params, mutation), &rng, proposals, accepts, errors);
     reservoirs[item] = r;
 }
 
 CLR_PASS_KERNEL void mutate(__global const Bvh8Node* nodes, __global const Triangle4* blocks, __global const Light* lights,
                      __global const AliasEntry* alias, __global const Surface* surfaces,
-                     __global Reservoir* reservoirs, __global MutationStats* stats, __global uint* errors,
+                     __global Reservoir* reservoirs, __global MutationStats* stats,
+                     __global const MutationParams* mutation, __global uint* errors,
                      __global const FrameParams* params)
 {
     uint proposals = 0u, accepts = 0u;
-    mutate_item(nodes, blocks, lights, alias, surfaces, reservoirs, errors, params, &proposals, &accepts);
+    mutate_item(nodes, blocks, lights, alias, surfaces, reservoirs, errors, params, mutation, &proposals, &accepts);
     /* Counts summed per work-group (mutation_stats_group_add). Every item reaches
      * the barrier there (no early return above). */
     __local uint wg_props[CLR_LOCAL_SIZE], wg_accs[CLR_LOCAL_SIZE];

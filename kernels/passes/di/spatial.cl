@@ -18,6 +18,7 @@ inline void spatial_item(__global const Bvh8Node* nodes, __global const Triangle
                          __global const Light* lights, __global const AliasEntry* alias,
                          __global const Surface* surfaces, __global const Reservoir* reservoirs,
                          __global Reservoir* out, __global uint* errors, __global const FrameParams* params,
+                         __global const SpatialParams* spatial, __global const MutationParams* mutation,
                          int on_read, uint* proposals, uint* accepts)
 {
     SampleItem it;
@@ -27,7 +28,7 @@ inline void spatial_item(__global const Bvh8Node* nodes, __global const Triangle
     uint w = params->width, h = params->height;
     ShadingPoint sp = shading_point(&surfaces[pixel], params->cam_origin.xyz);
     Reservoir r0 = reservoir_load(reservoirs, item, params->light_count, errors);
-    if (!sp.valid || params->spatial_neighbors == 0) {
+    if (!sp.valid || spatial->neighbors == 0) {
         out[item] = r0;
         return;
     }
@@ -36,13 +37,13 @@ inline void spatial_item(__global const Bvh8Node* nodes, __global const Triangle
      * (one sincos per pixel instead of one per neighbour). */
     float cs, sn = sincos(CLR_TWO_PI * rng_next(&rng), &cs);
     const float cg = -0.73736887f, sg = 0.67549029f; /* cos, sin of the golden angle 2.39996323 */
-    uint k = min(params->spatial_neighbors, (uint)CLR_MAX_NEIGHBORS);
+    uint k = min(spatial->neighbors, (uint)CLR_MAX_NEIGHBORS);
     uint nsurf[CLR_MAX_NEIGHBORS], nres[CLR_MAX_NEIGHBORS];
     int n = 0;
     int x = (int)(pixel % w), y = (int)(pixel / w);
     for (uint i = 0; i < k; ++i) {
         /* Vogel spiral: radius r sqrt((i + 0.5) / k), angle i * golden angle + rot */
-        float rad = params->spatial_radius * sqrt(((float)i + 0.5f) / (float)k);
+        float rad = spatial->radius * sqrt(((float)i + 0.5f) / (float)k);
         int nx = x + (int)rint(rad * cs), ny = y + (int)rint(rad * sn);
         float c2 = cs * cg - sn * sg;
         sn = sn * cg + cs * sg;
@@ -50,24 +51,25 @@ inline void spatial_item(__global const Bvh8Node* nodes, __global const Triangle
         if (nx < 0 || ny < 0 || nx >= (int)w || ny >= (int)h || (nx == x && ny == y))
             continue;
         uint q = (uint)ny * w + (uint)nx;
-        if (!gris_similar(sp, &surfaces[q], params->normal_threshold, params->depth_threshold))
+        if (!gris_similar(sp, &surfaces[q], spatial->normal_threshold, spatial->depth_threshold))
             continue;
         nsurf[n] = q;
         nres[n] = sample * pixels + q;
         ++n;
     }
-    ReadMutation rm = on_read ? read_mutation(params, pixel, sample) : read_mutation_off();
+    ReadMutation rm = on_read ? read_mutation(params, mutation, pixel, sample) : read_mutation_off();
     out[item] = gris_combine_mutated(r0, sp, surfaces, reservoirs, nsurf, nres, n, params->cam_origin.xyz, INFINITY,
-                                     params->mis, lights, alias, params->light_count, &rng, rm, nodes, tris,
+                                     spatial->mis, lights, alias, params->light_count, &rng, rm, nodes, tris,
                                      proposals, accepts, errors);
 }
 
 CLR_PASS_KERNEL void spatial_reuse(__global const Light* lights, __global const AliasEntry* alias,
                             __global const Surface* surfaces, __global const Reservoir* reservoirs,
-                            __global Reservoir* out, __global uint* errors, __global const FrameParams* params)
+                            __global Reservoir* out, __global const SpatialParams* spatial, __global uint* errors,
+                            __global const FrameParams* params)
 {
     uint proposals = 0u, accepts = 0u;
-    spatial_item(0, 0, lights, alias, surfaces, reservoirs, out, errors, params, 0, &proposals, &accepts);
+    spatial_item(0, 0, lights, alias, surfaces, reservoirs, out, errors, params, spatial, 0, 0, &proposals, &accepts);
 }
 
 /* Spatial reuse with on-read mutation (mutation_placement on-read / on-read-receiver):
@@ -76,11 +78,13 @@ CLR_PASS_KERNEL void spatial_reuse(__global const Light* lights, __global const 
 CLR_PASS_KERNEL void spatial_reuse_mutate(__global const Bvh8Node* nodes, __global const Triangle4* blocks,
                                    __global const Light* lights, __global const AliasEntry* alias,
                                    __global const Surface* surfaces, __global const Reservoir* reservoirs,
-                                   __global Reservoir* out, __global MutationStats* stats, __global uint* errors,
-                                   __global const FrameParams* params)
+                                   __global Reservoir* out, __global MutationStats* stats,
+                                   __global const SpatialParams* spatial, __global const MutationParams* mutation,
+                                   __global uint* errors, __global const FrameParams* params)
 {
     uint proposals = 0u, accepts = 0u;
-    spatial_item(nodes, blocks, lights, alias, surfaces, reservoirs, out, errors, params, 1, &proposals, &accepts);
+    spatial_item(nodes, blocks, lights, alias, surfaces, reservoirs, out, errors, params, spatial, mutation, 1, &proposals,
+                 &accepts);
     /* every item reaches the barrier in here (spatial_item returns, never exits) */
     __local uint wg_props[CLR_LOCAL_SIZE], wg_accs[CLR_LOCAL_SIZE];
     mutation_stats_group_add(wg_props, wg_accs, proposals, accepts, stats);

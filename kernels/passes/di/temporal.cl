@@ -13,7 +13,8 @@
 CLR_PASS_KERNEL void temporal_reuse(__global const Light* lights, __global const AliasEntry* alias,
                              __global const Surface* surfaces, __global const Surface* prev_surfaces,
                              __global const Reservoir* prev_reservoirs, __global Reservoir* reservoirs,
-                             __global uint* errors, __global const FrameParams* params)
+                             __global const TemporalParams* temporal, __global uint* errors,
+                             __global const FrameParams* params)
 {
     SampleItem it;
     if (!sample_item(params, &it))
@@ -32,7 +33,7 @@ CLR_PASS_KERNEL void temporal_reuse(__global const Light* lights, __global const
         return;
     uint prev_pixel = (uint)iy * w + (uint)ix;
     float3 prev_eye = params->prev_cam_origin.xyz;
-    if (!gris_similar(sp, &prev_surfaces[prev_pixel], params->normal_threshold, params->depth_threshold))
+    if (!gris_similar(sp, &prev_surfaces[prev_pixel], temporal->normal_threshold, temporal->depth_threshold))
         return;
 
     Reservoir cur = reservoir_load(reservoirs, item, params->light_count, errors);
@@ -40,5 +41,5 @@ CLR_PASS_KERNEL void temporal_reuse(__global const Light* lights, __global const
     Rng rng = rng_init_sub(params->seed, pixel, params->frame, CLR_PASS_TEMPORAL, sample);
     /* the history's confidence is capped at temporal_cap x the current one */
     reservoirs[item] = gris_combine(cur, sp, prev_surfaces, prev_reservoirs, &prev_pixel, &prev_item, 1, prev_eye,
-                                    params->temporal_cap * cur.confidence, params->mis, lights, alias, params->light_count, &rng, errors);
+                                    temporal->cap * cur.confidence, temporal->mis, lights, alias, params->light_count, &rng, errors);
 }

@@ -144,15 +144,15 @@ typedef struct {
     uint light_count;       /* entries in the Light buffer */
 } MutationConfig;
 
-inline MutationConfig mutation_config(__global const FrameParams* p)
+inline MutationConfig mutation_config(__global const FrameParams* p, __global const MutationParams* mut)
 {
     MutationConfig c;
-    c.steps = p->mutations;
-    c.step = p->mutation_step;
-    c.independent_prob = p->mutation_independent_prob;
-    c.hop_prob = p->mutation_hop_prob;
-    c.step_kernel = p->mutation_kernel;
-    c.visibility = p->mutation_visibility;
+    c.steps = mut->steps;
+    c.step = mut->step;
+    c.independent_prob = mut->independent_prob;
+    c.hop_prob = mut->hop_prob;
+    c.step_kernel = mut->step_kernel;
+    c.visibility = mut->visibility;
     c.test_flags = p->test_flags;
     c.light_count = p->light_count;
     return c;
@@ -349,17 +349,18 @@ inline ReadMutation read_mutation_off(void)
     return m;
 }
 
-inline ReadMutation read_mutation(__global const FrameParams* p, uint pixel, uint sample)
+inline ReadMutation read_mutation(__global const FrameParams* p, __global const MutationParams* mut, uint pixel,
+                                  uint sample)
 {
     ReadMutation m;
-    m.on = p->mutations > 0u;
-    m.target = p->mutation_read_target & CLR_READ_TARGET_RECEIVER;
-    m.canonical = (p->mutation_read_target & CLR_READ_CANONICAL) != 0u;
+    m.on = mut->steps > 0u;
+    m.target = mut->read_target & CLR_READ_TARGET_RECEIVER;
+    m.canonical = (mut->read_target & CLR_READ_CANONICAL) != 0u;
     m.seed = p->seed;
     m.pixel = pixel;
     m.frame = p->frame;
     m.sample = sample;
-    m.cfg = mutation_config(p);
+    m.cfg = mutation_config(p, mut);
     return m;
 }
 
