@@ -1,10 +1,13 @@
 """What every integrator offers, and what a frame returns.
 
-ReSTIR DI (``clrestir.pipeline.Renderer``) is the first integrator; a path-reuse
-integrator (ReSTIR PT) takes the same shape, so the instruments (``clrestir.covariance``,
-``clrestir.sweep``), the CLI and the tests drive either through this interface. Every
-integrator renders a frame sequence of one scene (``clrestir.scene_data.SceneData`` on
-one device) with one set of ``RenderSettings`` and owns its per-frame buffers.
+Two levels. ``Integrator`` is what the instruments (``clrestir.covariance``,
+``clrestir.sweep``), the CLI and the tests drive: ``clrestir.pipeline.Renderer``, which
+renders a frame sequence of one scene (``clrestir.scene_data.SceneData`` on one device)
+with one set of ``RenderSettings``. ``FrameIntegrator`` is what the renderer dispatches
+its frames to, the class that ``settings.integrator`` names in
+``clrestir.integrators.INTEGRATORS``: ReSTIR DI (``integrators/di.py``) first; a
+path-reuse integrator (ReSTIR PT) takes the same shape and owns its own per-frame
+buffers and passes.
 """
 
 from __future__ import annotations
@@ -55,3 +58,21 @@ class Integrator(Protocol):
     def reference(self, spp: int, seed: int = 0, frame: int = 0, batch: int = 64, on_batch=None): ...
 
     def aovs(self, frame: int = 0) -> dict: ...
+
+
+@runtime_checkable
+class FrameIntegrator(Protocol):
+    """One integrator's frame sequence over a renderer ``host`` (its scene, program,
+    parameter structs, ``_run`` launcher, G-buffer ring and error counters).
+
+    ``PASSES`` are the declared passes (clrestir.passes) it launches, built with the
+    host's G-buffer and reference passes; ``alloc`` (re)allocates its per-pixel buffers
+    for the host's resolution; ``render_frame`` renders frame ``frame`` and advances it.
+    """
+
+    PASSES: tuple
+    frame: int
+
+    def alloc(self) -> None: ...
+
+    def render_frame(self) -> FrameResult: ...

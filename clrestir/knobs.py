@@ -34,6 +34,8 @@ STEP_KERNELS = {"gaussian": CONSTANTS["CLR_STEP_GAUSSIAN"], "exponential": CONST
 MUTATION_PLACEMENTS = ("after-temporal", "before-temporal", "after-spatial", "on-read", "on-read-receiver",
                        "on-read-all")
 INF = float("inf")
+#: The integrators a renderer can run (clrestir.integrators.INTEGRATORS maps each to its class).
+INTEGRATORS = ("restir-di",)
 
 
 def _read_target(placement: str, features) -> int:
@@ -99,6 +101,8 @@ class Knob:
 
 # The table. Order is the CLI's and the help's.
 KNOBS: tuple[Knob, ...] = (
+    Knob("integrator", "restir-di", "what renders the frames: restir-di (ReSTIR DI with MCMC mutations)",
+         choices=INTEGRATORS),
     Knob("resolution", (512, 512), "(width, height) [px]"),
     Knob("frames", 8, "frames in the sequence; the last is the result", low=1),
     Knob("seed", 0, "user seed, hashed with pixel, frame, pass and dimension", low=0, param="params.seed"),
@@ -132,8 +136,10 @@ KNOBS: tuple[Knob, ...] = (
          choices=MUTATION_PLACEMENTS, param="mutation.read_target", to_param=_read_target),
     Knob("samples_per_pixel", 1, "R reservoir samples per pixel, each reused on its own", low=1,
          param="params.samples_per_pixel"),
-    Knob("normal_threshold", 0.5, "reuse needs dot(n_q, n_r) >= this", low=-1.0, high=1.0, param=("temporal.normal_threshold", "spatial.normal_threshold")),
-    Knob("depth_threshold", 0.1, "reuse needs |d_q - d_r| <= this * d_q", low=0.0, high=INF, param=("temporal.depth_threshold", "spatial.depth_threshold")),
+    Knob("normal_threshold", 0.5, "reuse needs dot(n_q, n_r) >= this", low=-1.0, high=1.0,
+         param=("temporal.normal_threshold", "spatial.normal_threshold")),
+    Knob("depth_threshold", 0.1, "reuse needs |d_q - d_r| <= this * d_q", low=0.0, high=INF,
+         param=("temporal.depth_threshold", "spatial.depth_threshold")),
     Knob("pixel_filter", "box", "box (mean over the pixel's area: jittered primary rays) | centre (one ray "
          "through the pixel centre)", choices=PIXEL_FILTERS, param="params.pixel_filter"),
     Knob("device", None, "OpenCL device spec (see clrestir.device)"),

@@ -1,21 +1,8 @@
-"""ReSTIR DI (``Renderer``): the per-frame pass order and the reservoir ring, over the
-scene on the device (``clrestir.scene_data.SceneData``), behind the interface every
-integrator offers (``clrestir.integrator.Integrator``).
-
-Pass order per frame (docs/algorithm.md §2; the passes are declared in passes.py), each a separate enqueue because every
-arrow that reads a neighbour's result is a global barrier:
-
-    gbuffer -> initial_candidates -> temporal_reuse -> mutate -> spatial_reuse -> shade
-
-(``mutation_placement`` moves the mutate pass; ``on-read`` replaces it by chains run
-inside spatial reuse on every borrowed copy, kernel ``spatial_reuse_mutate``.)
-
-Reservoir ring (RTXDI-style, three buffers): ``work`` holds the initial
-candidates and is updated in place by temporal reuse and the mutation pass (both
-read only their own pixel there); spatial reuse reads ``work`` at neighbours and
-writes this frame's ``final`` buffer, which the next frame's temporal reuse reads
-while spatial reuse writes the other ``final`` buffer. G-buffers alternate the same
-way (the temporal input's target needs the previous frame's surface).
+"""The renderer: the scene on the device (``clrestir.scene_data.SceneData``), the built
+program, the parameter structs, the pass launcher, the G-buffer ring and its AOVs, and
+the integrator that ``settings.integrator`` names (``clrestir.integrators``: ReSTIR DI,
+``integrators/di.py``; the reference estimator, ``integrators/reference.py``), behind
+the interface every integrator offers (``clrestir.integrator.Integrator``).
 """
 
 from __future__ import annotations
@@ -30,6 +17,7 @@ from .device import Device, get_device
 from .errors import ClrestirError
 from .scene.model import Camera, Scene
 from .integrator import FrameResult
+from .integrators import INTEGRATORS, Reference
 from .scene_data import SceneData
 from .settings import RenderSettings
 
@@ -125,7 +113,8 @@ def check_memory(settings: RenderSettings, device: Device) -> None:
 
 
 class Renderer:
-    """ReSTIR DI with MCMC mutations over a frame sequence.
+    """ReSTIR DI with MCMC mutations over a frame sequence (``settings.integrator``
+    ``restir-di``, the default; the integrator itself: ``clrestir.integrators.di``).
 
     Each frame's estimate is unbiased for the pixels' emitted + direct light
     (radiance, W/(m^2 sr) per linear RGB channel; with ``pixel_filter="box"`` its
@@ -144,47 +133,67 @@ class Renderer:
         t0 = time.perf_counter()
         self.data = SceneData(self.device, scene)
         self.upload_s = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        self.program = program.build(self.device, list(dict.fromkeys(p.file for p in passes.DI_PASSES)),
-                                     self.data.features)
-        # every pass's declared arguments checked against its kernel's
-        self._signatures = {p: p.signature(self.program.kernel(p.kernel)) for p in passes.DI_PASSES}
-        self.build_s = time.perf_counter() - t0
+        self.build_s = 0.0
+        self._passes = ()
+        self._build(INTEGRATORS[self.settings.integrator])
         # one buffer per parameter struct, bound by its kernel argument name (layout.PARAMS)
         self._params = {name: cl.Buffer(self.device.context, MF.READ_ONLY, st.dtype.itemsize)
                         for name, st in layout.PARAMS.items()}
         self._errors = cl.Buffer(self.device.context, MF.READ_WRITE, 4 * layout.CONSTANTS["CLR_ERR_COUNT"])
-        self._mut_stats = cl.Buffer(self.device.context, MF.READ_WRITE, layout.MUTATION_STATS.dtype.itemsize)
-        self._alloc()
-        self.frame = 0
+        self._alloc_surfaces()
         self.error_totals = {name: 0 for name in layout.ERRORS}
         # CLR_TEST_* bits: deliberately wrong kernel variants, for negative-control tests only.
         self.test_flags = 0
+        self.integrator = INTEGRATORS[self.settings.integrator](self)
+        self._reference = Reference(self)
+
+    def _build(self, integrator_cls) -> None:
+        """Build the program of the G-buffer pass, ``integrator_cls``'s passes and the
+        reference, unless it is built already."""
+        want = (passes.GBUFFER, *integrator_cls.PASSES, passes.REFERENCE)
+        if want == self._passes:
+            return
+        t0 = time.perf_counter()
+        self.program = program.build(self.device, list(dict.fromkeys(p.file for p in want)), self.data.features)
+        # every pass's declared arguments checked against its kernel's
+        self._signatures = {p: p.signature(self.program.kernel(p.kernel)) for p in want}
+        self._passes = want
+        self.build_s += time.perf_counter() - t0
 
     # ----------------------------------------------------------------- buffers
-    def _alloc(self):
+    def _alloc_surfaces(self):
         s = self.settings
         w, h = s.resolution
         self.width, self.height = w, h
         self.pixels = w * h
-        ctx = self.device.context
         check_memory(s, self.device)
-        res_bytes = self.pixels * s.samples_per_pixel * layout.RESERVOIR.dtype.itemsize
-        self.surfaces = [cl.Buffer(ctx, MF.READ_WRITE, self.pixels * layout.SURFACE.dtype.itemsize) for _ in range(2)]
-        self.work = cl.Buffer(ctx, MF.READ_WRITE, res_bytes)
-        self.final = [cl.Buffer(ctx, MF.READ_WRITE, res_bytes) for _ in range(2)]
-        self.image = cl.Buffer(ctx, MF.READ_WRITE, self.pixels * 16)
+        self.surfaces = [cl.Buffer(self.device.context, MF.READ_WRITE, self.pixels * layout.SURFACE.dtype.itemsize)
+                         for _ in range(2)]
         self._alloc_key = (w, h, s.samples_per_pixel)
 
+    # the integrator's frame counter and (ReSTIR DI) reservoir ring, as attributes of the renderer
+    frame = property(lambda self: self.integrator.frame,
+                     lambda self, f: setattr(self.integrator, "frame", f))
+    work = property(lambda self: self.integrator.work)
+    final = property(lambda self: self.integrator.final)
+    image = property(lambda self: self.integrator.image)
+
     def set_settings(self, settings: RenderSettings) -> None:
-        """Change runtime knobs; never rebuilds kernels. A new resolution or sample
-        count reallocates the per-pixel buffers and restarts the sequence."""
+        """Change runtime knobs; never rebuilds kernels (except for another
+        integrator). A new resolution or sample count reallocates the per-pixel buffers
+        and restarts the sequence."""
         settings.validate()
         check_memory(settings, self.device)
         old = self.settings
         self.settings = settings
-        if (settings.resolution[0], settings.resolution[1], settings.samples_per_pixel) != self._alloc_key:
-            self._alloc()
+        if settings.integrator != old.integrator:
+            self._build(INTEGRATORS[settings.integrator])
+            if (settings.resolution[0], settings.resolution[1], settings.samples_per_pixel) != self._alloc_key:
+                self._alloc_surfaces()
+            self.integrator = INTEGRATORS[settings.integrator](self)
+        elif (settings.resolution[0], settings.resolution[1], settings.samples_per_pixel) != self._alloc_key:
+            self._alloc_surfaces()
+            self.integrator.alloc()
             self.frame = 0
         elif settings.seed != old.seed:
             self.frame = 0
@@ -248,71 +257,13 @@ class Renderer:
             self.error_totals[k] += v
         return out
 
-    def _read_mutation_stats(self) -> np.ndarray:
-        st = layout.MUTATION_STATS.zeros(1)
-        cl.enqueue_copy(self.device.queue, st, self._mut_stats)
-        return st
-
     # ----------------------------------------------------------------- passes
     def _gbuffer(self, surf):
         return self._run(passes.GBUFFER, self.pixels, surfaces=surf)
 
-    def _mutate(self, surf, res, events):
-        s = self.settings
-        if s.mutations == 0:
-            return
-        events["mutation"] = self._run(passes.MUTATE, self.pixels * s.samples_per_pixel, surfaces=surf,
-                                       reservoirs=res, stats=self._mut_stats)
-
     def render_frame(self) -> FrameResult:
         """Render the next frame of the sequence; returns its image and timings."""
-        s, q = self.settings, self.device.queue
-        t0 = time.perf_counter()
-        f = self.frame
-        cur, prev = f % 2, (f + 1) % 2
-        n_items = self.pixels * s.samples_per_pixel
-        self._write_params(f)
-        self._clear_errors()
-        cl.enqueue_fill_buffer(q, self._mut_stats, np.uint32(0), 0, layout.MUTATION_STATS.dtype.itemsize)
-        ev = {}
-        ev["gbuffer"] = self._gbuffer(self.surfaces[cur])
-        ev["initial"] = self._run(passes.INITIAL, n_items, surfaces=self.surfaces[cur], reservoirs=self.work)
-        if s.mutation_placement == "before-temporal":
-            self._mutate(self.surfaces[cur], self.work, ev)
-        if s.temporal and f > 0:
-            ev["temporal"] = self._run(passes.TEMPORAL, n_items, surfaces=self.surfaces[cur],
-                                       prev_surfaces=self.surfaces[prev], prev_reservoirs=self.final[prev],
-                                       reservoirs=self.work)
-        if s.mutation_placement == "after-temporal":
-            self._mutate(self.surfaces[cur], self.work, ev)
-        on_read = s.mutation_placement.startswith("on-read") and s.mutations > 0
-        if on_read:  # every borrowed copy mutated by the receiver's chain (restir/di/mutation.h)
-            ev["spatial"] = self._run(passes.SPATIAL_MUTATE, n_items, surfaces=self.surfaces[cur],
-                                      reservoirs=self.work, out=self.final[cur], stats=self._mut_stats)
-        else:
-            ev["spatial"] = self._run(passes.SPATIAL, n_items, surfaces=self.surfaces[cur], reservoirs=self.work,
-                                      out=self.final[cur])
-        if s.mutation_placement == "after-spatial":
-            self._mutate(self.surfaces[cur], self.final[cur], ev)
-        ev["shade"] = self._run(passes.SHADE, self.pixels, surfaces=self.surfaces[cur], reservoirs=self.final[cur],
-                                image=self.image)
-        img = np.empty((self.pixels, 4), np.float32)
-        cl.enqueue_copy(q, img, self.image)
-        errors = self._read_errors()
-        acc = None
-        if "mutation" in ev or on_read:
-            props, accs = layout.mutation_counts(self._read_mutation_stats())
-            acc = accs / props if props else 0.0
-        stage_ms = {k: (e.profile.end - e.profile.start) * 1e-6 for k, e in ev.items()}
-        self.frame += 1
-        return FrameResult(
-            image=img[:, :3].reshape(self.height, self.width, 3),
-            frame=f,
-            stage_ms=stage_ms,
-            wall_ms=(time.perf_counter() - t0) * 1e3,
-            errors=errors,
-            acceptance_rate=acc,
-        )
+        return self.integrator.render_frame()
 
     def render(self, frames: int | None = None, on_frame=None) -> FrameResult:
         """Render ``frames`` frames (default settings.frames) from the start of the
@@ -327,10 +278,7 @@ class Renderer:
 
     def reservoirs(self, final: bool = True) -> np.ndarray:
         """The last frame's reservoirs (R, H, W) of layout.RESERVOIR, for instruments/tests."""
-        out = layout.RESERVOIR.zeros(self.pixels * self.settings.samples_per_pixel)
-        buf = self.final[(self.frame - 1) % 2] if final else self.work
-        cl.enqueue_copy(self.device.queue, out, buf)
-        return out.reshape(self.settings.samples_per_pixel, self.height, self.width)
+        return self.integrator.reservoirs(final)
 
     # ----------------------------------------------------------------- G-buffer and reference
     def gbuffer(self, frame: int = 0) -> np.ndarray:
@@ -370,38 +318,7 @@ class Renderer:
         ``centre`` uses the pixel centre's G-buffer hit for every sample.
         ``hide_emitters`` leaves out the emission seen directly (reflected light only,
         like Mitsuba's ``hide_emitters``)."""
-        if spp < 1:
-            raise ClrestirError(f"spp: must be >= 1, got {spp}")
-        q = self.device.queue
-        ctx = self.device.context
-        sum_buf = cl.Buffer(ctx, MF.READ_WRITE, self.pixels * 16)
-        sq_buf = cl.Buffer(ctx, MF.READ_WRITE, self.pixels * 16)
-        cl.enqueue_fill_buffer(q, sum_buf, np.float32(0), 0, self.pixels * 16)
-        cl.enqueue_fill_buffer(q, sq_buf, np.float32(0), 0, self.pixels * 16)
-        self._write_params(frame)
-        self._clear_errors()
-        if self.settings.pixel_filter == "centre":
-            self._gbuffer(self.surfaces[0])  # box: the kernel traces every sample's own primary ray
-        done, launch = 0, 0
-        while done < spp:
-            n = min(batch, spp - done)
-            self._write_params(frame, {"params.seed": seed, "params.frame": launch, "reference.spp": n,
-                                       "reference.hide_emitters": int(hide_emitters)})
-            self._run(passes.REFERENCE, self.pixels, surfaces=self.surfaces[0], sum=sum_buf, sum_sq=sq_buf)
-            done += n
-            launch += 1
-            if on_batch is not None:
-                q.finish()
-                on_batch(done)
-        s = np.empty((self.pixels, 4), np.float32)
-        s2 = np.empty((self.pixels, 4), np.float32)
-        cl.enqueue_copy(q, s, sum_buf)
-        cl.enqueue_copy(q, s2, sq_buf)
-        self._read_errors()
-        self.frame = 0
-        s, s2 = s[:, :3].astype(np.float64), s2[:, :3].astype(np.float64)
-        mean = s / spp
-        var = np.maximum(s2 / spp - mean**2, 0.0) * (spp / max(spp - 1, 1))
-        stderr = np.sqrt(var / spp)
-        shape = (self.height, self.width, 3)
-        return mean.reshape(shape), stderr.reshape(shape)
+        out = self._reference.estimate(spp, seed=seed, frame=frame, batch=batch, on_batch=on_batch,
+                                       hide_emitters=hide_emitters)
+        self.frame = 0  # the surfaces ring was overwritten: restart the sequence
+        return out

@@ -1,0 +1,62 @@
+"""The reference estimator: independent light + BSDF MIS samples per pixel, no reuse
+(kernels/passes/reference.cl), launched in batches over the renderer's scene."""
+
+from __future__ import annotations
+
+import numpy as np
+import pyopencl as cl
+
+from .. import passes
+from ..errors import ClrestirError
+
+MF = cl.mem_flags
+
+
+class Reference:
+    """Per-pixel mean and standard error of emitted + direct radiance over ``spp``
+    independent samples, on ``host``'s scene (a ``clrestir.pipeline.Renderer``)."""
+
+    def __init__(self, host):
+        self.host = host
+
+    def estimate(self, spp: int, seed: int = 0, frame: int = 0, batch: int = 64, on_batch=None,
+                 hide_emitters: bool = False):
+        """(mean, stderr), each (H, W, 3), over ``spp`` samples in launches of ``batch``
+        (``Renderer.reference`` says what is estimated)."""
+        if spp < 1:
+            raise ClrestirError(f"spp: must be >= 1, got {spp}")
+        h = self.host
+        q = h.device.queue
+        ctx = h.device.context
+        sum_buf = cl.Buffer(ctx, MF.READ_WRITE, h.pixels * 16)
+        sq_buf = cl.Buffer(ctx, MF.READ_WRITE, h.pixels * 16)
+        cl.enqueue_fill_buffer(q, sum_buf, np.float32(0), 0, h.pixels * 16)
+        cl.enqueue_fill_buffer(q, sq_buf, np.float32(0), 0, h.pixels * 16)
+        h._write_params(frame)
+        h._clear_errors()
+        if h.settings.pixel_filter == "centre":
+            h._gbuffer(h.surfaces[0])  # box: the kernel traces every sample's own primary ray
+        done, launch = 0, 0
+        while done < spp:
+            n = min(batch, spp - done)
+            # the launch index keeps the streams of launches apart
+            h._write_params(frame, {"params.seed": seed, "params.frame": launch, "reference.spp": n,
+                                    "reference.hide_emitters": int(hide_emitters)})
+            h._run(passes.REFERENCE, h.pixels, surfaces=h.surfaces[0], sum=sum_buf, sum_sq=sq_buf)
+            done += n
+            launch += 1
+            if on_batch is not None:
+                q.finish()
+                on_batch(done)
+        s = np.empty((h.pixels, 4), np.float32)
+        s2 = np.empty((h.pixels, 4), np.float32)
+        cl.enqueue_copy(q, s, sum_buf)
+        cl.enqueue_copy(q, s2, sq_buf)
+        h._read_errors()
+        s, s2 = s[:, :3].astype(np.float64), s2[:, :3].astype(np.float64)
+        mean = s / spp
+        # unbiased sample variance of one sample, then the standard error of the mean
+        var = np.maximum(s2 / spp - mean**2, 0.0) * (spp / max(spp - 1, 1))
+        stderr = np.sqrt(var / spp)
+        shape = (h.height, h.width, 3)
+        return mean.reshape(shape), stderr.reshape(shape)
