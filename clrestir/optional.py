@@ -17,6 +17,7 @@ loads) is honoured by the probe exactly as by the parent afterwards.
 from __future__ import annotations
 
 import functools
+import importlib
 import os
 import signal
 import subprocess
@@ -175,42 +176,43 @@ def import_mitsuba(variants=MITSUBA_VARIANTS):
     return mi
 
 
+def _probe_child(name: str, child: str, what: str, package: str, fix: str) -> Probe:
+    """Run probe script ``child``; the Probe of ``name``, with ``_reason``'s one line
+    (``what`` failed, ``fix``) unless it printed probe-ok."""
+    rc, out, err = _run_child(child)
+    if rc == 0 and out.strip().endswith("probe-ok"):
+        return Probe(name, True)
+    return Probe(name, False, _reason(what, rc, out, err, package, fix))
+
+
+def _import_probed(probe, module: str):
+    """``module`` once ``probe()`` (a child process) found it working, else Unavailable."""
+    p = probe()
+    if not p.ok:
+        raise Unavailable(p.reason)
+    return importlib.import_module(module)
+
+
 @functools.cache
 def probe_oidn() -> Probe:
     """Denoise a 16x16 image with pyoidn (Intel Open Image Denoise) in a child process."""
-    rc, out, err = _run_child(_OIDN_CHILD)
-    if rc == 0 and out.strip().endswith("probe-ok"):
-        return Probe("oidn", True)
-    return Probe("oidn", False, _reason("OIDN (pyoidn)", rc, out, err, "pyoidn",
-                                        "reinstall pyoidn (pip install --force-reinstall pyoidn); "
-                                        "OIDN needs an x86-64 CPU with SSE4.1 or an ARM64 CPU"))
+    return _probe_child("oidn", _OIDN_CHILD, "OIDN (pyoidn)", "pyoidn",
+                        "reinstall pyoidn (pip install --force-reinstall pyoidn); "
+                        "OIDN needs an x86-64 CPU with SSE4.1 or an ARM64 CPU")
 
 
 def import_oidn():
     """``pyoidn`` once a child process denoised an image with it."""
-    p = probe_oidn()
-    if not p.ok:
-        raise Unavailable(p.reason)
-    import pyoidn
-
-    return pyoidn
+    return _import_probed(probe_oidn, "pyoidn")
 
 
 @functools.cache
 def probe_embree() -> Probe:
     """Trace two rays with Embree (embreex) in a child process."""
-    rc, out, err = _run_child(_EMBREE_CHILD)
-    if rc == 0 and out.strip().endswith("probe-ok"):
-        return Probe("embree", True)
-    return Probe("embree", False, _reason("Embree (embreex)", rc, out, err, "embreex",
-                                          "reinstall embreex (pip install --force-reinstall embreex)"))
+    return _probe_child("embree", _EMBREE_CHILD, "Embree (embreex)", "embreex",
+                        "reinstall embreex (pip install --force-reinstall embreex)")
 
 
 def import_embree():
     """``embreex`` once a child process traced rays with it."""
-    p = probe_embree()
-    if not p.ok:
-        raise Unavailable(p.reason)
-    import embreex
-
-    return embreex
+    return _import_probed(probe_embree, "embreex")

@@ -3,13 +3,6 @@
  * in (0, tmax[i * tmax_stride]), else 0. Used through clrestir.accel.device.occluded. */
 #include "clr_layout.h"
 #include "scene/bvh2.h"
+#include "scene/trace_buffers.h"
 
-__kernel void trace_occluded(__global const BvhNode* nodes, __global const Triangle* tris,
-                             __global const float* origins, __global const float* dirs, __global const float* tmax,
-                             __global uint* errors, __global uchar* occluded, uint tmax_stride, uint count)
-{
-    uint i = get_global_id(0);
-    if (i >= count)
-        return;
-    occluded[i] = bvh_occluded(nodes, tris, vload3(i, origins), vload3(i, dirs), tmax[i * tmax_stride], errors);
-}
+CLR_TRACE_OCCLUDED(trace_occluded, bvh, BvhNode, Triangle)
