@@ -63,7 +63,12 @@ class Integrator(Protocol):
 @runtime_checkable
 class FrameIntegrator(Protocol):
     """One integrator's frame sequence over a renderer ``host`` (its scene, program,
-    parameter structs, ``_run`` launcher, G-buffer ring and error counters).
+    parameter structs, launcher, G-buffer ring and error counters). What an integrator
+    uses of the host: ``settings``, ``device``, ``width``, ``height``, ``pixels``,
+    ``surfaces`` (the G-buffer ring of two), ``_write_params(frame, overrides)`` (every
+    parameter struct of a frame, from the knob table), ``_run(pass, n, **buffers)``
+    (launch a declared pass, buffers by name), ``_gbuffer(surfaces)``,
+    ``_clear_errors()`` and ``_read_errors()``.
 
     ``PASSES`` are the declared passes (clrestir.passes) it launches, built with the
     host's G-buffer and reference passes; ``alloc`` (re)allocates its per-pixel buffers

@@ -8,7 +8,7 @@ validation limits or choices, and the parameter-struct fields the kernels read i
 argument that carries it, ``params`` for the frame, ``spatial``, ``mutation``, ... for a
 stage) with the converter that fills them. ``clrestir.settings.RenderSettings`` is
 built from this table, ``RenderSettings.validate`` checks every row's limits, the CLI
-makes one option per row, and the integrators fill the parameter structs from the rows
+makes one option per row, and the renderer fills the parameter structs from the rows
 that name fields (``param_values``). A new knob is one row here plus the kernel code
 that reads its field (and the field in its stage's struct in ``clrestir/layout.py``).
 """

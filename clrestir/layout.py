@@ -385,7 +385,7 @@ CONSTANTS = {
     "CLR_TEST_READ_NO_RESTRICT": 32,  # on-read-receiver chain without the indicator 1[p-hat_i > 0]
     "CLR_READ_TARGET_NEIGHBOR": 0,
     "CLR_READ_TARGET_RECEIVER": 1,
-    "CLR_READ_CANONICAL": 2,  # bit of mutation_read_target: mutate the receiver's own sample too
+    "CLR_READ_CANONICAL": 2,  # bit of MutationParams.read_target: mutate the receiver's own sample too
     "CLR_BVH_STACK_SIZE": 64,
     # Work-group size of every pass kernel (reqd_work_group_size): fixed, because PoCL
     # compiles a kernel once per local size and specialises its work-item loops to it.
