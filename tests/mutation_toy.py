@@ -173,13 +173,14 @@ class Toy:
         p["cam_origin"] = (0.3, 0.2, 5.0, 0.0)
         p["width"], p["height"], p["samples_per_pixel"] = n, 1, 1
         p["seed"], p["frame"], p["light_count"] = seed, 0, 3
-        p["mutations"] = steps
-        p["mutation_step"] = knobs.get("step", 0.1)
-        p["mutation_independent_prob"] = knobs.get("independent_prob", 0.0)
-        p["mutation_hop_prob"] = knobs.get("hop_prob", 0.0)
-        p["mutation_kernel"] = C["CLR_STEP_EXPONENTIAL"] if knobs.get("exponential") else C["CLR_STEP_GAUSSIAN"]
+        m = layout.MUTATION_PARAMS.zeros(1)
+        m["steps"] = steps
+        m["step"] = knobs.get("step", 0.1)
+        m["independent_prob"] = knobs.get("independent_prob", 0.0)
+        m["hop_prob"] = knobs.get("hop_prob", 0.0)
+        m["step_kernel"] = C["CLR_STEP_EXPONENTIAL"] if knobs.get("exponential") else C["CLR_STEP_GAUSSIAN"]
         p["test_flags"] = knobs.get("test_flags", 0)
-        p["mutation_visibility"] = int(knobs.get("visibility", False))
+        m["visibility"] = int(knobs.get("visibility", False))
         rbuf = upload(self.device, res, MF.READ_WRITE)
         cl.enqueue_fill_buffer(q, self.errors, np.uint32(0), 0, 4 * C["CLR_ERR_COUNT"])
         ms = layout.MUTATION_STATS.zeros(1)
@@ -188,7 +189,7 @@ class Toy:
         cl.enqueue_copy(q, self.stats, ms)
         g = (n + LOCAL - 1) // LOCAL * LOCAL
         self.mutate(g, LOCAL, **self.scene, surfaces=upload(self.device, surf), reservoirs=rbuf, stats=self.stats,
-                    errors=self.errors, params=upload(self.device, p))
+                    mutation=upload(self.device, m), errors=self.errors, params=upload(self.device, p))
         cl.enqueue_copy(q, res, rbuf)
         err = np.zeros(C["CLR_ERR_COUNT"], np.uint32)
         cl.enqueue_copy(q, ms, self.stats)

@@ -165,25 +165,29 @@ def test_gris_confidence_cap(device, gris_prog):
 W = 64  # one row of pixels: one work group
 
 
-def _params(lights, **kw):
-    p = layout.FRAME_PARAMS.zeros(1)
+def _params(lights, stage, **kw):
+    """The frame's parameters and the ``stage``'s (a struct of layout.PARAMS), each
+    ``kw`` set in whichever of the two has that field."""
+    p, s = layout.FRAME_PARAMS.zeros(1), layout.PARAMS[stage].zeros(1)
     p["width"], p["height"], p["samples_per_pixel"] = W, 1, 1
     p["light_count"] = len(lights)
-    p["normal_threshold"], p["depth_threshold"] = 0.5, 0.5
+    s["normal_threshold"], s["depth_threshold"] = 0.5, 0.5
     p["seed"], p["frame"] = 3, 1
     for key, v in kw.items():
-        p[key] = f4(v)[None] if key.endswith("origin") else v
-    return p
+        (p if key in p.dtype.names else s)[key] = f4(v)[None] if key.endswith("origin") else v
+    return p, s
 
 
 def _run_pass(device, p, lights, alias, params, returned, **inputs):
     """Launch the declared pass ``p`` (clrestir/passes.py) on one row of W pixels with
-    the host arrays ``inputs`` bound by name; returns the array named ``returned``."""
+    the host arrays ``inputs`` bound by name, and ``params`` (the frame's and the
+    stage's struct, from _params); returns the array named ``returned``."""
     launch = DeclaredPass(device, p, {"CLR_BSDF_KINDS": 2, "CLR_LIGHT_KINDS": 1})
     bufs = {k: upload(device, a, MF.READ_WRITE) for k, a in inputs.items()}
     eb = upload(device, np.zeros(C["CLR_ERR_COUNT"], np.uint32), MF.READ_WRITE)
+    frame, stage = params
     launch(W, C["CLR_LOCAL_SIZE"], lights=upload(device, lights), alias=upload(device, alias), **bufs, errors=eb,
-           params=upload(device, params))
+           params=upload(device, frame), **{p.params[0]: upload(device, stage)})
     result = np.empty_like(inputs[returned])
     cl.enqueue_copy(device.queue, result, bufs[returned])
     errs = np.empty(C["CLR_ERR_COUNT"], np.uint32)
@@ -193,7 +197,7 @@ def _run_pass(device, p, lights, alias, params, returned, **inputs):
 
 
 def _temporal(device, lights, alias, surf, prev_surf, prev_res, cur_res, **kw):
-    params = _params(lights, **kw)
+    params = _params(lights, "temporal", **kw)
     return _run_pass(device, passes.TEMPORAL, lights, alias, params, "reservoirs", surfaces=surf,
                      prev_surfaces=prev_surf, prev_reservoirs=prev_res, reservoirs=cur_res)
 
@@ -223,7 +227,7 @@ def test_temporal_confidence_cap(device, cap):
     prev = _reservoirs(W)
     prev["confidence"] = np.where(np.arange(W) % 2 == 0, 1000.0, 0.5)
     out = _temporal(device, lights, alias, surf, surf, prev, cur, cam_origin=eye, prev_cam_origin=eye,
-                    temporal_cap=cap, mis=layout.MIS_MODES["pairwise"])
+                    cap=cap, mis=layout.MIS_MODES["pairwise"])
     expect = cur["confidence"] + np.minimum(prev["confidence"], cap * cur["confidence"])
     np.testing.assert_allclose(out["confidence"], expect, rtol=TOL)
     assert np.all(out["confidence"] <= (cap + 1) * cur["confidence"] * (1 + TOL))
@@ -253,7 +257,7 @@ def test_temporal_target_uses_previous_camera(device, mode, moved):
     if moved:
         surf["motion"][:, 0] = 1.0
     out = _temporal(device, lights, alias, surf, prev_surf, prev, cur, cam_origin=eye, prev_cam_origin=prev_eye,
-                    temporal_cap=20.0, mis=layout.MIS_MODES[mode])
+                    cap=20.0, mis=layout.MIS_MODES[mode])
     hist = np.roll(prev_surf, -1) if moved else prev_surf  # the history's surface of each pixel
     p1 = _targets(device, lights, alias, hist, prev_eye, sel)
     p1_wrong = _targets(device, lights, alias, hist, eye, sel)
@@ -279,8 +283,8 @@ def test_spatial_confidence_adds_accepted_neighbours(device):
     eye = np.array([0.0, 1.5, 2.0])
     res, _, _ = _canonical(device, lights, alias, surf, eye, rng)
     n = 4
-    params = _params(lights, cam_origin=eye, spatial_neighbors=n, spatial_radius=1.6, mis=layout.MIS_MODES["pairwise"])
-    params["width"], params["height"] = 8, 8
+    params = _params(lights, "spatial", cam_origin=eye, neighbors=n, radius=1.6, mis=layout.MIS_MODES["pairwise"])
+    params[0]["width"], params[0]["height"] = 8, 8
     x, y = np.arange(W) % 8, np.arange(W) // 8
     res["confidence"] = np.where((x + y) % 2 == 0, 0.25, 1.0)
     out = _run_pass(device, passes.SPATIAL, lights, alias, params, "out", surfaces=surf, reservoirs=res,

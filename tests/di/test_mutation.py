@@ -161,8 +161,7 @@ def cornell(device, shared_scenes):
 
 def with_test_flags(renderer, flags):
     """Make every frame's FrameParams carry ``flags`` (negative controls only)."""
-    orig = type(renderer)._write_params.__get__(renderer)
-    renderer._write_params = lambda cam_frame, **extra: orig(cam_frame, **{"test_flags": flags, **extra})
+    renderer.test_flags = flags
 
 
 def restir_seed_means(renderer, test_flags=0, **knobs):
@@ -183,7 +182,7 @@ def restir_seed_means(renderer, test_flags=0, **knobs):
                 acc.append(fr.acceptance_rate)
             out.append(np.mean(frames, axis=0))
     finally:
-        del renderer._write_params
+        renderer.test_flags = 0
     return np.array(out), (float(np.mean(acc)) if None not in acc else None)
 
 
