@@ -191,13 +191,14 @@ def _reference_kernel_hash() -> str:
     from . import layout, program
 
     root = program.KERNEL_DIR
-    files = sorted(p for d in ("common", "scene") for p in (root / d).rglob("*") if p.is_file())
-    files += [root / "restir" / "target.h", root / "passes" / "reference.cl", root / "passes" / "gbuffer.cl"]
+    # whole folders, so a header that moves or is added still counts (restir/ holds the
+    # target functions the reference shares with ReSTIR; a change there may move both)
+    files = sorted(p for d in ("common", "scene", "restir") for p in (root / d).rglob("*") if p.is_file())
+    files += [root / "passes" / "reference.cl", root / "passes" / "gbuffer.cl"]
     h = hashlib.sha256(Path(layout.__file__).read_bytes())
     for p in files:
-        if p.is_file():
-            h.update(p.name.encode())
-            h.update(p.read_bytes())
+        h.update(str(p.relative_to(root)).encode())
+        h.update(p.read_bytes())  # a named file that is gone is an error, not a silent skip
     return h.hexdigest()
 
 
