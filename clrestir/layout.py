@@ -220,6 +220,59 @@ RESERVOIR = _s(
     ("pad", "uint", "padding"),
 )
 
+# ReSTIR PT (kernels/restir/pt/, docs/restir-pt.md). float3 quantities are float[3]
+# arrays (float3 is 16 bytes in buffers): the struct stays at 88 bytes per pixel.
+PATH_RESERVOIR = _s(
+    "PathReservoir",
+    "One ReSTIR PT reservoir sample: a path x_1 .. x_n of the owning pixel, stored as its "
+    "random-replay seed (prefix) plus its reconnection vertex x_k and what follows it "
+    "(kernels/restir/pt/path.h; 88 bytes).",
+    ("seed", "uint", "random-replay key: u(b, d) = hash(seed, bounce b, dimension d) regenerates every "
+     "primary-sample-space number of the path (kernels/restir/pt/path.h pt_u)"),
+    ("flags", "uint", "bits 0-3 path length n (vertices after the camera, Mitsuba's depth), bits 4-7 "
+     "reconnection index k (0: none, pure random replay), CLR_PT_NEE: the path ends with next-event "
+     "estimation at x_(n-1), CLR_PT_DELTA_LIGHT: that light is punctual"),
+    ("rc_triangle", "int", "triangle (BVH order) of the reconnection vertex x_k, -1 if none"),
+    ("rc_b1", "float", "barycentric b1 of x_k on rc_triangle (full precision)"),
+    ("rc_b2", "float", "barycentric b2 of x_k"),
+    ("rc_wi", "float", "unit direction leaving x_k: to x_(k+1) or to the NEE light point (unused when k = n)", 3),
+    ("rc_radiance", "float", "RGB radiance cached after x_k, MIS weight at x_k divided out "
+     "(restir/pt/path.h: the suffix's contribution, Le / p_light for NEE from x_k, Le for a hit)", 3),
+    ("light_pdf", "float", "k = n-1: the light's solid-angle pdf at x_k (pmf for a punctual light); k = n: "
+     "the emitter's area pdf at x_k, re-projected at every new x_(k-1)"),
+    ("pdf_prev", "float", "solid-angle BSDF pdf at x_(k-1) of the direction to x_k (the path's own x_(k-1))"),
+    ("geo", "float", "|cos(n_g(x_k), x_(k-1) - x_k)| / |x_k - x_(k-1)|^2 of the path's own x_(k-1)"),
+    ("pdf_rc", "float", "solid-angle BSDF pdf at x_k of rc_wi given the path's own incident direction"),
+    ("integrand", "float", "RGB path contribution F (primary-sample-space integrand) at the owning pixel", 3),
+    ("target", "float", "p-hat = luminance(integrand)"),
+    ("weight_sum", "float", "sum of resampling weights streamed into this reservoir"),
+    ("confidence", "float", "confidence weight M, capped"),
+    ("ucw", "float", "unbiased contribution weight W (inverse primary-sample-space measure)"),
+)
+
+PT_PARAMS = _s(
+    "PtParams",
+    "Runtime knobs of the ReSTIR PT passes (their own struct: FrameParams is the DI pipeline's).",
+    ("cam_origin", "float4", "camera eye of this frame; w unused"),
+    ("width", "uint", "image width, px"),
+    ("height", "uint", "image height, px"),
+    ("frame", "uint", "frame index in the sequence"),
+    ("seed", "uint", "user seed"),
+    ("light_count", "uint", "entries in the Light buffer"),
+    ("max_depth", "uint", "longest path, vertices after the camera (Mitsuba: 1 emitters seen, 2 direct, 3 one "
+     "indirect bounce)"),
+    ("min_depth", "uint", "shortest path counted: 1, or 3 for indirect-only"),
+    ("spatial_neighbors", "uint", "n: spatial neighbours per pixel (0: no spatial reuse)"),
+    ("spatial_radius", "float", "r: neighbour disk radius, px"),
+    ("normal_threshold", "float", "reuse rejected if dot(n_q, n_r) < this"),
+    ("depth_threshold", "float", "reuse rejected if |d_q - d_r| > this * d_q"),
+    ("confidence_cap", "float", "each reused input's confidence is capped at this"),
+    ("rc_roughness", "float", "a vertex is rough (reconnectible) if Lambert or perceptual roughness > this"),
+    ("rc_min_distance", "float", "reconnection needs |x_k - x_(k-1)| >= this, scene units"),
+    ("mis", "uint", "CLR_MIS_PAIRWISE or CLR_MIS_CONSTANT (negative control)"),
+    ("test_flags", "uint", "CLR_PT_TEST_* bits: deliberately wrong variants for negative controls"),
+)
+
 # --------------------------------------------------------------------------------------
 # Parameters
 def _camera_fields(prefix: str, what: str):
@@ -290,6 +343,8 @@ STRUCTS: tuple[Struct, ...] = (
     SURFACE,
     RESERVOIR,
     FRAME_PARAMS,
+    PATH_RESERVOIR,
+    PT_PARAMS,
 )
 
 #: Counter-based RNG stream ids, one per stage (kernels/common/rng.h): distinct, so no
@@ -305,6 +360,8 @@ RNG_STREAMS = {
     "CLR_PASS_TEST": 7,
     "CLR_PASS_PIXEL": 8,  # box filter, a ray's point in its pixel: sub 0 the reference's samples, sub 1 the G-buffer's rotation
     "CLR_PASS_READ_MUTATION": 9,  # on-read mutation chains inside spatial reuse
+    "CLR_PASS_PT_PATH": 10,  # ReSTIR PT: a path's replayable primary-sample-space numbers
+    "CLR_PASS_PT_RESAMPLE": 11,  # ReSTIR PT: resampling coin flips (never the path's own numbers)
 }
 
 #: Bits of CLR_LIGHT_KINDS (which kinds of light a scene has; clrestir.lights.light_kinds_mask).
@@ -343,6 +400,13 @@ CONSTANTS = {
     "CLR_READ_TARGET_RECEIVER": 1,
     "CLR_READ_CANONICAL": 2,  # bit of mutation_read_target: mutate the receiver's own sample too
     "CLR_BVH_STACK_SIZE": 64,
+    # ReSTIR PT (PathReservoir.flags, PtParams.test_flags)
+    "CLR_PT_MAX_DEPTH": 15,  # path length fits the 4 bits of PathReservoir.flags
+    "CLR_PT_NEE": 256,
+    "CLR_PT_DELTA_LIGHT": 512,
+    "CLR_PT_TEST_NO_JACOBIAN": 1,  # reconnection weights without |J| (biased)
+    "CLR_PT_TEST_RC_NO_ROUGH": 2,  # the shift reconnects at a near-specular y_(k-1) the sampler would not (biased)
+    "CLR_PT_TEST_NO_NEE_MIS": 4,  # path sampler: NEE and BSDF hits both with weight 1 (counts direct light twice)
     # Work-group size of every pass kernel (reqd_work_group_size): fixed, because PoCL
     # compiles a kernel once per local size and specialises its work-item loops to it.
     "CLR_LOCAL_SIZE": 64,
