@@ -114,6 +114,12 @@ KNOBS: tuple[Knob, ...] = (
     Knob("depth_threshold", 0.1, "reuse needs |d_q - d_r| <= this * d_q", low=0.0, high=INF, param="depth_threshold"),
     Knob("pixel_filter", "box", "box (mean over the pixel's area: jittered primary rays) | centre (one ray "
          "through the pixel centre)", choices=PIXEL_FILTERS, param="pixel_filter"),
+    Knob("integrator", "di", "di (ReSTIR DI: emitted + direct light) | pt (ReSTIR PT: path reuse, "
+         "clrestir.integrators.pt)", choices=("di", "pt")),
+    Knob("max_depth", 3, "longest path in vertices after the camera, Mitsuba's convention: 1 emitters seen, "
+         "2 direct light, 3 one indirect bounce (pt only); cost ~ depth rays per pixel", low=1,
+         high=CONSTANTS["CLR_PT_MAX_DEPTH"]),
+    Knob("indirect_only", False, "leave out paths of length 1 and 2 (emitters seen and direct light; pt only)"),
     Knob("device", None, "OpenCL device spec (see clrestir.device)"),
 )
 

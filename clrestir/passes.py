@@ -113,3 +113,15 @@ REFERENCE = Pass("reference", "passes/reference.cl", "reference",
                  writes=frozenset({"surfaces", "sum", "sum_sq", "errors"}), optional=frozenset(TEXTURES))
 
 DI_PASSES = (GBUFFER, INITIAL, TEMPORAL, MUTATE, SPATIAL, SPATIAL_MUTATE, SHADE, REFERENCE)
+
+# ReSTIR PT (kernels/passes/pt/, host clrestir/integrators/pt.py). Its kernels read their
+# own parameter struct, PtParams, as `pt_params` (FrameParams is the DI pipeline's).
+PT_SCENE = ("nodes", "blocks", "tris", "shading", "materials", *TEXTURES, "lights", "alias")
+PT_COMMON = ("errors", "pt_params")
+PT_INITIAL = Pass("initial", "passes/pt/initial.cl", "pt_initial",
+                  (*PT_SCENE, "surfaces", "reservoirs", *PT_COMMON),
+                  writes=frozenset({"reservoirs", "errors"}), optional=frozenset(TEXTURES))
+PT_SHADE = Pass("shade", "passes/pt/shade.cl", "pt_shade",
+                ("surfaces", "reservoirs", "image", *PT_COMMON),
+                writes=frozenset({"image", "errors"}))
+PT_PASSES = (PT_INITIAL, PT_SHADE)

@@ -1,0 +1,1 @@
+"""Integrators beside ReSTIR DI (clrestir.pipeline): ReSTIR PT in ``pt``."""
