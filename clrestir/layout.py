@@ -254,6 +254,7 @@ PT_PARAMS = _s(
     "PtParams",
     "Runtime knobs of the ReSTIR PT passes (their own struct: FrameParams is the DI pipeline's).",
     ("cam_origin", "float4", "camera eye of this frame; w unused"),
+    ("prev_cam_origin", "float4", "camera eye of the previous frame (the temporal input's primary hits); w unused"),
     ("width", "uint", "image width, px"),
     ("height", "uint", "image height, px"),
     ("frame", "uint", "frame index in the sequence"),
@@ -266,11 +267,15 @@ PT_PARAMS = _s(
     ("spatial_radius", "float", "r: neighbour disk radius, px"),
     ("normal_threshold", "float", "reuse rejected if dot(n_q, n_r) < this"),
     ("depth_threshold", "float", "reuse rejected if |d_q - d_r| > this * d_q"),
-    ("confidence_cap", "float", "each reused input's confidence is capped at this"),
+    ("confidence_cap", "float", "each spatially reused input's confidence is capped at this"),
+    ("temporal", "uint", "1: temporal reuse of the previous frame's final reservoir"),
+    ("temporal_cap", "float", "H: the history's confidence capped at H x the current confidence"),
     ("rc_roughness", "float", "a vertex is rough (reconnectible) if Lambert or perceptual roughness > this"),
     ("rc_min_distance", "float", "reconnection needs |x_k - x_(k-1)| >= this, scene units"),
     ("mis", "uint", "CLR_MIS_PAIRWISE or CLR_MIS_CONSTANT (negative control)"),
     ("test_flags", "uint", "CLR_PT_TEST_* bits: deliberately wrong variants for negative controls"),
+    ("pad0", "uint", "padding"),
+    ("pad1", "uint", "padding"),
 )
 
 # --------------------------------------------------------------------------------------

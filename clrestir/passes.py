@@ -121,10 +121,13 @@ PT_COMMON = ("errors", "pt_params")
 PT_INITIAL = Pass("initial", "passes/pt/initial.cl", "pt_initial",
                   (*PT_SCENE, "surfaces", "reservoirs", *PT_COMMON),
                   writes=frozenset({"reservoirs", "errors"}), optional=frozenset(TEXTURES))
+PT_TEMPORAL = Pass("temporal", "passes/pt/temporal.cl", "pt_temporal",
+                   (*PT_SCENE, "surfaces", "prev_surfaces", "prev_reservoirs", "reservoirs", *PT_COMMON),
+                   writes=frozenset({"reservoirs", "errors"}), optional=frozenset(TEXTURES))
 PT_SPATIAL = Pass("spatial", "passes/pt/spatial.cl", "pt_spatial",
                   (*PT_SCENE, "surfaces", "reservoirs", "out", *PT_COMMON),
                   writes=frozenset({"out", "errors"}), optional=frozenset(TEXTURES))
 PT_SHADE = Pass("shade", "passes/pt/shade.cl", "pt_shade",
                 ("surfaces", "reservoirs", "image", *PT_COMMON),
                 writes=frozenset({"image", "errors"}))
-PT_PASSES = (PT_INITIAL, PT_SPATIAL, PT_SHADE)
+PT_PASSES = (PT_INITIAL, PT_TEMPORAL, PT_SPATIAL, PT_SHADE)

@@ -14,6 +14,8 @@ indirect-only, at depth 3. Negative controls, each rejected by the same test:
   - reconnection allowed at a near-specular y_(k-1) that the sampler would not connect
     (floor roughness 0.1 < 0.2): the shift is then not invertible;
   - constant MIS weights c_i / sum c (wrong where a shift fails: supports differ).
+Temporal reuse (generalised balance heuristic of current and history, over 4 frames)
+is checked the same way, alone and followed by spatial reuse.
 And in the white furnace (exact value known at every pixel) reuse matches it.
 """
 
@@ -62,23 +64,26 @@ def floor_scene(roughness: float, checker: bool = False):
                             f"floor_scene({roughness}, checker={checker})")
 
 
-def _paired_rejects(r, base, seeds, flags=0, **knobs):
+def _paired_rejects(r, base, seeds, flags=0, frames=FRAMES, reuse=None, **knobs):
     """Blocks where reuse's mean differs from the initial-only estimator's (module
-    docstring), and the smallest p-value."""
+    docstring), and the smallest p-value. `reuse`: the knobs of the reuse run (default:
+    base's spatial reuse, no temporal); the initial-only run has neither. The frames of
+    one seed are averaged (each frame draws new initial paths)."""
     r.pt_test_flags = flags
+    reuse = reuse or dict(spatial_neighbors=base.spatial_neighbors, temporal=False)
     d = []
     try:
         for s in range(seeds):
             acc = []
-            for k in (base.spatial_neighbors, 0):
-                r.set_settings(base.replace(seed=s + 1, spatial_neighbors=k, **knobs))
+            for run in (reuse, dict(spatial_neighbors=0, temporal=False)):
+                r.set_settings(base.replace(seed=s + 1, **run, **knobs))
                 r.reset()
                 img = 0.0
-                for _ in range(FRAMES):
+                for _ in range(frames):
                     res = r.render_frame()
                     assert not any(res.errors.values()), res.errors
                     img = img + res.image
-                acc.append(block_means((img / FRAMES) @ LUM, BLOCK))
+                acc.append(block_means((img / frames) @ LUM, BLOCK))
             d.append(acc[0] - acc[1])
     finally:
         r.pt_test_flags = 0
@@ -109,6 +114,21 @@ def test_spatial_reuse_unbiased(scene, indirect_only):
     r, base = scene
     rejected, pmin = _paired_rejects(r, base, SEEDS, indirect_only=indirect_only)
     assert rejected == 0, f"{rejected} blocks reject (min p {pmin:.2e})"
+
+
+@pytest.mark.parametrize("spatial", [0, 4], ids=["temporal", "temporal+spatial"])
+def test_temporal_reuse_unbiased(scene, spatial):
+    """Frames 0..3 of a sequence (temporal reuse from frame 1, the history capped at 20x
+    the current confidence), averaged, against the same frames' initial paths."""
+    r, base = scene
+    rejected, pmin = _paired_rejects(r, base, SEEDS // 2, frames=4, indirect_only=True,
+                                     reuse=dict(spatial_neighbors=spatial, temporal=True))
+    assert rejected == 0, f"{rejected} blocks reject (min p {pmin:.2e})"
+    # the history was combined: without spatial reuse, confidence > 1 comes only from it
+    r.set_settings(base.replace(seed=1, spatial_neighbors=0, temporal=True, indirect_only=True))
+    r.render(4)
+    conf = r.reservoirs()["confidence"]
+    assert np.median(conf[r.gbuffer(3)["triangle"] >= 0]) >= 3.5, np.median(conf)
 
 
 @pytest.mark.parametrize("roughness", [1.0, pytest.param(0.3, marks=pytest.mark.slow)], ids=["diffuse", "glossy"])

@@ -4,14 +4,19 @@ parameter and error-buffer plumbing it inherits).
 
 Pass order per frame (kernels/passes/pt/; docs/restir-pt.md):
 
-    gbuffer -> pt_initial -> pt_spatial (if spatial_neighbors > 0) -> pt_shade
+    gbuffer -> pt_initial -> pt_temporal (if temporal, from frame 1) -> pt_spatial (if
+    spatial_neighbors > 0) -> pt_shade
+
+Reservoir ring: ``work`` holds the initial paths and is updated in place by temporal
+reuse; spatial reuse reads it at neighbours and writes this frame's ``final`` buffer
+(without spatial reuse ``work`` is copied there), which the next frame's temporal reuse
+reads while this frame writes the other one. G-buffers alternate the same way.
 
 Each frame's estimate is unbiased for the pixel's radiance carried by paths of
 ``max_depth`` vertices or fewer after the camera (Mitsuba's convention), without
 lengths 1 and 2 when ``indirect_only``: from initial samples alone it is a path tracer
-with NEE and MIS (kernels/restir/pt/path.h); spatial reuse keeps it unbiased with
-pairwise MIS (kernels/restir/pt/reuse.h). Temporal reuse is not implemented yet
-(``temporal`` is ignored).
+with NEE and MIS (kernels/restir/pt/path.h); temporal reuse (generalised balance
+heuristic) and spatial reuse (pairwise MIS) keep it unbiased (kernels/restir/pt/reuse.h).
 """
 
 from __future__ import annotations
@@ -38,9 +43,9 @@ PT_PASSES = passes.PT_PASSES
 
 
 def pt_frame_bytes(settings: RenderSettings) -> int:
-    """Device bytes of the per-pixel buffers: 2 G-buffers, 2 path reservoirs, the image."""
+    """Device bytes of the per-pixel buffers: 2 G-buffers, 3 path reservoirs, the image."""
     w, h = settings.resolution
-    return w * h * (2 * layout.SURFACE.dtype.itemsize + 2 * layout.PATH_RESERVOIR.dtype.itemsize + 16)
+    return w * h * (2 * layout.SURFACE.dtype.itemsize + 3 * layout.PATH_RESERVOIR.dtype.itemsize + 16)
 
 
 class PathRenderer(Renderer):
@@ -92,7 +97,7 @@ class PathRenderer(Renderer):
         rb = self.pixels * layout.PATH_RESERVOIR.dtype.itemsize
         self.surfaces = [cl.Buffer(ctx, MF.READ_WRITE, self.pixels * layout.SURFACE.dtype.itemsize) for _ in range(2)]
         self.work = cl.Buffer(ctx, MF.READ_WRITE, rb)
-        self.final = [cl.Buffer(ctx, MF.READ_WRITE, rb)]
+        self.final = [cl.Buffer(ctx, MF.READ_WRITE, rb) for _ in range(2)]
         self.image = cl.Buffer(ctx, MF.READ_WRITE, self.pixels * 16)
         self._alloc_key = (w, h, s.samples_per_pixel)
 
@@ -105,11 +110,12 @@ class PathRenderer(Renderer):
         s = self.settings
         p = self._pt_host
         p["cam_origin"] = camera_vectors(self.scene.camera_at(frame), self.width, self.height)["origin"]
+        p["prev_cam_origin"] = camera_vectors(self.scene.camera_at(max(frame - 1, 0)), self.width, self.height)["origin"]
         vals = dict(width=self.width, height=self.height, frame=frame, seed=s.seed, light_count=self.data.light_count,
                     max_depth=s.max_depth, min_depth=3 if s.indirect_only else 1,
                     spatial_neighbors=s.spatial_neighbors, spatial_radius=s.spatial_radius,
                     normal_threshold=s.normal_threshold, depth_threshold=s.depth_threshold,
-                    confidence_cap=s.temporal_cap if s.temporal_cap > 0 else np.inf,
+                    confidence_cap=np.inf, temporal=int(s.temporal and frame > 0), temporal_cap=s.temporal_cap,
                     rc_roughness=self.rc_roughness, rc_min_distance=self.rc_min_distance,
                     mis=layout.MIS_MODES[s.mis], test_flags=self.pt_test_flags)
         if s.mis not in ("pairwise", "constant"):
@@ -130,17 +136,22 @@ class PathRenderer(Renderer):
         s, q = self.settings, self.device.queue
         t0 = time.perf_counter()
         f = self.frame
-        cur = f % 2
+        cur, prev = f % 2, (f + 1) % 2
         self._write_params(f)
         self._write_pt_params(f)
         self._clear_errors()
         ev = {"gbuffer": self._gbuffer(self.surfaces[cur])}
         ev["initial"] = self._run_pt(passes.PT_INITIAL, self.pixels, surfaces=self.surfaces[cur], reservoirs=self.work)
-        out = self.work
+        if s.temporal and f > 0:
+            ev["temporal"] = self._run_pt(passes.PT_TEMPORAL, self.pixels, surfaces=self.surfaces[cur],
+                                          prev_surfaces=self.surfaces[prev], prev_reservoirs=self.final[prev],
+                                          reservoirs=self.work)
+        out = self.final[cur]
         if s.spatial_neighbors > 0:
             ev["spatial"] = self._run_pt(passes.PT_SPATIAL, self.pixels, surfaces=self.surfaces[cur],
-                                         reservoirs=self.work, out=self.final[0])
-            out = self.final[0]
+                                         reservoirs=self.work, out=out)
+        else:
+            cl.enqueue_copy(q, out, self.work)
         self._last = out
         ev["shade"] = self._run_pt(passes.PT_SHADE, self.pixels, surfaces=self.surfaces[cur], reservoirs=out,
                                    image=self.image)
@@ -154,7 +165,7 @@ class PathRenderer(Renderer):
 
     def reservoirs(self, final: bool = True) -> np.ndarray:
         """The last frame's path reservoirs (H, W) of layout.PATH_RESERVOIR (final: after
-        spatial reuse when it ran; else the initial ones)."""
+        all reuse; else after temporal reuse, before spatial)."""
         out = layout.PATH_RESERVOIR.zeros(self.pixels)
         cl.enqueue_copy(self.device.queue, out, self._last if final else self.work)
         return out.reshape(self.height, self.width)

@@ -45,5 +45,6 @@ CLR_PASS_KERNEL void pt_spatial(PT_SCENE_PARAMS, __global const Surface* surface
             continue;
         nq[n++] = q;
     }
-    out[pixel] = pt_combine(PT_SCENE, r0, x1, surfaces, reservoirs, nq, n, params, &rng, errors);
+    out[pixel] = pt_combine(PT_SCENE, r0, x1, surfaces, reservoirs, nq, n, params->cam_origin.xyz,
+                            params->confidence_cap, params, &rng, errors);
 }

@@ -43,16 +43,19 @@ inline bool pt_similar(Surface a, Surface b, float normal_threshold, float depth
 }
 
 /* Combine pixel c's canonical reservoir r0 (primary hit x1c) with the reservoirs of the
- * k pixels nq[0..k-1] (module comment). Returns c's new reservoir. */
+ * k pixels nq[0..k-1] (module comment), whose primary hits are `surfaces` seen from
+ * `eye` (this frame's camera for spatial reuse, the previous one for temporal reuse),
+ * their confidences capped at `cap`. Returns c's new reservoir.
+ * With k = 1 (temporal reuse) the pairwise weights are the generalised balance
+ * heuristic of the two inputs: m_1 = c_1 p_1 / (c_1 p_1 + c_0 p_0) and m_0 = c_0 p_0 /
+ * (c_0 p_0 + c_1 p_1), each with its shift's Jacobian as above. */
 inline PathReservoir pt_combine(PT_SCENE_PARAMS, PathReservoir r0, PtVertex x1c, __global const Surface* surfaces,
-                                __global const PathReservoir* res, const uint* nq, int k,
+                                __global const PathReservoir* res, const uint* nq, int k, float3 eye, float cap,
                                 __global const PtParams* params, Rng* rng, __global uint* errors)
 {
-    float kf = (float)k, cap = params->confidence_cap;
-    float3 eye = params->cam_origin.xyz;
+    float kf = (float)k;
     bool const_mis = params->mis == CLR_MIS_CONSTANT;
-    r0.confidence = fmin(r0.confidence, cap);
-    float c0 = r0.confidence, csum = c0;
+    float c0 = r0.confidence, csum = c0; /* the canonical's own confidence is never capped */
     bool has0 = pt_has_sample(r0);
     float p0_x0 = has0 ? r0.target : 0.0f; /* p-hat_c(x_0), cached when x_0 entered c */
     PathReservoir out = pt_reservoir_empty();

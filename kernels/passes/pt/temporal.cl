@@ -1,0 +1,40 @@
+/* ReSTIR PT temporal reuse: combine the pixel's initial path reservoir (canonical) with
+ * the previous frame's final reservoir at the reprojected pixel, by GRIS over the hybrid
+ * shift with the generalised balance heuristic of the two inputs (restir/pt/reuse.h,
+ * k = 1). The history is found and accepted as in DI (passes/di/temporal.cl: the
+ * G-buffer's motion vector, normal and depth agreement); its primary hit is the previous
+ * G-buffer's, seen from the previous camera, and its confidence is capped at
+ * temporal_cap x the current one. In place on `reservoirs` (each item reads and writes
+ * only its own pixel there); reads `prev_reservoirs` at another pixel. */
+#include "clr_layout.h"
+#include "common/math.h"
+#include "common/rng.h"
+#include "restir/pt/reuse.h"
+
+CLR_PASS_KERNEL void pt_temporal(PT_SCENE_PARAMS, __global const Surface* surfaces,
+                                 __global const Surface* prev_surfaces,
+                                 __global const PathReservoir* prev_reservoirs, __global PathReservoir* reservoirs,
+                                 __global uint* errors, __global const PtParams* pt_params)
+{
+    __global const PtParams* params = pt_params;
+    uint pixel = get_global_id(0);
+    uint w = params->width, h = params->height;
+    if (pixel >= w * h || !params->temporal)
+        return;
+    Surface g = surfaces[pixel];
+    if (g.triangle < 0 || !clr_finite(g.motion.x) || !clr_finite(g.motion.y))
+        return;
+    float px = (float)(pixel % w) + 0.5f + g.motion.x, py = (float)(pixel / w) + 0.5f + g.motion.y;
+    int ix = (int)floor(px), iy = (int)floor(py);
+    if (ix < 0 || iy < 0 || ix >= (int)w || iy >= (int)h)
+        return;
+    uint prev = (uint)iy * w + (uint)ix;
+    if (!pt_similar(g, prev_surfaces[prev], params->normal_threshold, params->depth_threshold))
+        return;
+    PathReservoir cur = pt_reservoir_load(reservoirs, pixel, errors);
+    PtVertex x1 = pt_vertex(g, params->cam_origin.xyz, params->rc_roughness);
+    Rng rng = rng_init_sub(params->seed, pixel, params->frame, CLR_PASS_PT_RESAMPLE, 2u);
+    reservoirs[pixel] = pt_combine(PT_SCENE, cur, x1, prev_surfaces, prev_reservoirs, &prev, 1,
+                                   params->prev_cam_origin.xyz, params->temporal_cap * cur.confidence, params, &rng,
+                                   errors);
+}
