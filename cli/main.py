@@ -293,6 +293,8 @@ def render(scene, output, aov, every_frame, exposure, gbuffer_only, **kw):
         raise ClrestirError(f"--aov: unknown channel {bad[0]!r}; choose from {', '.join(AOVS)} or 'all'")
     path, sc, settings = load_scene_and_settings(scene, kw)
     exr, png = _output_paths(output, path)
+    if settings.integrator == "pt":
+        from clrestir.integrators.pt import PathRenderer as Renderer
     r = Renderer(sc, settings)
     _describe_device(r)
     aovs = r.aovs(0) if (names or gbuffer_only) else {}
