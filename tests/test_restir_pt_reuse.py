@@ -15,7 +15,8 @@ indirect-only, at depth 3. Negative controls, each rejected by the same test:
     (floor roughness 0.1 < 0.2): the shift is then not invertible;
   - constant MIS weights c_i / sum c (wrong where a shift fails: supports differ).
 Temporal reuse (generalised balance heuristic of current and history, over 4 frames)
-is checked the same way, alone and followed by spatial reuse.
+is checked the same way, alone and followed by spatial reuse, and under an orbiting
+camera, where constant MIS weights are rejected (slow).
 And in the white furnace (exact value known at every pixel) reuse matches it.
 """
 
@@ -176,3 +177,34 @@ def test_spatial_reuse_in_the_furnace(device, depth):
     p = 2 * stats.t.sf(np.abs(t), df=seeds - 1)
     assert (p < 1 - (1 - ALPHA) ** (1 / p.size)).sum() == 0, f"min p {p.min():.2e}, mean {est.mean():.4f}"
     assert r.reservoirs()["confidence"].mean() > 2  # reuse did combine neighbours
+
+
+@pytest.fixture(scope="module")
+def orbit(device):
+    """The glossy floor scene under an orbiting camera: the history's primary hits move,
+    so temporal shifts have Jacobians != 1 and supports that differ."""
+    from clrestir.scene.camera_path import CameraPath
+
+    r, base = _renderer(device, 0.3)
+    r.scene.camera_path = CameraPath("orbit", r.scene.camera, degrees_per_frame=3.0, center=(0.2, 0.0, 0.0))
+    return r, base
+
+
+TEMPORAL_ONLY = dict(spatial_neighbors=0, temporal=True)
+
+
+def test_temporal_reuse_unbiased_under_camera_motion(orbit):
+    r, base = orbit
+    rejected, pmin = _paired_rejects(r, base, SEEDS, frames=4, indirect_only=True, reuse=TEMPORAL_ONLY)
+    assert rejected == 0, f"{rejected} blocks reject (min p {pmin:.2e})"
+
+
+@pytest.mark.slow
+def test_temporal_reuse_under_motion_rejects_constant_mis(orbit):
+    """Negative control for temporal reuse: constant weights, wrong where the history's
+    shift fails. (Dropping the Jacobian is not detected here at 384 seeds: with 3 degrees
+    per frame the temporal Jacobians stay near 1; the spatial test rejects it.)"""
+    r, base = orbit
+    rejected, pmin = _paired_rejects(r, base, CONTROL_SEEDS, frames=4, indirect_only=True, reuse=TEMPORAL_ONLY,
+                                     mis="constant")
+    assert rejected > 0, f"constant MIS not detected (min p {pmin:.2e})"
