@@ -127,3 +127,21 @@ def test_depth2_matches_di_reference(direct):
 def test_depth2_rejects_nee_without_mis(direct):
     rejected, pmin = _direct_rejects(direct, NO_NEE_MIS)
     assert rejected > 0, f"negative control not rejected (min p {pmin:.2e})"
+
+
+def test_cli_renders_pt(tmp_path):
+    """`clrestir render SCENE --integrator pt --max-depth D` writes a finite, lit image
+    and prints only the "wrote" line; a depth outside 1..15 is a one-line error."""
+    from test_cli import _one_line_error, clrestir
+    from clrestir.imageio import read_exr
+
+    out = tmp_path / "cb.exr"
+    p = clrestir("render", "cornell-box", "--integrator", "pt", "--max-depth", "4", "--resolution", "16x16",
+                 "--frames", "2", "-o", str(out))
+    assert p.returncode == 0, p.stderr
+    assert p.stdout == "" and p.stderr.strip().startswith("wrote"), (p.stdout, p.stderr)
+    img = np.stack([read_exr(out)[c] for c in ("R", "G", "B")], -1)
+    assert np.isfinite(img).all() and img.mean() > 0
+    _one_line_error(clrestir("render", "cornell-box", "--integrator", "pt", "--max-depth", "0", "-o",
+                             str(tmp_path / "x.exr")), "max-depth")
+    assert not (tmp_path / "x.exr").exists()
