@@ -99,6 +99,7 @@ class PathRenderer(Renderer):
         self.work = cl.Buffer(ctx, MF.READ_WRITE, rb)
         self.final = [cl.Buffer(ctx, MF.READ_WRITE, rb) for _ in range(2)]
         self.image = cl.Buffer(ctx, MF.READ_WRITE, self.pixels * 16)
+        self._last = self.final[0]  # the buffer shade read last (reservoirs())
         self._alloc_key = (w, h, s.samples_per_pixel)
 
     def set_settings(self, settings: RenderSettings) -> None:
