@@ -35,7 +35,7 @@ MUTATION_PLACEMENTS = ("after-temporal", "before-temporal", "after-spatial", "on
                        "on-read-all")
 INF = float("inf")
 #: The integrators a renderer can run (clrestir.integrators.INTEGRATORS maps each to its class).
-INTEGRATORS = ("restir-di",)
+INTEGRATORS = ("di", "pt")
 
 
 def _read_target(placement: str, features) -> int:
@@ -101,7 +101,8 @@ class Knob:
 
 # The table. Order is the CLI's and the help's.
 KNOBS: tuple[Knob, ...] = (
-    Knob("integrator", "restir-di", "what renders the frames: restir-di (ReSTIR DI with MCMC mutations)",
+    Knob("integrator", "di", "what renders the frames: di (ReSTIR DI with MCMC mutations: emitted + direct "
+         "light) | pt (ReSTIR PT: path reuse with the hybrid shift, clrestir.integrators.pt)",
          choices=INTEGRATORS),
     Knob("resolution", (512, 512), "(width, height) [px]"),
     Knob("frames", 8, "frames in the sequence; the last is the result", low=1),
@@ -142,6 +143,10 @@ KNOBS: tuple[Knob, ...] = (
          param=("temporal.depth_threshold", "spatial.depth_threshold")),
     Knob("pixel_filter", "box", "box (mean over the pixel's area: jittered primary rays) | centre (one ray "
          "through the pixel centre)", choices=PIXEL_FILTERS, param="params.pixel_filter"),
+    Knob("max_depth", 3, "longest path in vertices after the camera, Mitsuba's convention: 1 emitters seen, "
+         "2 direct light, 3 one indirect bounce (pt only); cost ~ depth rays per pixel", low=1,
+         high=CONSTANTS["CLR_PT_MAX_DEPTH"]),
+    Knob("indirect_only", False, "leave out paths of length 1 and 2 (emitters seen and direct light; pt only)"),
     Knob("device", None, "OpenCL device spec (see clrestir.device)"),
 )
 

@@ -132,7 +132,7 @@ def check_memory(settings: RenderSettings, device: Device) -> None:
 
 class Renderer:
     """ReSTIR DI with MCMC mutations over a frame sequence (``settings.integrator``
-    ``restir-di``, the default; the integrator itself: ``clrestir.integrators.di``).
+    ``di``, the default; the integrator itself: ``clrestir.integrators.di``).
 
     Each frame's estimate is unbiased for the pixels' emitted + direct light
     (radiance, W/(m^2 sr) per linear RGB channel; with ``pixel_filter="box"`` its
@@ -237,8 +237,7 @@ class Renderer:
     def _param_values(self, cam_frame: int) -> dict:
         """{"argument.field": value} of frame ``cam_frame``: the knob table's fields
         (clrestir.knobs), then what the frame itself fixes (cameras, image, jitter)."""
-        cur = camera_vectors(self.scene.camera_at(cam_frame), self.width, self.height)
-        prev = camera_vectors(self.scene.camera_at(max(cam_frame - 1, 0)), self.width, self.height)
+        cur, prev = self._camera(cam_frame), self._camera(max(cam_frame - 1, 0))
         vals = knobs.param_values(self.settings, self.data.features)
         for k in ("origin", "forward", "right", "up"):
             vals[f"params.cam_{k}"] = cur[k]
@@ -255,6 +254,10 @@ class Renderer:
             "params.prev_jitter": halton_point(max(cam_frame - 1, 0)),
         })
         return vals
+
+    def _camera(self, frame: int) -> dict:
+        """camera_vectors of ``frame``'s camera (render space) for this image size."""
+        return camera_vectors(self.scene.camera_at(frame), self.width, self.height)
 
     def _write_params(self, cam_frame: int, overrides: dict | None = None) -> None:
         """Fill every parameter struct for frame ``cam_frame`` (``overrides``:

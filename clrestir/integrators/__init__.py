@@ -4,6 +4,7 @@ G-buffers and error counters).
 
     di.py         ReSTIR DI with MCMC mutations: the stage launches of a frame, the
                   reservoir ring, where the mutation pass goes
+    pt.py         ReSTIR PT: path reservoirs, the hybrid shift, temporal and spatial reuse
     reference.py  the reference estimator (independent samples, no reuse)
 
 ``INTEGRATORS`` maps the ``integrator`` knob's values (``clrestir.knobs.INTEGRATORS``)
@@ -17,11 +18,12 @@ from __future__ import annotations
 
 from .. import knobs
 from .di import ReSTIRDI
+from .pt import ReSTIRPT
 from .reference import Reference
 
 #: integrator knob value -> class rendering the frame sequence
-INTEGRATORS = {"restir-di": ReSTIRDI}
+INTEGRATORS = {"di": ReSTIRDI, "pt": ReSTIRPT}
 if set(INTEGRATORS) != set(knobs.INTEGRATORS):
     raise ImportError("clrestir/integrators/__init__.py INTEGRATORS and clrestir/knobs.py INTEGRATORS must agree")
 
-__all__ = ["INTEGRATORS", "ReSTIRDI", "Reference"]
+__all__ = ["INTEGRATORS", "ReSTIRDI", "ReSTIRPT", "Reference"]

@@ -20,26 +20,12 @@ from pathlib import Path
 
 import pytest
 
+from cli_tools import clrestir
+from cli_tools import one_line_error as _one_line_error
 from conftest import ROOT
 
 SCENE = "cornell-box"  # shipped scene name
 SMALL = ["--resolution", "8x8", "--frames", "2"]
-
-
-def clrestir(*args, cwd=None, timeout=120, env=None):
-    return subprocess.run([sys.executable, "-m", "clrestir.cli.main", *args], cwd=cwd or ROOT,
-                          capture_output=True, text=True, timeout=timeout, env=env)
-
-
-def _one_line_error(p, *words, code=2):
-    assert p.returncode == code, (p.returncode, p.stderr)
-    assert "Traceback" not in p.stderr, p.stderr
-    # exactly one line: no usage block, no "Try --help", no device notes, no compiler output
-    lines = p.stderr.splitlines()
-    assert len(lines) == 1 and lines[0].startswith("clrestir: error: "), p.stderr
-    for w in words:
-        assert w in lines[0], (w, lines[0])
-    return lines[0]
 
 
 def _outputs(folder: Path):

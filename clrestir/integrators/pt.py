@@ -1,0 +1,146 @@
+"""ReSTIR PT (``ReSTIRPT``, ``integrator = "pt"``): path reuse with the hybrid shift,
+launched over the scene, program, parameter structs and G-buffers of a
+``clrestir.pipeline.Renderer``, like ReSTIR DI (``integrators/di.py``).
+``PathRenderer`` is a Renderer that runs it (for code that wants the PT knobs below).
+
+Pass order per frame (kernels/passes/pt/; docs/restir-pt.md):
+
+    gbuffer -> pt_initial -> pt_temporal (if temporal, from frame 1) -> pt_spatial (if
+    spatial_neighbors > 0) -> pt_shade
+
+Reservoir ring: ``work`` holds the initial paths and is updated in place by temporal
+reuse; spatial reuse reads it at neighbours and writes this frame's ``final`` buffer
+(without spatial reuse ``work`` is copied there), which the next frame's temporal reuse
+reads while this frame writes the other one. G-buffers alternate the same way.
+
+Each frame's estimate is unbiased for the pixel's radiance carried by paths of
+``max_depth`` vertices or fewer after the camera (Mitsuba's convention), without
+lengths 1 and 2 when ``indirect_only``: from initial samples alone it is a path tracer
+with NEE and MIS (kernels/restir/pt/path.h); temporal reuse (generalised balance
+heuristic) and spatial reuse (pairwise MIS) keep it unbiased (kernels/restir/pt/reuse.h).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pyopencl as cl
+
+from .. import layout, passes
+from ..errors import ClrestirError
+from ..integrator import FrameResult
+from ..settings import RenderSettings
+
+MF = cl.mem_flags
+
+#: Reconnection conditions of the hybrid shift (kernels/restir/pt/path.h): both ends of
+#: the edge rough (Lambert, or perceptual roughness above RC_ROUGHNESS) and at least
+#: RC_MIN_DISTANCE scene units apart: the values of the reference implementation.
+RC_ROUGHNESS = 0.2
+RC_MIN_DISTANCE = 0.1
+PT_PASSES = passes.PT_PASSES
+
+
+def pt_frame_bytes(settings: RenderSettings) -> int:
+    """Device bytes of the per-pixel buffers: 2 G-buffers, 3 path reservoirs, the image."""
+    w, h = settings.resolution
+    return w * h * (2 * layout.SURFACE.dtype.itemsize + 3 * layout.PATH_RESERVOIR.dtype.itemsize + 16)
+
+
+class ReSTIRPT:
+    """The ReSTIR PT frame sequence on ``host`` (a ``clrestir.pipeline.Renderer``): owns
+    the path-reservoir ring and the image; fills ``PtParams`` (kernel argument
+    ``pt_params``) itself, from the settings and the frame, as overrides of the host's
+    parameter upload. ``test_flags`` takes the ``CLR_PT_TEST_*`` bits (negative
+    controls only); ``rc_roughness``/``rc_min_distance`` are the reconnection conditions."""
+
+    PASSES = PT_PASSES
+
+    def __init__(self, host):
+        self.host = host
+        self.frame = 0
+        self.test_flags = 0
+        self.rc_roughness = RC_ROUGHNESS
+        self.rc_min_distance = RC_MIN_DISTANCE
+        self.alloc()
+
+    def alloc(self) -> None:
+        h = self.host
+        s = h.settings
+        if s.samples_per_pixel != 1:
+            raise ClrestirError("samples-per-pixel: the pt integrator supports 1")
+        need = pt_frame_bytes(s)
+        if need > 0.8 * h.device.device.global_mem_size:
+            raise ClrestirError(f"resolution {h.width}x{h.height} needs {need / 2**20:.0f} MiB of device memory; "
+                                f"{h.device.device.name.strip()} has "
+                                f"{h.device.device.global_mem_size / 2**20:.0f} MiB")
+        ctx = h.device.context
+        rb = h.pixels * layout.PATH_RESERVOIR.dtype.itemsize
+        self.work = cl.Buffer(ctx, MF.READ_WRITE, rb)
+        self.final = [cl.Buffer(ctx, MF.READ_WRITE, rb) for _ in range(2)]
+        self.image = cl.Buffer(ctx, MF.READ_WRITE, h.pixels * 16)
+        self._last = self.final[0]  # the buffer shade read last (reservoirs())
+
+    def _pt_values(self, frame: int) -> dict:
+        """{"pt_params.field": value} of frame ``frame``."""
+        h, s = self.host, self.host.settings
+        if s.mis not in ("pairwise", "constant"):
+            raise ClrestirError(f"mis: the pt integrator supports pairwise (and constant, biased), got {s.mis!r}")
+        vals = dict(cam_origin=h._camera(frame)["origin"], prev_cam_origin=h._camera(max(frame - 1, 0))["origin"],
+                    width=h.width, height=h.height, frame=frame, seed=s.seed, light_count=h.data.light_count,
+                    max_depth=s.max_depth, min_depth=3 if s.indirect_only else 1,
+                    spatial_neighbors=s.spatial_neighbors, spatial_radius=s.spatial_radius,
+                    normal_threshold=s.normal_threshold, depth_threshold=s.depth_threshold,
+                    confidence_cap=np.inf, temporal=int(s.temporal and frame > 0), temporal_cap=s.temporal_cap,
+                    rc_roughness=self.rc_roughness, rc_min_distance=self.rc_min_distance,
+                    mis=layout.MIS_MODES[s.mis], test_flags=self.test_flags)
+        return {f"pt_params.{k}": v for k, v in vals.items()}
+
+    def render_frame(self) -> FrameResult:
+        """Render the next frame; returns its image (radiance, linear RGB) and timings."""
+        h = self.host
+        s, q = h.settings, h.device.queue
+        t0 = time.perf_counter()
+        f = self.frame
+        cur, prev = f % 2, (f + 1) % 2
+        h._write_params(f, self._pt_values(f))
+        h._clear_errors()
+        ev = {"gbuffer": h._gbuffer(h.surfaces[cur])}
+        ev["initial"] = h._run(passes.PT_INITIAL, h.pixels, surfaces=h.surfaces[cur], reservoirs=self.work)
+        if s.temporal and f > 0:
+            ev["temporal"] = h._run(passes.PT_TEMPORAL, h.pixels, surfaces=h.surfaces[cur],
+                                    prev_surfaces=h.surfaces[prev], prev_reservoirs=self.final[prev],
+                                    reservoirs=self.work)
+        out = self.final[cur]
+        if s.spatial_neighbors > 0:
+            ev["spatial"] = h._run(passes.PT_SPATIAL, h.pixels, surfaces=h.surfaces[cur], reservoirs=self.work,
+                                   out=out)
+        else:
+            cl.enqueue_copy(q, out, self.work)
+        self._last = out
+        ev["shade"] = h._run(passes.PT_SHADE, h.pixels, surfaces=h.surfaces[cur], reservoirs=out, image=self.image)
+        img = np.empty((h.pixels, 4), np.float32)
+        cl.enqueue_copy(q, img, self.image)
+        errors = h._read_errors()
+        stage_ms = {k: (e.profile.end - e.profile.start) * 1e-6 for k, e in ev.items()}
+        self.frame += 1
+        return FrameResult(image=img[:, :3].reshape(h.height, h.width, 3), frame=f, stage_ms=stage_ms,
+                           wall_ms=(time.perf_counter() - t0) * 1e3, errors=errors)
+
+    def reservoirs(self, final: bool = True) -> np.ndarray:
+        """The last frame's path reservoirs (H, W) of layout.PATH_RESERVOIR (final: after
+        all reuse; else after temporal reuse, before spatial)."""
+        h = self.host
+        out = layout.PATH_RESERVOIR.zeros(h.pixels)
+        cl.enqueue_copy(h.device.queue, out, self._last if final else self.work)
+        return out.reshape(h.height, h.width)
+
+
+def PathRenderer(scene, settings: RenderSettings | None = None, device=None, **kw):
+    """A ``clrestir.pipeline.Renderer`` running ReSTIR PT (``settings.integrator`` set
+    to ``pt``); its ``integrator`` is the ``ReSTIRPT``."""
+    from ..pipeline import Renderer
+
+    settings = (settings or RenderSettings()).replace(integrator="pt")
+    return Renderer(scene, settings, device, **kw)
