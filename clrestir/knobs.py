@@ -25,6 +25,11 @@ MAX_MUTATIONS = 1 << 20
 MAX_NEIGHBORS = CONSTANTS["CLR_MAX_NEIGHBORS"]
 
 STEP_KERNELS = {"gaussian": CONSTANTS["CLR_STEP_GAUSSIAN"], "exponential": CONSTANTS["CLR_STEP_EXPONENTIAL"]}
+#: fixed: the walk's scale is mutation_step in (u, v); adaptive: mutation_step times the
+#: BSDF lobe's width over the emitter's angular size (kernels/restir/di/mutation.h).
+STEP_MODES = {"fixed": CONSTANTS["CLR_STEP_MODE_FIXED"], "adaptive": CONSTANTS["CLR_STEP_MODE_ADAPTIVE"]}
+#: Spatial reuse rounds per frame: each one a full pass over the image.
+MAX_SPATIAL_ROUNDS = 16
 #: on-read: inside spatial reuse every borrowed copy gets the receiver's own chain,
 #: targeting the neighbour's p-hat; on-read-receiver: the same, targeting the
 #: receiver's p-hat (kernels/restir/di/mutation.h, "On-read mutation"); on-read-all: as
@@ -91,12 +96,18 @@ KNOBS: tuple[Knob, ...] = (
     Knob("spatial_neighbors", 4, "n per pixel and sample; cost O(n) (pairwise) or O(n^2) (balance)", low=0,
          high=MAX_NEIGHBORS, param="spatial_neighbors"),
     Knob("spatial_radius", 20.0, "r [px]", low=0.0, high=1e5, param="spatial_radius"),
+    # host-side: the renderer launches the spatial pass this many times, ping-pong
+    # (clrestir/pipeline.py); each launch fills FrameParams.spatial_round itself.
+    Knob("spatial_rounds", 1, "spatial reuse passes per frame, each reading the previous one's output; cost ~ "
+         "rounds x the spatial pass", low=1, high=MAX_SPATIAL_ROUNDS),
     Knob("mis", "pairwise", "resampling MIS weights: constant (biased at edges) | balance (O(n^2)) | pairwise | "
          "defensive-pairwise", choices=MIS_MODES, param="mis"),
     Knob("mutations", 1, "k Metropolis-Hastings steps per reservoir sample per frame", low=0, high=MAX_MUTATIONS,
          note=" per frame", param="mutations"),
-    Knob("mutation_step", 0.05, "random-walk scale in the emitter's (u, v) square", low=0.0, high=1.0,
-         param="mutation_step"),
+    Knob("mutation_step", 0.05, "random-walk scale in the emitter's (u, v) square (adaptive: per radian of lobe "
+         "width over the emitter's angular size)", low=0.0, high=1.0, param="mutation_step"),
+    Knob("mutation_step_mode", "fixed", "random-walk scale: fixed (mutation_step in uv) | adaptive (from the "
+         "emitter's solid angle and the BSDF lobe's width)", choices=STEP_MODES, param="mutation_step_mode"),
     Knob("mutation_independent_prob", 0.1, "probability of an independence move", low=0.0, high=1.0,
          param="mutation_independent_prob"),
     Knob("mutation_hop_prob", 0.0, "probability of a triangle hop (experiments; needs the area Jacobian)",

@@ -266,6 +266,10 @@ FRAME_PARAMS = _s(
     ("prev_jitter", "float2", "box filter: the previous frame's Halton point (its G-buffer's offsets)"),
     ("hide_emitters", "uint", "reference estimator: 1 leaves out the emission seen at the primary hit"),
     ("mutation_read_target", "uint", "on-read mutation: CLR_READ_TARGET_NEIGHBOR or _RECEIVER, | CLR_READ_CANONICAL (kernels/restir/di/mutation.h)"),
+    ("mutation_step_mode", "uint", "CLR_STEP_MODE_FIXED (walk scale = mutation_step) or CLR_STEP_MODE_ADAPTIVE (kernels/restir/di/mutation.h)"),
+    ("spatial_round", "uint", "which spatial reuse round this launch is (0 .. spatial_rounds-1): keys its random streams"),
+    ("pad_r0", "uint", "padding"),
+    ("pad_r1", "uint", "padding"),
 )
 
 # Anomaly counters in the device error buffer (one uint each, atomically incremented).
@@ -331,6 +335,8 @@ CONSTANTS = {
     "CLR_MIS_DEFENSIVE_PAIRWISE": 3,
     "CLR_STEP_GAUSSIAN": 0,
     "CLR_STEP_EXPONENTIAL": 1,
+    "CLR_STEP_MODE_FIXED": 0,
+    "CLR_STEP_MODE_ADAPTIVE": 1,
     "CLR_PIXEL_FILTER_CENTRE": 0,
     "CLR_PIXEL_FILTER_BOX": 1,
     "CLR_TEST_NO_HASTINGS": 1,
@@ -339,6 +345,7 @@ CONSTANTS = {
     "CLR_TEST_SHARED_JITTER": 8,  # box filter: pixel 0's ray offset for every pixel (one offset per frame)
     "CLR_TEST_READ_MIXED_TARGET": 16,  # on-read chain: accept with one pixel's p-hat, update W with the other's
     "CLR_TEST_READ_NO_RESTRICT": 32,  # on-read-receiver chain without the indicator 1[p-hat_i > 0]
+    "CLR_TEST_ADAPTIVE_AT_STATE": 64,  # adaptive walk scale from the current point, without the Hastings ratio
     "CLR_READ_TARGET_NEIGHBOR": 0,
     "CLR_READ_TARGET_RECEIVER": 1,
     "CLR_READ_CANONICAL": 2,  # bit of mutation_read_target: mutate the receiver's own sample too

@@ -8,7 +8,8 @@ arrow that reads a neighbour's result is a global barrier:
     gbuffer -> initial_candidates -> temporal_reuse -> mutate -> spatial_reuse -> shade
 
 (``mutation_placement`` moves the mutate pass; ``on-read`` replaces it by chains run
-inside spatial reuse on every borrowed copy, kernel ``spatial_reuse_mutate``.)
+inside spatial reuse on every borrowed copy, kernel ``spatial_reuse_mutate``;
+``spatial_rounds`` > 1 repeats spatial reuse, each round reading the last one's output.)
 
 Reservoir ring (RTXDI-style, three buffers): ``work`` holds the initial
 candidates and is updated in place by temporal reuse and the mutation pass (both
@@ -102,10 +103,13 @@ def halton_point(frame: int) -> tuple[float, float]:
 
 def frame_bytes(settings: RenderSettings) -> int:
     """Device bytes of the per-pixel buffers: 2 G-buffers, 3 reservoir buffers of R
-    samples, the image and the reference's two accumulators."""
+    samples (4 with several spatial rounds), the image and the reference's two
+    accumulators."""
     w, h = settings.resolution
+    nres = 3 + (settings.spatial_rounds > 1)
     return w * h * (
-        2 * layout.SURFACE.dtype.itemsize + 3 * settings.samples_per_pixel * layout.RESERVOIR.dtype.itemsize + 16 * 3
+        2 * layout.SURFACE.dtype.itemsize + nres * settings.samples_per_pixel * layout.RESERVOIR.dtype.itemsize
+        + 16 * 3
     )
 
 
@@ -173,6 +177,7 @@ class Renderer:
         self.work = cl.Buffer(ctx, MF.READ_WRITE, res_bytes)
         self.final = [cl.Buffer(ctx, MF.READ_WRITE, res_bytes) for _ in range(2)]
         self.image = cl.Buffer(ctx, MF.READ_WRITE, self.pixels * 16)
+        self._spatial_scratch = None  # spatial_rounds > 1 only (allocated on first use)
         self._alloc_key = (w, h, s.samples_per_pixel)
 
     def set_settings(self, settings: RenderSettings) -> None:
@@ -264,6 +269,38 @@ class Renderer:
         events["mutation"] = self._run(passes.MUTATE, self.pixels * s.samples_per_pixel, surfaces=surf,
                                        reservoirs=res, stats=self._mut_stats)
 
+    def _spatial_rounds(self, surf, final, n_items, on_read, events):
+        """``spatial_rounds`` spatial passes, RTXDI-style ping-pong: round 1 reads
+        ``work``, round r reads round r-1's output, and the last round writes ``final``
+        (the rounds alternate between ``final`` and a scratch buffer, counted back from
+        the last). Each round is the one-round pass with its own random streams
+        (``FrameParams.spatial_round``): a reservoir out of a round is an unbiased
+        contribution-weight pair for its pixel's target domain, which is all the next
+        round's GRIS (and on-read chains) need of an input; confidences add per round
+        as in one round (the next frame's temporal cap bounds them). With on-read
+        mutation every round mutates the copies it borrows."""
+        rounds = self.settings.spatial_rounds
+        if rounds > 1 and self._spatial_scratch is None:
+            self._spatial_scratch = cl.Buffer(self.device.context, MF.READ_WRITE,
+                                              self.pixels * self.settings.samples_per_pixel
+                                              * layout.RESERVOIR.dtype.itemsize)
+        src = self.work
+        for r in range(rounds):
+            dst = final if (rounds - 1 - r) % 2 == 0 else self._spatial_scratch
+            if rounds > 1:  # one round: the parameters as written, the same bits as before rounds existed
+                self._params_host["spatial_round"] = r
+                cl.enqueue_copy(self.device.queue, self._params, self._params_host)
+            name = "spatial" if r == 0 else f"spatial_{r + 1}"
+            if on_read:  # every borrowed copy mutated by the receiver's chain (restir/di/mutation.h)
+                events[name] = self._run(passes.SPATIAL_MUTATE, n_items, surfaces=surf, reservoirs=src, out=dst,
+                                         stats=self._mut_stats)
+            else:
+                events[name] = self._run(passes.SPATIAL, n_items, surfaces=surf, reservoirs=src, out=dst)
+            src = dst
+        if rounds > 1:
+            self._params_host["spatial_round"] = 0
+            cl.enqueue_copy(self.device.queue, self._params, self._params_host)
+
     def render_frame(self) -> FrameResult:
         """Render the next frame of the sequence; returns its image and timings."""
         s, q = self.settings, self.device.queue
@@ -286,12 +323,7 @@ class Renderer:
         if s.mutation_placement == "after-temporal":
             self._mutate(self.surfaces[cur], self.work, ev)
         on_read = s.mutation_placement.startswith("on-read") and s.mutations > 0
-        if on_read:  # every borrowed copy mutated by the receiver's chain (restir/di/mutation.h)
-            ev["spatial"] = self._run(passes.SPATIAL_MUTATE, n_items, surfaces=self.surfaces[cur],
-                                      reservoirs=self.work, out=self.final[cur], stats=self._mut_stats)
-        else:
-            ev["spatial"] = self._run(passes.SPATIAL, n_items, surfaces=self.surfaces[cur], reservoirs=self.work,
-                                      out=self.final[cur])
+        self._spatial_rounds(self.surfaces[cur], self.final[cur], n_items, on_read, ev)
         if s.mutation_placement == "after-spatial":
             self._mutate(self.surfaces[cur], self.final[cur], ev)
         ev["shade"] = self._run(passes.SHADE, self.pixels, surfaces=self.surfaces[cur], reservoirs=self.final[cur],

@@ -31,7 +31,9 @@ inline void spatial_item(__global const Bvh8Node* nodes, __global const Triangle
         out[item] = r0;
         return;
     }
-    Rng rng = rng_init_sub(params->seed, pixel, params->frame, CLR_PASS_SPATIAL, sample);
+    /* spatial round r > 0 (pipeline.py ping-pong): fresh streams after round r-1's */
+    Rng rng = rng_init_sub(params->seed, pixel, params->frame, CLR_PASS_SPATIAL,
+                           sample + params->spatial_round * params->samples_per_pixel);
     /* Direction of offset i: angle i * golden + rot, stepped by a fixed rotation
      * (one sincos per pixel instead of one per neighbour). */
     float cs, sn = sincos(CLR_TWO_PI * rng_next(&rng), &cs);

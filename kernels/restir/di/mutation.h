@@ -17,11 +17,34 @@
  *       symmetric, so the ratio takes p-hat per unit (u, v): p-hat_uv = p-hat_A * A
  *       (the square-root warp maps the unit square onto the triangle with constant
  *       Jacobian A), a = min(1, p-hat_A(y) A_j / (p-hat_A(x) A_i)).
- *   random walk (otherwise): (u, v) += a Gaussian (sigma = step) or Kelemen-style
- *       exponential step (magnitude from step/64 to step, random sign), wrapped on
+ *   random walk (otherwise): (u, v) += a Gaussian (sigma = s) or Kelemen-style
+ *       exponential step (magnitude from s/64 to s, random sign), wrapped on
  *       the torus [0,1)^2. Wrapping keeps T symmetric (clamping would not: it piles
  *       mass on the border that the reverse move cannot undo). Inside one triangle
  *       the Jacobian A cancels: a = min(1, p-hat_A(y) / p-hat_A(x)).
+ *       Scale s (mutation_walk_scale): fixed, s = step; or adaptive, s = s(sp, i) a
+ *       function of the shading point and the *triangle* i only, never of (u, v):
+ *           s = clamp(step * w(sp) / theta_i(sp), CLR_MUTATION_SCALE_MIN, CLR_MUTATION_SCALE_MAX),
+ *       theta_i = sqrt(Omega_i), Omega_i = A_i |cos theta_c| / d_c^2 the solid angle of
+ *       triangle i seen from sp, taken at its centroid c (capped at 2 pi), and w the
+ *       BSDF lobe's angular width in radians (1 for Lambert; GGX: 2 alpha, mixed with 1
+ *       by the specular lobe's sampling probability). A uv offset s moves the light
+ *       point by about s theta_i radians as seen from sp, so `step` is the walk's
+ *       angular step in units of the lobe width: the target varies over about one
+ *       lobe width, and a walk scaled to it neither stalls (tiny steps on a flat
+ *       target) nor is always rejected (huge steps on a peaked one). Why this keeps
+ *       the walk symmetric: the walk never changes the triangle, so x and y share i
+ *       and s(sp, i), and the offset density is the same wrapped Gaussian (or
+ *       exponential) both ways: T(x -> y) = g_s(y - x) = g_s(x - y) = T(y -> x), and
+ *       the acceptance ratio stays p-hat_A(y) / p-hat_A(x). A scale taken at the
+ *       current point (its own d and cos instead of the centroid's) would differ
+ *       between x and y and need the Hastings factor g_{s(y)}(x - y) / g_{s(x)}(y - x);
+ *       without it the chain's stationary density is no longer p-hat (negative
+ *       control CLR_TEST_ADAPTIVE_AT_STATE, rejected by tests/test_mutation_adaptive.py).
+ *       CLR_MUTATION_SCALE_MAX = 0.5: the wrapped Gaussian of sigma 0.5 on the unit
+ *       torus is uniform within 1.5 % (its first Fourier coefficient is
+ *       exp(-2 pi^2 0.25) = 0.007), so larger scales change nothing: the move is then
+ *       a fresh uniform (u, v) on the same triangle.
  * A move that does not apply (walk or hop from a punctual light, hop without a
  * triangle light) is a rejected proposal: staying put keeps any density invariant.
  * Proposals with p-hat(y) = 0, a non-finite ratio or a non-finite new W are rejected.
@@ -59,7 +82,8 @@
  * Negative controls (test_flags, for tests only): CLR_TEST_NO_HASTINGS drops
  * p_src(x)/p_src(y) from the independence ratio; CLR_TEST_NO_AREA_JACOBIAN drops
  * A_j/A_i from the hop ratio; CLR_TEST_CLAMP_WALK clamps the walk to the square
- * instead of wrapping it. Each makes the chain's stationary density wrong.
+ * instead of wrapping it; CLR_TEST_ADAPTIVE_AT_STATE takes the adaptive scale at the
+ * current point. Each makes the chain's stationary density wrong.
  *
  * Light order (clrestir/lights.py): triangle lights first, then punctual lights, so
  * the triangle lights are exactly the indices [0, T).
@@ -67,7 +91,8 @@
  * On-read mutation (mutation_placement = on-read, kernels/passes/di/spatial.cl). Spatial
  * reuse at receiver q borrows input i = (X_i, W_i) from neighbour pixel i. Before
  * resampling it, q runs its own chain (stream CLR_PASS_READ_MUTATION, keyed by q,
- * the sample and the input's slot, so two receivers never share a chain) of k steps
+ * the sample, the spatial round and the input's slot, so two receivers never share a
+ * chain, nor two rounds) of k steps
  * on its private copy; the neighbour's buffer is not written. This is supplement
  * S(11)'s model: every copy mutated independently. Two choices of target pi:
  *   neighbour (on-read):          pi = p-hat_i, at i's surface, W' = W p-hat_i(X)/p-hat_i(Y);
@@ -132,6 +157,9 @@
 
 /* Ratio of the Kelemen exponential step's largest to smallest magnitude. */
 #define CLR_MUTATION_KELEMEN_RANGE 64.0f
+/* Limits of the adaptive walk scale in (u, v) (see "random walk" in the header). */
+#define CLR_MUTATION_SCALE_MIN 1e-4f
+#define CLR_MUTATION_SCALE_MAX 0.5f
 
 typedef struct {
     uint steps;             /* k: MH steps per sample */
@@ -139,6 +167,7 @@ typedef struct {
     float independent_prob; /* probability of an independence move */
     float hop_prob;         /* probability of a triangle hop */
     uint step_kernel;       /* CLR_STEP_GAUSSIAN or CLR_STEP_EXPONENTIAL */
+    uint step_mode;         /* CLR_STEP_MODE_FIXED or CLR_STEP_MODE_ADAPTIVE */
     uint visibility;        /* 1: target includes visibility */
     uint test_flags;        /* CLR_TEST_* negative controls */
     uint light_count;       /* entries in the Light buffer */
@@ -152,6 +181,7 @@ inline MutationConfig mutation_config(__global const FrameParams* p)
     c.independent_prob = p->mutation_independent_prob;
     c.hop_prob = p->mutation_hop_prob;
     c.step_kernel = p->mutation_kernel;
+    c.step_mode = p->mutation_step_mode;
     c.visibility = p->mutation_visibility;
     c.test_flags = p->test_flags;
     c.light_count = p->light_count;
@@ -206,6 +236,46 @@ inline float2 mutation_walk_offset(uint step_kernel, float step, float2 q)
     float r = step * sqrt(-2.0f * log(1.0f - q.x)); /* 1 - q.x in (0, 1] */
     float c, s = sincos(CLR_TWO_PI * q.y, &c);
     return (float2)(r * c, r * s);
+}
+
+/* Angular width (radians) of the BSDF lobe at sp, for the adaptive walk scale: 1 for
+ * Lambert (the cosine lobe's half-width is pi/3), 2 alpha for the GGX lobe (the
+ * reflected lobe is about twice the half-vector lobe), mixed with 1 by the specular
+ * lobe's sampling probability. A heuristic: any value gives a correct chain (the
+ * scale depends on sp only, see the header). */
+inline float mutation_lobe_width(ShadingPoint sp)
+{
+#if CLR_BSDF_HAS(CLR_BSDF_METALLIC_ROUGHNESS)
+    if (!bsdf_is_lambert(sp.m)) {
+        float ps = bsdf_spec_prob(sp.m, sp.lo.z);
+        return mix(1.0f, fmin(1.0f, 2.0f * sp.m.alpha), ps);
+    }
+#endif
+    return 1.0f;
+}
+
+/* Scale of the random walk from state x (a triangle light point) at sp: cfg.step, or
+ * the adaptive s(sp, triangle) of the header, which reads the triangle's centroid,
+ * normal and area and never x's (u, v). CLR_TEST_ADAPTIVE_AT_STATE (negative control)
+ * uses x's own point and normal instead: state-dependent, without the Hastings
+ * factor it would need. */
+inline float mutation_walk_scale(MutationConfig cfg, ShadingPoint sp, __global const Light* lights, LightPoint x)
+{
+    if (cfg.step_mode != CLR_STEP_MODE_ADAPTIVE)
+        return cfg.step;
+    Light L = lights[x.light];
+    float3 c = (L.p0.xyz + L.p1.xyz + L.p2.xyz) * (1.0f / 3.0f);
+    float3 n = (float3)(L.p0.w, L.p1.w, L.p2.w); /* unit normal (layout.py, Light) */
+    if (cfg.test_flags & CLR_TEST_ADAPTIVE_AT_STATE) {
+        c = x.position;
+        n = x.normal;
+    }
+    float3 d = c - sp.p;
+    float d2 = fmax(dot(d, d), CLR_MIN_DIST2);
+    /* Omega = A |cos theta_c| / d^2, |cos theta_c| = |n . d| / |d| */
+    float omega = fmin(L.area * fabs(dot(n, d)) * rsqrt(d2) / d2, CLR_TWO_PI);
+    float s = cfg.step * mutation_lobe_width(sp) / sqrt(omega); /* +Inf or NaN for omega = 0 */
+    return (s < CLR_MUTATION_SCALE_MAX) ? fmax(s, CLR_MUTATION_SCALE_MIN) : CLR_MUTATION_SCALE_MAX;
 }
 
 /* Second-target bits of mutation_chain (on-read mutation, see the header): */
@@ -275,7 +345,7 @@ inline void mutation_chain(Reservoir* r, ShadingPoint sp, ShadingPoint sp2, uint
         } else {
             if (x.delta)
                 continue;
-            float2 d = mutation_walk_offset(cfg.step_kernel, cfg.step, q.xy);
+            float2 d = mutation_walk_offset(cfg.step_kernel, mutation_walk_scale(cfg, sp, lights, x), q.xy);
             float2 uv = (float2)(mutation_wrap(x.u + d.x), mutation_wrap(x.v + d.y));
             if (cfg.test_flags & CLR_TEST_CLAMP_WALK) /* negative control: clamping is not symmetric */
                 uv = clamp((float2)(x.u + d.x, x.v + d.y), 0.0f, 0.99999994f);
@@ -283,7 +353,8 @@ inline void mutation_chain(Reservoir* r, ShadingPoint sp, ShadingPoint sp2, uint
             if (!(y.pdf > 0.0f))
                 continue;
             ty = target_of(sp, lights, y);
-            /* symmetric in (u, v) on one triangle: the Jacobian A cancels */
+            /* symmetric in (u, v) on one triangle (the scale is the triangle's, the
+             * same from y: see the header): the Jacobian A cancels */
             ratio = ty / tx;
         }
         if (!(ty > 0.0f) || !clr_finite(ty) || isnan(ratio))
@@ -358,7 +429,9 @@ inline ReadMutation read_mutation(__global const FrameParams* p, uint pixel, uin
     m.seed = p->seed;
     m.pixel = pixel;
     m.frame = p->frame;
-    m.sample = sample;
+    /* each spatial round its own chains: round r's stream ids follow round r-1's
+     * (round 0: the sample itself, as with one round) */
+    m.sample = sample + p->spatial_round * p->samples_per_pixel;
     m.cfg = mutation_config(p);
     return m;
 }
