@@ -2,7 +2,7 @@
 ("Several spatial rounds and the adaptive walk").
 
 For each configuration, ``clrestir covariance SCENE --mutations 0,1`` (16 seeds, 8
-frames, 64x64, reference 1024 spp) in the aggressive regime of issue 16 (constant MIS,
+frames, 96x96, reference 1024 spp, pixel centres) in the aggressive regime of issue 16 (constant MIS,
 history cap 100, 8 neighbours in r = 6 px, on-read mutation) or with the default
 knobs, with ``--spatial-rounds`` 1 or 2 and the fixed or the adaptive walk scale; a run
 whose ``covariance.csv`` already exists in OUT is reused. Prints one Markdown row per
@@ -47,7 +47,10 @@ def main():
     ap.add_argument("--scene", default="cornell-box")
     ap.add_argument("--seeds", type=int, default=16)
     ap.add_argument("--frames", type=int, default=8)
-    ap.add_argument("--resolution", default="64x64")
+    ap.add_argument("--resolution", default="96x96")
+    ap.add_argument("--pixel-filter", default="centre",
+                    help="centre (default here, as in the on-read table: with the box filter the MSE columns are "
+                         "dominated by the emitter's edge pixels, whose coverage noise no reuse touches) | box")
     ap.add_argument("--only", default=None, help="comma-separated indices into CONFIGS to run")
     ap.add_argument("--no-run", action="store_true", help="only tabulate the runs already in OUT")
     a = ap.parse_args()
@@ -62,7 +65,8 @@ def main():
                 continue
             cmd = [sys.executable, "-m", "clrestir.cli.main", "covariance", a.scene, "--mutations", "0,1",
                    "--seeds", str(a.seeds), "--frames", str(a.frames), "--resolution", a.resolution,
-                   "--reference-spp", "1024", "--spatial-rounds", str(rounds), "-o", str(d), *extra]
+                   "--reference-spp", "1024", "--spatial-rounds", str(rounds), "--pixel-filter", a.pixel_filter,
+                   "-o", str(d), *extra]
             if regime == "aggressive":
                 cmd += AGGRESSIVE
             subprocess.run(cmd, check=True)

@@ -183,6 +183,7 @@ class Toy:
         p["mutation_independent_prob"] = knobs.get("independent_prob", 0.0)
         p["mutation_hop_prob"] = knobs.get("hop_prob", 0.0)
         p["mutation_kernel"] = C["CLR_STEP_EXPONENTIAL"] if knobs.get("exponential") else C["CLR_STEP_GAUSSIAN"]
+        p["mutation_step_mode"] = C["CLR_STEP_MODE_ADAPTIVE"] if knobs.get("adaptive") else C["CLR_STEP_MODE_FIXED"]
         p["test_flags"] = knobs.get("test_flags", 0)
         p["mutation_visibility"] = int(knobs.get("visibility", False))
         sbuf = cl.Buffer(ctx, MF.READ_ONLY | MF.COPY_HOST_PTR, hostbuf=surf)

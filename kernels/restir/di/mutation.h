@@ -140,6 +140,14 @@
  * chain targeting p-hat_q before GRIS reads it: the mutation pass's argument, with
  * domain supp p-hat_q unchanged; its MIS weight reads p-hat_q(Y_0) from `target` and
  * the neighbours' p-hat_i(Y_0) from the mutated point.
+ * Several spatial rounds (spatial_rounds > 1, pipeline.py): round r reads round r-1's
+ * output, and its on-read chains mutate the copies they borrow from it. A round's
+ * output at pixel i is an unbiased contribution-weight pair for D_i = supp p-hat_i
+ * (GRIS over inputs whose canonical covers D_i), with `target` = p-hat_i(Y), so (a)
+ * and (b) apply to round r's inputs exactly as to round 1's; the chains of round r
+ * draw from their own streams (the round enters the stream id, read_mutation), so a
+ * round's chains are independent of the earlier rounds' random numbers that produced
+ * their inputs.
  * Negative control CLR_TEST_READ_MIXED_TARGET: the acceptance uses one pixel's p-hat
  * and the W update the other's (W' = W p-hat_2(X)/p-hat_2(Y)); then, as above,
  * E[f(Y) W'] = int p-hat_2(x) int K(x, y) f(y) / p-hat_2(y) dy dx, which is int f only
