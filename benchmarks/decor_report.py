@@ -24,21 +24,26 @@ from pathlib import Path
 AGGRESSIVE = ["--mis", "constant", "--temporal-cap", "100", "--spatial-neighbors", "8", "--spatial-radius", "6",
               "--mutation-placement", "on-read"]
 ADAPTIVE = ["--mutation-step-mode", "adaptive", "--mutation-step", "0.5"]
-#: (regime, spatial rounds, proposal, extra options)
+IP9 = ["--mutation-independent-prob", "0.9"]
+#: (regime, spatial rounds, proposal, tag of the run folder, extra options)
 CONFIGS = [
-    ("aggressive", 1, "fixed", []),
-    ("aggressive", 2, "fixed", []),
-    ("aggressive", 1, "adaptive", ADAPTIVE),
-    ("aggressive", 2, "adaptive", ADAPTIVE),
-    ("default", 1, "fixed", []),
-    ("default", 1, "adaptive", ADAPTIVE),
-    ("default", 2, "fixed", []),
-    ("default", 2, "adaptive", ADAPTIVE),
+    ("aggressive", 1, "fixed", "fixed", []),
+    ("aggressive", 2, "fixed", "fixed", []),
+    ("aggressive", 1, "adaptive", "adaptive", ADAPTIVE),
+    ("aggressive", 2, "adaptive", "adaptive", ADAPTIVE),
+    ("default", 1, "fixed", "fixed", []),
+    ("default", 1, "adaptive", "adaptive", ADAPTIVE),
+    ("default", 2, "fixed", "fixed", []),
+    ("default", 2, "adaptive", "adaptive", ADAPTIVE),
+    ("aggressive", 1, "fixed, indep. 0.9", "fixed-ip09", IP9),
+    ("aggressive", 2, "fixed, indep. 0.9", "fixed-ip09", IP9),
+    ("aggressive", 1, "adaptive, indep. 0.9", "adaptive-ip09", ADAPTIVE + IP9),
+    ("default", 1, "adaptive, indep. 0.9", "adaptive-ip09", ADAPTIVE + IP9),
 ]
 
 
-def run_dir(out: Path, scene: str, regime: str, rounds: int, proposal: str) -> Path:
-    return out / f"{scene}-{regime[:3]}-r{rounds}-{proposal}"
+def run_dir(out: Path, scene: str, regime: str, rounds: int, tag: str) -> Path:
+    return out / f"{scene}-{regime[:3]}-r{rounds}-{tag}"
 
 
 def main():
@@ -58,8 +63,8 @@ def main():
     only = None if a.only is None else {int(i) for i in a.only.split(",")}
     lines = ["| regime | rounds | walk scale | corr k=0 | corr k=1 | k=1/k=0 ± (paired) | variance | MSE | "
              "blur MSE | OIDN MSE | shared k=1 | accept |", "|" + "---|" * 12]
-    for i, (regime, rounds, proposal, extra) in enumerate(CONFIGS):
-        d = run_dir(out, a.scene, regime, rounds, proposal)
+    for i, (regime, rounds, proposal, tag, extra) in enumerate(CONFIGS):
+        d = run_dir(out, a.scene, regime, rounds, tag)
         if not (d / "covariance.csv").is_file():
             if a.no_run or (only is not None and i not in only):
                 continue
