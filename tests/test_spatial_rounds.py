@@ -54,7 +54,7 @@ def test_spatial_rounds_mixed_target_is_rejected(setup):  # noqa: F811
 
 
 def test_second_round_reads_the_first(setup):  # noqa: F811
-    """Without temporal reuse a round adds the (capped-free) confidences of the pixel and
+    """Without temporal reuse a round adds the (uncapped) confidences of the pixel and
     its n neighbours: one round gives at most 1 + n, a second round reading the first's
     output sums 1 + n such reservoirs, so well over 1 + n where neighbours are valid. A
     second round that read the initial candidates again would stay at most 1 + n."""
