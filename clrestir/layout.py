@@ -336,6 +336,7 @@ SPATIAL_PARAMS = _s(
     ("mis", "uint", "CLR_MIS_CONSTANT, _BALANCE, _PAIRWISE or _DEFENSIVE_PAIRWISE"),
     ("normal_threshold", "float", "neighbour rejected if dot(n_q, n_r) < this"),
     ("depth_threshold", "float", "neighbour rejected if |d_q - d_r| > this * d_q"),
+    ("round", "uint", "which spatial reuse round this launch is (0 .. spatial_rounds-1): keys its random streams"),
 )
 
 MUTATION_PARAMS = _s(
@@ -349,6 +350,7 @@ MUTATION_PARAMS = _s(
     ("visibility", "uint", "1: the mutation target includes visibility (one shadow ray per step)"),
     ("step_kernel", "uint", "CLR_STEP_GAUSSIAN or CLR_STEP_EXPONENTIAL"),
     ("read_target", "uint", "on-read mutation: CLR_READ_TARGET_NEIGHBOR or _RECEIVER, | CLR_READ_CANONICAL"),
+    ("step_mode", "uint", "CLR_STEP_MODE_FIXED (walk scale = step) or CLR_STEP_MODE_ADAPTIVE (kernels/restir/di/mutation.h)"),
 )
 
 REFERENCE_PARAMS = _s(
@@ -437,6 +439,8 @@ CONSTANTS = {
     "CLR_MIS_DEFENSIVE_PAIRWISE": 3,
     "CLR_STEP_GAUSSIAN": 0,
     "CLR_STEP_EXPONENTIAL": 1,
+    "CLR_STEP_MODE_FIXED": 0,
+    "CLR_STEP_MODE_ADAPTIVE": 1,
     "CLR_PIXEL_FILTER_CENTRE": 0,
     "CLR_PIXEL_FILTER_BOX": 1,
     "CLR_TEST_NO_HASTINGS": 1,
@@ -445,6 +449,7 @@ CONSTANTS = {
     "CLR_TEST_SHARED_JITTER": 8,  # box filter: pixel 0's ray offset for every pixel (one offset per frame)
     "CLR_TEST_READ_MIXED_TARGET": 16,  # on-read chain: accept with one pixel's p-hat, update W with the other's
     "CLR_TEST_READ_NO_RESTRICT": 32,  # on-read-receiver chain without the indicator 1[p-hat_i > 0]
+    "CLR_TEST_ADAPTIVE_AT_STATE": 64,  # adaptive walk scale from the current point, without the Hastings ratio
     "CLR_READ_TARGET_NEIGHBOR": 0,
     "CLR_READ_TARGET_RECEIVER": 1,
     "CLR_READ_CANONICAL": 2,  # bit of MutationParams.read_target: mutate the receiver's own sample too

@@ -108,10 +108,13 @@ def render_origin(scene: Scene) -> np.ndarray:
 
 def frame_bytes(settings: RenderSettings) -> int:
     """Device bytes of the per-pixel buffers: 2 G-buffers, 3 reservoir buffers of R
-    samples, the image and the reference's two accumulators."""
+    samples (4 with several spatial rounds), the image and the reference's two
+    accumulators."""
     w, h = settings.resolution
+    nres = 3 + (settings.spatial_rounds > 1)
     return w * h * (
-        2 * layout.SURFACE.dtype.itemsize + 3 * settings.samples_per_pixel * layout.RESERVOIR.dtype.itemsize + 16 * 3
+        2 * layout.SURFACE.dtype.itemsize + nres * settings.samples_per_pixel * layout.RESERVOIR.dtype.itemsize
+        + 16 * 3
     )
 
 

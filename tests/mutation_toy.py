@@ -179,6 +179,7 @@ class Toy:
         m["independent_prob"] = knobs.get("independent_prob", 0.0)
         m["hop_prob"] = knobs.get("hop_prob", 0.0)
         m["step_kernel"] = C["CLR_STEP_EXPONENTIAL"] if knobs.get("exponential") else C["CLR_STEP_GAUSSIAN"]
+        m["step_mode"] = C["CLR_STEP_MODE_ADAPTIVE"] if knobs.get("adaptive") else C["CLR_STEP_MODE_FIXED"]
         p["test_flags"] = knobs.get("test_flags", 0)
         m["visibility"] = int(knobs.get("visibility", False))
         rbuf = upload(self.device, res, MF.READ_WRITE)

@@ -8,7 +8,8 @@ neighbour's result is a global barrier:
     gbuffer -> initial_candidates -> temporal_reuse -> mutate -> spatial_reuse -> shade
 
 (``mutation_placement`` moves the mutate pass; ``on-read`` replaces it by chains run
-inside spatial reuse on every borrowed copy, kernel ``spatial_reuse_mutate``.)
+inside spatial reuse on every borrowed copy, kernel ``spatial_reuse_mutate``;
+``spatial_rounds`` > 1 repeats spatial reuse, each round reading the last one's output.)
 
 Reservoir ring (RTXDI-style, three buffers): ``work`` holds the initial
 candidates and is updated in place by temporal reuse and the mutation pass (both
@@ -53,6 +54,37 @@ class ReSTIRDI:
         self.work = cl.Buffer(ctx, MF.READ_WRITE, res_bytes)
         self.final = [cl.Buffer(ctx, MF.READ_WRITE, res_bytes) for _ in range(2)]
         self.image = cl.Buffer(ctx, MF.READ_WRITE, h.pixels * 16)
+        self._spatial_scratch = None  # spatial_rounds > 1 only (allocated on first use)
+
+    def _spatial_rounds(self, f, surf, final, n_items, on_read, events):
+        """``spatial_rounds`` spatial passes, RTXDI-style ping-pong: round 1 reads
+        ``work``, round r reads round r-1's output, and the last round writes ``final``
+        (the rounds alternate between ``final`` and a scratch buffer, counted back from
+        the last). Each round is the one-round pass with its own random streams
+        (``SpatialParams.round``): a reservoir out of a round is an unbiased
+        contribution-weight pair for its pixel's target domain, which is all the next
+        round's GRIS (and on-read chains) need of an input; confidences add per round
+        as in one round (the next frame's temporal cap bounds them). With on-read
+        mutation every round mutates the copies it borrows."""
+        h = self.host
+        rounds = h.settings.spatial_rounds
+        if rounds > 1 and self._spatial_scratch is None:
+            self._spatial_scratch = cl.Buffer(h.device.context, MF.READ_WRITE,
+                                              h.pixels * h.settings.samples_per_pixel * layout.RESERVOIR.dtype.itemsize)
+        src = self.work
+        for r in range(rounds):
+            dst = final if (rounds - 1 - r) % 2 == 0 else self._spatial_scratch
+            if rounds > 1:  # one round: the parameters as written, the same bits as before rounds existed
+                h._write_params(f, {"spatial.round": r})
+            name = "spatial" if r == 0 else f"spatial_{r + 1}"
+            if on_read:  # every borrowed copy mutated by the receiver's chain (restir/di/mutation.h)
+                events[name] = h._run(passes.SPATIAL_MUTATE, n_items, surfaces=surf, reservoirs=src, out=dst,
+                                      stats=self._mut_stats)
+            else:
+                events[name] = h._run(passes.SPATIAL, n_items, surfaces=surf, reservoirs=src, out=dst)
+            src = dst
+        if rounds > 1:
+            h._write_params(f)
 
     def _read_mutation_stats(self) -> np.ndarray:
         st = layout.MUTATION_STATS.zeros(1)
@@ -89,12 +121,7 @@ class ReSTIRDI:
         if s.mutation_placement == "after-temporal":
             self._mutate(h.surfaces[cur], self.work, ev)
         on_read = s.mutation_placement.startswith("on-read") and s.mutations > 0
-        if on_read:  # every borrowed copy mutated by the receiver's chain (restir/di/mutation.h)
-            ev["spatial"] = h._run(passes.SPATIAL_MUTATE, n_items, surfaces=h.surfaces[cur],
-                                   reservoirs=self.work, out=self.final[cur], stats=self._mut_stats)
-        else:
-            ev["spatial"] = h._run(passes.SPATIAL, n_items, surfaces=h.surfaces[cur], reservoirs=self.work,
-                                   out=self.final[cur])
+        self._spatial_rounds(f, h.surfaces[cur], self.final[cur], n_items, on_read, ev)
         if s.mutation_placement == "after-spatial":
             self._mutate(h.surfaces[cur], self.final[cur], ev)
         ev["shade"] = h._run(passes.SHADE, h.pixels, surfaces=h.surfaces[cur], reservoirs=self.final[cur],

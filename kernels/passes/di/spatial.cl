@@ -32,7 +32,9 @@ inline void spatial_item(__global const Bvh8Node* nodes, __global const Triangle
         out[item] = r0;
         return;
     }
-    Rng rng = rng_init_sub(params->seed, pixel, params->frame, CLR_PASS_SPATIAL, sample);
+    /* spatial round r > 0 (integrators/di.py ping-pong): fresh streams after round r-1's */
+    Rng rng = rng_init_sub(params->seed, pixel, params->frame, CLR_PASS_SPATIAL,
+                           sample + spatial->round * params->samples_per_pixel);
     /* Direction of offset i: angle i * golden + rot, stepped by a fixed rotation
      * (one sincos per pixel instead of one per neighbour). */
     float cs, sn = sincos(CLR_TWO_PI * rng_next(&rng), &cs);
@@ -57,7 +59,7 @@ inline void spatial_item(__global const Bvh8Node* nodes, __global const Triangle
         nres[n] = sample * pixels + q;
         ++n;
     }
-    ReadMutation rm = on_read ? read_mutation(params, mutation, pixel, sample) : read_mutation_off();
+    ReadMutation rm = on_read ? read_mutation(params, mutation, pixel, sample, spatial->round) : read_mutation_off();
     out[item] = gris_combine_mutated(r0, sp, surfaces, reservoirs, nsurf, nres, n, params->cam_origin.xyz, INFINITY,
                                      spatial->mis, lights, alias, params->light_count, &rng, rm, nodes, tris,
                                      proposals, accepts, errors);
