@@ -140,7 +140,7 @@
  * chain targeting p-hat_q before GRIS reads it: the mutation pass's argument, with
  * domain supp p-hat_q unchanged; its MIS weight reads p-hat_q(Y_0) from `target` and
  * the neighbours' p-hat_i(Y_0) from the mutated point.
- * Several spatial rounds (spatial_rounds > 1, pipeline.py): round r reads round r-1's
+ * Several spatial rounds (spatial_rounds > 1, integrators/di.py): round r reads round r-1's
  * output, and its on-read chains mutate the copies they borrow from it. A round's
  * output at pixel i is an unbiased contribution-weight pair for D_i = supp p-hat_i
  * (GRIS over inputs whose canonical covers D_i), with `target` = p-hat_i(Y), so (a)
