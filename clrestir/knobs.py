@@ -114,6 +114,11 @@ KNOBS: tuple[Knob, ...] = (
     Knob("depth_threshold", 0.1, "reuse needs |d_q - d_r| <= this * d_q", low=0.0, high=INF, param="depth_threshold"),
     Knob("pixel_filter", "box", "box (mean over the pixel's area: jittered primary rays) | centre (one ray "
          "through the pixel centre)", choices=PIXEL_FILTERS, param="pixel_filter"),
+    Knob("max_depth", 5, "path integrators: longest path, in segments from the eye (Mitsuba's max_depth: 1 emitters "
+         "seen, 2 direct light, 3 one indirect bounce, ...); cost ~ max_depth rays per sample; DI ignores it", low=1,
+         high=64, param="max_depth"),
+    Knob("indirect_only", False, "path integrators: leave out paths of 1 and 2 segments (emitters seen, direct light)",
+         param="indirect_only"),
     Knob("device", None, "OpenCL device spec (see clrestir.device)"),
 )
 

@@ -266,6 +266,10 @@ FRAME_PARAMS = _s(
     ("prev_jitter", "float2", "box filter: the previous frame's Halton point (its G-buffer's offsets)"),
     ("hide_emitters", "uint", "reference estimator: 1 leaves out the emission seen at the primary hit"),
     ("mutation_read_target", "uint", "on-read mutation: CLR_READ_TARGET_NEIGHBOR or _RECEIVER, | CLR_READ_CANONICAL (kernels/restir/di/mutation.h)"),
+    ("max_depth", "uint", "path integrators: longest path in segments (Mitsuba's max_depth: 1 emitters seen, 2 direct, ...)"),
+    ("indirect_only", "uint", "path integrators: 1 drops the paths of 1 and 2 segments (emission seen and direct light)"),
+    ("rr_depth", "uint", "path reference: Russian roulette from the vertex this many segments from the eye on; 0 off"),
+    ("pad_path", "uint", "padding to a multiple of 16 bytes"),
 )
 
 # Anomaly counters in the device error buffer (one uint each, atomically incremented).
@@ -305,6 +309,7 @@ RNG_STREAMS = {
     "CLR_PASS_TEST": 7,
     "CLR_PASS_PIXEL": 8,  # box filter, a ray's point in its pixel: sub 0 the reference's samples, sub 1 the G-buffer's rotation
     "CLR_PASS_READ_MUTATION": 9,  # on-read mutation chains inside spatial reuse
+    "CLR_PASS_PATH_REFERENCE": 15,  # the path tracer (passes/path/reference.cl): sub = the sample's index in its launch
 }
 
 #: Bits of CLR_LIGHT_KINDS (which kinds of light a scene has; clrestir.lights.light_kinds_mask).
@@ -339,6 +344,8 @@ CONSTANTS = {
     "CLR_TEST_SHARED_JITTER": 8,  # box filter: pixel 0's ray offset for every pixel (one offset per frame)
     "CLR_TEST_READ_MIXED_TARGET": 16,  # on-read chain: accept with one pixel's p-hat, update W with the other's
     "CLR_TEST_READ_NO_RESTRICT": 32,  # on-read-receiver chain without the indicator 1[p-hat_i > 0]
+    "CLR_TEST_PATH_NO_MIS": 1 << 12,  # path reference: light and BSDF strategies both weighted 1 (direct light counted twice)
+    "CLR_TEST_PATH_EXTRA_NEE": 1 << 13,  # path reference: NEE also at the last vertex (paths of max_depth + 1 segments)
     "CLR_READ_TARGET_NEIGHBOR": 0,
     "CLR_READ_TARGET_RECEIVER": 1,
     "CLR_READ_CANONICAL": 2,  # bit of mutation_read_target: mutate the receiver's own sample too

@@ -113,3 +113,10 @@ REFERENCE = Pass("reference", "passes/reference.cl", "reference",
                  writes=frozenset({"surfaces", "sum", "sum_sq", "errors"}), optional=frozenset(TEXTURES))
 
 DI_PASSES = (GBUFFER, INITIAL, TEMPORAL, MUTATE, SPATIAL, SPATIAL_MUTATE, SHADE, REFERENCE)
+
+# The path reference (kernels/passes/path/): traces every sample's camera ray itself.
+PATH_REFERENCE = Pass("path_reference", "passes/path/reference.cl", "path_reference",
+                      ("nodes", "blocks", "tris", "shading", "materials", *TEXTURES, "lights", "alias", "sum", "sum_sq",
+                       *COMMON),
+                      writes=frozenset({"sum", "sum_sq", "errors"}), optional=frozenset(TEXTURES))
+PATH_PASSES = (PATH_REFERENCE,)

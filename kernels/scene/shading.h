@@ -22,18 +22,17 @@ typedef struct {
     int valid; /* 0 for a primary miss */
 } ShadingPoint;
 
-/* `eye` is the camera position of the frame the surface was rendered in: the
- * temporal input's target uses the previous frame's eye (docs/algorithm.md §2.3). */
-inline ShadingPoint shading_point(__global const Surface* s, float3 eye)
+/* `wo`: the unit direction to the viewer (any eye, or the previous vertex of a path:
+ * passes/path/reference.cl); shading_point below is this with wo towards `eye`. */
+inline ShadingPoint shading_point_towards(Surface g, float3 wo)
 {
     ShadingPoint sp;
-    Surface g = *s;
     sp.valid = g.triangle >= 0;
     sp.p = g.position.xyz;
     sp.ng = g.geo_normal.xyz;
     sp.offset = g.geo_normal.w;
     sp.ns = g.shading_normal.xyz;
-    sp.wo = sp.valid ? normalize(eye - sp.p) : (float3)(0.0f, 0.0f, 1.0f);
+    sp.wo = sp.valid ? wo : (float3)(0.0f, 0.0f, 1.0f);
     /* the material's BSDF kind, metallic and roughness ride in the G-buffer's w lanes */
     sp.m = bsdf_params((uint)g.shading_normal.w, g.base_color.xyz, g.base_color.w, g.emission.w);
     sp.depth = g.depth;
@@ -43,6 +42,14 @@ inline ShadingPoint shading_point(__global const Surface* s, float3 eye)
     sp.b = b;
     sp.lo = (float3)(dot(sp.wo, t), dot(sp.wo, b), dot(sp.wo, sp.ns));
     return sp;
+}
+
+/* `eye` is the camera position of the frame the surface was rendered in: the
+ * temporal input's target uses the previous frame's eye (docs/algorithm.md §2.3). */
+inline ShadingPoint shading_point(__global const Surface* s, float3 eye)
+{
+    Surface g = *s;
+    return shading_point_towards(g, g.triangle >= 0 ? normalize(eye - g.position.xyz) : (float3)(0.0f, 0.0f, 1.0f));
 }
 
 /* wi in the shading point's tangent frame. */
