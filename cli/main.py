@@ -334,18 +334,38 @@ def render(scene, output, aov, every_frame, exposure, gbuffer_only, **kw):
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
 @click.option("--frame", type=click.IntRange(min=0), default=0, show_default=True, help="camera of this frame")
 @click.option("--exposure", type=float, default=0.0)
+@click.option("--integrator", type=click.Choice(["direct", "path"]), default="direct", show_default=True,
+              help="direct: emitted + direct light (light+BSDF MIS); path: a path tracer with NEE and MIS at every "
+                   "vertex, paths up to --max-depth segments")
+@click.option("--rr-depth", type=click.IntRange(min=0), default=0, show_default=True,
+              help="path: Russian roulette from the vertex this many segments from the eye on (0: off, as a "
+                   "reference should be)")
+@knob_option("max_depth")
+@knob_option("indirect_only")
 @knob_option("pixel_filter")
 @scene_options
-def reference(scene, spp, output, seed, frame, exposure, **kw):
-    """Reference estimator: independent light+BSDF MIS sampling, no reuse."""
+def reference(scene, spp, output, seed, frame, exposure, integrator, rr_depth, **kw):
+    """Reference estimator: independent samples, no reuse (mean and stderr per pixel)."""
     from tqdm import tqdm
 
     from clrestir.imageio import rgb_channels, write_exr, write_png
     from clrestir.pipeline import Renderer
 
+    if integrator == "direct":  # the path-only options would be silently ignored
+        given = [o for o, v in (("--max-depth", kw.get("max_depth")), ("--indirect-only", kw.get("indirect_only")),
+                                ("--rr-depth", rr_depth or None)) if v is not None]
+        if given:
+            raise ClrestirError(f"{given[0]}: only with --integrator path")
     path, sc, settings = load_scene_and_settings(scene, kw)
     exr, png = _output_paths(output, path, "-reference")
-    r = Renderer(sc, settings.replace(mutations=0))
+    if integrator == "path":
+        from clrestir.integrators.path import PathReference
+
+        r = PathReference(sc, settings)
+        run = dict(rr_depth=rr_depth)
+    else:
+        r = Renderer(sc, settings.replace(mutations=0))
+        run = {}
     _describe_device(r)
     bar = tqdm(total=spp, desc="spp", file=sys.stderr, disable=None)
     state = {"done": 0}
@@ -354,13 +374,18 @@ def reference(scene, spp, output, seed, frame, exposure, **kw):
         bar.update(done - state["done"])
         state["done"] = done
 
-    mean, stderr = r.reference(spp, seed=seed, frame=frame, on_batch=on_batch)
+    mean, stderr = r.reference(spp, seed=seed, frame=frame, on_batch=on_batch, **run)
     bar.close()
     chans = rgb_channels(mean.astype(np.float32))
     chans.update(rgb_channels(stderr.astype(np.float32), "stderr"))
     write_exr(exr, chans)
     write_png(png, mean, exposure)
-    click.echo(f"wrote {exr} and {png} ({spp} spp)", err=True)
+    errs = {k: v for k, v in r.error_totals.items() if v}
+    if errs:
+        click.echo(f"warning: device anomaly counters: {errs}", err=True)
+    what = (f", path, max depth {settings.max_depth}{', indirect only' if settings.indirect_only else ''}"
+            if integrator == "path" else "")
+    click.echo(f"wrote {exr} and {png} ({spp} spp{what})", err=True)
 
 
 @cli.command()
