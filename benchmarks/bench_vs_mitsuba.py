@@ -30,7 +30,19 @@ Camera: ``perspective`` with the same origin/target/up, vertical fov, resolution
 ``box`` pixel filter, ``independent`` sampler. Integrator ``direct`` (1 emitter + 1
 BSDF sample per spp, MIS), which estimates the same emitted + direct radiance.
 
+Path peer (``--integrator path``): our path reference (clrestir.integrators.path) against
+Mitsuba 3's ``path`` integrator with the same ``max_depth`` (Mitsuba's convention is
+ours), ``rr_depth`` beyond the maximum (no Russian roulette on either side), both box-
+filtering the pixel, the emitters seen directly hidden on both sides (``hide_emitters``:
+their pixels' area coverage only adds noise). Where a scene's materials do not map
+exactly it is compared in a variant that does (``EXACT_VARIANTS``: veach-mis with its
+dielectric plates made metallic, since principled's diffuse is Disney's). Agreement is
+a two-sided z-test per 4 x 4 block and channel with standard errors measured on both
+sides (ours from the per-pixel sample variance, Mitsuba's from independent renders),
+alpha = 0.01 Sidak over all blocks and channels (``path_peer``).
+
 Usage: python benchmarks/bench_vs_mitsuba.py [--resolution 128] [--scenes a,b]
+       python benchmarks/bench_vs_mitsuba.py --integrator path --max-depth 4 --scenes cornell-box,veach-mis
 """
 
 from __future__ import annotations
@@ -98,16 +110,28 @@ def smith_ratio(roughness: float, theta_o_deg: float, theta_i_deg: float) -> flo
     return float(1.0 + lo * li / (1.0 + lo + li))
 
 
-def mitsuba_scene_dict(scene, resolution, spp: int, folder: Path, frame: int = 0, hide_emitters=False) -> dict:
+def path_integrator(max_depth: int, hide_emitters: bool = False) -> dict:
+    """Mitsuba's ``path`` with our max_depth (the same convention: 1 = emitters seen
+    directly, 2 = direct light, ...) and rr_depth beyond it, so Russian roulette never
+    applies (checked 2026-12-17: rr_depth 5 and 1000 give identical images at max_depth 4
+    for one seed)."""
+    return {"type": "path", "max_depth": int(max_depth), "rr_depth": int(max_depth) + 1,
+            "hide_emitters": bool(hide_emitters)}
+
+
+def mitsuba_scene_dict(scene, resolution, spp: int, folder: Path, frame: int = 0, hide_emitters=False,
+                       integrator: dict | None = None) -> dict:
     """A Mitsuba 3 scene dict for our ``Scene`` (mapping in the module docstring);
-    meshes are written as PLY files (one per material) into ``folder``."""
+    meshes are written as PLY files (one per material) into ``folder``. ``integrator``
+    replaces the default ``direct`` (e.g. ``path_integrator``)."""
     import mitsuba as mi
 
     cam = scene.camera_at(frame)
     w, h = resolution
     d = {
         "type": "scene",
-        "integrator": {"type": "direct", "emitter_samples": 1, "bsdf_samples": 1, "hide_emitters": hide_emitters},
+        "integrator": integrator or {"type": "direct", "emitter_samples": 1, "bsdf_samples": 1,
+                                     "hide_emitters": hide_emitters},
         "sensor": {
             "type": "perspective", "fov": float(cam.fov), "fov_axis": "y", "near_clip": 1e-3, "far_clip": 1e4,
             "to_world": mi.ScalarTransform4f().look_at(origin=list(cam.origin), target=list(cam.target),
@@ -202,6 +226,94 @@ def prune_unused_materials(scene):
     return scene
 
 
+def _metal_plates(scene):
+    """veach-mis with each plate metallic 1 (base colour and roughness kept): at metallic
+    1 principled and ours are the same GGX lobe with Schlick Fresnel (module docstring;
+    Smith term within 0.5 % below 80 deg at the roughest plate, 0.316)."""
+    for m in scene.materials:
+        if m.name.startswith("plate"):
+            m.metallic = 1.0
+    return scene
+
+
+#: Scenes whose materials do not map exactly to Mitsuba, and the variant compared instead.
+EXACT_VARIANTS = {"veach-mis": _metal_plates}
+BLOCK = 4
+
+
+def peer_scene(name: str):
+    """Shipped scene ``name`` as both renderers see it: unused materials dropped, frame 0's
+    static camera, and its exact-material variant where it has one (EXACT_VARIANTS)."""
+    from clrestir import sweep
+
+    scene = prune_unused_materials(sweep.load_sweep_scene(name))
+    scene.camera = scene.camera_at(0)
+    scene.camera_path = None
+    return EXACT_VARIANTS.get(name, lambda s: s)(scene)
+
+
+def block_z(ours, theirs, block: int = BLOCK) -> np.ndarray:
+    """z of (ours - theirs) per block x block tile and channel (flat array): tile means
+    of (mean, stderr) pairs (H, W, 3), standard errors from the per-pixel ones (pixels
+    are independent in both renders). A tile without variance on either side gives 0 if
+    the means are equal, else inf."""
+    (a, sa), (b, sb) = ours, theirs
+    h, w, c = a.shape
+
+    def tiles(x):
+        return x[:h - h % block, :w - w % block].reshape(h // block, block, w // block, block, c).mean(axis=(1, 3))
+
+    diff = tiles(a) - tiles(b)
+    se = np.sqrt(tiles(sa**2) / block**2 + tiles(sb**2) / block**2)
+    return np.where(se > 0, diff / np.where(se > 0, se, 1.0), np.where(diff == 0, 0.0, np.inf)).ravel()
+
+
+def z_critical(tests: int, alpha: float = 0.01) -> float:
+    """Two-sided normal quantile at family-wise ``alpha`` over ``tests`` (Sidak)."""
+    from scipy import stats
+
+    return float(stats.norm.isf((1.0 - (1.0 - alpha) ** (1.0 / tests)) / 2))
+
+
+def mitsuba_mean_se(d: dict, spp: int, runs: int, seed: int = 100) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and standard error per pixel over ``runs`` independent renders of ``spp``."""
+    imgs = np.array([mitsuba_render(d, spp, seed=seed + k)[0] for k in range(runs)])
+    return imgs.mean(axis=0), imgs.std(axis=0, ddof=1) / np.sqrt(runs)
+
+
+def path_peer(name: str, max_depth: int, resolution=(32, 32), our_spp: int = 1024, mi_spp: int = 64,
+              mi_runs: int = 16, folder: Path | None = None, device=None, test_flags: int = 0, theirs=None,
+              seed: int = 7) -> dict:
+    """Our path reference against Mitsuba's ``path`` on ``peer_scene(name)``: both means
+    with standard errors, the block z statistics (``block_z``) and the critical value at
+    alpha = 0.01 (Sidak over every block and channel). ``theirs`` reuses a Mitsuba
+    (mean, se) pair; ``test_flags`` renders a deliberately wrong kernel variant
+    (negative controls)."""
+    from clrestir.integrators.path import PathReference
+
+    if theirs is None:
+        set_variant()  # before any work: a missing Mitsuba fails in a second
+    scene = peer_scene(name)
+    st = RenderSettings(resolution=tuple(resolution), pixel_filter="box", max_depth=max_depth)
+    ref = PathReference(scene, st, device)
+    ref.test_flags = test_flags
+    t0 = time.perf_counter()
+    ours = ref.reference(our_spp, seed=seed)
+    ours_s = time.perf_counter() - t0
+    mi_s = 0.0
+    if theirs is None:
+        with tempfile.TemporaryDirectory() as tmp:
+            d = mitsuba_scene_dict(scene, resolution, mi_spp, Path(folder or tmp),
+                                   integrator=path_integrator(max_depth))
+            t0 = time.perf_counter()
+            theirs = mitsuba_mean_se(d, mi_spp, mi_runs)
+            mi_s = time.perf_counter() - t0
+    z = block_z(ours, theirs)
+    ratio = float(metrics.luminance(ours[0]).sum() / metrics.luminance(theirs[0]).sum())
+    return {"ours": ours, "theirs": theirs, "z": z, "crit": z_critical(z.size), "ratio": ratio,
+            "errors": dict(ref.error_totals), "ours_s": ours_s, "mitsuba_s": mi_s}
+
+
 def bench_scene(name: str, resolution=(128, 128), spps=(1, 2, 4, 8, 16), converged_spp=1024,
                 ref_spp=1024, settings: RenderSettings | None = None, repeats: int = 3, out=print) -> dict:
     """Run the comparison on one scene; returns the measured rows and the agreement."""
@@ -265,6 +377,12 @@ def main(argv=None):
     ap.add_argument("--resolution", type=int, default=128)
     ap.add_argument("--spp", default="1,2,4,8,16")
     ap.add_argument("--converged-spp", type=int, default=1024)
+    ap.add_argument("--integrator", choices=("direct", "path"), default="direct",
+                    help="path: the path reference against Mitsuba's path (agreement only, no timings)")
+    ap.add_argument("--max-depth", type=int, default=4)
+    ap.add_argument("--our-spp", type=int, default=1024, help="path: our samples per pixel")
+    ap.add_argument("--mitsuba-spp", type=int, default=64, help="path: Mitsuba's spp per independent render")
+    ap.add_argument("--mitsuba-runs", type=int, default=16, help="path: independent Mitsuba renders")
     args = ap.parse_args(argv)
     try:
         variant, skipped = optional.mitsuba_variant()
@@ -273,6 +391,17 @@ def main(argv=None):
         return 1
     if skipped:  # the fallback is slower: say why it was taken, since the timings depend on it
         print(f"bench_vs_mitsuba: using Mitsuba {variant} ({skipped})", file=sys.stderr)
+    if args.integrator == "path":
+        res = (args.resolution, args.resolution)
+        print(f"| scene | max depth | blocks x channels | max abs z | z crit (alpha 0.01 Sidak) | ours/Mitsuba "
+              f"(luminance) | agree |\n|---|---|---|---|---|---|---|")
+        for name in args.scenes.split(","):
+            r = path_peer(name, args.max_depth, res, args.our_spp, args.mitsuba_spp, args.mitsuba_runs)
+            zmax = float(np.abs(r["z"]).max())
+            print(f"| {name}{' (exact variant)' if name in EXACT_VARIANTS else ''} | {args.max_depth} | "
+                  f"{r['z'].size} | {zmax:.2f} | {r['crit']:.2f} | {r['ratio']:.4f} | "
+                  f"{'yes' if zmax < r['crit'] else 'NO'} |", flush=True)
+        return 0
     for name in args.scenes.split(","):
         bench_scene(name, (args.resolution, args.resolution), tuple(int(s) for s in args.spp.split(",")),
                     args.converged_spp, args.converged_spp)

@@ -18,6 +18,17 @@ here, makes ours brighter by 1 + L(wo) L(wi) / (1 + L(wo) + L(wi)) (bench.smith_
 block), while at roughness 0.7 it reaches +2.7 % (wo 80, wi 45 deg) — a scene with
 such a material would need that factor in the comparison.
 
+Path tracing (``test_path_*``): our path reference against Mitsuba's ``path`` with the
+same max_depth and rr_depth beyond it (bench.path_peer), both box-filtering the pixel at
+the test resolution, on cornell-box (Lambert only), cornell-box-glossy (the metal block
+as above) and veach-mis in its exact-material variant (bench.EXACT_VARIANTS: metallic
+plates). Emitters stay visible on both sides: Mitsuba 3.9's ``hide_emitters`` makes
+emitters invisible to camera rays (the ray passes through the light), ours only drops
+their emission, so the two differ where an emitter is seen. Same z-test (4 x 4 blocks,
+every channel, alpha = 0.01 Sidak per test); negative control: our kernel without MIS
+weights (CLR_TEST_PATH_NO_MIS: direct light counted by both strategies), rejected by the
+same test against the same Mitsuba images.
+
 Negative controls the same test must reject: the old behaviour (our walls through
 the metallic-roughness model at metallic 0, roughness 1, as every material was once
 any was glossy) against Mitsuba's ``diffuse``; and a mapping error on the metal (GGX
@@ -31,7 +42,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from clrestir import sweep
+from clrestir import layout, sweep
 from clrestir.pipeline import Renderer
 from clrestir.settings import RenderSettings
 from conftest import ROOT
@@ -172,3 +183,40 @@ def test_negative_control_metal_mapping_error_is_rejected(glossy, tmp_path):
             m.roughness = m.roughness**2
     zs = _block_z(ours, _mitsuba(bench, wrong, tmp_path), {"metallic-roughness": regions["metallic-roughness"]})
     assert np.abs(zs["metallic-roughness"]).max() >= _z_crit(zs), np.abs(zs["metallic-roughness"])
+
+
+# ----------------------------------------------------------------------------- path tracing
+PATH_RES = (32, 32)
+PATH_SPP = 1024  # ours, per pixel
+PATH_MI_SPP, PATH_MI_RUNS = 64, 16
+
+
+def _path_peer_and_control(device, name, depth, tmp_path):
+    """bench.path_peer for our reference and for the NO_MIS control, against the same
+    Mitsuba images."""
+    bench = _bench()
+    good = bench.path_peer(name, depth, PATH_RES, PATH_SPP, PATH_MI_SPP, PATH_MI_RUNS, folder=tmp_path, device=device)
+    bad = bench.path_peer(name, depth, PATH_RES, PATH_SPP, device=device, theirs=good["theirs"],
+                          test_flags=layout.CONSTANTS["CLR_TEST_PATH_NO_MIS"])
+    return good, bad
+
+
+def _check_path_peer(good, bad, name):
+    assert not any(good["errors"].values()), good["errors"]
+    z = np.abs(good["z"])
+    assert z.size >= 64 and np.isfinite(z).all()
+    assert z.max() < good["crit"], (name, f"max |z| {z.max():.2f} >= {good['crit']:.2f}",
+                                    f"ours/Mitsuba {good['ratio']:.4f}")
+    assert np.abs(bad["z"]).max() >= bad["crit"], (name, "NO_MIS control passed", np.abs(bad["z"]).max())
+
+
+def test_path_mitsuba_agrees_on_the_cornell_box(device, mitsuba, tmp_path):
+    good, bad = _path_peer_and_control(device, "cornell-box", 3, tmp_path)
+    _check_path_peer(good, bad, "cornell-box")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name,depth", [("cornell-box", 5), ("cornell-box-glossy", 4), ("veach-mis", 3)])
+def test_path_mitsuba_agrees(device, mitsuba, tmp_path, name, depth):
+    good, bad = _path_peer_and_control(device, name, depth, tmp_path)
+    _check_path_peer(good, bad, name)
