@@ -277,3 +277,35 @@ def test_the_error_counter_counts(device):
     with np.errstate(invalid="ignore", over="ignore"):
         mean, _ = ref.reference(8, seed=1)
     assert ref.error_totals["NAN_RADIANCE"] > 0
+
+
+# ----------------------------------------------------------------------------- the indirect-light scene
+def indirect_share_exceeds(device, name, share, spp=128, depth=8):
+    """One-sided z-test (alpha = ALPHA) that the indirect light (paths of 3 .. depth
+    segments) is more than ``share`` of the image's emitted + reflected light, from the
+    image means of indirect_only(depth) (I) and path(2) (D, independent seeds): rejects
+    I <= share / (1 - share) D. Returns (decision, I, D)."""
+    sc = shipped(name)
+    sc.camera = sc.camera_at(0)
+    sc.camera_path = None
+    ref = PathReference(sc, RenderSettings(resolution=(32, 24), max_depth=depth, indirect_only=True), device)
+    mi, si = ref.reference(spp, seed=41)
+    ref.set_settings(ref.settings.replace(max_depth=2, indirect_only=False))
+    md, sd = ref.reference(spp, seed=42)
+    assert not any(ref.error_totals.values()), ref.error_totals
+    lum = np.array([0.2126, 0.7152, 0.0722])
+    n = mi.shape[0] * mi.shape[1]
+    i, d = float((mi @ lum).mean()), float((md @ lum).mean())
+    se_i, se_d = np.sqrt(((si @ lum) ** 2).sum()) / n, np.sqrt(((sd @ lum) ** 2).sum()) / n  # pixels independent
+    k = share / (1 - share)
+    z = (i - k * d) / np.hypot(se_i, k * se_d)
+    return bool(z > stats.norm.isf(ALPHA)), i, d
+
+
+def test_door_ajar_is_lit_indirectly(device):
+    """scenes/door-ajar: more than 90 % of what the camera sees is indirect light; the same
+    test on the Cornell box (direct light dominates there) does not find it."""
+    ok, i, d = indirect_share_exceeds(device, "door-ajar", 0.9)
+    assert ok, (i, d)
+    ok, i, d = indirect_share_exceeds(device, "cornell-box", 0.9)
+    assert not ok, (i, d)

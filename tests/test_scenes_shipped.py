@@ -12,7 +12,7 @@ from clrestir.errors import SceneError
 from clrestir.scene import generators, load_scene
 from clrestir.scene.catalog import scene_stats, scenes_root, shipped_scenes
 
-NAMES = {"cornell-box", "cornell-box-glossy", "cornell-many-lights", "city-lights", "glossy-sweep",
+NAMES = {"cornell-box", "cornell-box-glossy", "cornell-many-lights", "city-lights", "door-ajar", "glossy-sweep",
          "large", "veach-mis"}
 SHAPE_TRIANGLES = {"quad": lambda s: 2, "box": lambda s: 12, "disk": lambda s: s.get("segments", 64),
                    "sphere": lambda s: 20 * 4 ** s.get("subdivisions", 4)}
@@ -253,6 +253,38 @@ def test_veach_mis_numbers(loaded):
         assert n[1] > 0 and n @ (cam - centre) > 0  # faces up and towards the camera
         assert mats[t["material"]]["base_color"] == [0.07, 0.09, 0.13] and mats[t["material"]]["metallic"] == 0
     assert s.camera.fov == 28.0 and s.resolution == (768, 512)
+
+
+def test_door_ajar_numbers(loaded):
+    """The door is 0.9 m wide and open 12 degrees about its hinge; the partition covers its
+    plane except the 0.9 x 2.1 m opening; the one emitter faces the ceiling from the lit
+    room, where the camera cannot see it (every eye-to-lamp segment crosses the partition
+    outside the opening). How much of the light is indirect: test_path_reference.py."""
+    doc, s = loaded["door-ajar"]
+    shapes_ = doc["shapes"]
+    door = next(t for t in shapes_ if t["material"] == "door")
+    u = np.asarray(door["edge_u"])
+    assert np.linalg.norm(u) == pytest.approx(0.9, abs=1e-6) and u[1] == 0
+    assert math.degrees(math.atan2(u[0], u[2])) == pytest.approx(12.0, abs=1e-4)
+    assert door["corner"] == [4.0, 0.0, 2.0] and door["edge_v"] == [0.0, 2.1, 0.0]
+    partition = [t for t in shapes_ if t["kind"] == "quad" and t["material"] == "wall"
+                 and all(np.asarray(t["corner"])[0] + np.asarray([t["edge_u"][0], t["edge_v"][0]]) == 4.0)]
+    area = sum(float(np.linalg.norm(np.cross(t["edge_u"], t["edge_v"]))) for t in partition)
+    assert len(partition) == 3 and area == pytest.approx(2.5 * 5.0 - 0.9 * 2.1, rel=1e-9)
+    em = emissive_mask(s)
+    assert s.emissive_triangle_count == 2 and len(s.lights) == 0
+    c, n, a = tri_geometry(s, em)
+    assert np.allclose(n, [0, 1, 0], atol=1e-6) and np.all(c[:, 0] > 4.0) and np.all(c[:, 1] < 2.5)
+    eye = np.asarray(s.camera.origin)
+    assert eye[0] < 4.0 and s.camera.target[0] <= 4.0
+    lamp = s.positions[s.indices[em]].reshape(-1, 3)
+    g = np.linspace(0, 1, 9)
+    pts = [lamp.min(0) + (lamp.max(0) - lamp.min(0)) * (x, 0, z) for x in g for z in g]
+    for q in pts:
+        t = (4.0 - eye[0]) / (q[0] - eye[0])
+        y, z = eye[1] + t * (q[1] - eye[1]), eye[2] + t * (q[2] - eye[2])
+        assert not (0.0 <= y <= 2.1 and 2.0 <= z <= 2.9), q  # not through the opening
+    assert s.render_settings["max_depth"] == 8
 
 
 def test_large_scene_about_a_million_triangles():
