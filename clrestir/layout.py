@@ -3,7 +3,7 @@
 Each struct is declared once here as a list of fields with explicit padding; from it
 we derive the numpy dtype used on the host and the C declaration used by the kernels
 (``clr_layout.h``, generated when a program is built and never committed).
-``tests/test_layout.py`` checks every struct against the device's own ``sizeof`` and
+``tests/host/test_layout.py`` checks every struct against the device's own ``sizeof`` and
 ``offsetof``.
 
 Only 4-byte scalars, ``float4``/``uint4``/``int4`` and fixed arrays of 4-byte scalars
@@ -197,7 +197,7 @@ MUTATION_STATS = _s(
 SURFACE = _s(
     "Surface",
     "G-buffer entry: the primary hit of a pixel. shading_normal.w = the material's bsdf (CLR_BSDF_*) as a float.",
-    ("position", "float4", "world-space hit point; w = hit distance t along the primary ray"),
+    ("position", "float4", "render-space hit point (world minus Renderer.world_origin); w = hit distance t along the primary ray"),
     ("geo_normal", "float4", "geometric normal (unit), facing the camera ray; w: ray origin offset (bvh_hit_point)"),
     ("shading_normal", "float4", "interpolated shading normal (unit), same hemisphere as geo_normal"),
     ("base_color", "float4", "linear RGB albedo; w = metallic"),
@@ -298,7 +298,7 @@ STRUCTS: tuple[Struct, ...] = (
 
 #: Counter-based RNG stream ids, one per stage (kernels/common/rng.h): distinct, so no
 #: two stages ever draw the same numbers, and below 16, since rng_init_sub packs
-#: pass | (sub << 4) (tests/test_layout.py checks both).
+#: pass | (sub << 4) (tests/host/test_layout.py checks both).
 RNG_STREAMS = {
     "CLR_PASS_INITIAL": 1,
     "CLR_PASS_TEMPORAL": 2,

@@ -31,13 +31,14 @@ import pytest
 from scipy import stats
 
 from clrestir import layout
+from clrestir.metrics import LUMINANCE_WEIGHTS
 from clrestir.integrators.path import PathReference
 from clrestir.pipeline import Renderer
 from clrestir.scene import load_scene, shapes
 from clrestir.scene.catalog import shipped_scenes
 from clrestir.scene.model import Camera, Material, PunctualLight
 from clrestir.settings import RenderSettings
-from stat_tools import block_means, block_se, sidak
+from stat_tools import block_means, block_se, sidak_z
 from toy_scenes import build
 
 ALPHA = 0.01
@@ -57,7 +58,7 @@ def block_z(a, b):
 
 def rejects(z) -> bool:
     """Whether the family of block tests rejects equality at ALPHA (Sidak)."""
-    return bool(np.max(np.abs(z)) >= stats.norm.isf(sidak(ALPHA, z.size) / 2))
+    return bool(np.max(np.abs(z)) >= sidak_z(ALPHA, z.size))
 
 
 def shipped(name):
@@ -293,7 +294,7 @@ def indirect_share_exceeds(device, name, share, spp=128, depth=8):
     ref.set_settings(ref.settings.replace(max_depth=2, indirect_only=False))
     md, sd = ref.reference(spp, seed=42)
     assert not any(ref.error_totals.values()), ref.error_totals
-    lum = np.array([0.2126, 0.7152, 0.0722])
+    lum = LUMINANCE_WEIGHTS
     n = mi.shape[0] * mi.shape[1]
     i, d = float((mi @ lum).mean()), float((md @ lum).mean())
     se_i, se_d = np.sqrt(((si @ lum) ** 2).sum()) / n, np.sqrt(((sd @ lum) ** 2).sum()) / n  # pixels independent

@@ -19,7 +19,7 @@ import pyopencl as cl
 from .. import knobs, layout, passes, program
 from ..device import Device, get_device
 from ..errors import ClrestirError
-from ..pipeline import LOCAL_SIZE, camera_vectors
+from ..pipeline import LOCAL_SIZE, camera_vectors, render_origin
 from ..scene.model import Scene
 from ..scene_data import SceneData
 from ..settings import RenderSettings
@@ -31,17 +31,23 @@ class PathReference:
     """Path-traced reference images of one scene on one device.
 
     ``settings`` supplies the resolution, ``pixel_filter``, ``max_depth`` and
-    ``indirect_only`` (the ReSTIR knobs are unused). ``error_totals`` sums the device
+    ``indirect_only`` (the ReSTIR knobs are unused). ``data``: the scene already on the
+    device (a ``Renderer``'s ``data`` for the same scene and ``recentre``), else uploaded
+    here. ``error_totals`` sums the device
     anomaly counters over every launch; ``test_flags`` (CLR_TEST_PATH_* bits) selects
     deliberately wrong kernel variants, for negative-control tests only.
     """
 
     def __init__(self, scene: Scene, settings: RenderSettings | None = None, device: Device | None = None,
-                 data: SceneData | None = None):
+                 data: SceneData | None = None, recentre: bool = True):
         self.settings = (settings or RenderSettings()).validate()
         self.device = device or get_device(self.settings.device)
-        self.scene = scene
-        self.data = data or SceneData(self.device, scene)
+        # Render space as clrestir.pipeline.Renderer's (a scene far from the origin moved
+        # near it, exactly: pipeline.render_origin), so that ``data`` may be a Renderer's
+        # SceneData of the same scene and both see the same bits.
+        self.world_origin = render_origin(scene) if recentre else np.zeros(3)
+        self.scene = scene.translated(-self.world_origin)
+        self.data = data or SceneData(self.device, self.scene)
         self.program = program.build(self.device, [passes.PATH_REFERENCE.file], self.data.features)
         self._names = passes.PATH_REFERENCE.signature(self.program.kernel(passes.PATH_REFERENCE.kernel))
         self._params_host = layout.FRAME_PARAMS.zeros(1)
