@@ -154,10 +154,12 @@ KNOBS: tuple[Knob, ...] = (
          param=("temporal.depth_threshold", "spatial.depth_threshold")),
     Knob("pixel_filter", "box", "box (mean over the pixel's area: jittered primary rays) | centre (one ray "
          "through the pixel centre)", choices=PIXEL_FILTERS, param="params.pixel_filter"),
-    Knob("max_depth", 3, "longest path in vertices after the camera, Mitsuba's convention: 1 emitters seen, "
-         "2 direct light, 3 one indirect bounce (pt only); cost ~ depth rays per pixel", low=1,
-         high=CONSTANTS["CLR_PT_MAX_DEPTH"]),
-    Knob("indirect_only", False, "leave out paths of length 1 and 2 (emitters seen and direct light; pt only)"),
+    Knob("max_depth", 3, "path integrators (pt, reference --integrator path): longest path, in segments from the "
+         "eye (Mitsuba's max_depth: 1 emitters seen, 2 direct light, 3 one indirect bounce, ...); cost ~ max_depth "
+         "rays per sample; pt allows up to " + str(CONSTANTS["CLR_PT_MAX_DEPTH"]) + "; DI ignores it", low=1,
+         high=64, param="path.max_depth"),
+    Knob("indirect_only", False, "path integrators: leave out paths of 1 and 2 segments (emitters seen, direct light)",
+         param="path.indirect_only"),
     Knob("device", None, "OpenCL device spec (see clrestir.device)"),
 )
 

@@ -353,6 +353,17 @@ MUTATION_PARAMS = _s(
     ("step_mode", "uint", "CLR_STEP_MODE_FIXED (walk scale = step) or CLR_STEP_MODE_ADAPTIVE (kernels/restir/di/mutation.h)"),
 )
 
+PATH_PARAMS = _s(
+    "PathParams",
+    "The path reference (passes/path/reference.cl; kernel argument `path`).",
+    ("spp", "uint", "samples per pixel in this launch"),
+    ("hide_emitters", "uint", "1 leaves out the emission seen at the primary hit (paths of 1 segment)"),
+    ("max_depth", "uint", "longest path in segments (Mitsuba's max_depth: 1 emitters seen, 2 direct, ...)"),
+    ("indirect_only", "uint", "1 drops the paths of 1 and 2 segments (emission seen and direct light)"),
+    ("rr_depth", "uint", "Russian roulette from the vertex this many segments from the eye on; 0 off"),
+    ("pad0", "uint", "padding"),
+)
+
 REFERENCE_PARAMS = _s(
     "ReferenceParams",
     "The reference estimator (passes/reference.cl; kernel argument `reference`).",
@@ -370,7 +381,8 @@ PARAMS: dict[str, Struct] = {
     "spatial": SPATIAL_PARAMS,
     "mutation": MUTATION_PARAMS,
     "reference": REFERENCE_PARAMS,
-    "pt_params": PT_PARAMS,  # ReSTIR PT's passes (filled by clrestir.integrators.pt)
+    "pt_params": PT_PARAMS,
+    "path": PATH_PARAMS,  # the path reference (clrestir.integrators.path)  # ReSTIR PT's passes (filled by clrestir.integrators.pt)
 }
 
 # Anomaly counters in the device error buffer (one uint each, atomically incremented).
@@ -413,6 +425,7 @@ RNG_STREAMS = {
     "CLR_PASS_READ_MUTATION": 9,  # on-read mutation chains inside spatial reuse
     "CLR_PASS_PT_PATH": 10,  # ReSTIR PT: a path's replayable primary-sample-space numbers
     "CLR_PASS_PT_RESAMPLE": 11,  # ReSTIR PT: resampling coin flips (never the path's own numbers)
+    "CLR_PASS_PATH_REFERENCE": 15,  # the path tracer (passes/path/reference.cl): sub = the sample's index in its launch
 }
 
 #: Bits of CLR_LIGHT_KINDS (which kinds of light a scene has; clrestir.lights.light_kinds_mask).
@@ -450,6 +463,8 @@ CONSTANTS = {
     "CLR_TEST_READ_MIXED_TARGET": 16,  # on-read chain: accept with one pixel's p-hat, update W with the other's
     "CLR_TEST_READ_NO_RESTRICT": 32,  # on-read-receiver chain without the indicator 1[p-hat_i > 0]
     "CLR_TEST_ADAPTIVE_AT_STATE": 64,  # adaptive walk scale from the current point, without the Hastings ratio
+    "CLR_TEST_PATH_NO_MIS": 1 << 12,  # path reference: light and BSDF strategies both weighted 1 (direct light counted twice)
+    "CLR_TEST_PATH_EXTRA_NEE": 1 << 13,  # path reference: NEE also at the last vertex (paths of max_depth + 1 segments)
     "CLR_READ_TARGET_NEIGHBOR": 0,
     "CLR_READ_TARGET_RECEIVER": 1,
     "CLR_READ_CANONICAL": 2,  # bit of MutationParams.read_target: mutate the receiver's own sample too

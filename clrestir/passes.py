@@ -149,3 +149,10 @@ PT_SHADE = Pass("shade", "passes/pt/shade.cl", "pt_shade",
                 ("surfaces", "reservoirs", "image", *PT_COMMON),
                 writes=frozenset({"image", "errors"}))
 PT_PASSES = (PT_INITIAL, PT_TEMPORAL, PT_SPATIAL, PT_SHADE)
+
+# The path reference (kernels/passes/path/): traces every sample's camera ray itself.
+PATH_REFERENCE = Pass("path_reference", "passes/path/reference.cl", "path_reference",
+                      ("nodes", "blocks", "tris", "shading", "materials", *TEXTURES, "lights", "alias", "sum", "sum_sq",
+                       "path", *COMMON),
+                      writes=frozenset({"sum", "sum_sq", "errors"}), optional=frozenset(TEXTURES))
+PATH_PASSES = (PATH_REFERENCE,)

@@ -6,6 +6,7 @@ G-buffers and error counters).
                   reservoir ring, where the mutation pass goes
     pt.py         ReSTIR PT: path reservoirs, the hybrid shift, temporal and spatial reuse
     reference.py  the reference estimator (independent samples, no reuse)
+    path.py       the path-tracing reference (PathReference: NEE + BSDF sampling, MIS)
 
 ``INTEGRATORS`` maps the ``integrator`` knob's values (``clrestir.knobs.INTEGRATORS``)
 to the class that renders frames; ``Renderer`` makes the one its settings name. A new

@@ -70,6 +70,9 @@ class ReSTIRPT:
         s = h.settings
         if s.samples_per_pixel != 1:
             raise ClrestirError("samples-per-pixel: the pt integrator supports 1")
+        if s.max_depth > layout.CONSTANTS["CLR_PT_MAX_DEPTH"]:  # the path length's 4 bits in PathReservoir.flags
+            raise ClrestirError(f"max-depth: the pt integrator supports 1..{layout.CONSTANTS['CLR_PT_MAX_DEPTH']}, "
+                                f"got {s.max_depth}")
         need = pt_frame_bytes(s)
         if need > 0.8 * h.device.device.global_mem_size:
             raise ClrestirError(f"resolution {h.width}x{h.height} needs {need / 2**20:.0f} MiB of device memory; "
