@@ -28,12 +28,14 @@ SEEDS = 32  # the pilot stage
 MAX_SEEDS = 512
 ALPHA = 0.01
 MAX_MDE = 0.05  # the test must resolve a 5 % bias of the image mean
+REF_SPP = 512
+MAX_REF_SPP = 8192
 
 
 @pytest.mark.parametrize("pixel_filter", ["box", "centre"])
 @pytest.mark.parametrize(
     "name",
-    [pytest.param(n, marks=pytest.mark.slow) if n == "large" else n for n in sorted(SCENES)],
+    [pytest.param(n, marks=pytest.mark.slow) if n in ("large", "city-block") else n for n in sorted(SCENES)],
 )
 def test_shipped_scene_renders_plausibly(device, name, pixel_filter):
     scene = load_scene(SCENES[name])
@@ -57,7 +59,8 @@ def test_shipped_scene_renders_plausibly(device, name, pixel_filter):
             out.append(float(((img - emitted) @ LUM).mean()))
         return out
 
-    ref, ref_se = r.reference(512, seed=99, frame=settings.frames - 1, hide_emitters=True)
+    ref_spp = REF_SPP
+    ref, ref_se = r.reference(ref_spp, seed=99, frame=settings.frames - 1, hide_emitters=True)
     ref_mean = float((ref @ LUM).mean())
     assert ref_mean > 0, "the camera sees no lit surface at all"
     level = 1 - (1 - ALPHA) ** (1 / (2 * len(SCENES)))  # Sidak over the scenes and both filters
@@ -72,7 +75,16 @@ def test_shipped_scene_renders_plausibly(device, name, pixel_filter):
     assert not any(r.error_totals.values()), r.error_totals
     a = means.var(ddof=1) / n
     b = float(np.sum((ref_se @ LUM) ** 2)) / (ref.shape[0] * ref.shape[1]) ** 2  # pixels independent
-    dof = (a + b) ** 2 / (a**2 / (n - 1) + b**2 / (512 - 1))
+    if b > a / 4:
+        # Where independent sampling is much noisier than ReSTIR (lamp-hall: thousands of
+        # mostly occluded small lamps) the reference's own error would dominate se; b
+        # scales as 1/spp, so take enough spp for b <= a/4. Chosen from the two variances
+        # only, never from the means.
+        ref_spp = int(min(MAX_REF_SPP, REF_SPP * np.ceil(4 * b / a)))
+        ref, ref_se = r.reference(ref_spp, seed=99, frame=settings.frames - 1, hide_emitters=True)
+        ref_mean = float((ref @ LUM).mean())
+        b = float(np.sum((ref_se @ LUM) ** 2)) / (ref.shape[0] * ref.shape[1]) ** 2
+    dof = (a + b) ** 2 / (a**2 / (n - 1) + b**2 / (ref_spp - 1))
     t_crit = stats.t.isf(level / 2, dof)
     se = np.sqrt(a + b)
     t = (means.mean() - ref_mean) / se

@@ -13,7 +13,8 @@ from clrestir.scene import generators, load_scene
 from clrestir.scene.catalog import scene_stats, scenes_root, shipped_scenes
 
 NAMES = {"cornell-box", "cornell-box-glossy", "cornell-many-lights", "city-lights", "glossy-sweep",
-         "large", "veach-mis"}
+         "large", "veach-mis", "lamp-hall", "city-block"}
+BIG = ("large", "city-block")  # ~1 M triangles each: loaded by their own tests
 SHAPE_TRIANGLES = {"quad": lambda s: 2, "box": lambda s: 12, "disk": lambda s: s.get("segments", 64),
                    "sphere": lambda s: 20 * 4 ** s.get("subdivisions", 4)}
 CORNELL_TRIANGLES = 2 * 4 + 8 + 2 + 2 * 10  # floor/back/left/right, ceiling around the light, light, 2 blocks
@@ -25,8 +26,8 @@ def by_name():
 
 @pytest.fixture(scope="module")
 def loaded():
-    """Every shipped scene except `large`, loaded once (large has its own test)."""
-    return {n: (tomllib.loads(s.path.read_text()), load_scene(s.path)) for n, s in by_name().items() if n != "large"}
+    """Every shipped scene except the ~1 M-triangle ones, loaded once (they have their own tests)."""
+    return {n: (tomllib.loads(s.path.read_text()), load_scene(s.path)) for n, s in by_name().items() if n not in BIG}
 
 
 def tri_geometry(scene, mask=None):
@@ -271,3 +272,125 @@ def test_generator_bad_param_is_one_line_scene_error(tmp_path):
         load_scene(f)
     msg = str(info.value)
     assert msg.startswith(f"{f}: generator.params.n: ") and "\n" not in msg
+
+
+# --------------------------------------------------------------------------- many-light scenes
+def _lamp_counts(bays, nave_rows, bulbs_per_string):
+    """The lamp hall's counts from its construction (clrestir.scene.many_light_scenes):
+    pillars every 3 m on two rows, partitions between bays on two sides, pendants every
+    1.5 m in ``nave_rows`` rows, 3 strings of bulbs per bay side, 4 sconces per pillar."""
+    length = 12 * bays
+    pillars = 2 * len(np.arange(1.5, length, 3.0))
+    pendants = nave_rows * len(np.arange(0.75, length, 1.5))
+    bulbs = bays * 2 * 3 * bulbs_per_string
+    return {"pillars": pillars, "partitions": 2 * (bays - 1), "pendants": pendants, "bulbs": bulbs,
+            "sconces": 4 * pillars}
+
+
+def test_lamp_hall_counts_and_lamps(loaded):
+    doc, s = loaded["lamp-hall"]
+    p = doc["generator"]["params"]
+    c = _lamp_counts(p["bays"], p["nave_rows"], p["bulbs_per_string"])
+    # room 6 quads; pillars and partitions boxes (12); shades open boxes (10); octahedra (8); sconce quads (2)
+    assert s.triangle_count == (12 + 12 * (c["pillars"] + c["partitions"]) + 10 * c["pendants"]
+                                + 8 * (c["pendants"] + c["bulbs"]) + 2 * c["sconces"])
+    em = emissive_mask(s)
+    assert s.emissive_triangle_count == 8 * (c["pendants"] + c["bulbs"]) + 2 * c["sconces"] >= 10_000
+    g = generators.GENERATORS["lamp_hall"](**p)
+    assert np.array_equal(s.positions, g.positions) and np.array_equal(s.material_ids, g.material_ids)
+    assert {k: g.stats[k] for k in c} == c
+    # Every lamp is inside the hall (x in [-12, 12], y in [0, 9], z in [0, 12 bays]).
+    centre, nrm, area = tri_geometry(s, em)
+    assert np.all(np.abs(centre[:, 0]) < 12) and np.all((centre[:, 1] > 0) & (centre[:, 1] < 9))
+    assert np.all((centre[:, 2] > 0) & (centre[:, 2] < 12 * p["bays"]))
+    # Power varies over about `decades` decades (log-uniform palette of 48).
+    lum = np.array([generators.luminance(s.materials[i].emission) for i in s.material_ids[em]])
+    assert 10 ** (p["decades"] / 2) < lum.max() / lum.min() <= 10 ** p["decades"] * (1 + 1e-9)
+    # Orientation: the sconces (the only 2-triangle lamps: area 0.02 m^2 each) face up.
+    sconce = np.isclose(area, 0.01, rtol=1e-4)
+    assert sconce.sum() == 2 * c["sconces"] and np.allclose(nrm[sconce], [0, 1, 0], atol=1e-6)
+
+
+def test_lamp_hall_shades_cover_the_pendants_upper_half(loaded):
+    doc, s = loaded["lamp-hall"]
+    em = emissive_mask(s)
+    centre, nrm, _ = tri_geometry(s, em)
+    pend = np.isclose(centre[:, 1], 5.5, atol=0.05)  # pendant bulbs hang at 5.5 m, bay bulbs at 2.8..4 m
+    assert pend.sum() == 8 * _lamp_counts(**{k: doc["generator"]["params"][k] for k in
+                                             ("bays", "nave_rows", "bulbs_per_string")})["pendants"]
+    up = pend & (nrm[:, 1] > 0)
+    assert up.sum() == pend.sum() // 2  # an octahedron: 4 of 8 faces look up
+    shade = s.material_ids == next(i for i, m in enumerate(s.materials) if m.name == "shade")
+    sc, sn, _ = tri_geometry(s, shade)
+    tops = sc[np.isclose(sn[:, 1], 1, atol=1e-6)]
+    # Every up-facing bulb face has a shade top 15..30 cm above it within the shade's 40 cm half-width.
+    for p in centre[up]:
+        d = tops - p
+        assert np.any((np.abs(d[:, 0]) < 0.4) & (np.abs(d[:, 2]) < 0.4) & (d[:, 1] > 0.15) & (d[:, 1] < 0.3)), p
+
+
+def test_lamp_hall_bays_are_walled_off(loaded):
+    doc, s = loaded["lamp-hall"]
+    bays = doc["generator"]["params"]["bays"]
+    plaster = next(i for i, m in enumerate(s.materials) if m.name == "plaster")
+    c, n, a = tri_geometry(s, s.material_ids == plaster)
+    # Partition faces facing +-z between bays (not the end walls at z = 0 and 12 bays).
+    inner = (np.abs(n[:, 2]) > 0.99) & (c[:, 2] > 1) & (c[:, 2] < 12 * bays - 1) & (a > 1)
+    for k in range(1, bays):
+        at = inner & (np.abs(c[:, 2] - 12 * k) < 0.2)
+        assert np.any(at & (c[:, 0] < -7.5)) and np.any(at & (c[:, 0] > 7.5)), k
+
+
+def test_lamp_hall_seeded_and_bad_param():
+    a, b = generators.GENERATORS["lamp_hall"](seed=3, bays=2), generators.GENERATORS["lamp_hall"](seed=3, bays=2)
+    assert np.array_equal(a.material_ids, b.material_ids)
+    assert not np.array_equal(a.material_ids, generators.GENERATORS["lamp_hall"](seed=4, bays=2).material_ids)
+    with pytest.raises(generators.GeneratorParamError) as info:
+        generators.GENERATORS["lamp_hall"](bays=0)
+    assert info.value.key == "bays"
+
+
+@pytest.fixture(scope="module")
+def city_block():
+    s = by_name()["city-block"]
+    return tomllib.loads(s.path.read_text()), load_scene(s.path)  # load and BVH times: benchmarks/sweep_report.py
+
+
+def test_city_block_a_million_triangles_and_100k_emitters(city_block):
+    doc, s = city_block
+    p = doc["generator"]["params"]
+    g = generators.GENERATORS["city_block"](**p)
+    st = g.stats
+    assert st["buildings"] == p["blocks"] ** 2
+    assert s.triangle_count == 2 + 12 * st["buildings"] + 14 * st["windows"]  # box; per window quad + sill
+    assert s.emissive_triangle_count == 2 * st["lit_windows"]
+    assert 0.9e6 < s.triangle_count < 1.2e6 and 0.9e5 < s.emissive_triangle_count < 1.2e5
+    assert np.array_equal(s.positions, g.positions) and np.array_equal(s.material_ids, g.material_ids)
+    assert s.positions.dtype == np.float32 and s.indices.dtype == np.int32
+    # Windows face horizontally away from the centre of the building they belong to.
+    c, n, a = tri_geometry(s, emissive_mask(s))
+    assert np.allclose(n[:, 1], 0, atol=1e-6) and a.sum() == pytest.approx(st["lit_windows"] * 1.4 * 1.6, rel=1e-4)
+    pitch, blocks = 24.0, p["blocks"]
+    home = (np.round(c[:, [0, 2]] / pitch + (blocks - 1) / 2) - (blocks - 1) / 2) * pitch
+    assert np.all(np.einsum("ij,ij->i", c[:, [0, 2]] - home, n[:, [0, 2]]) > 7.9)  # 8 m half-width + 2 cm
+    # Instanced: every building's height is one of the templates' (floors x 3.2 m).
+    concrete = s.material_ids == next(i for i, m in enumerate(s.materials) if m.name == "concrete")
+    y = s.positions[s.indices[concrete]][..., 1].astype(np.float64)
+    flat = (y.max(axis=1) == y.min(axis=1)) & (y.max(axis=1) > 0)  # roofs (floors are at y = 0)
+    assert flat.sum() == 2 * st["buildings"]
+    tops = set(np.round(y[flat, 0], 2))
+    assert tops <= set(np.round(np.array(st["template_floors"]) * 3.2, 2)) and len(tops) <= p["templates"]
+
+
+def test_city_block_renders(device, city_block):
+    """Smoke test at 32x18: the 1 M-triangle, 100 k-emitter scene builds (BVH, light
+    table), renders finite non-negative pixels with a clean error buffer, and sees
+    light (about 4 s; tests/test_scenes_render.py's check of the mean is `slow` for it)."""
+    from clrestir.pipeline import Renderer
+    from clrestir.settings import RenderSettings
+
+    _, s = city_block
+    r = Renderer(s, RenderSettings(resolution=(32, 18), frames=2, mutations=1), device)
+    img = r.render().image
+    assert np.isfinite(img).all() and (img >= 0).all() and img.mean() > 0
+    assert not any(r.error_totals.values()), r.error_totals

@@ -393,3 +393,8 @@ GENERATORS = {
     "city_lights": city_lights,
     "large": large,
 }
+
+# The many-light scenes live in their own module (it imports the helpers above).
+from clrestir.scene.many_light_scenes import city_block, lamp_hall  # noqa: E402
+
+GENERATORS.update({"lamp_hall": lamp_hall, "city_block": city_block})
