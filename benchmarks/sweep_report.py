@@ -15,11 +15,14 @@ Usage: python benchmarks/sweep_report.py [--resolution 128] [--frames 8] [--seed
                             out/speed-accuracy/<scene>/results.csv of an earlier run
        [--large-scene lamp-hall] [--large-resolution 512] [--large-reference-spp 512]
        [--no-large] [--scenes SCENE ...]   (a subset: printed, the doc is left alone)
+       [--equal-time-only]   only the EQUAL-TIME block (scenes with a target, MANY_GRID)
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
+import json
 import sys
 import time
 from pathlib import Path
@@ -40,6 +43,11 @@ SCENES = ("cornell-box", "cornell-many-lights", "city-lights", "lamp-hall", "cit
 # scene); scenes with fewer emitters have none.
 MANY_LIGHTS = 1000
 TARGETS = {"city-lights": 1.5}
+# The many-light scenes are slow to render on a CPU: their grid keeps the knobs that
+# matter there (constant MIS, biased where supports differ, never won a ratio above).
+MANY_GRID = {"initial_light_candidates": [4, 8, 32], "spatial_neighbors": [0, 4], "mutations": [0, 1],
+             "mis": ["pairwise"]}
+SCENE_GRIDS = {"lamp-hall": MANY_GRID, "city-block": MANY_GRID}
 # On the scenes with a target, also the one visibility knob there is: a shadow ray on
 # the initial pick (``visibility_reuse``), which is biased (the reuse weights ignore
 # it), so it is reported apart and never counted as meeting a target.
@@ -254,12 +262,21 @@ def equal_time_markdown(summary: list[dict], large: dict | None, args) -> str:
     for s in summary:
         d, b = s["defaults"], s["best"]
         target = s["target"]
+        if d is None:  # not swept (--equal-time-only: no target)
+            lines.append(f"| {s['name']} | {s['triangles']:,} | {s['emitters']:,} | {s['load_s']:.2f} | "
+                         f"{s['bvh_s']:.2f} | | | not swept (no target) | | | — |")
+            continue
         verdict = "—" if target is None else f"{target:g}x: " + ("met" if b["error_ratio"] >= target else "**not met**")
         lines.append(f"| {s['name']} | {s['triangles']:,} | {s['emitters']:,} | {s['load_s']:.2f} | {s['bvh_s']:.2f} | "
                      f"{d['ms_per_frame']:.1f} | {d['error_ratio']:.2f} | {b['config']} ({b['label']}) | "
                      f"{b['ms_per_frame']:.1f} | {b['error_ratio']:.2f} | {verdict} |")
+    grids = {json.dumps(s["grid"]): s["name"] for s in summary if s.get("grid")}
     lines += ["", "Defaults: `RenderSettings()` (N_L = 8, 1 BSDF candidate, temporal, 4 spatial neighbours, "
-              "pairwise MIS, 1 mutation). Best: the grid configuration with the highest ratio.", ""]
+              "pairwise MIS, 1 mutation). Best: the configuration of the scene's grid with the highest ratio "
+              "(grids: " + "; ".join(f"{', '.join(x['name'] for x in summary if json.dumps(x.get('grid')) == g)}: "
+                                    f"{len(list(itertools.product(*json.loads(g).values())))} configurations of "
+                                    + ", ".join(f"{k} = {'/'.join(map(str, v))}" for k, v in json.loads(g).items())
+                                    for g in grids) + ").", ""]
     vis = [s for s in summary if s.get("visibility")]
     if vis:
         lines += ["With `visibility_reuse` (a shadow ray on the initial pick; **biased**, so it meets no target), "
@@ -306,6 +323,9 @@ def main(argv=None):
     ap.add_argument("--no-large", action="store_true", help="skip the 512x512 equal-time rows")
     ap.add_argument("--scenes", nargs="+", choices=SCENES, default=list(SCENES),
                     help="a subset, to try the script: printed only, the doc is not rewritten")
+    ap.add_argument("--equal-time-only", action="store_true",
+                    help="only the EQUAL-TIME block: the scenes with a target swept with MANY_GRID, the "
+                         "diagnostics of every scene; the RESULTS block is left as it is")
     args = ap.parse_args(argv)
     img = ROOT / "docs" / "img"
     img.mkdir(parents=True, exist_ok=True)
@@ -315,12 +335,23 @@ def main(argv=None):
         out = Path(args.out) / name
         timing = scene_timings(name, args.resolution)
         diag = light_sampler_diagnostics(timing.pop("renderer"))
+        target = TARGETS.get(name, 3.0 if timing["emitters"] >= MANY_LIGHTS else None)
+        grid = SCENE_GRIDS.get(name, GRID)
+        if args.equal_time_only:
+            if target is None:
+                summary.append({"name": name, **timing, "defaults": None, "best": None, "target": None,
+                                "diagnostics": diag, "visibility": None, "grid": None})
+                print(f"{name}: load {timing['load_s']:.2f} s, BVH {timing['bvh_s']:.2f} s; diagnostics {diag}")
+                continue
+            grid = MANY_GRID
+            out = Path(args.out) / f"{name}-equal-time"
         if args.only is None or name in args.only:
-            rows = sweep.run_sweep(name, GRID, frames=args.frames, seeds=args.seeds,
+            rows = sweep.run_sweep(name, grid, frames=args.frames, seeds=args.seeds,
                                    resolution=(args.resolution, args.resolution), out_dir=out, base=RenderSettings(),
                                    reference_spp=args.reference_spp, workers=args.workers)
-            for kind in ("pareto", "stages"):
-                copy_file(out / f"{kind}.png", img / f"sweep-{name}-{kind}.png")
+            if not args.equal_time_only:
+                for kind in ("pareto", "stages"):
+                    copy_file(out / f"{kind}.png", img / f"sweep-{name}-{kind}.png")
             print(f"\n### {name}\n")
             print((out / "results.md").read_text())
         else:
@@ -328,7 +359,6 @@ def main(argv=None):
         defaults = default_row(name, args, args.resolution, args.reference_spp)
         best = best_config(rows)
         eff = max(rows, key=lambda r: r["efficiency"])
-        target = TARGETS.get(name, 3.0 if timing["emitters"] >= MANY_LIGHTS else None)
         print(f"most efficient: {eff['config']} ({eff['label']}): {eff['ms_per_frame']:.1f} ms/frame, "
               f"relMSE {eff['relmse']:.4g}, {eff['error_ratio']:.2f}x lower than independent sampling at equal time")
         print(f"{name}: defaults {defaults['error_ratio']:.2f}x, best {best['config']} ({best['label']}) "
@@ -343,12 +373,12 @@ def main(argv=None):
                                               reference_spp=args.reference_spp, workers=args.workers))
             print(f"{name}: visibility reuse (biased) best {vis['label']} {vis['error_ratio']:.2f}x")
         summary.append({"name": name, **timing, "defaults": defaults, "best": best, "target": target,
-                        "diagnostics": diag, "visibility": vis})
+                        "diagnostics": diag, "visibility": vis, "grid": grid, "configs": len(rows)})
     large = None
     if not args.no_large:
         name, res = args.large_scene, args.large_resolution
         best = next((s["best"] for s in summary if s["name"] == name), None)
-        if best is None:
+        if best is None:  # not swept (not among --scenes, or no target with --equal-time-only)
             raise SystemExit(f"--large-scene {name}: not among --scenes")
         rows = [("defaults", default_row(name, args, res, args.large_reference_spp))]
         rows.append((f"best at {args.resolution}x{args.resolution}: {best['label']}",
@@ -362,7 +392,12 @@ def main(argv=None):
     seconds = time.perf_counter() - t0
     cmd = "python benchmarks/sweep_report.py" + (" " + " ".join(argv if argv is not None else sys.argv[1:])).rstrip()
     equal_time = equal_time_markdown(summary, large, args)
-    if set(args.scenes) == set(SCENES):
+    if set(args.scenes) == set(SCENES) and args.equal_time_only:
+        from clrestir.atomic import write_text
+
+        head = f"\nGenerated by `{cmd.strip()}` in {seconds:.0f} s.\n\n"
+        write_text(DOC, replace_block(DOC.read_text(), EQ_BEGIN, EQ_END, head + equal_time))
+    elif set(args.scenes) == set(SCENES):
         write_doc(blocks, equal_time, cmd.strip(), seconds)
     else:
         print(equal_time)
