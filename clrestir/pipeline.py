@@ -1,21 +1,8 @@
-"""ReSTIR DI (``Renderer``): the per-frame pass order and the reservoir ring, over the
-scene on the device (``clrestir.scene_data.SceneData``), behind the interface every
-integrator offers (``clrestir.integrator.Integrator``).
-
-Pass order per frame (docs/algorithm.md §2; the passes are declared in passes.py), each a separate enqueue because every
-arrow that reads a neighbour's result is a global barrier:
-
-    gbuffer -> initial_candidates -> temporal_reuse -> mutate -> spatial_reuse -> shade
-
-(``mutation_placement`` moves the mutate pass; ``on-read`` replaces it by chains run
-inside spatial reuse on every borrowed copy, kernel ``spatial_reuse_mutate``.)
-
-Reservoir ring (RTXDI-style, three buffers): ``work`` holds the initial
-candidates and is updated in place by temporal reuse and the mutation pass (both
-read only their own pixel there); spatial reuse reads ``work`` at neighbours and
-writes this frame's ``final`` buffer, which the next frame's temporal reuse reads
-while spatial reuse writes the other ``final`` buffer. G-buffers alternate the same
-way (the temporal input's target needs the previous frame's surface).
+"""The renderer: the scene on the device (``clrestir.scene_data.SceneData``), the built
+program, the parameter structs, the pass launcher, the G-buffer ring and its AOVs, and
+the integrator that ``settings.integrator`` names (``clrestir.integrators``: ReSTIR DI,
+``integrators/di.py``; the reference estimator, ``integrators/reference.py``), behind
+the interface every integrator offers (``clrestir.integrator.Integrator``).
 """
 
 from __future__ import annotations
@@ -30,6 +17,7 @@ from .device import Device, get_device
 from .errors import ClrestirError
 from .scene.model import Camera, Scene
 from .integrator import FrameResult
+from .integrators import INTEGRATORS, Reference
 from .scene_data import SceneData
 from .settings import RenderSettings
 
@@ -91,13 +79,31 @@ def halton_point(frame: int) -> tuple[float, float]:
     Why one rotation per pixel, not one offset per frame for all pixels (TAA's choice,
     equally unbiased): a shared offset is a random number common to every pixel, so the
     errors of all pixels correlate even without any reuse (measured: mean neighbour
-    correlation 0.163 +- 0.024 without spatial reuse in tests/test_covariance.py, where
+    correlation 0.163 +- 0.024 without spatial reuse in tests/stats/test_covariance.py, where
     independent pixels must give ~0), which would mix into every correlation this
     project measures. Per-pixel offsets keep pixels without reuse independent; motion
     vectors then pick the previous pixel whose jittered sample is nearest
     (passes/gbuffer.cl history_motion), using the previous frame's offsets.
     """
     return _halton(frame + 1, 2), _halton(frame + 1, 3)
+
+
+def render_origin(scene: Scene) -> np.ndarray:
+    """The world point the renderer moves to the origin (see ``Renderer.__init__``): the
+    bounds' centre rounded to a multiple of G = 2^ceil(log2(diagonal)), in every
+    coordinate where that centre is at least 2G from the origin (zero elsewhere).
+
+    Why every subtraction x - o is then exact in float32: |x - o| <= diagonal/2 + G/2
+    <= G, while |x| >= 2G - G/2 > G. o is a multiple of G and x of its own float32
+    spacing u_x: if u_x <= G, x - o is a multiple of u_x smaller than |x|, so it has no
+    more significant bits than x; if u_x > G, x - o is a multiple of G no larger than G.
+    Representable either way."""
+    if not scene.indices.size:
+        return np.zeros(3)
+    lo, hi = (b.astype(np.float64) for b in scene.bounds())
+    g = 2.0 ** np.ceil(np.log2(max(float(np.linalg.norm(hi - lo)), 2.0**-60)))
+    centre = (lo + hi) / 2
+    return np.where(np.abs(centre) >= 2 * g, np.round(centre / g) * g, 0.0)
 
 
 def frame_bytes(settings: RenderSettings) -> int:
@@ -125,7 +131,8 @@ def check_memory(settings: RenderSettings, device: Device) -> None:
 
 
 class Renderer:
-    """ReSTIR DI with MCMC mutations over a frame sequence.
+    """ReSTIR DI with MCMC mutations over a frame sequence (``settings.integrator``
+    ``restir-di``, the default; the integrator itself: ``clrestir.integrators.di``).
 
     Each frame's estimate is unbiased for the pixels' emitted + direct light
     (radiance, W/(m^2 sr) per linear RGB channel; with ``pixel_filter="box"`` its
@@ -136,54 +143,88 @@ class Renderer:
     kernels/restir/di/gris.h for the conditions of each MIS mode.
     """
 
-    def __init__(self, scene: Scene, settings: RenderSettings | None = None, device: Device | None = None):
+    def __init__(self, scene: Scene, settings: RenderSettings | None = None, device: Device | None = None,
+                 recentre: bool = True):
         self.settings = (settings or RenderSettings()).validate()
         self.device = device or get_device(self.settings.device)
         check_memory(self.settings, self.device)
-        self.scene = scene
+        # Render space: a scene far from the world origin relative to its size (a city
+        # model in survey coordinates, the extremes scene at 1e5) is moved near it, so the
+        # float32 arithmetic of intersection and shading keeps its precision: at 1e5 the
+        # float32 spacing is 2^-7, and triangle edges, hence pixel coverage, moved by up to
+        # that much (+0.13 % image mean, z = 6, on the extremes scene at 1e5). The offset,
+        # world_origin, is the bounds' centre rounded to a multiple of a power of two
+        # G >= the scene's diagonal, so every subtraction is exact (render_origin says
+        # why), and a scene within 2G of the origin is not moved at all (its bits
+        # unchanged). Positions returned to the caller (gbuffer, aovs) are world space
+        # again. recentre=False keeps world space (tests of the kernels' far-from-origin
+        # arithmetic).
+        self.world_origin = render_origin(scene) if recentre else np.zeros(3)
+        self.scene = scene.translated(-self.world_origin)
         t0 = time.perf_counter()
-        self.data = SceneData(self.device, scene)
+        self.data = SceneData(self.device, self.scene)
         self.upload_s = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        self.program = program.build(self.device, list(dict.fromkeys(p.file for p in passes.DI_PASSES)),
-                                     self.data.features)
-        # every pass's declared arguments checked against its kernel's
-        self._signatures = {p: p.signature(self.program.kernel(p.kernel)) for p in passes.DI_PASSES}
-        self.build_s = time.perf_counter() - t0
-        self._params_host = layout.FRAME_PARAMS.zeros(1)
-        self._params = cl.Buffer(self.device.context, MF.READ_ONLY, self._params_host.nbytes)
+        self.build_s = 0.0
+        self._passes = ()
+        self._build(INTEGRATORS[self.settings.integrator])
+        # one buffer per parameter struct, bound by its kernel argument name (layout.PARAMS)
+        self._params = {name: cl.Buffer(self.device.context, MF.READ_ONLY, st.dtype.itemsize)
+                        for name, st in layout.PARAMS.items()}
         self._errors = cl.Buffer(self.device.context, MF.READ_WRITE, 4 * layout.CONSTANTS["CLR_ERR_COUNT"])
-        self._mut_stats = cl.Buffer(self.device.context, MF.READ_WRITE, layout.MUTATION_STATS.dtype.itemsize)
-        self._alloc()
-        self.frame = 0
+        self._alloc_surfaces()
         self.error_totals = {name: 0 for name in layout.ERRORS}
         # CLR_TEST_* bits: deliberately wrong kernel variants, for negative-control tests only.
         self.test_flags = 0
+        self.integrator = INTEGRATORS[self.settings.integrator](self)
+        self._reference = Reference(self)
+
+    def _build(self, integrator_cls) -> None:
+        """Build the program of the G-buffer pass, ``integrator_cls``'s passes and the
+        reference, unless it is built already."""
+        want = (passes.GBUFFER, *integrator_cls.PASSES, passes.REFERENCE)
+        if want == self._passes:
+            return
+        t0 = time.perf_counter()
+        self.program = program.build(self.device, list(dict.fromkeys(p.file for p in want)), self.data.features)
+        # every pass's declared arguments checked against its kernel's
+        self._signatures = {p: p.signature(self.program.kernel(p.kernel)) for p in want}
+        self._passes = want
+        self.build_s += time.perf_counter() - t0
 
     # ----------------------------------------------------------------- buffers
-    def _alloc(self):
+    def _alloc_surfaces(self):
         s = self.settings
         w, h = s.resolution
         self.width, self.height = w, h
         self.pixels = w * h
-        ctx = self.device.context
         check_memory(s, self.device)
-        res_bytes = self.pixels * s.samples_per_pixel * layout.RESERVOIR.dtype.itemsize
-        self.surfaces = [cl.Buffer(ctx, MF.READ_WRITE, self.pixels * layout.SURFACE.dtype.itemsize) for _ in range(2)]
-        self.work = cl.Buffer(ctx, MF.READ_WRITE, res_bytes)
-        self.final = [cl.Buffer(ctx, MF.READ_WRITE, res_bytes) for _ in range(2)]
-        self.image = cl.Buffer(ctx, MF.READ_WRITE, self.pixels * 16)
+        self.surfaces = [cl.Buffer(self.device.context, MF.READ_WRITE, self.pixels * layout.SURFACE.dtype.itemsize)
+                         for _ in range(2)]
         self._alloc_key = (w, h, s.samples_per_pixel)
 
+    # the integrator's frame counter and (ReSTIR DI) reservoir ring, as attributes of the renderer
+    frame = property(lambda self: self.integrator.frame,
+                     lambda self, f: setattr(self.integrator, "frame", f))
+    work = property(lambda self: self.integrator.work)
+    final = property(lambda self: self.integrator.final)
+    image = property(lambda self: self.integrator.image)
+
     def set_settings(self, settings: RenderSettings) -> None:
-        """Change runtime knobs; never rebuilds kernels. A new resolution or sample
-        count reallocates the per-pixel buffers and restarts the sequence."""
+        """Change runtime knobs; never rebuilds kernels (except for another
+        integrator). A new resolution or sample count reallocates the per-pixel buffers
+        and restarts the sequence."""
         settings.validate()
         check_memory(settings, self.device)
         old = self.settings
         self.settings = settings
-        if (settings.resolution[0], settings.resolution[1], settings.samples_per_pixel) != self._alloc_key:
-            self._alloc()
+        if settings.integrator != old.integrator:
+            self._build(INTEGRATORS[settings.integrator])
+            if (settings.resolution[0], settings.resolution[1], settings.samples_per_pixel) != self._alloc_key:
+                self._alloc_surfaces()
+            self.integrator = INTEGRATORS[settings.integrator](self)
+        elif (settings.resolution[0], settings.resolution[1], settings.samples_per_pixel) != self._alloc_key:
+            self._alloc_surfaces()
+            self.integrator.alloc()
             self.frame = 0
         elif settings.seed != old.seed:
             self.frame = 0
@@ -193,43 +234,42 @@ class Renderer:
         self.frame = 0
 
     # ----------------------------------------------------------------- params
-    def _write_params(self, cam_frame: int, **extra) -> None:
-        s = self.settings
-        p = self._params_host
+    def _param_values(self, cam_frame: int) -> dict:
+        """{"argument.field": value} of frame ``cam_frame``: the knob table's fields
+        (clrestir.knobs), then what the frame itself fixes (cameras, image, jitter)."""
         cur = camera_vectors(self.scene.camera_at(cam_frame), self.width, self.height)
         prev = camera_vectors(self.scene.camera_at(max(cam_frame - 1, 0)), self.width, self.height)
+        vals = knobs.param_values(self.settings, self.data.features)
         for k in ("origin", "forward", "right", "up"):
-            p[f"cam_{k}"] = cur[k]
-            p[f"prev_cam_{k}"] = prev[k]
-        # the previous frame's G-buffer was traced with its own offsets (frame 0 is its
-        # own "previous": no motion for a static camera)
-        p["jitter"] = halton_point(cam_frame)
-        p["prev_jitter"] = halton_point(max(cam_frame - 1, 0))
-        vals = dict(
-            knobs.frame_params(s),
-            width=self.width,
-            height=self.height,
-            frame=cam_frame,
-            light_count=self.data.light_count,
-            # BSDF candidates can only find triangle emitters
-            initial_bsdf_candidates=s.initial_bsdf_candidates if self.data.features["CLR_LIGHT_KINDS"] & 1 else 0,
-            sample_index=0,
-            spp=1,
-            test_flags=self.test_flags,
-            hide_emitters=0,
-            mutation_read_target=(layout.CONSTANTS["CLR_READ_TARGET_RECEIVER" if s.mutation_placement == "on-read-receiver"
-                                            else "CLR_READ_TARGET_NEIGHBOR"]
-                                  | (layout.CONSTANTS["CLR_READ_CANONICAL"] if s.mutation_placement == "on-read-all" else 0)),
-        )
-        vals.update(extra)
-        for k, v in vals.items():
-            p[k] = v
-        cl.enqueue_copy(self.device.queue, self._params, p)
+            vals[f"params.cam_{k}"] = cur[k]
+            vals[f"params.prev_cam_{k}"] = prev[k]
+        vals.update({
+            "params.width": self.width,
+            "params.height": self.height,
+            "params.frame": cam_frame,
+            "params.light_count": self.data.light_count,
+            "params.test_flags": self.test_flags,
+            # the previous frame's G-buffer was traced with its own offsets (frame 0 is its
+            # own "previous": no motion for a static camera)
+            "params.jitter": halton_point(cam_frame),
+            "params.prev_jitter": halton_point(max(cam_frame - 1, 0)),
+        })
+        return vals
+
+    def _write_params(self, cam_frame: int, overrides: dict | None = None) -> None:
+        """Fill every parameter struct for frame ``cam_frame`` (``overrides``:
+        {"argument.field": value} on top) and upload them; fields nothing names are 0."""
+        host = {name: st.zeros(1) for name, st in layout.PARAMS.items()}
+        for key, v in {**self._param_values(cam_frame), **(overrides or {})}.items():
+            arg, _, name = key.partition(".")
+            host[arg][name] = v
+        for name, h in host.items():
+            cl.enqueue_copy(self.device.queue, self._params[name], h)
 
     def _run(self, p: passes.Pass, n: int, **frame_buffers) -> cl.Event:
         """Launch pass ``p`` over ``n`` work items with the scene's buffers, the error
         buffer, the parameters and ``frame_buffers``, all bound by name."""
-        bufs = {**self.data.buffers, **frame_buffers, "errors": self._errors, "params": self._params}
+        bufs = {**self.data.buffers, **frame_buffers, "errors": self._errors, **self._params}
         names = self._signatures[p]
         gsize = ((n + LOCAL_SIZE - 1) // LOCAL_SIZE) * LOCAL_SIZE
         args = p.arguments(names, {k: v for k, v in bufs.items() if k in names or k in frame_buffers})
@@ -248,71 +288,13 @@ class Renderer:
             self.error_totals[k] += v
         return out
 
-    def _read_mutation_stats(self) -> np.ndarray:
-        st = layout.MUTATION_STATS.zeros(1)
-        cl.enqueue_copy(self.device.queue, st, self._mut_stats)
-        return st
-
     # ----------------------------------------------------------------- passes
     def _gbuffer(self, surf):
         return self._run(passes.GBUFFER, self.pixels, surfaces=surf)
 
-    def _mutate(self, surf, res, events):
-        s = self.settings
-        if s.mutations == 0:
-            return
-        events["mutation"] = self._run(passes.MUTATE, self.pixels * s.samples_per_pixel, surfaces=surf,
-                                       reservoirs=res, stats=self._mut_stats)
-
     def render_frame(self) -> FrameResult:
         """Render the next frame of the sequence; returns its image and timings."""
-        s, q = self.settings, self.device.queue
-        t0 = time.perf_counter()
-        f = self.frame
-        cur, prev = f % 2, (f + 1) % 2
-        n_items = self.pixels * s.samples_per_pixel
-        self._write_params(f)
-        self._clear_errors()
-        cl.enqueue_fill_buffer(q, self._mut_stats, np.uint32(0), 0, layout.MUTATION_STATS.dtype.itemsize)
-        ev = {}
-        ev["gbuffer"] = self._gbuffer(self.surfaces[cur])
-        ev["initial"] = self._run(passes.INITIAL, n_items, surfaces=self.surfaces[cur], reservoirs=self.work)
-        if s.mutation_placement == "before-temporal":
-            self._mutate(self.surfaces[cur], self.work, ev)
-        if s.temporal and f > 0:
-            ev["temporal"] = self._run(passes.TEMPORAL, n_items, surfaces=self.surfaces[cur],
-                                       prev_surfaces=self.surfaces[prev], prev_reservoirs=self.final[prev],
-                                       reservoirs=self.work)
-        if s.mutation_placement == "after-temporal":
-            self._mutate(self.surfaces[cur], self.work, ev)
-        on_read = s.mutation_placement.startswith("on-read") and s.mutations > 0
-        if on_read:  # every borrowed copy mutated by the receiver's chain (restir/di/mutation.h)
-            ev["spatial"] = self._run(passes.SPATIAL_MUTATE, n_items, surfaces=self.surfaces[cur],
-                                      reservoirs=self.work, out=self.final[cur], stats=self._mut_stats)
-        else:
-            ev["spatial"] = self._run(passes.SPATIAL, n_items, surfaces=self.surfaces[cur], reservoirs=self.work,
-                                      out=self.final[cur])
-        if s.mutation_placement == "after-spatial":
-            self._mutate(self.surfaces[cur], self.final[cur], ev)
-        ev["shade"] = self._run(passes.SHADE, self.pixels, surfaces=self.surfaces[cur], reservoirs=self.final[cur],
-                                image=self.image)
-        img = np.empty((self.pixels, 4), np.float32)
-        cl.enqueue_copy(q, img, self.image)
-        errors = self._read_errors()
-        acc = None
-        if "mutation" in ev or on_read:
-            props, accs = layout.mutation_counts(self._read_mutation_stats())
-            acc = accs / props if props else 0.0
-        stage_ms = {k: (e.profile.end - e.profile.start) * 1e-6 for k, e in ev.items()}
-        self.frame += 1
-        return FrameResult(
-            image=img[:, :3].reshape(self.height, self.width, 3),
-            frame=f,
-            stage_ms=stage_ms,
-            wall_ms=(time.perf_counter() - t0) * 1e3,
-            errors=errors,
-            acceptance_rate=acc,
-        )
+        return self.integrator.render_frame()
 
     def render(self, frames: int | None = None, on_frame=None) -> FrameResult:
         """Render ``frames`` frames (default settings.frames) from the start of the
@@ -327,10 +309,7 @@ class Renderer:
 
     def reservoirs(self, final: bool = True) -> np.ndarray:
         """The last frame's reservoirs (R, H, W) of layout.RESERVOIR, for instruments/tests."""
-        out = layout.RESERVOIR.zeros(self.pixels * self.settings.samples_per_pixel)
-        buf = self.final[(self.frame - 1) % 2] if final else self.work
-        cl.enqueue_copy(self.device.queue, out, buf)
-        return out.reshape(self.settings.samples_per_pixel, self.height, self.width)
+        return self.integrator.reservoirs(final)
 
     # ----------------------------------------------------------------- G-buffer and reference
     def gbuffer(self, frame: int = 0) -> np.ndarray:
@@ -340,6 +319,8 @@ class Renderer:
         self._gbuffer(self.surfaces[0])
         out = layout.SURFACE.zeros(self.pixels)
         cl.enqueue_copy(self.device.queue, out, self.surfaces[0])
+        hit = out["triangle"] >= 0  # world space for the caller (render space on the device)
+        out["position"][hit, :3] = (out["position"][hit, :3].astype(np.float64) + self.world_origin).astype(np.float32)
         self._read_errors()
         self.frame = 0  # the surfaces ring was overwritten: restart the sequence
         return out.reshape(self.height, self.width)
@@ -370,37 +351,7 @@ class Renderer:
         ``centre`` uses the pixel centre's G-buffer hit for every sample.
         ``hide_emitters`` leaves out the emission seen directly (reflected light only,
         like Mitsuba's ``hide_emitters``)."""
-        if spp < 1:
-            raise ClrestirError(f"spp: must be >= 1, got {spp}")
-        q = self.device.queue
-        ctx = self.device.context
-        sum_buf = cl.Buffer(ctx, MF.READ_WRITE, self.pixels * 16)
-        sq_buf = cl.Buffer(ctx, MF.READ_WRITE, self.pixels * 16)
-        cl.enqueue_fill_buffer(q, sum_buf, np.float32(0), 0, self.pixels * 16)
-        cl.enqueue_fill_buffer(q, sq_buf, np.float32(0), 0, self.pixels * 16)
-        self._write_params(frame)
-        self._clear_errors()
-        if self.settings.pixel_filter == "centre":
-            self._gbuffer(self.surfaces[0])  # box: the kernel traces every sample's own primary ray
-        done, launch = 0, 0
-        while done < spp:
-            n = min(batch, spp - done)
-            self._write_params(frame, seed=seed, frame=launch, spp=n, hide_emitters=int(hide_emitters))
-            self._run(passes.REFERENCE, self.pixels, surfaces=self.surfaces[0], sum=sum_buf, sum_sq=sq_buf)
-            done += n
-            launch += 1
-            if on_batch is not None:
-                q.finish()
-                on_batch(done)
-        s = np.empty((self.pixels, 4), np.float32)
-        s2 = np.empty((self.pixels, 4), np.float32)
-        cl.enqueue_copy(q, s, sum_buf)
-        cl.enqueue_copy(q, s2, sq_buf)
-        self._read_errors()
-        self.frame = 0
-        s, s2 = s[:, :3].astype(np.float64), s2[:, :3].astype(np.float64)
-        mean = s / spp
-        var = np.maximum(s2 / spp - mean**2, 0.0) * (spp / max(spp - 1, 1))
-        stderr = np.sqrt(var / spp)
-        shape = (self.height, self.width, 3)
-        return mean.reshape(shape), stderr.reshape(shape)
+        out = self._reference.estimate(spp, seed=seed, frame=frame, batch=batch, on_batch=on_batch,
+                                       hide_emitters=hide_emitters)
+        self.frame = 0  # the surfaces ring was overwritten: restart the sequence
+        return out

@@ -5,7 +5,7 @@ lights.h, kernels/restir/di/target.h) and from the papers, not from the device c
 world-space dot products instead of the device's tangent frame, float64 throughout.
 The ReSTIR-vs-reference tests compare two estimators built on the same target_rgb,
 light_at and bsdf_eval_cos, so a bug there moves both; these formulas are the
-independent side (tests/test_oracles.py). Each formula has keyword knobs that
+independent side (tests/scene/test_oracles.py). Each formula has keyword knobs that
 reproduce a plausible bug (Schlick exponent, the light cosine, a GGX pdf factor):
 the tests use them as negative controls the comparison must reject.
 """
@@ -14,7 +14,9 @@ from __future__ import annotations
 
 import numpy as np
 
-LUM = np.array([0.2126, 0.7152, 0.0722])  # Rec. 709 luminance (metrics.LUMINANCE_WEIGHTS)
+from clrestir.metrics import LUMINANCE_WEIGHTS
+
+LUM = LUMINANCE_WEIGHTS  # Rec. 709 luminance
 F0_DIELECTRIC = 0.04
 MIN_ALPHA = 1e-3
 MIN_DIST2 = 1e-12
@@ -210,3 +212,36 @@ def light_pdfs(surf, eye, L, u, v, pmf, ggx=True):
     pb = bsdf_pdf(surf["base"][None], np.array([surf["metallic"]]), np.array([surf["roughness"]]),
                   surf["ns"][None], wo[None], wi[None], ggx=ggx)[0]
     return pa, pw, pb * abs(c) / d2
+
+
+# ---------------------------------------------------------------- RNG (kernels/common/rng.h)
+def pcg4d(v):
+    """Host pcg4d (Jarzynski & Olano 2020) on uint32 arrays of shape (..., 4): the hash
+    rng.h draws every number from, written out from the paper, so a test can say which
+    stream a kernel's number came from."""
+    v = np.array(v, dtype=np.uint32).copy()
+    with np.errstate(over="ignore"):
+        v = v * np.uint32(1664525) + np.uint32(1013904223)
+        for _ in range(2):
+            x, y, z, w = (v[..., i].copy() for i in range(4))
+            x += y * w
+            y += z * x
+            z += x * y
+            w += y * z
+            v = np.stack([x, y, z, w], axis=-1)
+            if _ == 0:
+                v ^= v >> np.uint32(16)
+    return v
+
+
+def rng_uniforms(seed, pixel, frame, pass_id, sub, draw):
+    """The four uniforms of draw number ``draw`` (1 = the first rng_next*) of the stream
+    rng_init_sub(seed, pixel, frame, pass_id, sub): (h >> 8) / 2^24, exactly as float32."""
+    pixel = np.asarray(pixel, np.uint32)
+    key = np.stack(np.broadcast_arrays(pixel, np.uint32(frame), np.uint32(pass_id | (sub << 4)),
+                                       np.uint32(seed)), axis=-1)
+    key = pcg4d(key)
+    with np.errstate(over="ignore"):
+        key[..., 3] += np.uint32(draw)
+    h = pcg4d(key)
+    return ((h >> np.uint32(8)).astype(np.float32) * np.float32(1.0 / 16777216.0))
