@@ -84,14 +84,26 @@ KNOBS: tuple[Knob, ...] = (
     # N_B is zeroed by the renderer when the scene has no triangle emitters (BSDF rays
     # can only find triangle lights), so its field is filled there, not here.
     Knob("initial_bsdf_candidates", 1, "N_B per pixel and sample; cost ~ N_B rays (emitter BVH)", low=0),
-    Knob("visibility_reuse", False, "one shadow ray on the initial pick", param="visibility_reuse"),
+    Knob("visibility_reuse", False, "one shadow ray on the initial pick, occluded picks dropped; BIASED unless "
+         "temporal_visibility and spatial_visibility are on (their MIS weights then know the dropped samples)",
+         param="visibility_reuse"),
+    # Visibility-aware unbiased reuse (kernels/restir/di/gris.h): every target a combine
+    # evaluates, p-hat_j(x) at the receiver and in the MIS weights, becomes p-hat_j(x) V_j(x).
+    Knob("temporal_visibility", False, "re-validate the history's sample with a shadow ray (occluded: target 0) "
+         "and include V in temporal reuse's MIS weights; 2-4 rays per pixel; unbiased together with "
+         "spatial_visibility (or no spatial reuse) and mutation_visibility (or no mutations)",
+         param="temporal_visibility"),
+    Knob("spatial_visibility", False, "include V in spatial reuse's targets and MIS weights (RTXDI's ray-traced "
+         "bias correction): 2 rays per neighbour (pairwise), n + n^2 (balance); unbiased together with "
+         "temporal_visibility (or no temporal reuse) and mutation_visibility (or no mutations)",
+         param="spatial_visibility"),
     Knob("temporal", True, "temporal reuse every frame", param="temporal"),
     Knob("temporal_cap", 20.0, "H: history confidence capped at H x current", low=0.0, high=INF,
          param="temporal_cap"),
     Knob("spatial_neighbors", 4, "n per pixel and sample; cost O(n) (pairwise) or O(n^2) (balance)", low=0,
          high=MAX_NEIGHBORS, param="spatial_neighbors"),
     Knob("spatial_radius", 20.0, "r [px]", low=0.0, high=1e5, param="spatial_radius"),
-    Knob("mis", "pairwise", "resampling MIS weights: constant (biased at edges) | balance (O(n^2)) | pairwise | "
+    Knob("mis", "pairwise", "resampling MIS weights: constant (BIASED at edges) | balance (O(n^2)) | pairwise | "
          "defensive-pairwise", choices=MIS_MODES, param="mis"),
     Knob("mutations", 1, "k Metropolis-Hastings steps per reservoir sample per frame", low=0, high=MAX_MUTATIONS,
          note=" per frame", param="mutations"),
@@ -101,7 +113,8 @@ KNOBS: tuple[Knob, ...] = (
          param="mutation_independent_prob"),
     Knob("mutation_hop_prob", 0.0, "probability of a triangle hop (experiments; needs the area Jacobian)",
          low=0.0, high=1.0, param="mutation_hop_prob"),
-    Knob("mutation_visibility", False, "include visibility in the mutation target (a shadow ray per step)",
+    Knob("mutation_visibility", False, "include visibility in the mutation target (a shadow ray per step); needed "
+         "for unbiased mutations of visibility-aware reservoirs (temporal/spatial_visibility)",
          param="mutation_visibility"),
     Knob("mutation_kernel", "gaussian", "random-walk step: gaussian | exponential (Kelemen-style)", choices=STEP_KERNELS,
          param="mutation_kernel"),
@@ -166,6 +179,34 @@ def validate(values: dict) -> None:
         raise ClrestirError("initial-light-candidates + initial-bsdf-candidates must be >= 1")
     if values["mutation_independent_prob"] + values["mutation_hop_prob"] > 1.0:
         raise ClrestirError("mutation-independent-prob + mutation-hop-prob must be <= 1")
+
+
+def bias_status(settings) -> str | None:
+    """None when the knobs give an unbiased estimate of every pixel's direct light,
+    else the reason in one line. The rule (kernels/restir/di/gris.h): MIS weights must
+    describe each input's support. Without visibility anywhere all supports are
+    supp p-hat and the targets need no V. A shadow ray that removes occluded samples
+    (visibility_reuse, temporal_visibility, spatial_visibility) shrinks the support of
+    what it outputs to supp p-hat V, so every combine that later reads such a reservoir
+    (the spatial pass, the next frame's temporal pass) must use p-hat V in its
+    weights, and a mutation chain must target p-hat V (a chain on p-hat alone moves
+    samples out of the support). Constant MIS is biased wherever supports differ.
+    Conservative: a combination it calls biased may be unbiased by accident of order
+    (e.g. mutations that only ever see unrestricted reservoirs)."""
+    s = settings
+    if s.mis == "constant" and (s.temporal or s.spatial_neighbors > 0):
+        return "constant MIS weights (biased at shadow and geometric edges)"
+    spatial = s.spatial_neighbors > 0
+    vis_any = s.visibility_reuse or s.temporal_visibility or s.spatial_visibility
+    if not vis_any:
+        return None
+    if s.temporal and not s.temporal_visibility and (spatial and s.spatial_visibility or s.visibility_reuse):
+        return "temporal reuse without temporal_visibility reads visibility-restricted reservoirs"
+    if spatial and not s.spatial_visibility and (s.temporal and s.temporal_visibility or s.visibility_reuse):
+        return "spatial reuse without spatial_visibility reads visibility-restricted reservoirs"
+    if s.mutations > 0 and not s.mutation_visibility:
+        return "mutations without mutation_visibility move samples out of a visibility-restricted support"
+    return None
 
 
 def frame_params(settings) -> dict:

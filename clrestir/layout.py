@@ -217,7 +217,7 @@ RESERVOIR = _s(
     ("weight_sum", "float", "sum of resampling weights streamed into this reservoir"),
     ("ucw", "float", "unbiased contribution weight W of the sample, per unit area (1/area measure)"),
     ("confidence", "float", "confidence weight M (effective sample count), capped"),
-    ("pad", "uint", "padding"),
+    ("flags", "uint", "CLR_RES_VISIBLE: `target` includes visibility (the sample was seen unoccluded from the owning pixel)"),
 )
 
 # --------------------------------------------------------------------------------------
@@ -266,6 +266,10 @@ FRAME_PARAMS = _s(
     ("prev_jitter", "float2", "box filter: the previous frame's Halton point (its G-buffer's offsets)"),
     ("hide_emitters", "uint", "reference estimator: 1 leaves out the emission seen at the primary hit"),
     ("mutation_read_target", "uint", "on-read mutation: CLR_READ_TARGET_NEIGHBOR or _RECEIVER, | CLR_READ_CANONICAL (kernels/restir/di/mutation.h)"),
+    ("temporal_visibility", "uint", "1: temporal reuse's targets (resampling and MIS) include visibility (kernels/restir/di/gris.h)"),
+    ("spatial_visibility", "uint", "1: spatial reuse's targets (resampling and MIS) include visibility (kernels/restir/di/gris.h)"),
+    ("pad_vis0", "uint", "padding"),
+    ("pad_vis1", "uint", "padding"),
 )
 
 # Anomaly counters in the device error buffer (one uint each, atomically incremented).
@@ -339,6 +343,8 @@ CONSTANTS = {
     "CLR_TEST_SHARED_JITTER": 8,  # box filter: pixel 0's ray offset for every pixel (one offset per frame)
     "CLR_TEST_READ_MIXED_TARGET": 16,  # on-read chain: accept with one pixel's p-hat, update W with the other's
     "CLR_TEST_READ_NO_RESTRICT": 32,  # on-read-receiver chain without the indicator 1[p-hat_i > 0]
+    "CLR_TEST_VIS_TARGET_ONLY": 64,  # visibility-aware GRIS: V in the receiver's target, not in the MIS weights
+    "CLR_RES_VISIBLE": 1,  # Reservoir.flags bit: `target` is p-hat * V at the owner (V = 1 was traced)
     "CLR_READ_TARGET_NEIGHBOR": 0,
     "CLR_READ_TARGET_RECEIVER": 1,
     "CLR_READ_CANONICAL": 2,  # bit of mutation_read_target: mutate the receiver's own sample too

@@ -92,6 +92,12 @@ INITIAL = Pass("initial", "passes/di/initial.cl", "initial_candidates",
 TEMPORAL = Pass("temporal", "passes/di/temporal.cl", "temporal_reuse",
                 ("lights", "alias", "surfaces", "prev_surfaces", "prev_reservoirs", "reservoirs", *COMMON),
                 writes=frozenset({"reservoirs", "errors"}))
+# Temporal reuse with visibility in its targets (temporal_visibility): the same file,
+# a second kernel that also reads the BVH.
+TEMPORAL_VISIBLE = Pass("temporal", "passes/di/temporal.cl", "temporal_reuse_visible",
+                        ("nodes", "blocks", "lights", "alias", "surfaces", "prev_surfaces", "prev_reservoirs",
+                         "reservoirs", *COMMON),
+                        writes=frozenset({"reservoirs", "errors"}))
 MUTATE = Pass("mutation", "passes/di/mutate.cl", "mutate",
               ("nodes", "blocks", "lights", "alias", "surfaces", "reservoirs", "stats", *COMMON),
               writes=frozenset({"reservoirs", "stats", "errors"}))
@@ -103,6 +109,11 @@ SPATIAL = Pass("spatial", "passes/di/spatial.cl", "spatial_reuse",
 SPATIAL_MUTATE = Pass("spatial", "passes/di/spatial.cl", "spatial_reuse_mutate",
                       ("nodes", "blocks", "lights", "alias", "surfaces", "reservoirs", "out", "stats", *COMMON),
                       writes=frozenset({"out", "stats", "errors"}))
+# Spatial reuse with visibility in its targets (spatial_visibility), without on-read
+# mutation (SPATIAL_MUTATE reads spatial_visibility itself).
+SPATIAL_VISIBLE = Pass("spatial", "passes/di/spatial.cl", "spatial_reuse_visible",
+                       ("nodes", "blocks", "lights", "alias", "surfaces", "reservoirs", "out", *COMMON),
+                       writes=frozenset({"out", "errors"}))
 SHADE = Pass("shade", "passes/di/shade.cl", "shade",
              ("nodes", "blocks", "lights", "alias", "surfaces", "reservoirs", "image", *COMMON),
              writes=frozenset({"image", "errors"}))
@@ -112,4 +123,5 @@ REFERENCE = Pass("reference", "passes/reference.cl", "reference",
                   "sum_sq", *COMMON),
                  writes=frozenset({"surfaces", "sum", "sum_sq", "errors"}), optional=frozenset(TEXTURES))
 
-DI_PASSES = (GBUFFER, INITIAL, TEMPORAL, MUTATE, SPATIAL, SPATIAL_MUTATE, SHADE, REFERENCE)
+DI_PASSES = (GBUFFER, INITIAL, TEMPORAL, TEMPORAL_VISIBLE, MUTATE, SPATIAL, SPATIAL_MUTATE, SPATIAL_VISIBLE, SHADE,
+             REFERENCE)

@@ -131,9 +131,10 @@ class Renderer:
     (radiance, W/(m^2 sr) per linear RGB channel; with ``pixel_filter="box"`` its
     box-filtered pixel integral, the mean over the pixel's area, through a per-pixel,
     per-frame sub-pixel jitter (``halton_point``); with ``"centre"`` the value at the pixel
-    centre) when ``mis`` is ``balance``,
-    ``pairwise`` or ``defensive-pairwise`` and visibility reuse is off; see
-    kernels/restir/di/gris.h for the conditions of each MIS mode.
+    centre) when ``clrestir.knobs.bias_status(settings)`` is None (``mis`` is ``balance``,
+    ``pairwise`` or ``defensive-pairwise``, and visibility, if used anywhere, is in every
+    later combine's targets and in the mutation target); see kernels/restir/di/gris.h
+    for the conditions of each MIS mode and of visibility-aware reuse.
     """
 
     def __init__(self, scene: Scene, settings: RenderSettings | None = None, device: Device | None = None):
@@ -280,7 +281,8 @@ class Renderer:
         if s.mutation_placement == "before-temporal":
             self._mutate(self.surfaces[cur], self.work, ev)
         if s.temporal and f > 0:
-            ev["temporal"] = self._run(passes.TEMPORAL, n_items, surfaces=self.surfaces[cur],
+            temporal = passes.TEMPORAL_VISIBLE if s.temporal_visibility else passes.TEMPORAL
+            ev["temporal"] = self._run(temporal, n_items, surfaces=self.surfaces[cur],
                                        prev_surfaces=self.surfaces[prev], prev_reservoirs=self.final[prev],
                                        reservoirs=self.work)
         if s.mutation_placement == "after-temporal":
@@ -290,8 +292,8 @@ class Renderer:
             ev["spatial"] = self._run(passes.SPATIAL_MUTATE, n_items, surfaces=self.surfaces[cur],
                                       reservoirs=self.work, out=self.final[cur], stats=self._mut_stats)
         else:
-            ev["spatial"] = self._run(passes.SPATIAL, n_items, surfaces=self.surfaces[cur], reservoirs=self.work,
-                                      out=self.final[cur])
+            ev["spatial"] = self._run(passes.SPATIAL_VISIBLE if s.spatial_visibility else passes.SPATIAL, n_items,
+                                      surfaces=self.surfaces[cur], reservoirs=self.work, out=self.final[cur])
         if s.mutation_placement == "after-spatial":
             self._mutate(self.surfaces[cur], self.final[cur], ev)
         ev["shade"] = self._run(passes.SHADE, self.pixels, surfaces=self.surfaces[cur], reservoirs=self.final[cur],

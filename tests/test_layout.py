@@ -47,7 +47,7 @@ def test_layout_rejects_misaligned_struct():
 
 def test_reservoir_is_at_most_32_bytes():
     assert layout.RESERVOIR.dtype.itemsize <= 32
-    assert all(layout.RESERVOIR.dtype.fields[n][0].base == np.float32 or n in ("light", "pad")
+    assert all(layout.RESERVOIR.dtype.fields[n][0].base == np.float32 or n in ("light", "flags")
                for n in layout.RESERVOIR.dtype.names)
 
 

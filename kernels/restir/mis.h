@@ -13,7 +13,8 @@
  * balance:   m_i(x) = c_i p_i(x) / sum_j c_j p_j(x) (generalised balance heuristic).
  *            Unbiased when each p_j describes input j's true support (true here
  *            without visibility reuse; with it, occluded samples are missing from
- *            the inputs and p_j does not know it). O(k^2) target evaluations.
+ *            the inputs and p_j does not know it, unless p_j includes V as in
+ *            visibility-aware reuse, restir/di/gris.h). O(k^2) target evaluations.
  * pairwise:  each reused input forms a two-technique balance heuristic with the
  *            canonical, whose confidence is split k ways:
  *              reused:    m_i(x) = (1/k) c_i p_i(x) / (c_i p_i(x) + (c_0/k) p_0(x))

@@ -84,6 +84,10 @@ CLR_PASS_KERNEL void initial_candidates(__global const Bvh8Node* nodes, __global
             r.ucw = 0.0f; /* f(Y) = 0 for this pixel, so E[f(Y) W] is unchanged */
             r.light = -1;
             r.target = 0.0f;
+        } else {
+            /* the support is now supp p-hat V: visibility-aware reuse reads `target`
+             * as p-hat_V(Y) (restir/di/gris.h) */
+            r.flags = CLR_RES_VISIBLE;
         }
     }
     reservoirs[item] = r;

@@ -30,6 +30,8 @@ inline void mutate_item(__global const Bvh8Node* nodes, __global const Triangle4
         return;
     Rng rng = rng_init_sub(params->seed, pixel, params->frame, CLR_PASS_MUTATION, sample);
     mutation_run(&r, sp, nodes, blocks, lights, alias, mutation_config(params), &rng, proposals, accepts, errors);
+    if (!params->mutation_visibility)
+        r.flags = 0u; /* the chain may have moved to an occluded point (restir/di/gris.h) */
     reservoirs[item] = r;
 }
 

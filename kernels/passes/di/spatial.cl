@@ -18,7 +18,7 @@ inline void spatial_item(__global const Bvh8Node* nodes, __global const Triangle
                          __global const Light* lights, __global const AliasEntry* alias,
                          __global const Surface* surfaces, __global const Reservoir* reservoirs,
                          __global Reservoir* out, __global uint* errors, __global const FrameParams* params,
-                         int on_read, uint* proposals, uint* accepts)
+                         int on_read, uint* proposals, uint* accepts, uint vis)
 {
     SampleItem it;
     if (!sample_item(params, &it))
@@ -59,7 +59,7 @@ inline void spatial_item(__global const Bvh8Node* nodes, __global const Triangle
     ReadMutation rm = on_read ? read_mutation(params, pixel, sample) : read_mutation_off();
     out[item] = gris_combine_mutated(r0, sp, surfaces, reservoirs, nsurf, nres, n, params->cam_origin.xyz, INFINITY,
                                      params->mis, lights, alias, params->light_count, &rng, rm, nodes, tris,
-                                     proposals, accepts, errors);
+                                     proposals, accepts, errors, vis);
 }
 
 CLR_PASS_KERNEL void spatial_reuse(__global const Light* lights, __global const AliasEntry* alias,
@@ -67,7 +67,23 @@ CLR_PASS_KERNEL void spatial_reuse(__global const Light* lights, __global const 
                             __global Reservoir* out, __global uint* errors, __global const FrameParams* params)
 {
     uint proposals = 0u, accepts = 0u;
-    spatial_item(0, 0, lights, alias, surfaces, reservoirs, out, errors, params, 0, &proposals, &accepts);
+    spatial_item(0, 0, lights, alias, surfaces, reservoirs, out, errors, params, 0, &proposals, &accepts, 0u);
+}
+
+/* Spatial reuse with visibility in every target (spatial_visibility; RTXDI's
+ * ray-traced bias correction): each neighbour's sample x_i is re-validated at this
+ * pixel, p-hat_V,q(x_i) = p-hat_q(x_i) V_q(x_i), and the pairwise/balance MIS weights
+ * use p-hat_V,i = p-hat_i V_i at the neighbours' surfaces: pairwise traces 2 rays per
+ * neighbour (V_q(x_i), V_i(x_0)) plus one per sample whose stored target lacks V;
+ * balance k + k^2. Unbiased for f, whose V it now shares (restir/di/gris.h). */
+CLR_PASS_KERNEL void spatial_reuse_visible(__global const Bvh8Node* nodes, __global const Triangle4* blocks,
+                                    __global const Light* lights, __global const AliasEntry* alias,
+                                    __global const Surface* surfaces, __global const Reservoir* reservoirs,
+                                    __global Reservoir* out, __global uint* errors, __global const FrameParams* params)
+{
+    uint proposals = 0u, accepts = 0u;
+    spatial_item(nodes, blocks, lights, alias, surfaces, reservoirs, out, errors, params, 0, &proposals, &accepts,
+                 gris_vis_mode(1u, params));
 }
 
 /* Spatial reuse with on-read mutation (mutation_placement on-read / on-read-receiver):
@@ -80,7 +96,8 @@ CLR_PASS_KERNEL void spatial_reuse_mutate(__global const Bvh8Node* nodes, __glob
                                    __global const FrameParams* params)
 {
     uint proposals = 0u, accepts = 0u;
-    spatial_item(nodes, blocks, lights, alias, surfaces, reservoirs, out, errors, params, 1, &proposals, &accepts);
+    spatial_item(nodes, blocks, lights, alias, surfaces, reservoirs, out, errors, params, 1, &proposals, &accepts,
+                 gris_vis_mode(params->spatial_visibility, params));
     /* every item reaches the barrier in here (spatial_item returns, never exits) */
     __local uint wg_props[CLR_LOCAL_SIZE], wg_accs[CLR_LOCAL_SIZE];
     mutation_stats_group_add(wg_props, wg_accs, proposals, accepts, stats);

@@ -10,10 +10,13 @@
 #include "common/rng.h"
 #include "restir/di/gris.h"
 
-CLR_PASS_KERNEL void temporal_reuse(__global const Light* lights, __global const AliasEntry* alias,
-                             __global const Surface* surfaces, __global const Surface* prev_surfaces,
-                             __global const Reservoir* prev_reservoirs, __global Reservoir* reservoirs,
-                             __global uint* errors, __global const FrameParams* params)
+/* One (pixel, sample) item. vis: gris_combine_mutated's `vis` (CLR_GRIS_VIS: every
+ * target includes visibility; nodes/blocks are read only then). */
+inline void temporal_item(__global const Bvh8Node* nodes, __global const Triangle4* blocks,
+                          __global const Light* lights, __global const AliasEntry* alias,
+                          __global const Surface* surfaces, __global const Surface* prev_surfaces,
+                          __global const Reservoir* prev_reservoirs, __global Reservoir* reservoirs,
+                          __global uint* errors, __global const FrameParams* params, uint vis)
 {
     SampleItem it;
     if (!sample_item(params, &it))
@@ -39,6 +42,35 @@ CLR_PASS_KERNEL void temporal_reuse(__global const Light* lights, __global const
     uint prev_item = sample * pixels + prev_pixel;
     Rng rng = rng_init_sub(params->seed, pixel, params->frame, CLR_PASS_TEMPORAL, sample);
     /* the history's confidence is capped at temporal_cap x the current one */
-    reservoirs[item] = gris_combine(cur, sp, prev_surfaces, prev_reservoirs, &prev_pixel, &prev_item, 1, prev_eye,
-                                    params->temporal_cap * cur.confidence, params->mis, lights, alias, params->light_count, &rng, errors);
+    uint unused_p = 0u, unused_a = 0u;
+    reservoirs[item] = gris_combine_mutated(cur, sp, prev_surfaces, prev_reservoirs, &prev_pixel, &prev_item, 1,
+                                            prev_eye, params->temporal_cap * cur.confidence, params->mis, lights, alias,
+                                            params->light_count, &rng, read_mutation_off(), nodes, blocks, &unused_p,
+                                            &unused_a, errors, vis);
+}
+
+CLR_PASS_KERNEL void temporal_reuse(__global const Light* lights, __global const AliasEntry* alias,
+                             __global const Surface* surfaces, __global const Surface* prev_surfaces,
+                             __global const Reservoir* prev_reservoirs, __global Reservoir* reservoirs,
+                             __global uint* errors, __global const FrameParams* params)
+{
+    temporal_item(0, 0, lights, alias, surfaces, prev_surfaces, prev_reservoirs, reservoirs, errors, params, 0u);
+}
+
+/* Temporal reuse with visibility re-validation (temporal_visibility): the history's
+ * sample x_t is re-validated at this pixel, p-hat_V,q(x_t) = p-hat_q(x_t) V_q(x_t),
+ * so an occluded history sample gets weight 0 (as in RTXDI), and the MIS weights use
+ * p-hat_V of both pixels: V_prev(x_0) from the previous frame's surface (static
+ * geometry: today's BVH is the previous frame's), V_q(x_0) and V_prev(x_t) unless
+ * the stored targets include V. Unbiased only if every later combine and mutation
+ * is visibility-aware as well (restir/di/gris.h, clrestir.knobs.bias_status).
+ * A separate kernel, so that the plain pass above stays the same code. */
+CLR_PASS_KERNEL void temporal_reuse_visible(__global const Bvh8Node* nodes, __global const Triangle4* blocks,
+                                     __global const Light* lights, __global const AliasEntry* alias,
+                                     __global const Surface* surfaces, __global const Surface* prev_surfaces,
+                                     __global const Reservoir* prev_reservoirs, __global Reservoir* reservoirs,
+                                     __global uint* errors, __global const FrameParams* params)
+{
+    temporal_item(nodes, blocks, lights, alias, surfaces, prev_surfaces, prev_reservoirs, reservoirs, errors, params,
+                  gris_vis_mode(1u, params));
 }

@@ -36,7 +36,7 @@ inline Reservoir reservoir_empty(void)
     r.weight_sum = 0.0f;
     r.ucw = 0.0f;
     r.confidence = 0.0f;
-    r.pad = 0u;
+    r.flags = 0u;
     return r;
 }
 

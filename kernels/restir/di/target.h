@@ -3,12 +3,15 @@
  * Integrand (area measure on emitters, counting measure for punctual lights):
  *   f(y) = f_r(wo, wi) |cos(n_s, wi)| * Le(y -> x) * G(x, y) * V(x, y),
  *   G = |cos(n_y, wi)| / d^2 for emissive triangles, 1 / d^2 for punctual lights.
- * Target p-hat(y) = luminance of f without V (so reuse needs no shadow rays). */
+ * Target p-hat(y) = luminance of f without V (so reuse needs no shadow rays).
+ * Visibility-aware reuse (temporal_visibility / spatial_visibility, restir/di/gris.h)
+ * uses p-hat_V(y) = p-hat(y) V(x, y) instead: target_visible, one shadow ray. */
 #ifndef CLR_TARGET_H
 #define CLR_TARGET_H
 
 #include "clr_layout.h"
 #include "common/math.h"
+#include "scene/bvh8.h"
 #include "scene/lights.h"
 #include "scene/shading.h"
 
@@ -33,6 +36,17 @@ inline float3 target_rgb(ShadingPoint sp, __global const Light* lights, LightPoi
 inline float target_of(ShadingPoint sp, __global const Light* lights, LightPoint lp)
 {
     return clr_luminance(target_rgb(sp, lights, lp));
+}
+
+/* p-hat_V(y) = p-hat(y) V(x, y) from t = p-hat(y) at sp: one shadow ray, traced only
+ * when t > 0 (V is 0 or 1, so an unlit point needs none). */
+inline float target_visible(float t, ShadingPoint sp, LightPoint lp, __global const Bvh8Node* nodes,
+                            __global const Triangle4* tris, __global uint* errors)
+{
+    return (t > 0.0f && bvh8_visible(nodes, tris, sp.p, sp.ng, sp.offset, lp.position, lp.normal, lp.offset,
+                                     lp.slope, errors))
+               ? t
+               : 0.0f;
 }
 
 /* Solid-angle -> area conversion of a BSDF pdf towards light point lp:
