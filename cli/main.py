@@ -281,7 +281,12 @@ def _aov_channels(aovs: dict, names) -> dict:
 @scene_options
 @knob_options
 def render(scene, output, aov, every_frame, exposure, gbuffer_only, **kw):
-    """Render SCENE (a .toml/.gltf/.glb/.obj/.ply file or a shipped scene name)."""
+    """Render SCENE (a .toml/.gltf/.glb/.obj/.ply file or a shipped scene name).
+
+    The default knobs give an unbiased estimate of every pixel's emitted + direct
+    light, with visibility-aware reuse (temporal, spatial and mutation targets include
+    visibility). A knob whose help says BIASED, constant MIS, or visibility used in
+    one stage but not in the later ones make it biased (clrestir.knobs.bias_status)."""
     from tqdm import tqdm
 
     from clrestir.imageio import rgb_channels, write_exr, write_png

@@ -84,16 +84,17 @@ KNOBS: tuple[Knob, ...] = (
     # N_B is zeroed by the renderer when the scene has no triangle emitters (BSDF rays
     # can only find triangle lights), so its field is filled there, not here.
     Knob("initial_bsdf_candidates", 1, "N_B per pixel and sample; cost ~ N_B rays (emitter BVH)", low=0),
-    Knob("visibility_reuse", False, "one shadow ray on the initial pick, occluded picks dropped; BIASED unless "
-         "temporal_visibility and spatial_visibility are on (their MIS weights then know the dropped samples)",
+    Knob("visibility_reuse", False, "one shadow ray on the initial pick, occluded picks dropped: the biased fast "
+         "variant; BIASED unless temporal, spatial and mutation visibility are on (the default; then their MIS "
+         "weights know the dropped samples and the image is the same)",
          param="visibility_reuse"),
     # Visibility-aware unbiased reuse (kernels/restir/di/gris.h): every target a combine
     # evaluates, p-hat_j(x) at the receiver and in the MIS weights, becomes p-hat_j(x) V_j(x).
-    Knob("temporal_visibility", False, "re-validate the history's sample with a shadow ray (occluded: target 0) "
+    Knob("temporal_visibility", True, "re-validate the history's sample with a shadow ray (occluded: target 0) "
          "and include V in temporal reuse's MIS weights; 2-4 rays per pixel; unbiased together with "
          "spatial_visibility (or no spatial reuse) and mutation_visibility (or no mutations)",
          param="temporal_visibility"),
-    Knob("spatial_visibility", False, "include V in spatial reuse's targets and MIS weights (RTXDI's ray-traced "
+    Knob("spatial_visibility", True, "include V in spatial reuse's targets and MIS weights (RTXDI's ray-traced "
          "bias correction): 2 rays per neighbour (pairwise), n + n^2 (balance); unbiased together with "
          "temporal_visibility (or no temporal reuse) and mutation_visibility (or no mutations)",
          param="spatial_visibility"),
@@ -113,13 +114,14 @@ KNOBS: tuple[Knob, ...] = (
          param="mutation_independent_prob"),
     Knob("mutation_hop_prob", 0.0, "probability of a triangle hop (experiments; needs the area Jacobian)",
          low=0.0, high=1.0, param="mutation_hop_prob"),
-    Knob("mutation_visibility", False, "include visibility in the mutation target (a shadow ray per step); needed "
+    Knob("mutation_visibility", True, "include visibility in the mutation target (a shadow ray per step); needed "
          "for unbiased mutations of visibility-aware reservoirs (temporal/spatial_visibility)",
          param="mutation_visibility"),
     Knob("mutation_kernel", "gaussian", "random-walk step: gaussian | exponential (Kelemen-style)", choices=STEP_KERNELS,
          param="mutation_kernel"),
     Knob("mutation_placement", "after-temporal", "where the mutation pass runs: after-temporal | before-temporal | "
-         "after-spatial | on-read (a chain per borrowed copy, inside spatial reuse) | on-read-receiver | on-read-all",
+         "after-spatial | on-read (a chain per borrowed copy, inside spatial reuse) | on-read-receiver (BIASED with "
+         "temporal/spatial visibility) | on-read-all",
          choices=MUTATION_PLACEMENTS),
     Knob("samples_per_pixel", 1, "R reservoir samples per pixel, each reused on its own", low=1,
          param="samples_per_pixel"),
@@ -206,6 +208,9 @@ def bias_status(settings) -> str | None:
         return "spatial reuse without spatial_visibility reads visibility-restricted reservoirs"
     if s.mutations > 0 and not s.mutation_visibility:
         return "mutations without mutation_visibility move samples out of a visibility-restricted support"
+    if s.mutations > 0 and s.mutation_placement == "on-read-receiver":
+        # its chain targets p-hat_q V_q 1[p-hat_i > 0]; input i's support is supp p-hat_i V_i
+        return "the on-read-receiver chain restricts to p-hat_i > 0, not to p-hat_i V_i > 0"
     return None
 
 

@@ -191,7 +191,12 @@ def _cases() -> list[Case]:
     out.append(Case("every surface emissive", {"all_emissive": True}, relation="reference"))
     out.append(Case("lights facing away", {"light_facing": "up"}, relation="zero"))
     for mis in ("constant", "balance", "defensive-pairwise"):
-        out.append(Case(f"mis {mis}", settings={"mis": mis}, relation="linear", relation_args={"s": 1e5}))
+        # constant MIS with visibility-free reuse, pinned (the defaults before 2026-12-17):
+        # its edge bias is below the mean test's power on this scene only when the inputs'
+        # supports are supp p-hat; with the default visibility-aware reuse they are
+        # supp p-hat V and constant weights darken the image by ~0.8 % (measured)
+        pin = dict(temporal_visibility=False, spatial_visibility=False) if mis == "constant" else {}
+        out.append(Case(f"mis {mis}", settings={"mis": mis, **pin}, relation="linear", relation_args={"s": 1e5}))
     # Mutation cases: need kernels/passes/di/mutate.cl.
     for k in (1, 8, 1000):
         out.append(Case(f"mutations {k}", settings={"mutations": k}, relation="linear", relation_args={"s": 1e6},

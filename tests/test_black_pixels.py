@@ -60,3 +60,60 @@ def test_blotches_use_eight_connectivity_and_the_size_threshold():
     assert metrics.blotches(np.zeros((4, 4), bool)) == {"count": 0, "pixels": 0, "largest": 0, "isolated": 0}
     with pytest.raises(Exception, match="mask"):
         metrics.blotches(np.zeros((4, 4, 3), bool))
+
+
+# ------------------------------------------------------------------ rendered scenes
+# The measures applied to renders: visibility-aware reuse (the defaults since
+# 2026-12-17: temporal_visibility, spatial_visibility, mutation_visibility) must remove
+# the black pixels that visibility-free reuse leaves where an occluded sample is reused.
+# Centre filter: with the box filter one jittered primary ray per frame makes a pixel
+# that straddles a lit and an unlit surface black in the frames whose ray misses the lit
+# part, whatever the reuse does (on this scene 6 % of the lit pixels at 48x48, against
+# 7.5 % without visibility-aware reuse), which would hide the effect tested here.
+BP_ALPHA = 0.01
+BP_SEEDS = 8
+NO_VIS = dict(temporal_visibility=False, spatial_visibility=False, mutation_visibility=False)
+
+
+@pytest.fixture(scope="module")
+def shadow_edge_black(device):
+    import toy_scenes
+    from clrestir.pipeline import Renderer
+    from clrestir.settings import RenderSettings
+
+    base = RenderSettings(resolution=(48, 48), spatial_radius=8.0, pixel_filter="centre")
+    r = Renderer(toy_scenes.shadow_edge_scene(), base, device)
+    ref, se = r.reference(2048, seed=5)
+    out = {}
+    for name, kn in (("defaults", {}), ("no-visibility", NO_VIS)):
+        fr = []
+        for s in range(BP_SEEDS):
+            r.set_settings(base.replace(seed=s + 1, **kn))
+            fr.append(metrics.black_pixel_fraction(r.render(8).image, ref, se))
+        out[name] = np.array(fr)
+    return out
+
+
+def test_visibility_aware_defaults_remove_black_pixels(shadow_edge_black):
+    """Paired over seeds, one-sided t-test at BP_ALPHA: the defaults have fewer black
+    pixels than visibility-free reuse (measured: 0.10 % against 2.1 %)."""
+    from scipy import stats
+
+    d = shadow_edge_black["no-visibility"] - shadow_edge_black["defaults"]
+    t = d.mean() / (d.std(ddof=1) / np.sqrt(d.size))
+    assert t > stats.t.isf(BP_ALPHA, d.size - 1), f"t = {t:.2f}, differences {d}"
+
+
+def test_visibility_aware_defaults_meet_the_target(shadow_edge_black):
+    """Issue 22's target, <= 0.5 % black pixels, by the upper one-sided (1 - BP_ALPHA)
+    confidence bound of the mean over seeds; visibility-free reuse is the negative
+    control and must miss it by the lower bound."""
+    from scipy import stats
+
+    q = stats.t.isf(BP_ALPHA, BP_SEEDS - 1)
+    v = shadow_edge_black["defaults"]
+    upper = v.mean() + q * v.std(ddof=1) / np.sqrt(v.size)
+    assert upper <= 0.005, f"defaults: mean {v.mean():.4f}, upper bound {upper:.4f}"
+    n = shadow_edge_black["no-visibility"]
+    lower = n.mean() - q * n.std(ddof=1) / np.sqrt(n.size)
+    assert lower > 0.005, f"no visibility: mean {n.mean():.4f}, lower bound {lower:.4f}"

@@ -342,8 +342,12 @@ def cornell(device, shared_scenes):
     # Pixel-centre rays: these tests are about the chain; the box filter's variation over
     # each pixel's area (tests/test_pixel_filter.py) would add variance that takes the
     # image-level check below its stated power (7.7 % detectable instead of < 3 %).
-    r = Renderer(cornell_two_lights(shared_scenes), RenderSettings(resolution=SCENE_RES, mis="pairwise",
-                                                                   pixel_filter="centre"), device=device)
+    # Visibility-free reuse and mutations pinned (the defaults before 2026-12-17): the
+    # negative control (no Hastings ratio) was calibrated there; with visibility-aware
+    # reuse its bias is diluted below this test's power (image -0.07 %, measured).
+    r = Renderer(cornell_two_lights(shared_scenes),
+                 RenderSettings(resolution=SCENE_RES, mis="pairwise", pixel_filter="centre", temporal_visibility=False,
+                                spatial_visibility=False, mutation_visibility=False), device=device)
     assert r.data.light_count == 3 and len(set(np.round(r.data.lights_host["area"], 4))) == 2
     ref, ref_se = r.reference(2048, seed=999)
     return r, ref, ref_se

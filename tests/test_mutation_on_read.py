@@ -32,13 +32,17 @@ from test_restir_unbiased import _rejected_blocks, setup  # noqa: F401  (setup i
 #: wrong stationary density or W update shows; the moves themselves are the mutation
 #: pass's (tests/test_mutation.py tests each one's invariance on its own).
 CHAIN = dict(mutations=3, mutation_independent_prob=0.3, mutation_hop_prob=0.1, mutation_step=0.1)
+#: on-read-receiver restricts its chain to p-hat_i > 0, which is input i's support only
+#: without visibility-aware reuse (clrestir.knobs.bias_status): pinned visibility-free.
+VIS_FREE = dict(temporal_visibility=False, spatial_visibility=False)
 
 
 @pytest.mark.parametrize("placement", ["on-read", "on-read-receiver", "on-read-all"])
 @pytest.mark.parametrize("mis", ["pairwise", "balance"])
 def test_on_read_mutation_unbiased(setup, placement, mis):  # noqa: F811
     r, base, ref, ref_se = setup
-    rejected, pmin = _rejected_blocks(r, base, ref, ref_se, mis=mis, mutation_placement=placement, **CHAIN)
+    pin = VIS_FREE if placement == "on-read-receiver" else {}
+    rejected, pmin = _rejected_blocks(r, base, ref, ref_se, mis=mis, mutation_placement=placement, **CHAIN, **pin)
     assert rejected == 0, f"{placement}, {mis}: {rejected} blocks reject (min p {pmin:.2e})"
 
 

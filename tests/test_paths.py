@@ -58,6 +58,9 @@ CASES = {
     "placement after-spatial": ("triangle", dict(mutations=2, mutation_placement="after-spatial")),
     "exponential step kernel": ("triangle", dict(mutations=3, mutation_kernel="exponential")),
     "mutation visibility": ("triangle", dict(mutations=3, mutation_visibility=True)),
+    # the defaults before 2026-12-17: reuse and mutations without visibility
+    "visibility-free reuse": ("triangle", dict(mutations=3, mutation_visibility=False, temporal_visibility=False,
+                                               spatial_visibility=False)),
     "samples_per_pixel 2": ("triangle", dict(mutations=1, samples_per_pixel=2)),
     "samples_per_pixel 3, no mutations": ("triangle", dict(mutations=0, samples_per_pixel=3)),
     "textured material": ("textured", dict(mutations=1)),

@@ -41,8 +41,11 @@ LUM = np.array([0.2126, 0.7152, 0.0722])
 @pytest.fixture(scope="module", params=["box", "centre"])
 def setup(device, request):
     scene = toy_scenes.shadow_edge_scene()
+    # visibility-free reuse pinned (the defaults before 2026-12-17); the default
+    # visibility-aware reuse is tested in tests/test_visibility_reuse.py, with 4x4 blocks:
+    # its penumbra estimates are too skewed for this module's 2x2 blocks (see there)
     base = RenderSettings(resolution=(RES, RES), mutations=0, spatial_radius=6.0, spatial_neighbors=4,
-                          pixel_filter=request.param)
+                          pixel_filter=request.param, temporal_visibility=False, spatial_visibility=False)
     r = Renderer(scene, base, device)
     ref, ref_se = r.reference(8192, seed=1234)
     return r, base, ref @ LUM, ref_se @ LUM
@@ -90,9 +93,13 @@ def test_constant_mis_is_rejected(setup):
 
 def test_visibility_reuse_with_balance_is_rejected(setup):
     """Negative control: visibility reuse removes occluded samples from the inputs,
-    which the visibility-free targets in the balance weights do not know."""
+    which the visibility-free targets in the balance weights do not know. The
+    visibility-free weights are pinned: with the default visibility-aware reuse
+    (temporal_visibility, spatial_visibility) the weights know, and the combination is
+    unbiased (tests/test_visibility_reuse.py)."""
     r, base, ref, ref_se = setup
-    rejected, pmin = _rejected_blocks(r, base, ref, ref_se, mis="balance", visibility_reuse=True)
+    rejected, pmin = _rejected_blocks(r, base, ref, ref_se, mis="balance", visibility_reuse=True,
+                                      temporal_visibility=False, spatial_visibility=False)
     assert rejected > 0, f"min p {pmin:.2e}"
 
 

@@ -238,7 +238,8 @@ inline void mutation_chain(Reservoir* r, ShadingPoint sp, ShadingPoint sp2, uint
     float tx = r->target;
     if (!(tx > 0.0f) || !clr_finite(tx))
         return;
-    if (cfg.visibility &&
+    /* CLR_RES_VISIBLE: V(X) = 1 was already traced from sp (restir/di/gris.h) */
+    if (cfg.visibility && !(r->flags & CLR_RES_VISIBLE) &&
         !bvh8_visible(nodes, tris, sp.p, sp.ng, sp.offset, x.position, x.normal, x.offset, x.slope, errors))
         return; /* X outside supp p-hat_V: leave it (see the header) */
     uint ntri = mutation_triangle_lights(lights, cfg.light_count);
@@ -383,6 +384,7 @@ inline void mutation_on_read(Reservoir* ri, ShadingPoint sp0, ShadingPoint spi, 
             return; /* w_i = m_i p-hat_q(X) W = 0 at q either way */
         Reservoir c = *ri;
         c.target = p0;
+        c.flags = 0u; /* ri's visibility flag is pixel i's, and this chain runs at q */
         float t2 = ri->target; /* p-hat_i(X), stored by pixel i */
         /* negative control CLR_TEST_READ_NO_RESTRICT: pi = p-hat_q, whose support may leave D_i */
         uint mode2 = (rm.cfg.test_flags & CLR_TEST_READ_NO_RESTRICT) ? CLR_CHAIN_TRACK : CLR_CHAIN_RESTRICT | CLR_CHAIN_TRACK;

@@ -1,0 +1,229 @@
+"""Black pixels and blotches of the default renders, per shipped scene and candidate
+setting, written into docs/speed-accuracy.md between the BLACK-PIXELS markers.
+
+For every shipped scene at its own default resolution and frame count (its scene.toml
+``[render]``), each configuration of ``CONFIGS`` renders the sequence with seed 0 and
+the last frame is compared with the reference estimator (independent light + BSDF MIS,
+``--reference-spp`` spp, cached under ``--out``) by ``clrestir.metrics.black_pixel_report``:
+the fraction of pixels the reference lights (above its noise, metrics.LIT_Z) that the
+frame shows below metrics.BLACK_FRACTION (2 %) of the reference, the fraction in
+8-connected black groups of >= metrics.BLOTCH_MIN_PIXELS, and the largest group. The
+frame time is the median wall time of the sequence's frames after the first (kernels
+warm), shown as a ratio to the first configuration measured in the same run, scene by
+scene; the configurations' sequences are rendered interleaved frame by frame, so the
+ratios are measured side by side (absolute times on a shared machine are noise). Each row also states clrestir.knobs.bias_status.
+
+Usage: python benchmarks/black_pixels_report.py [--scenes a,b] [--configs a,b]
+       [--reference-spp 64] [--frames N] [--scale S] [--no-doc] [--reuse-results]
+       python benchmarks/black_pixels_report.py --filter-check cornell-many-lights
+(``--scale 0.5`` halves each side, for a quick look; the doc table is only written at
+scale 1 with the scenes' own frame counts.)
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import hashlib
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from clrestir import knobs, metrics  # noqa: E402
+from clrestir.pipeline import Renderer  # noqa: E402
+
+# Each configuration states every visibility/mutation knob it depends on, so that the
+# table means the same thing whatever the defaults are.
+NO_VIS = dict(visibility_reuse=False, temporal_visibility=False, spatial_visibility=False)
+CONFIGS = {
+    "no visibility (defaults before 2026-12-17)": dict(NO_VIS, mutation_visibility=False),
+    "visibility_reuse (biased fast)": dict(NO_VIS, visibility_reuse=True, mutation_visibility=False),
+    "temporal + spatial visibility, mutation_visibility (defaults)": dict(NO_VIS, temporal_visibility=True,
+                                                                          spatial_visibility=True,
+                                                                          mutation_visibility=True),
+    "temporal + spatial visibility, no mutations": dict(NO_VIS, temporal_visibility=True, spatial_visibility=True,
+                                                        mutations=0),
+    "temporal + spatial visibility, mutation_visibility, N_L 16": dict(NO_VIS, temporal_visibility=True,
+                                                                       spatial_visibility=True,
+                                                                       mutation_visibility=True,
+                                                                       initial_light_candidates=16),
+    # visibility_reuse on top of temporal + spatial visibility gives the same image
+    # (the canonical's V_q(x_0) is traced either way: kernels/restir/di/gris.h)
+}
+
+#: measured on every scene: the defaults before and after visibility-aware reuse
+PRIMARY = ("no visibility (defaults before 2026-12-17)", "temporal + spatial visibility, mutation_visibility (defaults)")
+assert all(c in CONFIGS for c in PRIMARY)
+
+DOC = ROOT / "docs" / "speed-accuracy.md"
+BEGIN = "<!-- BLACK-PIXELS:BEGIN (benchmarks/black_pixels_report.py) -->"
+END = "<!-- BLACK-PIXELS:END -->"
+
+
+def scene_and_settings(name: str):
+    from cli.main import load_scene_and_settings
+
+    _, sc, settings = load_scene_and_settings(name, {})
+    return sc, settings
+
+
+def reference(r: Renderer, name: str, spp: int, out: Path, frame: int):
+    """Per-pixel reference mean and standard error at the camera of ``frame`` (the
+    last frame's: most scenes have a camera path), cached by scene, size, frame, spp."""
+    w, h = r.settings.resolution
+    f = out / f"{name}-{w}x{h}-frame{frame}-{spp}spp.npz"
+    if f.exists():
+        d = np.load(f)
+        return d["mean"], d["se"]
+    mean, se = r.reference(spp, seed=4321, frame=frame)
+    out.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(f, mean=mean, se=se)
+    return mean, se
+
+
+def measure_scene(sc, base, configs: list[str], frames: int, ref, ref_se) -> dict:
+    """Render every configuration's sequence interleaved frame by frame (one Renderer
+    each, the order rotated every frame), so that their frame times are measured side
+    by side under the same machine load; then the last frames' black-pixel reports."""
+    rs = {c: Renderer(sc, dataclasses.replace(base, **CONFIGS[c]).validate()) for c in configs}
+    times = {c: [] for c in configs}
+    last = {}
+    for f in range(frames):
+        for c in configs[f % len(configs):] + configs[:f % len(configs)]:
+            last[c] = rs[c].render_frame()
+            times[c].append(last[c].wall_ms)
+    rows = {}
+    for c in configs:
+        rep = metrics.black_pixel_report(last[c].image, ref, ref_se)
+        rep["largest_blotch"] = int(rep["largest_blotch"])
+        t = times[c][1:] if frames > 1 else times[c]
+        rep["ms"] = float(np.median(t))
+        rep["relmse"] = metrics.relmse(last[c].image, ref)
+        rep["bias"] = knobs.bias_status(rs[c].settings)
+        rows[c] = rep
+    return rows
+
+
+def table(results: dict, configs: list[str]) -> str:
+    lines = ["| scene (resolution, frames) | configuration | black % | blotch % | largest blotch [px] | "
+             "relMSE | frame time / first row | unbiased? |", "|" + "---|" * 8]
+    for scene, (res, frames, rows) in results.items():
+        t0 = rows[configs[0]]["ms"]
+        for c in configs:
+            if c not in rows:
+                continue
+            x = rows[c]
+            lines.append(f"| {scene} ({res[0]}x{res[1]}, {frames}) | {c} | {100 * x['black_fraction']:.2f} | "
+                         f"{100 * x['blotch_fraction']:.2f} | {x['largest_blotch']} | {x['relmse']:.4g} | "
+                         f"{x['ms'] / t0:.2f} | {'yes' if x['bias'] is None else 'no: ' + x['bias']} |")
+    return "\n".join(lines)
+
+
+def write_doc(body: str, begin: str = BEGIN, end: str = END) -> None:
+    from clrestir.atomic import write_text
+
+    text = DOC.read_text()
+    if begin not in text or end not in text:
+        raise SystemExit(f"{DOC}: markers {begin} ... {end} missing")
+    a, b = text.index(begin) + len(begin), text.index(end)
+    write_text(DOC, text[:a] + "\n" + body + "\n" + text[b:])
+
+
+FILTER_BEGIN = "<!-- PIXEL-FILTER:BEGIN (benchmarks/black_pixels_report.py --filter-check) -->"
+FILTER_END = "<!-- PIXEL-FILTER:END -->"
+
+
+def filter_check(names: list[str], spp: int, out: Path) -> str:
+    """The default settings with the box and the centre pixel filter, each against the
+    reference of its own filter: how many black pixels come from one jittered primary
+    ray per frame (a pixel straddling a lit and an unlit surface shows either) rather
+    than from reuse."""
+    lines = ["| scene (resolution, frames) | pixel filter | black % | blotch % | largest blotch [px] |",
+             "|" + "---|" * 5]
+    for name in names:
+        sc, base = scene_and_settings(name)
+        for pf in ("box", "centre"):
+            s = dataclasses.replace(base, seed=0, pixel_filter=pf)
+            r = Renderer(sc, s)
+            ref, se = reference(r, f"{name}-{pf}", spp, out, s.frames - 1)
+            rep = metrics.black_pixel_report(r.render().image, ref, se)
+            row = (f"| {name} ({s.resolution[0]}x{s.resolution[1]}, {s.frames}) | {pf} | "
+                   f"{100 * rep['black_fraction']:.2f} | {100 * rep['blotch_fraction']:.2f} | "
+                   f"{int(rep['largest_blotch'])} |")
+            print(row, flush=True)
+            lines.append(row)
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    from clrestir.scene.catalog import shipped_scenes
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenes", default=None, help="comma-separated shipped scene names (default: all)")
+    ap.add_argument("--configs", default=None, help="comma-separated indices into CONFIGS (default: all)")
+    ap.add_argument("--reference-spp", type=int, default=64)
+    ap.add_argument("--frames", type=int, default=None, help="override every scene's frame count")
+    ap.add_argument("--scale", type=float, default=1.0, help="resolution scale (doc written only at 1)")
+    ap.add_argument("--out", default=str(ROOT / "out" / "black-pixels"))
+    ap.add_argument("--full-scenes", default="cornell-box,veach-mis",
+                    help="scenes that get every configuration; the others get PRIMARY only")
+    ap.add_argument("--no-doc", action="store_true")
+    ap.add_argument("--reuse-results", action="store_true",
+                    help="take a scene's rows measured by an earlier run of the same code from --out")
+    ap.add_argument("--filter-check", default=None, metavar="SCENES",
+                    help="instead: the defaults with box and centre pixel filters on these scenes")
+    args = ap.parse_args(argv)
+    if args.filter_check:
+        md = filter_check(args.filter_check.split(","), args.reference_spp, Path(args.out))
+        if not args.no_doc:
+            write_doc(f"Generated by `python benchmarks/black_pixels_report.py --filter-check {args.filter_check} "
+                      f"--reference-spp {args.reference_spp}`.\n\n{md}\n", FILTER_BEGIN, FILTER_END)
+        return
+    names = args.scenes.split(",") if args.scenes else [s.name for s in shipped_scenes()]
+    full = args.full_scenes.split(",")
+    all_configs = list(CONFIGS)
+    configs = [all_configs[int(i)] for i in args.configs.split(",")] if args.configs else all_configs
+    t_start = time.perf_counter()
+    results = {}
+    for name in names:
+        sc, base = scene_and_settings(name)
+        w, h = base.resolution
+        res = (max(1, int(w * args.scale)), max(1, int(h * args.scale)))
+        frames = args.frames or base.frames
+        base = dataclasses.replace(base, resolution=res, seed=0)
+        ref, ref_se = reference(Renderer(sc, base), name, args.reference_spp, Path(args.out), frames - 1)
+        todo = [c for c in configs if c in PRIMARY or name in full]
+        key = hashlib.sha1(repr([sorted(CONFIGS[c].items()) for c in todo]).encode()).hexdigest()[:10]
+        cache = Path(args.out) / f"{name}-{res[0]}x{res[1]}-{frames}f-{args.reference_spp}spp-{key}.json"
+        if args.reuse_results and cache.exists():
+            rows = json.loads(cache.read_text())
+        else:
+            rows = measure_scene(sc, base, todo, frames, ref, ref_se)
+            cache.write_text(json.dumps(rows))
+        for c, x in rows.items():
+            print(f"{name:22s} {c:55s} black {100 * x['black_fraction']:6.2f} %  blotch "
+                  f"{100 * x['blotch_fraction']:6.2f} %  largest {x['largest_blotch']:5d}  relMSE {x['relmse']:.4g}  "
+                  f"{x['ms']:8.1f} ms", flush=True)
+        results[name] = (res, frames, rows)
+    seconds = time.perf_counter() - t_start
+    md = table(results, configs)
+    print(md)
+    if not args.no_doc and args.scale == 1.0 and args.frames is None:
+        cmd = "python benchmarks/black_pixels_report.py" + (f" --scenes {args.scenes}" if args.scenes else "") + (
+            f" --configs {args.configs}" if args.configs else "") + f" --reference-spp {args.reference_spp}" + (
+            " --reuse-results" if args.reuse_results else "")
+        took = "from rows cached by earlier runs" if args.reuse_results else f"in {seconds:.0f} s"
+        write_doc(f"Generated by `{cmd}` {took} on a shared 2-core machine (frame-time "
+                  f"ratios are side by side within one scene; absolute times are not shown). Scenes other than "
+                  f"{', '.join(full)} get the old and the new defaults only.\n\n{md}\n")
+
+
+if __name__ == "__main__":
+    main()
