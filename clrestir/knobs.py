@@ -116,7 +116,20 @@ KNOBS: tuple[Knob, ...] = (
          param="initial.light_candidates"),
     Knob("initial_bsdf_candidates", 1, "N_B per pixel and sample; cost ~ N_B rays (emitter BVH)", low=0,
          param="initial.bsdf_candidates", to_param=_bsdf_candidates),
-    Knob("visibility_reuse", False, "one shadow ray on the initial pick", param="initial.visibility_reuse"),
+    Knob("visibility_reuse", False, "one shadow ray on the initial pick, occluded picks dropped: the biased fast "
+         "variant; BIASED unless temporal, spatial and mutation visibility are on (the default; then their MIS "
+         "weights know the dropped samples and the image is the same)",
+         param="initial.visibility_reuse"),
+    # Visibility-aware unbiased reuse (kernels/restir/di/gris.h): every target a combine
+    # evaluates, p-hat_j(x) at the receiver and in the MIS weights, becomes p-hat_j(x) V_j(x).
+    Knob("temporal_visibility", True, "re-validate the history's sample with a shadow ray (occluded: target 0) "
+         "and include V in temporal reuse's MIS weights; 2-4 rays per pixel; unbiased together with "
+         "spatial_visibility (or no spatial reuse) and mutation_visibility (or no mutations)",
+         param="temporal.visibility"),
+    Knob("spatial_visibility", True, "include V in spatial reuse's targets and MIS weights (RTXDI's ray-traced "
+         "bias correction): 2 rays per neighbour (pairwise), n + n^2 (balance); unbiased together with "
+         "temporal_visibility (or no temporal reuse) and mutation_visibility (or no mutations)",
+         param="spatial.visibility"),
     Knob("temporal", True, "temporal reuse every frame"),
     Knob("temporal_cap", 20.0, "H: history confidence capped at H x current", low=0.0, high=INF,
          param="temporal.cap"),
@@ -127,7 +140,7 @@ KNOBS: tuple[Knob, ...] = (
     # (clrestir/integrators/di.py); each launch fills SpatialParams.round itself.
     Knob("spatial_rounds", 1, "spatial reuse passes per frame, each reading the previous one's output; cost ~ "
          "rounds x the spatial pass", low=1, high=MAX_SPATIAL_ROUNDS),
-    Knob("mis", "pairwise", "resampling MIS weights: constant (biased at edges) | balance (O(n^2)) | pairwise | "
+    Knob("mis", "pairwise", "resampling MIS weights: constant (BIASED at edges) | balance (O(n^2)) | pairwise | "
          "defensive-pairwise", choices=MIS_MODES, param=("temporal.mis", "spatial.mis")),
     Knob("mutations", 1, "k Metropolis-Hastings steps per reservoir sample per frame", low=0, high=MAX_MUTATIONS,
          note=" per frame", param="mutation.steps"),
@@ -139,12 +152,14 @@ KNOBS: tuple[Knob, ...] = (
          param="mutation.independent_prob"),
     Knob("mutation_hop_prob", 0.0, "probability of a triangle hop (experiments; needs the area Jacobian)",
          low=0.0, high=1.0, param="mutation.hop_prob"),
-    Knob("mutation_visibility", False, "include visibility in the mutation target (a shadow ray per step)",
+    Knob("mutation_visibility", True, "include visibility in the mutation target (a shadow ray per step); needed "
+         "for unbiased mutations of visibility-aware reservoirs (temporal/spatial_visibility)",
          param="mutation.visibility"),
     Knob("mutation_kernel", "gaussian", "random-walk step: gaussian | exponential (Kelemen-style)", choices=STEP_KERNELS,
          param="mutation.step_kernel"),
     Knob("mutation_placement", "after-temporal", "where the mutation pass runs: after-temporal | before-temporal | "
-         "after-spatial | on-read (a chain per borrowed copy, inside spatial reuse) | on-read-receiver | on-read-all",
+         "after-spatial | on-read (a chain per borrowed copy, inside spatial reuse) | on-read-receiver (BIASED with "
+         "temporal/spatial visibility) | on-read-all",
          choices=MUTATION_PLACEMENTS, param="mutation.read_target", to_param=_read_target),
     Knob("samples_per_pixel", 1, "R reservoir samples per pixel, each reused on its own", low=1,
          param="params.samples_per_pixel"),
@@ -236,3 +251,34 @@ def param_values(settings, features) -> dict:
     """The parameter fields filled from knobs: {"argument.field": device value}, for a
     scene built with ``features`` (its ``CLR_*`` defines)."""
     return {t: k.device_value(getattr(settings, k.name), features) for k in KNOBS for t in k.targets}
+
+
+def bias_status(settings) -> str | None:
+    """None when the knobs give an unbiased estimate of every pixel's direct light,
+    else the reason in one line. The rule (kernels/restir/di/gris.h): MIS weights must
+    describe each input's support. Without visibility anywhere all supports are
+    supp p-hat and the targets need no V. A shadow ray that removes occluded samples
+    (visibility_reuse, temporal_visibility, spatial_visibility) shrinks the support of
+    what it outputs to supp p-hat V, so every combine that later reads such a reservoir
+    (the spatial pass, the next frame's temporal pass) must use p-hat V in its
+    weights, and a mutation chain must target p-hat V (a chain on p-hat alone moves
+    samples out of the support). Constant MIS is biased wherever supports differ.
+    Conservative: a combination it calls biased may be unbiased by accident of order
+    (e.g. mutations that only ever see unrestricted reservoirs)."""
+    s = settings
+    if s.mis == "constant" and (s.temporal or s.spatial_neighbors > 0):
+        return "constant MIS weights (biased at shadow and geometric edges)"
+    spatial = s.spatial_neighbors > 0
+    vis_any = s.visibility_reuse or s.temporal_visibility or s.spatial_visibility
+    if not vis_any:
+        return None
+    if s.temporal and not s.temporal_visibility and (spatial and s.spatial_visibility or s.visibility_reuse):
+        return "temporal reuse without temporal_visibility reads visibility-restricted reservoirs"
+    if spatial and not s.spatial_visibility and (s.temporal and s.temporal_visibility or s.visibility_reuse):
+        return "spatial reuse without spatial_visibility reads visibility-restricted reservoirs"
+    if s.mutations > 0 and not s.mutation_visibility:
+        return "mutations without mutation_visibility move samples out of a visibility-restricted support"
+    if s.mutations > 0 and s.mutation_placement == "on-read-receiver":
+        # its chain targets p-hat_q V_q 1[p-hat_i > 0]; input i's support is supp p-hat_i V_i
+        return "the on-read-receiver chain restricts to p-hat_i > 0, not to p-hat_i V_i > 0"
+    return None

@@ -217,7 +217,7 @@ RESERVOIR = _s(
     ("weight_sum", "float", "sum of resampling weights streamed into this reservoir"),
     ("ucw", "float", "unbiased contribution weight W of the sample, per unit area (1/area measure)"),
     ("confidence", "float", "confidence weight M (effective sample count), capped"),
-    ("pad", "uint", "padding"),
+    ("flags", "uint", "CLR_RES_VISIBLE: `target` includes visibility (the sample was seen unoccluded from the owning pixel)"),
 )
 
 # ReSTIR PT (kernels/restir/pt/, docs/restir-pt.md). float3 quantities are float[3]
@@ -326,6 +326,7 @@ TEMPORAL_PARAMS = _s(
     ("mis", "uint", "CLR_MIS_CONSTANT, _BALANCE, _PAIRWISE or _DEFENSIVE_PAIRWISE"),
     ("normal_threshold", "float", "history rejected if dot(n_q, n_r) < this"),
     ("depth_threshold", "float", "history rejected if |d_q - d_r| > this * d_q"),
+    ("visibility", "uint", "1: temporal reuse's targets (resampling and MIS) include visibility (kernels/restir/di/gris.h)"),
 )
 
 SPATIAL_PARAMS = _s(
@@ -337,6 +338,7 @@ SPATIAL_PARAMS = _s(
     ("normal_threshold", "float", "neighbour rejected if dot(n_q, n_r) < this"),
     ("depth_threshold", "float", "neighbour rejected if |d_q - d_r| > this * d_q"),
     ("round", "uint", "which spatial reuse round this launch is (0 .. spatial_rounds-1): keys its random streams"),
+    ("visibility", "uint", "1: spatial reuse's targets (resampling and MIS) include visibility (kernels/restir/di/gris.h)"),
 )
 
 MUTATION_PARAMS = _s(
@@ -465,6 +467,8 @@ CONSTANTS = {
     "CLR_TEST_ADAPTIVE_AT_STATE": 64,  # adaptive walk scale from the current point, without the Hastings ratio
     "CLR_TEST_PATH_NO_MIS": 1 << 12,  # path reference: light and BSDF strategies both weighted 1 (direct light counted twice)
     "CLR_TEST_PATH_EXTRA_NEE": 1 << 13,  # path reference: NEE also at the last vertex (paths of max_depth + 1 segments)
+    "CLR_TEST_VIS_TARGET_ONLY": 128,  # visibility-aware GRIS: V in the receiver's target, not in the MIS weights
+    "CLR_RES_VISIBLE": 1,  # Reservoir.flags bit: `target` is p-hat * V at the owner (V = 1 was traced)
     "CLR_READ_TARGET_NEIGHBOR": 0,
     "CLR_READ_TARGET_RECEIVER": 1,
     "CLR_READ_CANONICAL": 2,  # bit of MutationParams.read_target: mutate the receiver's own sample too

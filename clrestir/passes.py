@@ -109,6 +109,12 @@ INITIAL = Pass("initial", "passes/di/initial.cl", "initial_candidates",
 TEMPORAL = Pass("temporal", "passes/di/temporal.cl", "temporal_reuse",
                 ("lights", "alias", "surfaces", "prev_surfaces", "prev_reservoirs", "reservoirs", "temporal", *COMMON),
                 writes=frozenset({"reservoirs", "errors"}))
+# Temporal reuse with visibility in its targets (temporal_visibility): the same file,
+# a second kernel that also reads the BVH.
+TEMPORAL_VISIBLE = Pass("temporal", "passes/di/temporal.cl", "temporal_reuse_visible",
+                        ("nodes", "blocks", "lights", "alias", "surfaces", "prev_surfaces", "prev_reservoirs",
+                         "reservoirs", "temporal", *COMMON),
+                        writes=frozenset({"reservoirs", "errors"}))
 MUTATE = Pass("mutation", "passes/di/mutate.cl", "mutate",
               ("nodes", "blocks", "lights", "alias", "surfaces", "reservoirs", "stats", "mutation", *COMMON),
               writes=frozenset({"reservoirs", "stats", "errors"}))
@@ -121,6 +127,11 @@ SPATIAL_MUTATE = Pass("spatial", "passes/di/spatial.cl", "spatial_reuse_mutate",
                       ("nodes", "blocks", "lights", "alias", "surfaces", "reservoirs", "out", "stats", "spatial",
                        "mutation", *COMMON),
                       writes=frozenset({"out", "stats", "errors"}))
+# Spatial reuse with visibility in its targets (spatial_visibility), without on-read
+# mutation (SPATIAL_MUTATE reads spatial_visibility itself).
+SPATIAL_VISIBLE = Pass("spatial", "passes/di/spatial.cl", "spatial_reuse_visible",
+                       ("nodes", "blocks", "lights", "alias", "surfaces", "reservoirs", "out", "spatial", *COMMON),
+                       writes=frozenset({"out", "errors"}))
 SHADE = Pass("shade", "passes/di/shade.cl", "shade",
              ("nodes", "blocks", "lights", "alias", "surfaces", "reservoirs", "image", *COMMON),
              writes=frozenset({"image", "errors"}))
@@ -130,7 +141,8 @@ REFERENCE = Pass("reference", "passes/reference.cl", "reference",
                   "sum_sq", "reference", *COMMON),
                  writes=frozenset({"surfaces", "sum", "sum_sq", "errors"}), optional=frozenset(TEXTURES))
 
-DI_PASSES = (GBUFFER, INITIAL, TEMPORAL, MUTATE, SPATIAL, SPATIAL_MUTATE, SHADE, REFERENCE)
+DI_PASSES = (GBUFFER, INITIAL, TEMPORAL, TEMPORAL_VISIBLE, MUTATE, SPATIAL, SPATIAL_MUTATE, SPATIAL_VISIBLE, SHADE,
+             REFERENCE)
 
 # ReSTIR PT (kernels/passes/pt/, host clrestir/integrators/pt.py). Its kernels read their
 # own parameter struct, PtParams, as `pt_params` (FrameParams is the DI pipeline's).

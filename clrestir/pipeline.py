@@ -141,9 +141,10 @@ class Renderer:
     (radiance, W/(m^2 sr) per linear RGB channel; with ``pixel_filter="box"`` its
     box-filtered pixel integral, the mean over the pixel's area, through a per-pixel,
     per-frame sub-pixel jitter (``halton_point``); with ``"centre"`` the value at the pixel
-    centre) when ``mis`` is ``balance``,
-    ``pairwise`` or ``defensive-pairwise`` and visibility reuse is off; see
-    kernels/restir/di/gris.h for the conditions of each MIS mode.
+    centre) when ``clrestir.knobs.bias_status(settings)`` is None (``mis`` is ``balance``,
+    ``pairwise`` or ``defensive-pairwise``, and visibility, if used anywhere, is in every
+    later combine's targets and in the mutation target); see kernels/restir/di/gris.h
+    for the conditions of each MIS mode and of visibility-aware reuse.
     """
 
     def __init__(self, scene: Scene, settings: RenderSettings | None = None, device: Device | None = None,

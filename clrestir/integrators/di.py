@@ -38,7 +38,8 @@ class ReSTIRDI:
     scene, the program, the parameters and the G-buffer ring."""
 
     #: the passes this integrator launches, besides the host's G-buffer pass
-    PASSES = (passes.INITIAL, passes.TEMPORAL, passes.MUTATE, passes.SPATIAL, passes.SPATIAL_MUTATE, passes.SHADE)
+    PASSES = (passes.INITIAL, passes.TEMPORAL, passes.TEMPORAL_VISIBLE, passes.MUTATE, passes.SPATIAL,
+              passes.SPATIAL_MUTATE, passes.SPATIAL_VISIBLE, passes.SHADE)
 
     def __init__(self, host):
         self.host = host
@@ -81,7 +82,8 @@ class ReSTIRDI:
                 events[name] = h._run(passes.SPATIAL_MUTATE, n_items, surfaces=surf, reservoirs=src, out=dst,
                                       stats=self._mut_stats)
             else:
-                events[name] = h._run(passes.SPATIAL, n_items, surfaces=surf, reservoirs=src, out=dst)
+                spatial = passes.SPATIAL_VISIBLE if h.settings.spatial_visibility else passes.SPATIAL
+                events[name] = h._run(spatial, n_items, surfaces=surf, reservoirs=src, out=dst)
             src = dst
         if rounds > 1:
             h._write_params(f)
@@ -115,7 +117,8 @@ class ReSTIRDI:
         if s.mutation_placement == "before-temporal":
             self._mutate(h.surfaces[cur], self.work, ev)
         if s.temporal and f > 0:
-            ev["temporal"] = h._run(passes.TEMPORAL, n_items, surfaces=h.surfaces[cur],
+            temporal = passes.TEMPORAL_VISIBLE if s.temporal_visibility else passes.TEMPORAL
+            ev["temporal"] = h._run(temporal, n_items, surfaces=h.surfaces[cur],
                                     prev_surfaces=h.surfaces[prev], prev_reservoirs=self.final[prev],
                                     reservoirs=self.work)
         if s.mutation_placement == "after-temporal":
