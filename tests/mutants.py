@@ -57,6 +57,9 @@ ORACLE = "tests/scene/test_oracles.py"
 CONF = "tests/di/test_gris_confidence.py"
 UNB = "tests/di/test_restir_unbiased.py"
 MUT = "tests/di/test_mutation.py"
+PT_SHIFT = "tests/pt/test_restir_pt_shift.py"
+PT_REUSE = "tests/pt/test_restir_pt_reuse.py"
+PATH = "tests/pt/test_path_reference.py"
 CATALOGUE = [
     # ---- BSDF (kernels/scene/bsdf.h)
     M("schlick-exp4", "kernels/scene/bsdf.h", "return m2 * m2 * m;", "return m2 * m2;",
@@ -181,6 +184,20 @@ CATALOGUE = [
       "float cx = (float)(pixel % w), cy = (float)(pixel / w); /* pixel centre */",
       "primary rays and motion vectors from pixel corners instead of centres",
       ["tests/host/test_pipeline.py", UNB]),
+    # ---- ReSTIR PT (kernels/restir/pt/) and the path reference (kernels/passes/path/)
+    M("pt-jacobian-inverted", "kernels/restir/pt/shift.h", "float j = (pdf_y * geo_y) / (pdf_x * geo_x);",
+      "float j = (pdf_x * geo_x) / (pdf_y * geo_y);", "reconnection Jacobian inverted",
+      [PT_SHIFT, PT_REUSE]),
+    M("pt-weight-no-jacobian", "kernels/restir/pt/reuse.h", "float w = m * pc_y * ri.ucw * t.jacobian;",
+      "float w = m * pc_y * ri.ucw;", "shifted input's resampling weight without |J|", [PT_REUSE]),
+    M("pt-canonical-not-split", "kernels/restir/pt/reuse.h", "float m0 = (k == 0) ? 1.0f : (const_mis ? c0 : m0_acc / kf);",
+      "float m0 = (k == 0) ? 1.0f : (const_mis ? c0 : m0_acc);", "pairwise canonical weight not divided by k",
+      [PT_REUSE]),
+    M("path-nee-no-mis", "kernels/passes/path/reference.cl",
+      "float den = lp.pdf + (no_mis ? 0.0f : bsdf_pdf_area(sp, lp));", "float den = lp.pdf;",
+      "path reference: NEE weighted 1 beside the MIS-weighted BSDF hit (direct light counted 1.x times)", [PATH]),
+    M("path-throughput-no-pdf", "kernels/passes/path/reference.cl", "beta *= shading_bsdf_cos(sp, wi) / pdf_w;",
+      "beta *= shading_bsdf_cos(sp, wi);", "path reference: bounce throughput without 1/pdf", [PATH]),
 ]
 
 # Bugs that do not bias any estimate, so no unbiasedness test can catch them; listed
