@@ -144,8 +144,8 @@ CATALOGUE = [
     M("cap-ignored-in-input", "kernels/restir/di/gris.h", "r.confidence = fmin(r.confidence, cap);", "r.confidence = r.confidence;",
       "confidence cap never applied to reused inputs", [CONF]),
     # ---- temporal (kernels/passes/di/temporal.cl)
-    M("temporal-cap-skipped", "kernels/passes/di/temporal.cl", "params->temporal_cap * cur.confidence, params->mis",
-      "INFINITY, params->mis", "temporal confidence cap skipped", [CONF, UNB]),
+    M("temporal-cap-skipped", "kernels/passes/di/temporal.cl", "temporal->cap * cur.confidence, temporal->mis",
+      "INFINITY, temporal->mis", "temporal confidence cap skipped", [CONF, UNB]),
     M("temporal-current-eye", "kernels/passes/di/temporal.cl", "float3 prev_eye = params->prev_cam_origin.xyz;",
       "float3 prev_eye = params->cam_origin.xyz;", "temporal input's target from the current camera", [CONF]),
     M("temporal-surface-mismatch", "kernels/passes/di/temporal.cl", "prev_surfaces, prev_reservoirs, &prev_pixel, &prev_item",
