@@ -46,10 +46,15 @@ inline ShadingPoint shading_point_towards(Surface g, float3 wo)
 
 /* `eye` is the camera position of the frame the surface was rendered in: the
  * temporal input's target uses the previous frame's eye (docs/algorithm.md §2.3). */
+inline ShadingPoint shading_point_seen_from(Surface g, float3 eye)
+{
+    return shading_point_towards(g, g.triangle >= 0 ? normalize(eye - g.position.xyz) : (float3)(0.0f, 0.0f, 1.0f));
+}
+
+/* The same for a G-buffer entry in global memory. */
 inline ShadingPoint shading_point(__global const Surface* s, float3 eye)
 {
-    Surface g = *s;
-    return shading_point_towards(g, g.triangle >= 0 ? normalize(eye - g.position.xyz) : (float3)(0.0f, 0.0f, 1.0f));
+    return shading_point_seen_from(*s, eye);
 }
 
 /* wi in the shading point's tangent frame. */

@@ -168,26 +168,6 @@ typedef struct {
     int rough;       /* pt_rough: may be either end of a reconnection edge */
 } PtVertex;
 
-/* shading_point (scene/shading.h) of a Surface in private memory. */
-inline ShadingPoint pt_shading_point(Surface g, float3 eye)
-{
-    ShadingPoint sp;
-    sp.valid = g.triangle >= 0;
-    sp.p = g.position.xyz;
-    sp.ng = g.geo_normal.xyz;
-    sp.offset = g.geo_normal.w;
-    sp.ns = g.shading_normal.xyz;
-    sp.wo = sp.valid ? normalize(eye - sp.p) : (float3)(0.0f, 0.0f, 1.0f);
-    sp.m = bsdf_params((uint)g.shading_normal.w, g.base_color.xyz, g.base_color.w, g.emission.w);
-    sp.depth = g.depth;
-    float3 t, b;
-    clr_basis(sp.valid ? sp.ns : (float3)(0.0f, 0.0f, 1.0f), &t, &b);
-    sp.t = t;
-    sp.b = b;
-    sp.lo = (float3)(dot(sp.wo, t), dot(sp.wo, b), dot(sp.wo, sp.ns));
-    return sp;
-}
-
 /* Reconnectible end of an edge: a Lambert material, or perceptual roughness above the
  * threshold (GGX alpha = roughness^2; 0.2 as the reference implementation uses). A
  * property of the material alone, so a source and a shifted path judge x_k alike. */
@@ -199,7 +179,7 @@ inline int pt_rough(Surface g, float rc_roughness)
 inline PtVertex pt_vertex(Surface g, float3 eye, float rc_roughness)
 {
     PtVertex v;
-    v.sp = pt_shading_point(g, eye);
+    v.sp = shading_point_seen_from(g, eye);
     v.le = g.emission.xyz;
     v.triangle = g.triangle;
     v.rough = g.triangle >= 0 && pt_rough(g, rc_roughness);
