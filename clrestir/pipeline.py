@@ -282,6 +282,22 @@ class Renderer:
         args = p.arguments(names, {k: v for k, v in bufs.items() if k in names or k in frame_buffers})
         return self.program.kernel(p.kernel)(self.device.queue, (gsize,), (LOCAL_SIZE,), *args)
 
+    def _finish_frame(self, image, events: dict, frame: int, t0: float, acceptance_rate=None) -> FrameResult:
+        """The FrameResult of an integrator's frame: the image buffer (RGBA float32 per
+        pixel) read back, the error counters, per-stage ms from the passes' profiling
+        ``events`` and the wall time since ``t0`` (time.perf_counter)."""
+        img = np.empty((self.pixels, 4), np.float32)
+        cl.enqueue_copy(self.device.queue, img, image)
+        errors = self._read_errors()
+        return FrameResult(
+            image=img[:, :3].reshape(self.height, self.width, 3),
+            frame=frame,
+            stage_ms={k: (e.profile.end - e.profile.start) * 1e-6 for k, e in events.items()},
+            wall_ms=(time.perf_counter() - t0) * 1e3,
+            errors=errors,
+            acceptance_rate=acceptance_rate,
+        )
+
     def _clear_errors(self):
         cl.enqueue_fill_buffer(
             self.device.queue, self._errors, np.uint32(0), 0, 4 * layout.CONSTANTS["CLR_ERR_COUNT"]

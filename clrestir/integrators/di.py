@@ -129,23 +129,12 @@ class ReSTIRDI:
             self._mutate(h.surfaces[cur], self.final[cur], ev)
         ev["shade"] = h._run(passes.SHADE, h.pixels, surfaces=h.surfaces[cur], reservoirs=self.final[cur],
                              image=self.image)
-        img = np.empty((h.pixels, 4), np.float32)
-        cl.enqueue_copy(q, img, self.image)
-        errors = h._read_errors()
         acc = None
         if "mutation" in ev or on_read:
             props, accs = layout.mutation_counts(self._read_mutation_stats())
             acc = accs / props if props else 0.0
-        stage_ms = {k: (e.profile.end - e.profile.start) * 1e-6 for k, e in ev.items()}
         self.frame += 1
-        return FrameResult(
-            image=img[:, :3].reshape(h.height, h.width, 3),
-            frame=f,
-            stage_ms=stage_ms,
-            wall_ms=(time.perf_counter() - t0) * 1e3,
-            errors=errors,
-            acceptance_rate=acc,
-        )
+        return h._finish_frame(self.image, ev, f, t0, acc)
 
     def reservoirs(self, final: bool = True) -> np.ndarray:
         """The last frame's reservoirs (R, H, W) of layout.RESERVOIR."""

@@ -123,13 +123,8 @@ class ReSTIRPT:
             cl.enqueue_copy(q, out, self.work)
         self._last = out
         ev["shade"] = h._run(passes.PT_SHADE, h.pixels, surfaces=h.surfaces[cur], reservoirs=out, image=self.image)
-        img = np.empty((h.pixels, 4), np.float32)
-        cl.enqueue_copy(q, img, self.image)
-        errors = h._read_errors()
-        stage_ms = {k: (e.profile.end - e.profile.start) * 1e-6 for k, e in ev.items()}
         self.frame += 1
-        return FrameResult(image=img[:, :3].reshape(h.height, h.width, 3), frame=f, stage_ms=stage_ms,
-                           wall_ms=(time.perf_counter() - t0) * 1e3, errors=errors)
+        return h._finish_frame(self.image, ev, f, t0)
 
     def reservoirs(self, final: bool = True) -> np.ndarray:
         """The last frame's path reservoirs (H, W) of layout.PATH_RESERVOIR (final: after
