@@ -23,6 +23,17 @@ inline float clr_luminance(float3 c) { return 0.2126f * c.x + 0.7152f * c.y + 0.
 inline bool clr_finite(float x) { return !(isnan(x) || isinf(x)); }
 inline bool clr_finite3(float3 v) { return clr_finite(v.x) && clr_finite(v.y) && clr_finite(v.z); }
 
+/* A pixel's radiance estimate as written: a non-finite one is counted in
+ * CLR_ERR_NAN_RADIANCE and replaced by 0 (one bad sample must not poison an image or
+ * an accumulator; the count makes it visible). */
+inline float3 clr_radiance_checked(float3 L, __global uint* errors)
+{
+    if (clr_finite3(L))
+        return L;
+    atomic_inc(&errors[CLR_ERR_NAN_RADIANCE]);
+    return (float3)(0.0f);
+}
+
 inline float clr_max3(float3 v) { return fmax(v.x, fmax(v.y, v.z)); }
 
 /* Branchless orthonormal basis (Duff et al. 2017): t, b, n right-handed. */

@@ -91,10 +91,7 @@ CLR_PASS_KERNEL void reference(__global const Bvh8Node* nodes, __global const Tr
             }
 #endif
         }
-        if (!clr_finite3(L)) {
-            atomic_inc(&errors[CLR_ERR_NAN_RADIANCE]);
-            L = (float3)(0.0f);
-        }
+        L = clr_radiance_checked(L, errors);
         acc += L;
         acc2 += L * L;
     }

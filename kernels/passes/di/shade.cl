@@ -33,9 +33,6 @@ CLR_PASS_KERNEL void shade(__global const Bvh8Node* nodes, __global const Triang
         }
         L += sum / (float)params->samples_per_pixel;
     }
-    if (!clr_finite3(L)) {
-        atomic_inc(&errors[CLR_ERR_NAN_RADIANCE]);
-        L = (float3)(0.0f);
-    }
+    L = clr_radiance_checked(L, errors);
     image[pixel] = (float4)(L, 1.0f);
 }

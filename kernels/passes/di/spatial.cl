@@ -10,6 +10,7 @@
 #include "common/math.h"
 #include "common/rng.h"
 #include "restir/di/gris.h"
+#include "restir/neighbors.h"
 
 /* One (pixel, sample) item. on_read = 0: plain GRIS; 1: on-read mutation of every
  * borrowed copy (restir/di/mutation.h), proposals / accepts counted into *proposals,
@@ -35,24 +36,13 @@ inline void spatial_item(__global const Bvh8Node* nodes, __global const Triangle
     /* spatial round r > 0 (integrators/di.py ping-pong): fresh streams after round r-1's */
     Rng rng = rng_init_sub(params->seed, pixel, params->frame, CLR_PASS_SPATIAL,
                            sample + spatial->round * params->samples_per_pixel);
-    /* Direction of offset i: angle i * golden + rot, stepped by a fixed rotation
-     * (one sincos per pixel instead of one per neighbour). */
-    float cs, sn = sincos(CLR_TWO_PI * rng_next(&rng), &cs);
-    const float cg = -0.73736887f, sg = 0.67549029f; /* cos, sin of the golden angle 2.39996323 */
-    uint k = min(spatial->neighbors, (uint)CLR_MAX_NEIGHBORS);
+    NeighborSpiral nb = neighbor_spiral(pixel, w, h, spatial->neighbors, spatial->radius, rng_next(&rng));
     uint nsurf[CLR_MAX_NEIGHBORS], nres[CLR_MAX_NEIGHBORS];
     int n = 0;
-    int x = (int)(pixel % w), y = (int)(pixel / w);
-    for (uint i = 0; i < k; ++i) {
-        /* Vogel spiral: radius r sqrt((i + 0.5) / k), angle i * golden angle + rot */
-        float rad = spatial->radius * sqrt(((float)i + 0.5f) / (float)k);
-        int nx = x + (int)rint(rad * cs), ny = y + (int)rint(rad * sn);
-        float c2 = cs * cg - sn * sg;
-        sn = sn * cg + cs * sg;
-        cs = c2;
-        if (nx < 0 || ny < 0 || nx >= (int)w || ny >= (int)h || (nx == x && ny == y))
+    for (uint i = 0; i < nb.k; ++i) {
+        uint q;
+        if (!neighbor_next(&nb, i, &q))
             continue;
-        uint q = (uint)ny * w + (uint)nx;
         if (!gris_similar(sp, &surfaces[q], spatial->normal_threshold, spatial->depth_threshold))
             continue;
         nsurf[n] = q;

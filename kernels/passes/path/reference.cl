@@ -163,10 +163,7 @@ CLR_PASS_KERNEL void path_reference(__global const Bvh8Node* nodes, __global con
             s = next;
             wo = -wi;
         }
-        if (!clr_finite3(L)) {
-            atomic_inc(&errors[CLR_ERR_NAN_RADIANCE]);
-            L = (float3)(0.0f);
-        }
+        L = clr_radiance_checked(L, errors);
         acc += L;
         acc2 += L * L;
     }

@@ -18,9 +18,6 @@ CLR_PASS_KERNEL void pt_shade(__global const Surface* surfaces, __global const P
     PathReservoir r = pt_reservoir_load(reservoirs, pixel, errors);
     if (pt_has_sample(r))
         L += pt_load3(r.integrand) * r.ucw;
-    if (!clr_finite3(L)) {
-        atomic_inc(&errors[CLR_ERR_NAN_RADIANCE]);
-        L = (float3)(0.0f);
-    }
+    L = clr_radiance_checked(L, errors);
     image[pixel] = (float4)(L, 1.0f);
 }

@@ -8,6 +8,7 @@
 #include "common/math.h"
 #include "common/rng.h"
 #include "restir/pt/reuse.h"
+#include "restir/neighbors.h"
 
 CLR_PASS_KERNEL void pt_spatial(PT_SCENE_PARAMS, __global const Surface* surfaces,
                                 __global const PathReservoir* reservoirs, __global PathReservoir* out,
@@ -26,21 +27,14 @@ CLR_PASS_KERNEL void pt_spatial(PT_SCENE_PARAMS, __global const Surface* surface
     }
     PtVertex x1 = pt_vertex(g, params->cam_origin.xyz, params->rc_roughness);
     Rng rng = rng_init_sub(params->seed, pixel, params->frame, CLR_PASS_PT_RESAMPLE, 1u);
-    float cs, sn = sincos(CLR_TWO_PI * rng_next(&rng), &cs);
-    const float cg = -0.73736887f, sg = 0.67549029f; /* cos, sin of the golden angle */
-    uint k = min(params->spatial_neighbors, (uint)CLR_MAX_NEIGHBORS);
+    NeighborSpiral nb = neighbor_spiral(pixel, w, h, params->spatial_neighbors, params->spatial_radius,
+                                        rng_next(&rng));
     uint nq[CLR_MAX_NEIGHBORS];
     int n = 0;
-    int x = (int)(pixel % w), y = (int)(pixel / w);
-    for (uint i = 0; i < k; ++i) {
-        float rad = params->spatial_radius * sqrt(((float)i + 0.5f) / (float)k);
-        int nx = x + (int)rint(rad * cs), ny = y + (int)rint(rad * sn);
-        float c2 = cs * cg - sn * sg;
-        sn = sn * cg + cs * sg;
-        cs = c2;
-        if (nx < 0 || ny < 0 || nx >= (int)w || ny >= (int)h || (nx == x && ny == y))
+    for (uint i = 0; i < nb.k; ++i) {
+        uint q;
+        if (!neighbor_next(&nb, i, &q))
             continue;
-        uint q = (uint)ny * w + (uint)nx;
         if (!pt_similar(g, surfaces[q], params->normal_threshold, params->depth_threshold))
             continue;
         nq[n++] = q;

@@ -1,0 +1,51 @@
+/* Spatial neighbours of a pixel, shared by every integrator's spatial reuse
+ * (passes/di/spatial.cl, passes/pt/spatial.cl): k offsets on a Vogel spiral of radius
+ * r, offset i at radius r sqrt((i + 0.5) / k) and angle rot + i * golden angle, with
+ * rot uniform per pixel. The angle is stepped by a fixed rotation (one sincos per
+ * pixel instead of one per neighbour). Which neighbours a pixel draws changes no
+ * estimator's expectation (GRIS is unbiased for any choice independent of the
+ * reused samples); the spiral spreads them evenly over the disk. */
+#ifndef CLR_RESTIR_NEIGHBORS_H
+#define CLR_RESTIR_NEIGHBORS_H
+
+#include "common/math.h"
+
+typedef struct {
+    float cs, sn; /* cos, sin of the next offset's angle */
+    float radius; /* r, px */
+    uint k;       /* neighbours drawn */
+    int x, y;     /* the pixel */
+    uint w, h;    /* image size */
+} NeighborSpiral;
+
+/* u: the pixel's uniform for the spiral's rotation. */
+inline NeighborSpiral neighbor_spiral(uint pixel, uint w, uint h, uint k, float radius, float u)
+{
+    NeighborSpiral s;
+    s.sn = sincos(CLR_TWO_PI * u, &s.cs);
+    s.radius = radius;
+    s.k = min(k, (uint)CLR_MAX_NEIGHBORS);
+    s.x = (int)(pixel % w);
+    s.y = (int)(pixel / w);
+    s.w = w;
+    s.h = h;
+    return s;
+}
+
+/* Offset i (call with i = 0, 1, .. k-1 in order: it advances the angle). 1 and the
+ * neighbour's pixel in *q if it lies inside the image and is not the pixel itself. */
+inline int neighbor_next(NeighborSpiral* s, uint i, uint* q)
+{
+    const float cg = -0.73736887f, sg = 0.67549029f; /* cos, sin of the golden angle 2.39996323 */
+    float rad = s->radius * sqrt(((float)i + 0.5f) / (float)s->k);
+    int nx = s->x + (int)rint(rad * s->cs), ny = s->y + (int)rint(rad * s->sn);
+    float c2 = s->cs * cg - s->sn * sg;
+    s->sn = s->sn * cg + s->cs * sg;
+    s->cs = c2;
+    if (nx < 0 || ny < 0 || nx >= (int)s->w || ny >= (int)s->h || (nx == s->x && ny == s->y))
+        return 0;
+    *q = (uint)ny * s->w + (uint)nx;
+    return 1;
+}
+
+#endif
