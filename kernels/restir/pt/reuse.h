@@ -81,6 +81,9 @@ inline PathReservoir pt_combine(PT_SCENE_PARAMS, PathReservoir r0, PtVertex x1c,
         if (!t.ok)
             continue;
         float pc_y = t.rec.target; /* p-hat_c(y_i) */
+        /* pairwise MIS in c's path space: input i's target, carried to y_i = T(x_i), is
+         * p-hat_i(x_i) / |J| (J = |dy/dx|, the change of variables of T), compared with
+         * the canonical's p-hat_c(y_i): m_i = (1/k) c_i (p-hat_i / J) / (c_i (p-hat_i / J) + (c_0 / k) p-hat_c) */
         float m = const_mis ? ci : mis_pairwise_reused(ci, ri.target / t.jacobian, c0, pc_y, kf);
         /* w_i = m_i p-hat_c(y_i) W_i J_i */
         float w = m * pc_y * ri.ucw * t.jacobian;
