@@ -56,6 +56,12 @@ def _bsdf_candidates(n: int, features) -> int:
     return n if features["CLR_LIGHT_KINDS"] & CONSTANTS["CLR_LIGHT_KIND_TRIANGLES"] else 0
 
 
+def _min_depth(indirect_only: bool, features) -> int:
+    """PtParams.min_depth: the shortest path ReSTIR PT counts, in vertices after the
+    camera (3 leaves out the emitters seen and direct light)."""
+    return 3 if indirect_only else 1
+
+
 @dataclass(frozen=True)
 class Knob:
     """One runtime knob.
@@ -70,7 +76,9 @@ class Knob:
         read, or None for a host-side knob.
     to_param : (value, features) -> field value, ``features`` being the scene build's
         ``CLR_*`` defines (``SceneData.features``); default: int() for bools,
-        ``choices[value]`` for dict choices, the value itself otherwise.
+        ``choices[value]`` for dict choices, the value itself otherwise. A dict
+        {"argument.field": converter} gives the fields that need their own converter
+        (a knob that two integrators read in different forms); the others take the default.
     note : words after the upper limit in its error message (" per frame").
     """
 
@@ -81,7 +89,7 @@ class Knob:
     high: float | None = None
     choices: tuple | dict | None = None
     param: str | tuple[str, ...] | None = None
-    to_param: Callable | None = None
+    to_param: Callable | dict | None = None
     note: str = ""
 
     @property
@@ -93,10 +101,12 @@ class Knob:
         """The ``"argument.field"`` names of ``param`` (none for a host-side knob)."""
         return (self.param,) if isinstance(self.param, str) else tuple(self.param or ())
 
-    def device_value(self, value, features=None):
-        """The value the kernels see in ``param``."""
-        if self.to_param is not None:
-            return self.to_param(value, features)
+    def device_value(self, value, features=None, target: str | None = None):
+        """The value the kernels see in ``param`` (in its field ``target``, for a
+        ``to_param`` per field)."""
+        conv = self.to_param.get(target) if isinstance(self.to_param, dict) else self.to_param
+        if conv is not None:
+            return conv(value, features)
         if isinstance(self.choices, dict):
             return self.choices[value]
         if isinstance(self.default, bool):
@@ -172,9 +182,9 @@ KNOBS: tuple[Knob, ...] = (
     Knob("max_depth", 3, "path integrators (pt, reference --integrator path): longest path, in segments from the "
          "eye (Mitsuba's max_depth: 1 emitters seen, 2 direct light, 3 one indirect bounce, ...); cost ~ max_depth "
          "rays per sample; pt allows up to " + str(CONSTANTS["CLR_PT_MAX_DEPTH"]) + "; DI ignores it", low=1,
-         high=64, param="path.max_depth"),
+         high=64, param=("path.max_depth", "pt_params.max_depth")),
     Knob("indirect_only", False, "path integrators: leave out paths of 1 and 2 segments (emitters seen, direct light)",
-         param="path.indirect_only"),
+         param=("path.indirect_only", "pt_params.min_depth"), to_param={"pt_params.min_depth": _min_depth}),
     Knob("device", None, "OpenCL device spec (see clrestir.device)"),
 )
 
@@ -250,7 +260,7 @@ def validate(values: dict) -> None:
 def param_values(settings, features) -> dict:
     """The parameter fields filled from knobs: {"argument.field": device value}, for a
     scene built with ``features`` (its ``CLR_*`` defines)."""
-    return {t: k.device_value(getattr(settings, k.name), features) for k in KNOBS for t in k.targets}
+    return {t: k.device_value(getattr(settings, k.name), features, t) for k in KNOBS for t in k.targets}
 
 
 def bias_status(settings) -> str | None:

@@ -252,30 +252,15 @@ PATH_RESERVOIR = _s(
 
 PT_PARAMS = _s(
     "PtParams",
-    "Runtime knobs of the ReSTIR PT passes (their own struct: FrameParams is the DI pipeline's).",
-    ("cam_origin", "float4", "camera eye of this frame; w unused"),
-    ("prev_cam_origin", "float4", "camera eye of the previous frame (the temporal input's primary hits); w unused"),
-    ("width", "uint", "image width, px"),
-    ("height", "uint", "image height, px"),
-    ("frame", "uint", "frame index in the sequence"),
-    ("seed", "uint", "user seed"),
-    ("light_count", "uint", "entries in the Light buffer"),
+    "What only the ReSTIR PT passes read (kernel argument `pt_params`; passes/pt/*.cl): the "
+    "frame (image, cameras, seed, lights) is in FrameParams (`params`), temporal and spatial "
+    "reuse's knobs in TemporalParams and SpatialParams, as for DI.",
     ("max_depth", "uint", "longest path, vertices after the camera (Mitsuba: 1 emitters seen, 2 direct, 3 one "
      "indirect bounce)"),
     ("min_depth", "uint", "shortest path counted: 1, or 3 for indirect-only"),
-    ("spatial_neighbors", "uint", "n: spatial neighbours per pixel (0: no spatial reuse)"),
-    ("spatial_radius", "float", "r: neighbour disk radius, px"),
-    ("normal_threshold", "float", "reuse rejected if dot(n_q, n_r) < this"),
-    ("depth_threshold", "float", "reuse rejected if |d_q - d_r| > this * d_q"),
-    ("confidence_cap", "float", "each spatially reused input's confidence is capped at this"),
-    ("temporal", "uint", "1: temporal reuse of the previous frame's final reservoir"),
-    ("temporal_cap", "float", "H: the history's confidence capped at H x the current confidence"),
     ("rc_roughness", "float", "a vertex is rough (reconnectible) if Lambert or perceptual roughness > this"),
     ("rc_min_distance", "float", "reconnection needs |x_k - x_(k-1)| >= this, scene units"),
-    ("mis", "uint", "CLR_MIS_PAIRWISE or CLR_MIS_CONSTANT (negative control)"),
     ("test_flags", "uint", "CLR_PT_TEST_* bits: deliberately wrong variants for negative controls"),
-    ("pad0", "uint", "padding"),
-    ("pad1", "uint", "padding"),
 )
 
 # --------------------------------------------------------------------------------------
@@ -383,8 +368,8 @@ PARAMS: dict[str, Struct] = {
     "spatial": SPATIAL_PARAMS,
     "mutation": MUTATION_PARAMS,
     "reference": REFERENCE_PARAMS,
-    "pt_params": PT_PARAMS,
-    "path": PATH_PARAMS,  # the path reference (clrestir.integrators.path)  # ReSTIR PT's passes (filled by clrestir.integrators.pt)
+    "pt_params": PT_PARAMS,  # ReSTIR PT's own knobs (clrestir.integrators.pt)
+    "path": PATH_PARAMS,  # the path reference (clrestir.integrators.path)
 }
 
 # Anomaly counters in the device error buffer (one uint each, atomically incremented).

@@ -144,21 +144,22 @@ REFERENCE = Pass("reference", "passes/reference.cl", "reference",
 DI_PASSES = (GBUFFER, INITIAL, TEMPORAL, TEMPORAL_VISIBLE, MUTATE, SPATIAL, SPATIAL_MUTATE, SPATIAL_VISIBLE, SHADE,
              REFERENCE)
 
-# ReSTIR PT (kernels/passes/pt/, host clrestir/integrators/pt.py). Its kernels read their
-# own parameter struct, PtParams, as `pt_params` (FrameParams is the DI pipeline's).
+# ReSTIR PT (kernels/passes/pt/, host clrestir/integrators/pt.py). Its kernels read the
+# frame and the reuse knobs as DI's do (`params`, `temporal`, `spatial`), and their own
+# knobs from PtParams, `pt_params`.
 PT_SCENE = ("nodes", "blocks", "tris", "shading", "materials", *TEXTURES, "lights", "alias")
-PT_COMMON = ("errors", "pt_params")
 PT_INITIAL = Pass("initial", "passes/pt/initial.cl", "pt_initial",
-                  (*PT_SCENE, "surfaces", "reservoirs", *PT_COMMON),
+                  (*PT_SCENE, "surfaces", "reservoirs", "pt_params", *COMMON),
                   writes=frozenset({"reservoirs", "errors"}), optional=frozenset(TEXTURES))
 PT_TEMPORAL = Pass("temporal", "passes/pt/temporal.cl", "pt_temporal",
-                   (*PT_SCENE, "surfaces", "prev_surfaces", "prev_reservoirs", "reservoirs", *PT_COMMON),
+                   (*PT_SCENE, "surfaces", "prev_surfaces", "prev_reservoirs", "reservoirs", "temporal", "pt_params",
+                    *COMMON),
                    writes=frozenset({"reservoirs", "errors"}), optional=frozenset(TEXTURES))
 PT_SPATIAL = Pass("spatial", "passes/pt/spatial.cl", "pt_spatial",
-                  (*PT_SCENE, "surfaces", "reservoirs", "out", *PT_COMMON),
+                  (*PT_SCENE, "surfaces", "reservoirs", "out", "spatial", "pt_params", *COMMON),
                   writes=frozenset({"out", "errors"}), optional=frozenset(TEXTURES))
 PT_SHADE = Pass("shade", "passes/pt/shade.cl", "pt_shade",
-                ("surfaces", "reservoirs", "image", *PT_COMMON),
+                ("surfaces", "reservoirs", "image", "pt_params", *COMMON),
                 writes=frozenset({"image", "errors"}))
 PT_PASSES = (PT_INITIAL, PT_TEMPORAL, PT_SPATIAL, PT_SHADE)
 

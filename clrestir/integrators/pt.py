@@ -50,10 +50,12 @@ def pt_frame_bytes(settings: RenderSettings) -> int:
 
 class ReSTIRPT:
     """The ReSTIR PT frame sequence on ``host`` (a ``clrestir.pipeline.Renderer``): owns
-    the path-reservoir ring and the image; fills ``PtParams`` (kernel argument
-    ``pt_params``) itself, from the settings and the frame, as overrides of the host's
-    parameter upload. ``test_flags`` takes the ``CLR_PT_TEST_*`` bits (negative
-    controls only); ``rc_roughness``/``rc_min_distance`` are the reconnection conditions."""
+    the path-reservoir ring and the image. Its passes read the frame from FrameParams
+    (``params``), reuse knobs from TemporalParams/SpatialParams, as DI's do, and their
+    own from ``PtParams`` (kernel argument ``pt_params``: knob rows, plus the fields
+    ``_pt_values`` gives the host's parameter upload). ``test_flags`` takes the
+    ``CLR_PT_TEST_*`` bits (negative controls only); ``rc_roughness``/``rc_min_distance``
+    are the reconnection conditions."""
 
     PASSES = PT_PASSES
 
@@ -86,19 +88,14 @@ class ReSTIRPT:
         self._last = self.final[0]  # the buffer shade read last (reservoirs())
 
     def _pt_values(self, frame: int) -> dict:
-        """{"pt_params.field": value} of frame ``frame``."""
-        h, s = self.host, self.host.settings
+        """{"pt_params.field": value} on top of the knob table's (max_depth, min_depth
+        from its rows; the frame, cameras and reuse knobs are FrameParams' and the stage
+        structs', filled by the host): the reconnection conditions and test bits."""
+        s = self.host.settings
         if s.mis not in ("pairwise", "constant"):
             raise ClrestirError(f"mis: the pt integrator supports pairwise (and constant, biased), got {s.mis!r}")
-        vals = dict(cam_origin=h._camera(frame)["origin"], prev_cam_origin=h._camera(max(frame - 1, 0))["origin"],
-                    width=h.width, height=h.height, frame=frame, seed=s.seed, light_count=h.data.light_count,
-                    max_depth=s.max_depth, min_depth=3 if s.indirect_only else 1,
-                    spatial_neighbors=s.spatial_neighbors, spatial_radius=s.spatial_radius,
-                    normal_threshold=s.normal_threshold, depth_threshold=s.depth_threshold,
-                    confidence_cap=np.inf, temporal=int(s.temporal and frame > 0), temporal_cap=s.temporal_cap,
-                    rc_roughness=self.rc_roughness, rc_min_distance=self.rc_min_distance,
-                    mis=layout.MIS_MODES[s.mis], test_flags=self.test_flags)
-        return {f"pt_params.{k}": v for k, v in vals.items()}
+        return {"pt_params.rc_roughness": self.rc_roughness, "pt_params.rc_min_distance": self.rc_min_distance,
+                "pt_params.test_flags": self.test_flags}
 
     def render_frame(self) -> FrameResult:
         """Render the next frame; returns its image (radiance, linear RGB) and timings."""

@@ -10,7 +10,8 @@
 __kernel void pt_shift_roundtrip(PT_SCENE_PARAMS, __global const Surface* surfaces,
                                  __global const PathReservoir* reservoirs, __global float4* out,
                                  __global float4* f0, __global float4* f1, __global float4* f2, __global int2* kn,
-                                 int dx, int dy, __global uint* errors, __global const PtParams* params)
+                                 int dx, int dy, __global const PtParams* pt_params, __global uint* errors,
+                                 __global const FrameParams* params)
 {
     uint c = get_global_id(0);
     uint w = params->width, h = params->height;
@@ -26,15 +27,15 @@ __kernel void pt_shift_roundtrip(PT_SCENE_PARAMS, __global const Surface* surfac
         return;
     uint q = (uint)y * w + (uint)x;
     float3 eye = params->cam_origin.xyz;
-    PtVertex yq = pt_vertex(surfaces[q], eye, params->rc_roughness);
-    PtVertex xc = pt_vertex(surfaces[c], eye, params->rc_roughness);
-    PtShift s = pt_shift(PT_SCENE, r, yq, params, errors);
+    PtVertex yq = pt_vertex(surfaces[q], eye, pt_params->rc_roughness);
+    PtVertex xc = pt_vertex(surfaces[c], eye, pt_params->rc_roughness);
+    PtShift s = pt_shift(PT_SCENE, r, yq, params, pt_params, errors);
     if (!s.ok)
         return;
     f1[c] = (float4)(s.F, 0.0f);
     PathReservoir moved = s.rec;
     moved.ucw = r.ucw; /* any W > 0: the shift only needs to know the sample is there */
-    PtShift b = pt_shift(PT_SCENE, moved, xc, params, errors);
+    PtShift b = pt_shift(PT_SCENE, moved, xc, params, pt_params, errors);
     out[c] = (float4)(1.0f, (float)b.ok, s.jacobian, b.jacobian);
     f2[c] = (float4)(b.F, 0.0f);
 }

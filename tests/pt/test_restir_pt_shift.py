@@ -49,7 +49,8 @@ def _roundtrip(r, dx, dy):
     r._write_params(0, r.integrator._pt_values(0))
     r._clear_errors()
     prog.kernel("pt_shift_roundtrip")(dev.queue, (n,), None, *[scene[k] for k in names], r.surfaces[0], r.work, *bufs,
-                                      np.int32(dx), np.int32(dy), r._errors, r._params["pt_params"])
+                                      np.int32(dx), np.int32(dy), r._params["pt_params"], r._errors,
+                                      r._params["params"])
     for a, b in zip((out, *fs, kn), bufs):
         cl.enqueue_copy(dev.queue, a, b)
     assert not any(r._read_errors().values())

@@ -9,16 +9,16 @@
 #include "restir/pt/path.h"
 
 CLR_PASS_KERNEL void pt_initial(PT_SCENE_PARAMS, __global const Surface* surfaces, __global PathReservoir* reservoirs,
-                                __global uint* errors, __global const PtParams* pt_params)
+                                __global const PtParams* pt_params, __global uint* errors,
+                                __global const FrameParams* params)
 {
-    __global const PtParams* params = pt_params;
     uint pixel = get_global_id(0);
     if (pixel >= params->width * params->height)
         return;
     Surface g = surfaces[pixel];
-    PtVertex x1 = pt_vertex(g, params->cam_origin.xyz, params->rc_roughness);
+    PtVertex x1 = pt_vertex(g, params->cam_origin.xyz, pt_params->rc_roughness);
     x1.b1 = x1.b2 = 0.0f;
     uint seed = pt_path_seed(params->seed, pixel, params->frame, 0u);
     Rng coin = rng_init(params->seed, pixel, params->frame, CLR_PASS_PT_RESAMPLE);
-    reservoirs[pixel] = pt_sample_path(PT_SCENE, x1, seed, params, &coin, errors);
+    reservoirs[pixel] = pt_sample_path(PT_SCENE, x1, seed, params, pt_params, &coin, errors);
 }

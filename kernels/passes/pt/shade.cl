@@ -8,13 +8,13 @@
 #include "restir/pt/path.h"
 
 CLR_PASS_KERNEL void pt_shade(__global const Surface* surfaces, __global const PathReservoir* reservoirs,
-                              __global float4* image, __global uint* errors, __global const PtParams* pt_params)
+                              __global float4* image, __global const PtParams* pt_params, __global uint* errors,
+                              __global const FrameParams* params)
 {
-    __global const PtParams* params = pt_params;
     uint pixel = get_global_id(0);
     if (pixel >= params->width * params->height)
         return;
-    float3 L = params->min_depth <= 1u ? surfaces[pixel].emission.xyz : (float3)(0.0f);
+    float3 L = pt_params->min_depth <= 1u ? surfaces[pixel].emission.xyz : (float3)(0.0f);
     PathReservoir r = pt_reservoir_load(reservoirs, pixel, errors);
     if (pt_has_sample(r))
         L += pt_load3(r.integrand) * r.ucw;

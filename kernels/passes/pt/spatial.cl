@@ -12,22 +12,22 @@
 
 CLR_PASS_KERNEL void pt_spatial(PT_SCENE_PARAMS, __global const Surface* surfaces,
                                 __global const PathReservoir* reservoirs, __global PathReservoir* out,
-                                __global uint* errors, __global const PtParams* pt_params)
+                                __global const SpatialParams* spatial, __global const PtParams* pt_params,
+                                __global uint* errors, __global const FrameParams* params)
 {
-    __global const PtParams* params = pt_params;
     uint pixel = get_global_id(0);
     uint w = params->width, h = params->height;
     if (pixel >= w * h)
         return;
     Surface g = surfaces[pixel];
     PathReservoir r0 = pt_reservoir_load(reservoirs, pixel, errors);
-    if (g.triangle < 0 || params->spatial_neighbors == 0u) {
+    if (g.triangle < 0 || spatial->neighbors == 0u) {
         out[pixel] = r0;
         return;
     }
-    PtVertex x1 = pt_vertex(g, params->cam_origin.xyz, params->rc_roughness);
+    PtVertex x1 = pt_vertex(g, params->cam_origin.xyz, pt_params->rc_roughness);
     Rng rng = rng_init_sub(params->seed, pixel, params->frame, CLR_PASS_PT_RESAMPLE, 1u);
-    NeighborSpiral nb = neighbor_spiral(pixel, w, h, params->spatial_neighbors, params->spatial_radius,
+    NeighborSpiral nb = neighbor_spiral(pixel, w, h, spatial->neighbors, spatial->radius,
                                         rng_next(&rng));
     uint nq[CLR_MAX_NEIGHBORS];
     int n = 0;
@@ -35,10 +35,11 @@ CLR_PASS_KERNEL void pt_spatial(PT_SCENE_PARAMS, __global const Surface* surface
         uint q;
         if (!neighbor_next(&nb, i, &q))
             continue;
-        if (!pt_similar(g, surfaces[q], params->normal_threshold, params->depth_threshold))
+        if (!pt_similar(g, surfaces[q], spatial->normal_threshold, spatial->depth_threshold))
             continue;
         nq[n++] = q;
     }
-    out[pixel] = pt_combine(PT_SCENE, r0, x1, surfaces, reservoirs, nq, n, params->cam_origin.xyz,
-                            params->confidence_cap, params, &rng, errors);
+    /* the neighbours' confidences uncapped: the next frame's temporal cap bounds the sum */
+    out[pixel] = pt_combine(PT_SCENE, r0, x1, surfaces, reservoirs, nq, n, params->cam_origin.xyz, INFINITY,
+                            spatial->mis, params, pt_params, &rng, errors);
 }

@@ -14,12 +14,12 @@
 CLR_PASS_KERNEL void pt_temporal(PT_SCENE_PARAMS, __global const Surface* surfaces,
                                  __global const Surface* prev_surfaces,
                                  __global const PathReservoir* prev_reservoirs, __global PathReservoir* reservoirs,
-                                 __global uint* errors, __global const PtParams* pt_params)
+                                 __global const TemporalParams* temporal, __global const PtParams* pt_params,
+                                 __global uint* errors, __global const FrameParams* params)
 {
-    __global const PtParams* params = pt_params;
     uint pixel = get_global_id(0);
     uint w = params->width, h = params->height;
-    if (pixel >= w * h || !params->temporal)
+    if (pixel >= w * h)
         return;
     Surface g = surfaces[pixel];
     if (g.triangle < 0 || !clr_finite(g.motion.x) || !clr_finite(g.motion.y))
@@ -29,12 +29,12 @@ CLR_PASS_KERNEL void pt_temporal(PT_SCENE_PARAMS, __global const Surface* surfac
     if (ix < 0 || iy < 0 || ix >= (int)w || iy >= (int)h)
         return;
     uint prev = (uint)iy * w + (uint)ix;
-    if (!pt_similar(g, prev_surfaces[prev], params->normal_threshold, params->depth_threshold))
+    if (!pt_similar(g, prev_surfaces[prev], temporal->normal_threshold, temporal->depth_threshold))
         return;
     PathReservoir cur = pt_reservoir_load(reservoirs, pixel, errors);
-    PtVertex x1 = pt_vertex(g, params->cam_origin.xyz, params->rc_roughness);
+    PtVertex x1 = pt_vertex(g, params->cam_origin.xyz, pt_params->rc_roughness);
     Rng rng = rng_init_sub(params->seed, pixel, params->frame, CLR_PASS_PT_RESAMPLE, 2u);
     reservoirs[pixel] = pt_combine(PT_SCENE, cur, x1, prev_surfaces, prev_reservoirs, &prev, 1,
-                                   params->prev_cam_origin.xyz, params->temporal_cap * cur.confidence, params, &rng,
-                                   errors);
+                                   params->prev_cam_origin.xyz, temporal->cap * cur.confidence, temporal->mis, params,
+                                   pt_params, &rng, errors);
 }

@@ -303,13 +303,13 @@ typedef struct {
  * every candidate of length in [min_depth, max_depth] into a reservoir (file comment),
  * finalise it (W, confidence 1). Le at x_1 itself is not a candidate: the shade pass
  * adds it. */
-inline PathReservoir pt_sample_path(PT_SCENE_PARAMS, PtVertex x1, uint seed, __global const PtParams* params,
-                                    Rng* coin, __global uint* errors)
+inline PathReservoir pt_sample_path(PT_SCENE_PARAMS, PtVertex x1, uint seed, __global const FrameParams* params,
+                                    __global const PtParams* pt_params, Rng* coin, __global uint* errors)
 {
     PathReservoir r = pt_reservoir_empty();
     r.confidence = 1.0f;
-    uint max_depth = min(params->max_depth, (uint)CLR_PT_MAX_DEPTH), min_depth = params->min_depth;
-    float rc_rough = params->rc_roughness, rc_dist = params->rc_min_distance;
+    uint max_depth = min(pt_params->max_depth, (uint)CLR_PT_MAX_DEPTH), min_depth = pt_params->min_depth;
+    float rc_rough = pt_params->rc_roughness, rc_dist = pt_params->rc_min_distance;
     PathReservoir cand = pt_reservoir_empty();
     cand.seed = seed;
     cand.confidence = 1.0f;
@@ -332,7 +332,7 @@ inline PathReservoir pt_sample_path(PT_SCENE_PARAMS, PtVertex x1, uint seed, __g
             int delta;
             if (pt_nee(PT_SCENE, v, seed, i, params->light_count, &lop, &fcos, &wl, &lpdf, &delta, errors)) {
                 float w = delta ? 1.0f : pt_balance(lpdf, shading_bsdf_pdf(v.sp, wl));
-                if (params->test_flags & CLR_PT_TEST_NO_NEE_MIS)
+                if (pt_params->test_flags & CLR_PT_TEST_NO_NEE_MIS)
                     w = 1.0f;
                 float3 F = beta * fcos * lop * w;
                 /* radiance after x_k with x_k's MIS weight divided out where x_k is x_i */
@@ -379,7 +379,7 @@ inline PathReservoir pt_sample_path(PT_SCENE_PARAMS, PtVertex x1, uint seed, __g
             float apdf;
             float lpdf = pt_hit_light_pdf(shading, lights, alias, nv, v.sp.p, &apdf);
             float w = pt_balance(pdf, params->light_count > 0u ? lpdf : 0.0f);
-            if (params->test_flags & CLR_PT_TEST_NO_NEE_MIS)
+            if (pt_params->test_flags & CLR_PT_TEST_NO_NEE_MIS)
                 w = 1.0f;
             float3 F = beta * nv.le * w;
             /* after x_k: Le itself (k = n or k = n - 1, MIS weight divided out), else the suffix */

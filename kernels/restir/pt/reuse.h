@@ -45,16 +45,18 @@ inline bool pt_similar(Surface a, Surface b, float normal_threshold, float depth
 /* Combine pixel c's canonical reservoir r0 (primary hit x1c) with the reservoirs of the
  * k pixels nq[0..k-1] (module comment), whose primary hits are `surfaces` seen from
  * `eye` (this frame's camera for spatial reuse, the previous one for temporal reuse),
- * their confidences capped at `cap`. Returns c's new reservoir.
+ * their confidences capped at `cap`, with MIS `mis` (CLR_MIS_PAIRWISE, or CLR_MIS_CONSTANT as a
+ * negative control: the stage struct's). Returns c's new reservoir.
  * With k = 1 (temporal reuse) the pairwise weights are the generalised balance
  * heuristic of the two inputs: m_1 = c_1 p_1 / (c_1 p_1 + c_0 p_0) and m_0 = c_0 p_0 /
  * (c_0 p_0 + c_1 p_1), each with its shift's Jacobian as above. */
 inline PathReservoir pt_combine(PT_SCENE_PARAMS, PathReservoir r0, PtVertex x1c, __global const Surface* surfaces,
                                 __global const PathReservoir* res, const uint* nq, int k, float3 eye, float cap,
-                                __global const PtParams* params, Rng* rng, __global uint* errors)
+                                uint mis, __global const FrameParams* params, __global const PtParams* pt_params,
+                                Rng* rng, __global uint* errors)
 {
     float kf = (float)k;
-    bool const_mis = params->mis == CLR_MIS_CONSTANT;
+    bool const_mis = mis == CLR_MIS_CONSTANT;
     float c0 = r0.confidence, csum = c0; /* the canonical's own confidence is never capped */
     bool has0 = pt_has_sample(r0);
     float p0_x0 = has0 ? r0.target : 0.0f; /* p-hat_c(x_0), cached when x_0 entered c */
@@ -65,19 +67,19 @@ inline PathReservoir pt_combine(PT_SCENE_PARAMS, PathReservoir r0, PtVertex x1c,
         ri.confidence = fmin(ri.confidence, cap);
         float ci = ri.confidence;
         csum += ci;
-        PtVertex yi = pt_vertex(surfaces[nq[i]], eye, params->rc_roughness);
+        PtVertex yi = pt_vertex(surfaces[nq[i]], eye, pt_params->rc_roughness);
         if (!const_mis) {
             /* the canonical's term needs p-hat_i(T_(c->i) x_0) J'_i, whatever input i holds */
             float pi_x0 = 0.0f;
             if (has0) {
-                PtShift s = pt_shift(PT_SCENE, r0, yi, params, errors);
+                PtShift s = pt_shift(PT_SCENE, r0, yi, params, pt_params, errors);
                 pi_x0 = s.ok ? clr_luminance(s.F) * s.jacobian : 0.0f;
             }
             m0_acc += mis_pairwise_canonical_term(c0, p0_x0, ci, pi_x0, kf);
         }
         if (!pt_has_sample(ri))
             continue;
-        PtShift t = pt_shift(PT_SCENE, ri, x1c, params, errors);
+        PtShift t = pt_shift(PT_SCENE, ri, x1c, params, pt_params, errors);
         if (!t.ok)
             continue;
         float pc_y = t.rec.target; /* p-hat_c(y_i) */

@@ -83,13 +83,13 @@ inline float pt_edge_jacobian(float pdf_x, float geo_x, float pdf_y, float geo_y
 
 /* Shift reservoir sample `src` (a path of some pixel) to the pixel whose primary hit is
  * y1 (module comment). */
-inline PtShift pt_shift(PT_SCENE_PARAMS, PathReservoir src, PtVertex y1, __global const PtParams* params,
-                        __global uint* errors)
+inline PtShift pt_shift(PT_SCENE_PARAMS, PathReservoir src, PtVertex y1, __global const FrameParams* params,
+                        __global const PtParams* pt_params, __global uint* errors)
 {
     PtShift out = pt_shift_fail(src);
     uint n = pt_length(src.flags), k = pt_rc_index(src.flags);
     int nee = (src.flags & CLR_PT_NEE) != 0u, delta = (src.flags & CLR_PT_DELTA_LIGHT) != 0u;
-    float rc_rough = params->rc_roughness, rc_dist = params->rc_min_distance;
+    float rc_rough = pt_params->rc_roughness, rc_dist = pt_params->rc_min_distance;
     if (n < 2u || !y1.sp.valid || !(src.ucw > 0.0f))
         return out;
     uint seed = src.seed;
@@ -143,7 +143,7 @@ inline PtShift pt_shift(PT_SCENE_PARAMS, PathReservoir src, PtVertex y1, __globa
         return out;
     PtVertex xk = pt_vertex_on(tris, shading, materials CLR_TEXTURE_PASS, src.rc_triangle, src.rc_b1, src.rc_b2,
                                v.sp.p, rc_rough);
-    int rough_ok = (params->test_flags & CLR_PT_TEST_RC_NO_ROUGH) ? 1 : v.rough;
+    int rough_ok = (pt_params->test_flags & CLR_PT_TEST_RC_NO_ROUGH) ? 1 : v.rough;
     float3 e = xk.sp.p - v.sp.p;
     if (!(rough_ok && xk.rough && dot(e, e) >= rc_dist * rc_dist))
         return out;
@@ -157,7 +157,7 @@ inline PtShift pt_shift(PT_SCENE_PARAMS, PathReservoir src, PtVertex y1, __globa
     if (!bvh8_visible(nodes, blocks, v.sp.p, v.sp.ng, v.sp.offset, xk.sp.p, xk.sp.ng, xk.sp.offset, 0.0f, errors))
         return out;
     float geo_y = pt_geometry(v.sp.p, xk);
-    float J = (params->test_flags & CLR_PT_TEST_NO_JACOBIAN) ? 1.0f
+    float J = (pt_params->test_flags & CLR_PT_TEST_NO_JACOBIAN) ? 1.0f
                                                             : pt_edge_jacobian(src.pdf_prev, src.geo, p1, geo_y);
     float3 after = pt_load3(src.rc_radiance);
     float3 A;
@@ -185,7 +185,7 @@ inline PtShift pt_shift(PT_SCENE_PARAMS, PathReservoir src, PtVertex y1, __globa
                 return out;
             float w = (k == n - 1u) ? pt_balance(p2, src.light_pdf) : 1.0f;
             A = f2 / p2 * after * w;
-            if (!(params->test_flags & CLR_PT_TEST_NO_JACOBIAN))
+            if (!(pt_params->test_flags & CLR_PT_TEST_NO_JACOBIAN))
                 J *= (src.pdf_rc > 0.0f) ? p2 / src.pdf_rc : 0.0f; /* continuation pdf ratio at x_k */
         }
     }
