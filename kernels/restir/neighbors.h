@@ -4,7 +4,10 @@
  * rot uniform per pixel. The angle is stepped by a fixed rotation (one sincos per
  * pixel instead of one per neighbour). Which neighbours a pixel draws changes no
  * estimator's expectation (GRIS is unbiased for any choice independent of the
- * reused samples); the spiral spreads them evenly over the disk. */
+ * reused samples); the spiral spreads them evenly over the disk.
+ *
+ * And the temporal neighbour, shared by every integrator's temporal reuse
+ * (passes/di/temporal.cl, passes/pt/temporal.cl): history_pixel. */
 #ifndef CLR_RESTIR_NEIGHBORS_H
 #define CLR_RESTIR_NEIGHBORS_H
 
@@ -46,6 +49,23 @@ inline int neighbor_next(NeighborSpiral* s, uint i, uint* q)
         return 0;
     *q = (uint)ny * s->w + (uint)nx;
     return 1;
+}
+
+/* The previous frame's pixel *prev that holds pixel `pixel`'s history: the one whose
+ * square contains the pixel centre moved by the G-buffer's motion vector
+ * (Surface.motion); false if the motion is not finite or leads off the image. A
+ * G-buffer decision, independent of any reservoir's sample. */
+inline bool history_pixel(__global const FrameParams* params, uint pixel, float2 motion, uint* prev)
+{
+    uint w = params->width, h = params->height;
+    if (!clr_finite(motion.x) || !clr_finite(motion.y))
+        return false;
+    float px = (float)(pixel % w) + 0.5f + motion.x, py = (float)(pixel / w) + 0.5f + motion.y;
+    int ix = (int)floor(px), iy = (int)floor(py);
+    if (ix < 0 || iy < 0 || ix >= (int)w || iy >= (int)h)
+        return false;
+    *prev = (uint)iy * w + (uint)ix;
+    return true;
 }
 
 #endif

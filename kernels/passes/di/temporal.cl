@@ -9,6 +9,7 @@
 #include "common/math.h"
 #include "common/rng.h"
 #include "restir/di/gris.h"
+#include "restir/neighbors.h"
 
 /* One (pixel, sample) item. vis: gris_combine_mutated's `vis` (CLR_GRIS_VIS: every
  * target includes visibility; nodes/blocks are read only then). */
@@ -23,18 +24,10 @@ inline void temporal_item(__global const Bvh8Node* nodes, __global const Triangl
     if (!sample_item(params, &it))
         return;
     uint item = it.item, pixel = it.pixel, sample = it.sample, pixels = it.pixels;
-    uint w = params->width, h = params->height;
     ShadingPoint sp = shading_point(&surfaces[pixel], params->cam_origin.xyz);
-    if (!sp.valid)
+    uint prev_pixel;
+    if (!sp.valid || !history_pixel(params, pixel, surfaces[pixel].motion, &prev_pixel))
         return;
-    float2 motion = surfaces[pixel].motion;
-    if (!clr_finite(motion.x) || !clr_finite(motion.y))
-        return;
-    float px = (float)(pixel % w) + 0.5f + motion.x, py = (float)(pixel / w) + 0.5f + motion.y;
-    int ix = (int)floor(px), iy = (int)floor(py);
-    if (ix < 0 || iy < 0 || ix >= (int)w || iy >= (int)h)
-        return;
-    uint prev_pixel = (uint)iy * w + (uint)ix;
     float3 prev_eye = params->prev_cam_origin.xyz;
     if (!gris_similar(sp, &prev_surfaces[prev_pixel], temporal->normal_threshold, temporal->depth_threshold))
         return;

@@ -10,6 +10,7 @@
 #include "common/math.h"
 #include "common/rng.h"
 #include "restir/pt/reuse.h"
+#include "restir/neighbors.h"
 
 CLR_PASS_KERNEL void pt_temporal(PT_SCENE_PARAMS, __global const Surface* surfaces,
                                  __global const Surface* prev_surfaces,
@@ -18,17 +19,12 @@ CLR_PASS_KERNEL void pt_temporal(PT_SCENE_PARAMS, __global const Surface* surfac
                                  __global uint* errors, __global const FrameParams* params)
 {
     uint pixel = get_global_id(0);
-    uint w = params->width, h = params->height;
-    if (pixel >= w * h)
+    if (pixel >= params->width * params->height)
         return;
     Surface g = surfaces[pixel];
-    if (g.triangle < 0 || !clr_finite(g.motion.x) || !clr_finite(g.motion.y))
+    uint prev;
+    if (g.triangle < 0 || !history_pixel(params, pixel, g.motion, &prev))
         return;
-    float px = (float)(pixel % w) + 0.5f + g.motion.x, py = (float)(pixel / w) + 0.5f + g.motion.y;
-    int ix = (int)floor(px), iy = (int)floor(py);
-    if (ix < 0 || iy < 0 || ix >= (int)w || iy >= (int)h)
-        return;
-    uint prev = (uint)iy * w + (uint)ix;
     if (!pt_similar(g, prev_surfaces[prev], temporal->normal_threshold, temporal->depth_threshold))
         return;
     PathReservoir cur = pt_reservoir_load(reservoirs, pixel, errors);
