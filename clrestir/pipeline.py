@@ -133,25 +133,24 @@ def check_memory(settings: RenderSettings, device: Device) -> None:
         )
 
 
-class Renderer:
-    """ReSTIR DI with MCMC mutations over a frame sequence (``settings.integrator``
-    ``di``, the default; the integrator itself: ``clrestir.integrators.di``).
+class PassHost:
+    """The scene on one device (``clrestir.scene_data.SceneData``) with the program of
+    some declared passes (clrestir.passes), one buffer per parameter struct
+    (``layout.PARAMS``), the launcher that binds buffers by name and the device error
+    counters: what every integrator launches its passes through. ``Renderer`` is one
+    (the G-buffer ring and a frame integrator on top); the path reference
+    (``clrestir.integrators.path.PathReference``) is another.
 
-    Each frame's estimate is unbiased for the pixels' emitted + direct light
-    (radiance, W/(m^2 sr) per linear RGB channel; with ``pixel_filter="box"`` its
-    box-filtered pixel integral, the mean over the pixel's area, through a per-pixel,
-    per-frame sub-pixel jitter (``halton_point``); with ``"centre"`` the value at the pixel
-    centre) when ``clrestir.knobs.bias_status(settings)`` is None (``mis`` is ``balance``,
-    ``pairwise`` or ``defensive-pairwise``, and visibility, if used anywhere, is in every
-    later combine's targets and in the mutation target); see kernels/restir/di/gris.h
-    for the conditions of each MIS mode and of visibility-aware reuse.
+    ``data``: the scene already on the device (another host's ``data`` for the same
+    scene and ``recentre``), else uploaded here. ``test_flags`` (FrameParams.test_flags:
+    CLR_TEST_* bits) selects deliberately wrong kernel variants, for negative-control
+    tests only.
     """
 
     def __init__(self, scene: Scene, settings: RenderSettings | None = None, device: Device | None = None,
-                 recentre: bool = True):
+                 data: SceneData | None = None, recentre: bool = True):
         self.settings = (settings or RenderSettings()).validate()
         self.device = device or get_device(self.settings.device)
-        check_memory(self.settings, self.device)
         # Render space: a scene far from the world origin relative to its size (a city
         # model in survey coordinates, the extremes scene at 1e5) is moved near it, so the
         # float32 arithmetic of intersection and shading keeps its precision: at 1e5 the
@@ -166,26 +165,26 @@ class Renderer:
         self.world_origin = render_origin(scene) if recentre else np.zeros(3)
         self.scene = scene.translated(-self.world_origin)
         t0 = time.perf_counter()
-        self.data = SceneData(self.device, self.scene)
+        self.data = data or SceneData(self.device, self.scene)
         self.upload_s = time.perf_counter() - t0
         self.build_s = 0.0
         self._passes = ()
-        self._build(INTEGRATORS[self.settings.integrator])
         # one buffer per parameter struct, bound by its kernel argument name (layout.PARAMS)
         self._params = {name: cl.Buffer(self.device.context, MF.READ_ONLY, st.dtype.itemsize)
                         for name, st in layout.PARAMS.items()}
         self._errors = cl.Buffer(self.device.context, MF.READ_WRITE, 4 * layout.CONSTANTS["CLR_ERR_COUNT"])
-        self._alloc_surfaces()
         self.error_totals = {name: 0 for name in layout.ERRORS}
         # CLR_TEST_* bits: deliberately wrong kernel variants, for negative-control tests only.
         self.test_flags = 0
-        self.integrator = INTEGRATORS[self.settings.integrator](self)
-        self._reference = Reference(self)
+        self._set_size()
 
-    def _build(self, integrator_cls) -> None:
-        """Build the program of the G-buffer pass, ``integrator_cls``'s passes and the
-        reference, unless it is built already."""
-        want = (passes.GBUFFER, *integrator_cls.PASSES, passes.REFERENCE)
+    def _set_size(self) -> None:
+        """width, height, pixels of the settings' resolution."""
+        self.width, self.height = self.settings.resolution
+        self.pixels = self.width * self.height
+
+    def _build_passes(self, want: tuple) -> None:
+        """Build the program of the passes ``want``, unless it is built already."""
         if want == self._passes:
             return
         t0 = time.perf_counter()
@@ -194,48 +193,6 @@ class Renderer:
         self._signatures = {p: p.signature(self.program.kernel(p.kernel)) for p in want}
         self._passes = want
         self.build_s += time.perf_counter() - t0
-
-    # ----------------------------------------------------------------- buffers
-    def _alloc_surfaces(self):
-        s = self.settings
-        w, h = s.resolution
-        self.width, self.height = w, h
-        self.pixels = w * h
-        check_memory(s, self.device)
-        self.surfaces = [cl.Buffer(self.device.context, MF.READ_WRITE, self.pixels * layout.SURFACE.dtype.itemsize)
-                         for _ in range(2)]
-        self._alloc_key = (w, h, s.samples_per_pixel)
-
-    # the integrator's frame counter and (ReSTIR DI) reservoir ring, as attributes of the renderer
-    frame = property(lambda self: self.integrator.frame,
-                     lambda self, f: setattr(self.integrator, "frame", f))
-    work = property(lambda self: self.integrator.work)
-    final = property(lambda self: self.integrator.final)
-    image = property(lambda self: self.integrator.image)
-
-    def set_settings(self, settings: RenderSettings) -> None:
-        """Change runtime knobs; never rebuilds kernels (except for another
-        integrator). A new resolution or sample count reallocates the per-pixel buffers
-        and restarts the sequence."""
-        settings.validate()
-        check_memory(settings, self.device)
-        old = self.settings
-        self.settings = settings
-        if settings.integrator != old.integrator:
-            self._build(INTEGRATORS[settings.integrator])
-            if (settings.resolution[0], settings.resolution[1], settings.samples_per_pixel) != self._alloc_key:
-                self._alloc_surfaces()
-            self.integrator = INTEGRATORS[settings.integrator](self)
-        elif (settings.resolution[0], settings.resolution[1], settings.samples_per_pixel) != self._alloc_key:
-            self._alloc_surfaces()
-            self.integrator.alloc()
-            self.frame = 0
-        elif settings.seed != old.seed:
-            self.frame = 0
-
-    def reset(self) -> None:
-        """Start the frame sequence again (no temporal history)."""
-        self.frame = 0
 
     # ----------------------------------------------------------------- params
     def _param_values(self, cam_frame: int) -> dict:
@@ -282,6 +239,91 @@ class Renderer:
         args = p.arguments(names, {k: v for k, v in bufs.items() if k in names or k in frame_buffers})
         return self.program.kernel(p.kernel)(self.device.queue, (gsize,), (LOCAL_SIZE,), *args)
 
+    def _clear_errors(self):
+        cl.enqueue_fill_buffer(
+            self.device.queue, self._errors, np.uint32(0), 0, 4 * layout.CONSTANTS["CLR_ERR_COUNT"]
+        )
+
+    def _read_errors(self) -> dict:
+        e = np.zeros(layout.CONSTANTS["CLR_ERR_COUNT"], np.uint32)
+        cl.enqueue_copy(self.device.queue, e, self._errors)
+        out = {name: int(e[i]) for i, name in enumerate(layout.ERRORS)}
+        for k, v in out.items():
+            self.error_totals[k] += v
+        return out
+
+
+class Renderer(PassHost):
+    """ReSTIR DI with MCMC mutations over a frame sequence (``settings.integrator``
+    ``di``, the default; the integrator itself: ``clrestir.integrators.di``).
+
+    Each frame's estimate is unbiased for the pixels' emitted + direct light
+    (radiance, W/(m^2 sr) per linear RGB channel; with ``pixel_filter="box"`` its
+    box-filtered pixel integral, the mean over the pixel's area, through a per-pixel,
+    per-frame sub-pixel jitter (``halton_point``); with ``"centre"`` the value at the pixel
+    centre) when ``clrestir.knobs.bias_status(settings)`` is None (``mis`` is ``balance``,
+    ``pairwise`` or ``defensive-pairwise``, and visibility, if used anywhere, is in every
+    later combine's targets and in the mutation target); see kernels/restir/di/gris.h
+    for the conditions of each MIS mode and of visibility-aware reuse.
+    """
+
+    def __init__(self, scene: Scene, settings: RenderSettings | None = None, device: Device | None = None,
+                 recentre: bool = True):
+        settings = (settings or RenderSettings()).validate()
+        device = device or get_device(settings.device)
+        check_memory(settings, device)  # before the scene's upload
+        super().__init__(scene, settings, device, recentre=recentre)
+        self._build(INTEGRATORS[self.settings.integrator])
+        self._alloc_surfaces()
+        self.integrator = INTEGRATORS[self.settings.integrator](self)
+        self._reference = Reference(self)
+
+    def _build(self, integrator_cls) -> None:
+        """Build the program of the G-buffer pass, ``integrator_cls``'s passes and the
+        reference, unless it is built already."""
+        self._build_passes((passes.GBUFFER, *integrator_cls.PASSES, passes.REFERENCE))
+
+    # ----------------------------------------------------------------- buffers
+    def _alloc_surfaces(self):
+        s = self.settings
+        w, h = s.resolution
+        self._set_size()
+        check_memory(s, self.device)
+        self.surfaces = [cl.Buffer(self.device.context, MF.READ_WRITE, self.pixels * layout.SURFACE.dtype.itemsize)
+                         for _ in range(2)]
+        self._alloc_key = (w, h, s.samples_per_pixel)
+
+    # the integrator's frame counter and (ReSTIR DI) reservoir ring, as attributes of the renderer
+    frame = property(lambda self: self.integrator.frame,
+                     lambda self, f: setattr(self.integrator, "frame", f))
+    work = property(lambda self: self.integrator.work)
+    final = property(lambda self: self.integrator.final)
+    image = property(lambda self: self.integrator.image)
+
+    def set_settings(self, settings: RenderSettings) -> None:
+        """Change runtime knobs; never rebuilds kernels (except for another
+        integrator). A new resolution or sample count reallocates the per-pixel buffers
+        and restarts the sequence."""
+        settings.validate()
+        check_memory(settings, self.device)
+        old = self.settings
+        self.settings = settings
+        if settings.integrator != old.integrator:
+            self._build(INTEGRATORS[settings.integrator])
+            if (settings.resolution[0], settings.resolution[1], settings.samples_per_pixel) != self._alloc_key:
+                self._alloc_surfaces()
+            self.integrator = INTEGRATORS[settings.integrator](self)
+        elif (settings.resolution[0], settings.resolution[1], settings.samples_per_pixel) != self._alloc_key:
+            self._alloc_surfaces()
+            self.integrator.alloc()
+            self.frame = 0
+        elif settings.seed != old.seed:
+            self.frame = 0
+
+    def reset(self) -> None:
+        """Start the frame sequence again (no temporal history)."""
+        self.frame = 0
+
     def _finish_frame(self, image, events: dict, frame: int, t0: float, acceptance_rate=None) -> FrameResult:
         """The FrameResult of an integrator's frame: the image buffer (RGBA float32 per
         pixel) read back, the error counters, per-stage ms from the passes' profiling
@@ -297,19 +339,6 @@ class Renderer:
             errors=errors,
             acceptance_rate=acceptance_rate,
         )
-
-    def _clear_errors(self):
-        cl.enqueue_fill_buffer(
-            self.device.queue, self._errors, np.uint32(0), 0, 4 * layout.CONSTANTS["CLR_ERR_COUNT"]
-        )
-
-    def _read_errors(self) -> dict:
-        e = np.zeros(layout.CONSTANTS["CLR_ERR_COUNT"], np.uint32)
-        cl.enqueue_copy(self.device.queue, e, self._errors)
-        out = {name: int(e[i]) for i, name in enumerate(layout.ERRORS)}
-        for k, v in out.items():
-            self.error_totals[k] += v
-        return out
 
     # ----------------------------------------------------------------- passes
     def _gbuffer(self, surf):

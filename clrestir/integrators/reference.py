@@ -26,37 +26,47 @@ class Reference:
         if spp < 1:
             raise ClrestirError(f"spp: must be >= 1, got {spp}")
         h = self.host
-        q = h.device.queue
-        ctx = h.device.context
-        sum_buf = cl.Buffer(ctx, MF.READ_WRITE, h.pixels * 16)
-        sq_buf = cl.Buffer(ctx, MF.READ_WRITE, h.pixels * 16)
-        cl.enqueue_fill_buffer(q, sum_buf, np.float32(0), 0, h.pixels * 16)
-        cl.enqueue_fill_buffer(q, sq_buf, np.float32(0), 0, h.pixels * 16)
         h._write_params(frame)
         h._clear_errors()
         if h.settings.pixel_filter == "centre":
             h._gbuffer(h.surfaces[0])  # box: the kernel traces every sample's own primary ray
-        done, launch = 0, 0
-        while done < spp:
-            n = min(batch, spp - done)
-            # the launch index keeps the streams of launches apart
-            h._write_params(frame, {"params.seed": seed, "params.frame": launch, "reference.spp": n,
-                                    "reference.hide_emitters": int(hide_emitters)})
-            h._run(passes.REFERENCE, h.pixels, surfaces=h.surfaces[0], sum=sum_buf, sum_sq=sq_buf)
-            done += n
-            launch += 1
-            if on_batch is not None:
-                q.finish()
-                on_batch(done)
-        s = np.empty((h.pixels, 4), np.float32)
-        s2 = np.empty((h.pixels, 4), np.float32)
-        cl.enqueue_copy(q, s, sum_buf)
-        cl.enqueue_copy(q, s2, sq_buf)
-        h._read_errors()
-        s, s2 = s[:, :3].astype(np.float64), s2[:, :3].astype(np.float64)
-        mean = s / spp
-        # unbiased sample variance of one sample, then the standard error of the mean
-        var = np.maximum(s2 / spp - mean**2, 0.0) * (spp / max(spp - 1, 1))
-        stderr = np.sqrt(var / spp)
-        shape = (h.height, h.width, 3)
-        return mean.reshape(shape), stderr.reshape(shape)
+        return sample_batches(h, passes.REFERENCE, spp, seed, frame, batch, on_batch,
+                              lambda n: {"reference.spp": n, "reference.hide_emitters": int(hide_emitters)},
+                              surfaces=h.surfaces[0])
+
+
+def sample_batches(host, p, spp: int, seed: int, frame: int, batch: int, on_batch, fields, **buffers):
+    """(mean, standard error of the mean), each (H, W, 3) float64, of ``spp``
+    independent samples per pixel of the reference pass ``p`` on ``host`` (a
+    ``clrestir.pipeline.PassHost``), launched in batches of at most ``batch`` samples
+    into per-pixel RGBA float32 sums ``sum`` and ``sum_sq``. ``fields(n)``: the pass's
+    own parameter fields for a launch of ``n`` samples; ``on_batch(done)`` after each
+    launch. The error counters are read at the end (the caller clears them)."""
+    q, ctx = host.device.queue, host.device.context
+    sum_buf = cl.Buffer(ctx, MF.READ_WRITE, host.pixels * 16)
+    sq_buf = cl.Buffer(ctx, MF.READ_WRITE, host.pixels * 16)
+    cl.enqueue_fill_buffer(q, sum_buf, np.float32(0), 0, host.pixels * 16)
+    cl.enqueue_fill_buffer(q, sq_buf, np.float32(0), 0, host.pixels * 16)
+    done, launch = 0, 0
+    while done < spp:
+        n = min(batch, spp - done)
+        # the launch index keeps the streams of launches apart (kernels/common/rng.h)
+        host._write_params(frame, {"params.seed": seed, "params.frame": launch, **fields(n)})
+        host._run(p, host.pixels, sum=sum_buf, sum_sq=sq_buf, **buffers)
+        done += n
+        launch += 1
+        if on_batch is not None:
+            q.finish()
+            on_batch(done)
+    s = np.empty((host.pixels, 4), np.float32)
+    s2 = np.empty((host.pixels, 4), np.float32)
+    cl.enqueue_copy(q, s, sum_buf)
+    cl.enqueue_copy(q, s2, sq_buf)
+    host._read_errors()
+    s, s2 = s[:, :3].astype(np.float64), s2[:, :3].astype(np.float64)
+    mean = s / spp
+    # unbiased sample variance of one sample, then the standard error of the mean
+    var = np.maximum(s2 / spp - mean**2, 0.0) * (spp / max(spp - 1, 1))
+    stderr = np.sqrt(var / spp)
+    shape = (host.height, host.width, 3)
+    return mean.reshape(shape), stderr.reshape(shape)
