@@ -65,7 +65,8 @@ class FrameIntegrator(Protocol):
     """One integrator's frame sequence over a renderer ``host`` (its scene, program,
     parameter structs, launcher, G-buffer ring and error counters). What an integrator
     uses of the host: ``settings``, ``device``, ``width``, ``height``, ``pixels``,
-    ``surfaces`` (the G-buffer ring of two), ``_write_params(frame, overrides)`` (every
+    ``surfaces`` (the G-buffer ring of two), ``_start_frame(frame, overrides)`` and
+    ``_finish_frame(...)`` (a frame's bookkeeping), ``_write_params(frame, overrides)`` (every
     parameter struct of a frame, from the knob table), ``_run(pass, n, **buffers)``
     (launch a declared pass, buffers by name), ``_gbuffer(surfaces)``,
     ``_clear_errors()`` and ``_read_errors()``.

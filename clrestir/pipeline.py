@@ -324,6 +324,17 @@ class Renderer(PassHost):
         """Start the frame sequence again (no temporal history)."""
         self.frame = 0
 
+    def _start_frame(self, frame: int, overrides: dict | None = None) -> tuple[float, int, int, dict]:
+        """Begin an integrator's frame ``frame``: its parameters uploaded (``overrides``
+        as in ``_write_params``), the error counters cleared and its G-buffer traced into
+        ``surfaces[frame % 2]``. Returns (t0 for ``_finish_frame``, the current and the
+        previous index into the G-buffer ring, the profiling events so far)."""
+        t0 = time.perf_counter()
+        cur, prev = frame % 2, (frame + 1) % 2
+        self._write_params(frame, overrides)
+        self._clear_errors()
+        return t0, cur, prev, {"gbuffer": self._gbuffer(self.surfaces[cur])}
+
     def _finish_frame(self, image, events: dict, frame: int, t0: float, acceptance_rate=None) -> FrameResult:
         """The FrameResult of an integrator's frame: the image buffer (RGBA float32 per
         pixel) read back, the error counters, per-stage ms from the passes' profiling

@@ -21,8 +21,6 @@ alternate the same way (the temporal input's target needs the previous frame's s
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pyopencl as cl
 
@@ -104,15 +102,10 @@ class ReSTIRDI:
         """Render the next frame of the sequence; returns its image and timings."""
         h = self.host
         s, q = h.settings, h.device.queue
-        t0 = time.perf_counter()
         f = self.frame
-        cur, prev = f % 2, (f + 1) % 2
         n_items = h.pixels * s.samples_per_pixel
-        h._write_params(f)
-        h._clear_errors()
+        t0, cur, prev, ev = h._start_frame(f)
         cl.enqueue_fill_buffer(q, self._mut_stats, np.uint32(0), 0, layout.MUTATION_STATS.dtype.itemsize)
-        ev = {}
-        ev["gbuffer"] = h._gbuffer(h.surfaces[cur])
         ev["initial"] = h._run(passes.INITIAL, n_items, surfaces=h.surfaces[cur], reservoirs=self.work)
         if s.mutation_placement == "before-temporal":
             self._mutate(h.surfaces[cur], self.work, ev)

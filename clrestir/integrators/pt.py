@@ -22,8 +22,6 @@ heuristic) and spatial reuse (pairwise MIS) keep it unbiased (kernels/restir/pt/
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pyopencl as cl
 
@@ -101,12 +99,8 @@ class ReSTIRPT:
         """Render the next frame; returns its image (radiance, linear RGB) and timings."""
         h = self.host
         s, q = h.settings, h.device.queue
-        t0 = time.perf_counter()
         f = self.frame
-        cur, prev = f % 2, (f + 1) % 2
-        h._write_params(f, self._pt_values(f))
-        h._clear_errors()
-        ev = {"gbuffer": h._gbuffer(h.surfaces[cur])}
+        t0, cur, prev, ev = h._start_frame(f, self._pt_values(f))
         ev["initial"] = h._run(passes.PT_INITIAL, h.pixels, surfaces=h.surfaces[cur], reservoirs=self.work)
         if s.temporal and f > 0:
             ev["temporal"] = h._run(passes.PT_TEMPORAL, h.pixels, surfaces=h.surfaces[cur],
