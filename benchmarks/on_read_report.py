@@ -13,30 +13,19 @@ change k=1 vs k=0 of variance, MSE, blurred MSE and OIDN MSE.
 
 from __future__ import annotations
 
-import argparse
-import csv
-import subprocess
 import sys
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import covariance_table  # noqa: E402
+
 AGGRESSIVE = ["--mis", "constant", "--temporal-cap", "100", "--spatial-neighbors", "8", "--spatial-radius", "6"]
-CONFIGS = [  # (regime, placement, independence probability or None for the default)
-    ("aggressive", "after-temporal", None),
-    ("aggressive", "on-read", None),
-    ("aggressive", "on-read-receiver", None),
-    ("aggressive", "on-read-all", None),
-    ("aggressive", "after-temporal", 0.9),
-    ("aggressive", "on-read", 0.9),
-    ("aggressive", "on-read-receiver", 0.9),
-    ("aggressive", "on-read-all", 0.9),
-    ("default", "after-temporal", None),
-    ("default", "on-read", None),
-    ("default", "on-read-receiver", None),
-    ("default", "on-read-all", None),
-    ("default", "after-temporal", 0.9),
-    ("default", "on-read", 0.9),
-    ("default", "on-read-all", 0.9),
-]
+PLACEMENTS = ("after-temporal", "on-read", "on-read-receiver", "on-read-all")
+#: (regime, placement, independence probability or None for the default); the default
+#: regime at 0.9 has no on-read-receiver row in docs/covariance.md's table
+CONFIGS = [(regime, placement, ip) for regime in ("aggressive", "default") for ip in (None, 0.9)
+           for placement in PLACEMENTS if (regime, placement, ip) != ("default", "on-read-receiver", 0.9)]
 
 
 def run_dir(out: Path, regime: str, placement: str, ip) -> Path:
@@ -45,48 +34,24 @@ def run_dir(out: Path, regime: str, placement: str, ip) -> Path:
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--out", default="out/on-read")
-    ap.add_argument("--scene", default="cornell-box")
-    ap.add_argument("--seeds", type=int, default=16)
-    ap.add_argument("--frames", type=int, default=8)
-    ap.add_argument("--resolution", default="96x96")
-    ap.add_argument("--no-run", action="store_true", help="only tabulate the runs already in OUT")
+    ap = covariance_table.arguments(__doc__, "out/on-read")
     ap.add_argument("--pixel-filter", default=None, help="box | centre (docs/covariance.md's table: centre)")
     a = ap.parse_args()
     out = Path(a.out)
-    lines = ["| regime | placement | indep. prob | corr k=0 | corr k=1 | k=1/k=0 ± (paired) | variance | MSE | "
-             "blur MSE | OIDN MSE | shared k=1 | accept |", "|" + "---|" * 12]
+    lines = covariance_table.header(["regime", "placement", "indep. prob"])
     for regime, placement, ip in CONFIGS:
         d = run_dir(out, regime, placement, ip)
         if not (d / "covariance.csv").is_file():
             if a.no_run:
                 continue
-            cmd = [sys.executable, "-m", "clrestir.cli.main", "covariance", a.scene, "--mutations", "0,1",
-                   "--seeds", str(a.seeds), "--frames", str(a.frames), "--resolution", a.resolution,
-                   "--reference-spp", "1024", "--mutation-placement", placement, "-o", str(d)]
-            if regime == "aggressive":
-                cmd += AGGRESSIVE
+            opts = ["--mutation-placement", placement, *(AGGRESSIVE if regime == "aggressive" else [])]
             if ip is not None:
-                cmd += ["--mutation-independent-prob", str(ip)]
+                opts += ["--mutation-independent-prob", str(ip)]
             if a.pixel_filter:
-                cmd += ["--pixel-filter", a.pixel_filter]
-            subprocess.run(cmd, check=True)
-        with open(d / "covariance.csv") as f:
-            r0, r1 = [{k: (float(v) if v not in ("", None) and k not in ("scene", "mis") else v)
-                       for k, v in row.items()} for row in csv.DictReader(f)]
-
-        def rel(key):
-            return f"{100 * (r1[key] / r0[key] - 1):+.1f} %"
-
-        ratio = r1["corr_near"] / r0["corr_near"]
-        ratio_se = r1["corr_near_delta_se"] / r0["corr_near"]
-        acc = r1.get("acceptance_rate")
-        lines.append(
-            f"| {regime} | {placement} | {ip if ip is not None else 'default'} | {r0['corr_near']:.3f} | "
-            f"{r1['corr_near']:.3f} | {ratio:.3f} ± {ratio_se:.3f} | {rel('mean_variance')} | {rel('mse')} | "
-            f"{rel('blur_mse')} | {rel('denoise_mse')} | {r1['shared_fraction']:.3f} | "
-            f"{acc if isinstance(acc, str) else f'{acc:.3f}'} |")
+                opts += ["--pixel-filter", a.pixel_filter]
+            covariance_table.run(d, a.scene, a.seeds, a.frames, a.resolution, opts)
+        r0, r1 = covariance_table.read_pair(d)
+        lines.append(covariance_table.row([regime, placement, ip if ip is not None else "default"], r0, r1))
     print("\n".join(lines))
 
 
