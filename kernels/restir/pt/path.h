@@ -299,6 +299,25 @@ typedef struct {
     float3 suffix;       /* prod of f cos / p_bsdf at the vertices after x_k walked so far */
 } PtRc;
 
+/* Write candidate c of the walk: its flags, the reconnection record rc with x_k's
+ * sampled direction wi, the radiance `after` x_k, the light pdf (PathReservoir's
+ * light_pdf), its integrand F and target p-hat = luminance(F). */
+inline void pt_candidate(PathReservoir* c, uint flags, PtRc rc, float3 wi, float3 after, float light_pdf, float3 F)
+{
+    c->flags = flags;
+    c->rc_triangle = rc.triangle;
+    c->rc_b1 = rc.b1;
+    c->rc_b2 = rc.b2;
+    pt_store3(c->rc_wi, wi);
+    pt_store3(c->rc_radiance, after);
+    c->light_pdf = light_pdf;
+    c->pdf_prev = rc.pdf_prev;
+    c->geo = rc.geo;
+    c->pdf_rc = rc.pdf_rc;
+    pt_store3(c->integrand, F);
+    c->target = clr_luminance(F);
+}
+
 /* Sample pixel q's path from its primary hit x1 with the replay key `seed`, stream
  * every candidate of length in [min_depth, max_depth] into a reservoir (file comment),
  * finalise it (W, confidence 1). Le at x_1 itself is not a candidate: the shade pass
@@ -337,18 +356,7 @@ inline PathReservoir pt_sample_path(PT_SCENE_PARAMS, PtVertex x1, uint seed, __g
                 float3 F = beta * fcos * lop * w;
                 /* radiance after x_k with x_k's MIS weight divided out where x_k is x_i */
                 float3 after = rc.k == i ? lop : rc.suffix * fcos * lop * w;
-                cand.flags = pt_flags(n, rc.k, 1, delta);
-                cand.rc_triangle = rc.triangle;
-                cand.rc_b1 = rc.b1;
-                cand.rc_b2 = rc.b2;
-                pt_store3(cand.rc_wi, rc.k == i ? wl : rc.wi);
-                pt_store3(cand.rc_radiance, after);
-                cand.light_pdf = lpdf;
-                cand.pdf_prev = rc.pdf_prev;
-                cand.geo = rc.geo;
-                cand.pdf_rc = rc.pdf_rc;
-                pt_store3(cand.integrand, F);
-                cand.target = clr_luminance(F);
+                pt_candidate(&cand, pt_flags(n, rc.k, 1, delta), rc, rc.k == i ? wl : rc.wi, after, lpdf, F);
                 pt_stream(&r, cand.target, cand, rng_next(coin));
             }
         }
@@ -384,18 +392,8 @@ inline PathReservoir pt_sample_path(PT_SCENE_PARAMS, PtVertex x1, uint seed, __g
             float3 F = beta * nv.le * w;
             /* after x_k: Le itself (k = n or k = n - 1, MIS weight divided out), else the suffix */
             float3 after = (rc.k + 1u >= n) ? nv.le : rc.suffix * nv.le * w;
-            cand.flags = pt_flags(n, rc.k, 0, 0);
-            cand.rc_triangle = rc.triangle;
-            cand.rc_b1 = rc.b1;
-            cand.rc_b2 = rc.b2;
-            pt_store3(cand.rc_wi, rc.wi);
-            pt_store3(cand.rc_radiance, after);
-            cand.light_pdf = rc.k == n ? apdf : lpdf; /* k = n: re-projected at each new x_(k-1) */
-            cand.pdf_prev = rc.pdf_prev;
-            cand.geo = rc.geo;
-            cand.pdf_rc = rc.pdf_rc;
-            pt_store3(cand.integrand, F);
-            cand.target = clr_luminance(F);
+            /* light pdf: k = n: the area pdf, re-projected at each new x_(k-1) */
+            pt_candidate(&cand, pt_flags(n, rc.k, 0, 0), rc, rc.wi, after, rc.k == n ? apdf : lpdf, F);
             pt_stream(&r, cand.target, cand, rng_next(coin));
         }
         v = nv;
