@@ -46,6 +46,22 @@ typedef struct {
     int triangle; /* BVH-order index, -1 for no hit */
 } Hit;
 
+/* The start of every traversal (all tree widths), as local variables of the traversal
+ * function: the stack of STACK_SIZE node indices with their entry distances
+ * (stack, stack_t; sp entries in use), whether it overflowed (overflow), the closest
+ * hit so far (best: its t, initially tmax; found: its triangle, -1 for none; fb1, fb2:
+ * its barycentrics) and the node being visited (node: the root). A macro because it
+ * declares the caller's own variables; bvh_pop and bvh_hit_out take them. */
+#define CLR_BVH_TRAVERSAL_STATE(STACK_SIZE, TMAX)                                                                      \
+    int stack[STACK_SIZE];                                                                                             \
+    float stack_t[STACK_SIZE];                                                                                         \
+    int sp = 0;                                                                                                        \
+    bool overflow = false;                                                                                             \
+    float best = (TMAX);                                                                                               \
+    int found = -1;                                                                                                    \
+    float fb1 = 0.0f, fb2 = 0.0f;                                                                                      \
+    int node = 0
+
 /* The end of every traversal (all tree widths): count a stack overflow once per ray
  * and write the closest hit; returns whether there is one. */
 inline bool bvh_hit_out(Hit* hit, float t, float b1, float b2, int triangle, bool overflow, __global uint* errors)

@@ -55,14 +55,7 @@ inline bool bvh_traverse(__global const BvhNode* restrict nodes, __global const 
     int4 neg4 = (int4)(signbit(dir.x) ? -1 : 0, signbit(dir.y) ? -1 : 0, signbit(dir.z) ? -1 : 0, 0);
     float8 o8 = (float8)(o4, o4), inv8 = (float8)(inv4, inv4);
     int8 neg8 = (int8)(neg4, neg4);
-    int stack[CLR_BVH_TRAVERSAL_STACK];
-    float stack_t[CLR_BVH_TRAVERSAL_STACK];
-    int sp = 0;
-    bool overflow = false;
-    float best = tmax;
-    int found = -1;
-    float fb1 = 0.0f, fb2 = 0.0f;
-    int node = 0;
+    CLR_BVH_TRAVERSAL_STATE(CLR_BVH_TRAVERSAL_STACK, tmax);
     for (;;) {
         __global const BvhNode* nd = nodes + node;
         float tl, tr;

@@ -211,14 +211,7 @@ CLR_FLATTEN inline bool bvh8_traverse(__global const Bvh8Node* restrict nodes,
      * bvh_box2): float8 offsets into the node (bounds 0 .. 5) */
     int nx = signbit(dir.x) ? 3 : 0, ny = signbit(dir.y) ? 4 : 1, nz = signbit(dir.z) ? 5 : 2;
     int fx = nx ^ 3, fy = ((ny - 1) ^ 3) + 1, fz = ((nz - 2) ^ 3) + 2;
-    int stack[CLR_BVH8_TRAVERSAL_STACK];
-    float stack_t[CLR_BVH8_TRAVERSAL_STACK];
-    int sp = 0;
-    bool overflow = false;
-    float best = tmax;
-    int found = -1;
-    float fb1 = 0.0f, fb2 = 0.0f;
-    int node = 0;
+    CLR_BVH_TRAVERSAL_STATE(CLR_BVH8_TRAVERSAL_STACK, tmax);
     for (;;) {
         __global const float8* b = (__global const float8*)(nodes + node);
         /* slab test of the eight children, same arithmetic and NaN rule as bvh_box2:
