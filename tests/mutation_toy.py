@@ -9,6 +9,7 @@ tests/di/test_mutation_visibility.py."""
 
 import numpy as np
 import pyopencl as cl
+import pytest
 
 from clrestir import layout, passes
 from clrestir.accel import build_bvh, collapse8, leaf_blocks
@@ -205,3 +206,15 @@ class Toy:
         else:
             assert st[0] == steps * n, "every chain with W > 0 and p-hat > 0 makes k proposals"
         return res, st[1] / st[0]
+
+
+# The module-scoped fixtures of the toy's tests (tests/di/test_mutation*.py import them):
+# the toy on the test device, and 120 k exact samples of its p-hat as the chains' start.
+@pytest.fixture(scope="module")
+def toy(device):
+    return Toy(device)
+
+
+@pytest.fixture(scope="module")
+def start():
+    return exact_samples(120_000, np.random.default_rng(11))

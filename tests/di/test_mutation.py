@@ -18,22 +18,12 @@ from clrestir import layout
 from clrestir.metrics import LUMINANCE_WEIGHTS
 from clrestir.scene.model import Material
 from conftest import load_mcguire_cornell
-from mutation_toy import AREAS, Toy, exact_samples, expected_cells, histogram, toy_target
+from mutation_toy import AREAS, expected_cells, histogram, start, toy, toy_target  # noqa: F401  (fixtures)
 from stat_tools import chi2_gof, integrate_cells, sidak, z_test
 
 C = layout.CONSTANTS
 # acceptances: 4 stationarity chi2 + 1 W-update z-test + 1 scene z-test family
 ALPHA = sidak(0.01, 6)
-
-
-@pytest.fixture(scope="module")
-def toy(device):
-    return Toy(device)
-
-
-@pytest.fixture(scope="module")
-def start():
-    return exact_samples(120_000, np.random.default_rng(11))
 
 
 def test_stats_counts_carry_past_32_bits(toy, start):

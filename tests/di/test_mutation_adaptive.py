@@ -26,7 +26,7 @@ import pytest
 
 from clrestir.layout import CONSTANTS as C
 from stat_tools import sidak
-from mutation_toy import Toy, exact_samples
+from mutation_toy import start, toy  # noqa: F401  (fixtures)
 from test_mutation import _stationarity
 from test_restir_unbiased import _rejected_blocks, setup  # noqa: F401  (setup is a fixture)
 
@@ -35,16 +35,6 @@ ALPHA = sidak(0.01, 4)
 #: walk only (independence moves would hide a wrong walk), 4 steps, step 0.1: the
 #: adaptive scale is then 0.16-0.31 in uv on the toy's triangles, below the 0.5 cap
 WALK = dict(step=0.1, adaptive=True, independent_prob=0.0, hop_prob=0.0)
-
-
-@pytest.fixture(scope="module")
-def toy(device):
-    return Toy(device)
-
-
-@pytest.fixture(scope="module")
-def start():
-    return exact_samples(120_000, np.random.default_rng(11))
 
 
 @pytest.mark.parametrize("exponential", [False, True], ids=["gaussian", "exponential"])
