@@ -186,21 +186,24 @@ def block_se(pixel_se, block: int) -> np.ndarray:
     return np.sqrt(block_means(np.asarray(pixel_se) ** 2, block) / block**2)
 
 
+def frame_average_blocks(renderer, settings, frames: int, block: int, weights) -> np.ndarray:
+    """Tile means of ``frames`` frames of ``settings`` from a reset sequence, averaged
+    and reduced to one channel by ``weights`` (e.g. luminance). Every frame's device
+    error counts must be zero."""
+    renderer.set_settings(settings)
+    renderer.reset()
+    acc = 0.0
+    for _ in range(frames):
+        res = renderer.render_frame()
+        assert not any(res.errors.values()), res.errors
+        acc = acc + res.image
+    return block_means((acc / frames) @ weights, block)
+
+
 def seed_block_stats(renderer, base, seeds: int, frames: int, block: int, weights, **knobs):
     """Tile means of a frame-averaged estimate over independent seeds: for seeds 1 ..
-    ``seeds``, ``frames`` frames of ``base.replace(seed=s, **knobs)`` from a reset
-    sequence are averaged, reduced to one channel by ``weights`` (e.g. luminance) and
-    to tiles; returns (mean over seeds, standard error of that mean) per tile. Every
-    frame's device error counts must be zero."""
-    est = []
-    for s in range(seeds):
-        renderer.set_settings(base.replace(seed=s + 1, **knobs))
-        renderer.reset()
-        acc = 0.0
-        for _ in range(frames):
-            res = renderer.render_frame()
-            assert not any(res.errors.values()), res.errors
-            acc = acc + res.image
-        est.append((acc / frames) @ weights)
-    est = block_means(np.array(est), block)
+    ``seeds``, ``frame_average_blocks`` of ``base.replace(seed=s, **knobs)``; returns
+    (mean over seeds, standard error of that mean) per tile."""
+    est = np.array([frame_average_blocks(renderer, base.replace(seed=s + 1, **knobs), frames, block, weights)
+                    for s in range(seeds)])
     return est.mean(0), est.std(0, ddof=1) / np.sqrt(seeds)

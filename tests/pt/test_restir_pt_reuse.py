@@ -25,7 +25,7 @@ import pytest
 from scipy import stats
 
 import toy_scenes
-from stat_tools import block_means
+from stat_tools import frame_average_blocks
 from test_restir_pt import LUM, furnace_scene, furnace_value
 from clrestir import layout
 from clrestir.integrators.pt import PathRenderer
@@ -77,14 +77,7 @@ def _paired_rejects(r, base, seeds, flags=0, frames=FRAMES, reuse=None, **knobs)
         for s in range(seeds):
             acc = []
             for run in (reuse, dict(spatial_neighbors=0, temporal=False)):
-                r.set_settings(base.replace(seed=s + 1, **run, **knobs))
-                r.reset()
-                img = 0.0
-                for _ in range(frames):
-                    res = r.render_frame()
-                    assert not any(res.errors.values()), res.errors
-                    img = img + res.image
-                acc.append(block_means((img / frames) @ LUM, BLOCK))
+                acc.append(frame_average_blocks(r, base.replace(seed=s + 1, **run, **knobs), frames, BLOCK, LUM))
             d.append(acc[0] - acc[1])
     finally:
         r.integrator.test_flags = 0
