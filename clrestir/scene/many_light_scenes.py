@@ -218,10 +218,8 @@ def lamp_hall(seed: int = 11, bays: int = 8, nave_rows: int = 6, bulbs_per_strin
     cam = Camera((0.0, 1.7, 1.0), (0.0, 3.0, L), (0.0, 1.0, 0.0), 60.0)
     to = (0.0, 1.7, 1.0 + min(L / 4, 12.0))
     n_lamps = len(nc) + len(bulbs) + len(corners)
-    return Scene(
-        positions=positions, indices=indices, material_ids=mids, materials=materials, normals=None,
-        camera=cam, camera_path=CameraPath("dolly", cam, to=to, frames=frames), resolution=(640, 360),
-        frames=frames,
+    return _dolly_scene(
+        positions, indices, mids, materials, cam, to, frames,
         description=f"lamp hall: {bays} bays, {n_lamps} lamps ({8 * (len(nc) + len(bulbs)) + 2 * len(corners)} "
                     f"emissive triangles), seed {seed}",
         stats={"bays": bays, "pillars": len(pc), "partitions": len(lo), "pendants": len(nc), "bulbs": len(bulbs),
@@ -230,6 +228,16 @@ def lamp_hall(seed: int = 11, bays: int = 8, nave_rows: int = 6, bulbs_per_strin
 
 
 # --------------------------------------------------------------------------- city block
+
+
+def _dolly_scene(positions, indices, mids, materials, cam, to, frames, description, stats) -> Scene:
+    """The scene of these arrays (no shading normals) at 640x360, its camera moving from
+    ``cam`` to the eye ``to`` over ``frames`` frames (a dolly)."""
+    return Scene(
+        positions=positions, indices=indices, material_ids=mids, materials=materials, normals=None,
+        camera=cam, camera_path=CameraPath("dolly", cam, to=to, frames=frames), resolution=(640, 360),
+        frames=frames, description=description, stats=stats,
+    )
 
 
 def _building_template(floors, cols, size, storey):
@@ -317,10 +325,8 @@ def city_block(seed: int = 5, blocks: int = 14, templates: int = 8, lit_fraction
     positions, indices, mids = b.arrays()
     cam = Camera((street_x, 1.7, extent / 2 - 2.0), (street_x, 10.0, -extent / 2), (0.0, 1.0, 0.0), 60.0)
     to = (street_x, 1.7, extent / 2 - 2.0 - 2.0 * pitch)
-    return Scene(
-        positions=positions, indices=indices, material_ids=mids, materials=materials, normals=None,
-        camera=cam, camera_path=CameraPath("dolly", cam, to=to, frames=frames), resolution=(640, 360),
-        frames=frames,
+    return _dolly_scene(
+        positions, indices, mids, materials, cam, to, frames,
         description=f"city block: {blocks * blocks} buildings from {templates} templates, {n_lit} lit windows "
                     f"({len(indices)} triangles), seed {seed}",
         stats={"buildings": blocks * blocks, "windows": n_windows, "lit_windows": n_lit,
