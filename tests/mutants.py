@@ -203,7 +203,7 @@ CATALOGUE = [
 # Bugs that do not bias any estimate, so no unbiasedness test can catch them; listed
 # here (--list) instead of in the catalogue, with the reason.
 EQUIVALENT = [
-    ("temporal-motion-sign", "kernels/passes/di/temporal.cl: motion vector followed backwards. The history then comes "
+    ("temporal-motion-sign", "kernels/restir/neighbors.h history_pixel: motion vector followed backwards. The history then comes "
      "from another pixel, but GRIS evaluates its MIS weights on the surface it came from, so the estimate stays "
      "unbiased (only less history is reused)."),
     ("spatial-self-neighbour", "kernels/passes/di/spatial.cl: the pixel itself accepted as a neighbour. GRIS is "
