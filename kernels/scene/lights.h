@@ -19,6 +19,7 @@
 #include "clr_layout.h"
 #include "common/math.h"
 #include "scene/ray.h"
+#include "scene/triangle.h"
 
 #ifndef CLR_LIGHT_KINDS
 #error "CLR_LIGHT_KINDS must be defined (bit mask: 1 triangles, 2 points, 4 spots; see clrestir.lights.light_kinds_mask)"
@@ -86,8 +87,13 @@ inline float2 triangle_unwarp(float b1, float b2)
 }
 
 /* Light point of emitter `light` at reservoir coordinates (u, v), with the pdf that
- * light_sample would report for it (triangles: area measure; punctual: counting). */
-inline LightPoint light_at(__global const Light* lights, __global const AliasEntry* alias, int light, float u, float v)
+ * light_sample would report for it (triangles: area measure; punctual: counting).
+ * Always inlined, as light_sample: left out of line (PoCL's LLVM did so in
+ * initial_candidates, 7 % of the frame in the two calls), every LightPoint goes
+ * through memory and its shadow-ray offset and slope are computed even for the
+ * candidates that never trace a ray (inlined: initial candidates 1.08x faster). */
+CLR_ALWAYS_INLINE inline LightPoint light_at(__global const Light* lights, __global const AliasEntry* alias, int light,
+                                             float u, float v)
 {
     LightPoint lp = light_point_invalid();
     if (light < 0)
@@ -153,7 +159,8 @@ inline LightPoint light_at(__global const Light* lights, __global const AliasEnt
  * with millions of lights (fract(u.x * count) would keep only 24 - log2(count) bits
  * and bias the pick). (u.y', u.z) are the warp coordinates of the point.
  * count: number of lights (entries of both tables); count = 0 gives pdf 0. */
-inline LightPoint light_sample(__global const Light* lights, __global const AliasEntry* alias, uint count, float3 u)
+CLR_ALWAYS_INLINE inline LightPoint light_sample(__global const Light* lights, __global const AliasEntry* alias,
+                                                 uint count, float3 u)
 {
     if (count == 0u)
         return light_point_invalid();
