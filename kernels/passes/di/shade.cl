@@ -1,5 +1,6 @@
 /* Shading: the pixel estimate L = Le(primary) + (1/R) sum_s f(Y_s) W_s, with f the
- * full integrand including visibility (one shadow ray per sample). Unbiased for the
+ * full integrand including visibility (one shadow ray per sample, unless the
+ * reservoir says V = 1 was traced already). Unbiased for the
  * pixel's direct light whenever each W_s is an unbiased contribution weight.
  * Non-finite results are replaced by 0 and counted. */
 #include "clr_layout.h"
@@ -27,8 +28,13 @@ CLR_PASS_KERNEL void shade(__global const Bvh8Node* nodes, __global const Triang
                 continue;
             LightPoint lp = light_at(lights, alias, r.light, r.u, r.v);
             float3 f = target_rgb(sp, lights, lp);
-            if (clr_max3(f) > 0.0f && bvh8_visible(nodes, blocks, sp.p, sp.ng, sp.offset, lp.position, lp.normal,
-                                                   lp.offset, lp.slope, errors))
+            /* CLR_RES_VISIBLE: this pixel's pass that stored Y traced exactly this ray
+             * (sp and lp are functions of the surface and (light, u, v)) and found
+             * V = 1 (restir/di/gris.h), so tracing it again would give the same V:
+             * with visibility-aware reuse (the default) most pixels need no ray here. */
+            bool visible = (r.flags & CLR_RES_VISIBLE) != 0u;
+            if (clr_max3(f) > 0.0f && (visible || bvh8_visible(nodes, blocks, sp.p, sp.ng, sp.offset, lp.position,
+                                                               lp.normal, lp.offset, lp.slope, errors)))
                 sum += f * r.ucw;
         }
         L += sum / (float)params->samples_per_pixel;
