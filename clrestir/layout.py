@@ -221,12 +221,12 @@ RESERVOIR = _s(
 )
 
 # ReSTIR PT (kernels/restir/pt/, docs/restir-pt.md). float3 quantities are float[3]
-# arrays (float3 is 16 bytes in buffers): the struct stays at 88 bytes per pixel.
+# arrays (float3 is 16 bytes in buffers): the struct stays at 96 bytes per pixel.
 PATH_RESERVOIR = _s(
     "PathReservoir",
     "One ReSTIR PT reservoir sample: a path x_1 .. x_n of the owning pixel, stored as its "
     "random-replay seed (prefix) plus its reconnection vertex x_k and what follows it "
-    "(kernels/restir/pt/path.h; 88 bytes).",
+    "(kernels/restir/pt/path.h; 96 bytes).",
     ("seed", "uint", "random-replay key: u(b, d) = hash(seed, bounce b, dimension d) regenerates every "
      "primary-sample-space number of the path (kernels/restir/pt/path.h pt_u)"),
     ("flags", "uint", "bits 0-3 path length n (vertices after the camera, Mitsuba's depth), bits 4-7 "
@@ -248,6 +248,9 @@ PATH_RESERVOIR = _s(
     ("weight_sum", "float", "sum of resampling weights streamed into this reservoir"),
     ("confidence", "float", "confidence weight M, capped"),
     ("ucw", "float", "unbiased contribution weight W (inverse primary-sample-space measure)"),
+    ("pss", "float", "the two direction numbers u(1, BSDF).xy of the path's first bounce (at x_1), stored "
+     "explicitly so that the mutation pass can move them in primary sample space (kernels/restir/pt/mutation.h); "
+     "every other number comes from `seed`", 2),
 )
 
 PT_PARAMS = _s(
@@ -427,6 +430,7 @@ RNG_STREAMS = {
     "CLR_PASS_READ_MUTATION": 9,  # on-read mutation chains inside spatial reuse
     "CLR_PASS_PT_PATH": 10,  # ReSTIR PT: a path's replayable primary-sample-space numbers
     "CLR_PASS_PT_RESAMPLE": 11,  # ReSTIR PT: resampling coin flips (never the path's own numbers)
+    "CLR_PASS_PT_MUTATION": 12,  # ReSTIR PT: the mutation pass's chains (passes/pt/mutate.cl)
     "CLR_PASS_PATH_REFERENCE": 15,  # the path tracer (passes/path/reference.cl): sub = the sample's index in its launch
 }
 
@@ -480,6 +484,9 @@ CONSTANTS = {
     "CLR_PT_TEST_NO_JACOBIAN": 1,  # reconnection weights without |J| (biased)
     "CLR_PT_TEST_RC_NO_ROUGH": 2,  # the shift reconnects at a near-specular y_(k-1) the sampler would not (biased)
     "CLR_PT_TEST_NO_NEE_MIS": 4,  # path sampler: NEE and BSDF hits both with weight 1 (counts direct light twice)
+    "CLR_PT_TEST_MUT_NO_HASTINGS": 8,  # path mutation: independence move accepted with p-hat(y)/p-hat(x) alone
+    "CLR_PT_TEST_MUT_NO_JACOBIAN": 16,  # path mutation: small step's ratio in path space (PSS Jacobian dropped)
+    "CLR_PT_TEST_MUT_STALE_RECORD": 32,  # path mutation: the accepted path keeps the old path's cached integrand
     # Work-group size of every pass kernel (reqd_work_group_size): fixed, because PoCL
     # compiles a kernel once per local size and specialises its work-item loops to it.
     "CLR_LOCAL_SIZE": 64,

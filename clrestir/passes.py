@@ -157,10 +157,14 @@ PT_TEMPORAL = Pass("temporal", "passes/pt/temporal.cl", "pt_temporal",
 PT_SPATIAL = Pass("spatial", "passes/pt/spatial.cl", "pt_spatial",
                   (*PT_SCENE, "surfaces", "reservoirs", "out", *PT_COMMON),
                   writes=frozenset({"out", "errors"}), optional=frozenset(TEXTURES))
+# The path mutation pass (kernels/restir/pt/mutation.h), between temporal and spatial reuse.
+PT_MUTATE = Pass("mutation", "passes/pt/mutate.cl", "pt_mutate",
+                 (*PT_SCENE, "surfaces", "reservoirs", "stats", "mutation", *PT_COMMON),
+                 writes=frozenset({"reservoirs", "stats", "errors"}), optional=frozenset(TEXTURES))
 PT_SHADE = Pass("shade", "passes/pt/shade.cl", "pt_shade",
                 ("surfaces", "reservoirs", "image", *PT_COMMON),
                 writes=frozenset({"image", "errors"}))
-PT_PASSES = (PT_INITIAL, PT_TEMPORAL, PT_SPATIAL, PT_SHADE)
+PT_PASSES = (PT_INITIAL, PT_TEMPORAL, PT_MUTATE, PT_SPATIAL, PT_SHADE)
 
 # The path reference (kernels/passes/path/): traces every sample's camera ray itself.
 PATH_REFERENCE = Pass("path_reference", "passes/path/reference.cl", "path_reference",

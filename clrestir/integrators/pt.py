@@ -5,8 +5,8 @@ launched over the scene, program, parameter structs and G-buffers of a
 
 Pass order per frame (kernels/passes/pt/; docs/restir-pt.md):
 
-    gbuffer -> pt_initial -> pt_temporal (if temporal, from frame 1) -> pt_spatial (if
-    spatial_neighbors > 0) -> pt_shade
+    gbuffer -> pt_initial -> pt_temporal (if temporal, from frame 1) -> pt_mutate (if
+    mutations > 0) -> pt_spatial (if spatial_neighbors > 0) -> pt_shade
 
 Reservoir ring: ``work`` holds the initial paths and is updated in place by temporal
 reuse; spatial reuse reads it at neighbours and writes this frame's ``final`` buffer
@@ -28,6 +28,7 @@ import numpy as np
 import pyopencl as cl
 
 from .. import layout, passes
+from . import pt_mutation
 from ..errors import ClrestirError
 from ..integrator import FrameResult
 from ..settings import RenderSettings
@@ -115,6 +116,8 @@ class ReSTIRPT:
             ev["temporal"] = h._run(passes.PT_TEMPORAL, h.pixels, surfaces=h.surfaces[cur],
                                     prev_surfaces=h.surfaces[prev], prev_reservoirs=self.final[prev],
                                     reservoirs=self.work)
+        if s.mutations > 0:
+            ev["mutation"] = pt_mutation.mutate(self, h.surfaces[cur], self.work)
         out = self.final[cur]
         if s.spatial_neighbors > 0:
             ev["spatial"] = h._run(passes.PT_SPATIAL, h.pixels, surfaces=h.surfaces[cur], reservoirs=self.work,
@@ -124,7 +127,7 @@ class ReSTIRPT:
         self._last = out
         ev["shade"] = h._run(passes.PT_SHADE, h.pixels, surfaces=h.surfaces[cur], reservoirs=out, image=self.image)
         self.frame += 1
-        return h._finish_frame(self.image, ev, f, t0)
+        return h._finish_frame(self.image, ev, f, t0, pt_mutation.acceptance_rate(self, ev))
 
     def reservoirs(self, final: bool = True) -> np.ndarray:
         """The last frame's path reservoirs (H, W) of layout.PATH_RESERVOIR (final: after

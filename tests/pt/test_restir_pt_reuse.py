@@ -65,11 +65,13 @@ def floor_scene(roughness: float, checker: bool = False):
                             f"floor_scene({roughness}, checker={checker})")
 
 
-def _paired_rejects(r, base, seeds, flags=0, frames=FRAMES, reuse=None, **knobs):
+def _paired_rejects(r, base, seeds, flags=0, frames=FRAMES, reuse=None, weights=LUM, block=BLOCK, **knobs):
     """Blocks where reuse's mean differs from the initial-only estimator's (module
     docstring), and the smallest p-value. `reuse`: the knobs of the reuse run (default:
     base's spatial reuse, no temporal); the initial-only run has neither. The frames of
-    one seed are averaged (each frame draws new initial paths)."""
+    one seed are averaged (each frame draws new initial paths). `weights`: the RGB
+    projection tested (luminance), or a (3, m) matrix of m projections, all tested;
+    `block`: the tile size of the t-tests."""
     r.integrator.test_flags = flags
     reuse = reuse or dict(spatial_neighbors=base.spatial_neighbors, temporal=False)
     d = []
@@ -84,7 +86,8 @@ def _paired_rejects(r, base, seeds, flags=0, frames=FRAMES, reuse=None, **knobs)
                     res = r.render_frame()
                     assert not any(res.errors.values()), res.errors
                     img = img + res.image
-                acc.append(block_means((img / frames) @ LUM, BLOCK))
+                proj = (img / frames) @ weights
+                acc.append(block_means(np.moveaxis(proj, -1, 0) if proj.ndim == 3 else proj, block))
             d.append(acc[0] - acc[1])
     finally:
         r.integrator.test_flags = 0

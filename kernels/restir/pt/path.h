@@ -7,8 +7,12 @@
  * three numbers u(i, PT_DIM_BSDF); next-event estimation (NEE) at x_i draws its light
  * point with u(i, PT_DIM_LIGHT). Every number is a hash of (path seed, bounce,
  * dimension) (pt_u3), so the draws of a bounce never depend on what earlier bounces
- * did: a path is replayed from its seed alone, and a later mutation can perturb any
- * u(i, d) in primary sample space (PSS) without shifting the others.
+ * did: a path is replayed from its seed alone, and a mutation can perturb any u(i, d)
+ * in primary sample space (PSS) without shifting the others. The two direction numbers
+ * of the first bounce, u(1, PT_DIM_BSDF).xy, are kept explicitly in the reservoir
+ * (PathReservoir.pss, initially the seed's own values, bit for bit):
+ * restir/pt/mutation.h moves them. (The reservoir stays at 96 bytes; the lobe number
+ * .z and NEE's light numbers of that bounce come from the seed.)
  *
  * Estimator (a unidirectional path tracer with NEE and BSDF sampling combined by the
  * balance heuristic at every vertex). For each length n >= 2 two techniques produce
@@ -70,6 +74,26 @@ inline float3 pt_u3(uint seed, uint bounce, uint dim)
     return rng_next3(&r);
 }
 
+/* The path's numbers u(bounce, dim): u(1, PT_DIM_BSDF).xy from its explicit copy
+ * pss[2], every other number from the seed. */
+inline float3 pt_path_u3(uint seed, const float* pss, uint bounce, uint dim)
+{
+    float3 u = pt_u3(seed, bounce, dim);
+    if (bounce == 1u && dim == PT_DIM_BSDF) {
+        u.x = pss[0];
+        u.y = pss[1];
+    }
+    return u;
+}
+
+/* pss of a fresh path with key `seed`: its own hashed numbers. */
+inline void pt_pss_of_seed(uint seed, float* pss)
+{
+    float3 u = pt_u3(seed, 1u, PT_DIM_BSDF);
+    pss[0] = u.x;
+    pss[1] = u.y;
+}
+
 /* The replay key of pixel `pixel`'s path `sample` in a frame. */
 inline uint pt_path_seed(uint user_seed, uint pixel, uint frame, uint sample)
 {
@@ -104,6 +128,7 @@ inline PathReservoir pt_reservoir_empty(void)
     r.light_pdf = r.pdf_prev = r.geo = r.pdf_rc = 0.0f;
     pt_store3(r.integrand, (float3)(0.0f));
     r.target = r.weight_sum = r.confidence = r.ucw = 0.0f;
+    r.pss[0] = r.pss[1] = 0.0f;
     return r;
 }
 
@@ -222,10 +247,10 @@ inline float pt_geometry(float3 x, PtVertex xk)
 
 /* One BSDF bounce from v with the path's numbers of bounce i: the next vertex (false:
  * the sample failed or the ray left the scene), the direction, its pdf and f cos. */
-inline bool pt_bounce(PT_SCENE_PARAMS, PtVertex v, uint seed, uint i, float rc_roughness, PtVertex* next,
-                      float3* wi, float* pdf, float3* fcos, __global uint* errors)
+inline bool pt_bounce(PT_SCENE_PARAMS, PtVertex v, uint seed, const float* pss, uint i, float rc_roughness,
+                      PtVertex* next, float3* wi, float* pdf, float3* fcos, __global uint* errors)
 {
-    *wi = bsdf_sample(v.sp.m, v.sp.ns, v.sp.wo, pt_u3(seed, i, PT_DIM_BSDF), pdf);
+    *wi = bsdf_sample(v.sp.m, v.sp.ns, v.sp.wo, pt_path_u3(seed, pss, i, PT_DIM_BSDF), pdf);
     /* directions below the geometric surface are failed samples: the BSDF strategy's
      * support is the geometric upper hemisphere, as NEE's (shift.h relies on it) */
     if (!(*pdf > 0.0f) || !(dot(*wi, v.sp.ng) > 0.0f))
@@ -245,10 +270,10 @@ inline bool pt_bounce(PT_SCENE_PARAMS, PtVertex v, uint seed, uint i, float rc_r
  * pmf) for a punctual light), f cos at v, the direction, the light's solid-angle pdf
  * (pmf when punctual) and whether it is punctual. false when the light point
  * contributes nothing or is occluded. */
-inline bool pt_nee(PT_SCENE_PARAMS, PtVertex v, uint seed, uint i, uint light_count, float3* le_over_pdf,
-                   float3* fcos, float3* wi, float* light_pdf, int* delta, __global uint* errors)
+inline bool pt_nee(PT_SCENE_PARAMS, PtVertex v, uint seed, const float* pss, uint i, uint light_count,
+                   float3* le_over_pdf, float3* fcos, float3* wi, float* light_pdf, int* delta, __global uint* errors)
 {
-    LightPoint lp = light_sample(lights, alias, light_count, pt_u3(seed, i, PT_DIM_LIGHT));
+    LightPoint lp = light_sample(lights, alias, light_count, pt_path_u3(seed, pss, i, PT_DIM_LIGHT));
     if (lp.light < 0 || !(lp.pdf > 0.0f))
         return false;
     float3 d = lp.position - v.sp.p;
@@ -299,12 +324,23 @@ typedef struct {
     float3 suffix;       /* prod of f cos / p_bsdf at the vertices after x_k walked so far */
 } PtRc;
 
-/* Sample pixel q's path from its primary hit x1 with the replay key `seed`, stream
- * every candidate of length in [min_depth, max_depth] into a reservoir (file comment),
- * finalise it (W, confidence 1). Le at x_1 itself is not a candidate: the shade pass
- * adds it. */
-inline PathReservoir pt_sample_path(PT_SCENE_PARAMS, PtVertex x1, uint seed, __global const PtParams* params,
-                                    Rng* coin, __global uint* errors)
+/* Does a candidate of length n (nee: ending with NEE) belong to the sub-space `want`
+ * (0: every candidate; else pt_length | CLR_PT_NEE of the one wanted)? */
+inline bool pt_wanted(uint want, uint n, int nee)
+{
+    return want == 0u || (pt_length(want) == n && ((want & (uint)CLR_PT_NEE) != 0u) == (nee != 0));
+}
+
+/* The walk of pixel q's path from its primary hit x1 with the numbers (seed, pss):
+ * every candidate of length in [min_depth, max_depth] that is in `want` (pt_wanted)
+ * streamed into a reservoir (file comment), finalised (W, confidence 1). With one
+ * wanted sub-space the walk stops after it and the reservoir holds that one candidate
+ * (if it exists), and *path_pdf gets its sampling pdf in path space: the product of
+ * the BSDF pdfs (solid angle) of its bounces, times the light's solid-angle pdf for
+ * NEE (only the negative control CLR_PT_TEST_MUT_NO_JACOBIAN of mutation.h reads it). */
+inline PathReservoir pt_walk(PT_SCENE_PARAMS, PtVertex x1, uint seed, const float* pss,
+                             __global const PtParams* params, uint want, Rng* coin, float* path_pdf,
+                             __global uint* errors)
 {
     PathReservoir r = pt_reservoir_empty();
     r.confidence = 1.0f;
@@ -312,7 +348,13 @@ inline PathReservoir pt_sample_path(PT_SCENE_PARAMS, PtVertex x1, uint seed, __g
     float rc_rough = params->rc_roughness, rc_dist = params->rc_min_distance;
     PathReservoir cand = pt_reservoir_empty();
     cand.seed = seed;
+    cand.pss[0] = pss[0];
+    cand.pss[1] = pss[1];
     cand.confidence = 1.0f;
+    float ppdf = 1.0f; /* product of the BSDF pdfs of the bounces so far */
+    *path_pdf = 0.0f;
+    if (want != 0u)
+        max_depth = min(max_depth, pt_length(want));
     PtRc rc;
     rc.k = 0u;
     rc.triangle = -1;
@@ -326,11 +368,11 @@ inline PathReservoir pt_sample_path(PT_SCENE_PARAMS, PtVertex x1, uint seed, __g
     for (uint i = 1u; i + 1u <= max_depth; ++i) {
         uint n = i + 1u; /* both candidates of this iteration have length n */
         /* NEE at x_i: a candidate of length n ending at a light point */
-        if (n >= min_depth && params->light_count > 0u) {
+        if (n >= min_depth && params->light_count > 0u && pt_wanted(want, n, 1)) {
             float3 lop, fcos, wl;
             float lpdf;
             int delta;
-            if (pt_nee(PT_SCENE, v, seed, i, params->light_count, &lop, &fcos, &wl, &lpdf, &delta, errors)) {
+            if (pt_nee(PT_SCENE, v, seed, pss, i, params->light_count, &lop, &fcos, &wl, &lpdf, &delta, errors)) {
                 float w = delta ? 1.0f : pt_balance(lpdf, shading_bsdf_pdf(v.sp, wl));
                 if (params->test_flags & CLR_PT_TEST_NO_NEE_MIS)
                     w = 1.0f;
@@ -349,15 +391,17 @@ inline PathReservoir pt_sample_path(PT_SCENE_PARAMS, PtVertex x1, uint seed, __g
                 cand.pdf_rc = rc.pdf_rc;
                 pt_store3(cand.integrand, F);
                 cand.target = clr_luminance(F);
-                pt_stream(&r, cand.target, cand, rng_next(coin));
+                if (pt_stream(&r, cand.target, cand, rng_next(coin)) && want != 0u)
+                    *path_pdf = ppdf * lpdf;
             }
         }
         /* BSDF sample at x_i */
         PtVertex nv;
         float3 wi, fcos;
         float pdf;
-        if (!pt_bounce(PT_SCENE, v, seed, i, rc_rough, &nv, &wi, &pdf, &fcos, errors))
+        if (!pt_bounce(PT_SCENE, v, seed, pss, i, rc_rough, &nv, &wi, &pdf, &fcos, errors))
             break;
+        ppdf *= pdf;
         float3 scatter = fcos / pdf;
         if (rc.k == i) { /* x_i is the reconnection vertex: its sampled direction */
             rc.wi = wi;
@@ -375,7 +419,7 @@ inline PathReservoir pt_sample_path(PT_SCENE_PARAMS, PtVertex x1, uint seed, __g
             rc.geo = pt_geometry(v.sp.p, nv);
         }
         /* the emitter hit at x_n: a candidate of length n */
-        if (n >= min_depth && clr_max3(nv.le) > 0.0f) {
+        if (n >= min_depth && clr_max3(nv.le) > 0.0f && pt_wanted(want, n, 0)) {
             float apdf;
             float lpdf = pt_hit_light_pdf(shading, lights, alias, nv, v.sp.p, &apdf);
             float w = pt_balance(pdf, params->light_count > 0u ? lpdf : 0.0f);
@@ -396,13 +440,24 @@ inline PathReservoir pt_sample_path(PT_SCENE_PARAMS, PtVertex x1, uint seed, __g
             cand.pdf_rc = rc.pdf_rc;
             pt_store3(cand.integrand, F);
             cand.target = clr_luminance(F);
-            pt_stream(&r, cand.target, cand, rng_next(coin));
+            if (pt_stream(&r, cand.target, cand, rng_next(coin)) && want != 0u)
+                *path_pdf = ppdf;
         }
         v = nv;
     }
     pt_finalize(&r);
     r.confidence = 1.0f;
     return r;
+}
+
+/* Sample pixel q's path from its primary hit x1 with the replay key `seed` (pt_walk
+ * over every candidate). Le at x_1 itself is not a candidate: the shade pass adds it. */
+inline PathReservoir pt_sample_path(PT_SCENE_PARAMS, PtVertex x1, uint seed, __global const PtParams* params,
+                                    Rng* coin, __global uint* errors)
+{
+    float pss[2], unused;
+    pt_pss_of_seed(seed, pss);
+    return pt_walk(PT_SCENE, x1, seed, pss, params, 0u, coin, &unused, errors);
 }
 
 #endif

@@ -102,7 +102,7 @@ inline PtShift pt_shift(PT_SCENE_PARAMS, PathReservoir src, PtVertex y1, __globa
     float pdf = 0.0f;
     for (uint i = 1u; i < last; ++i) {
         PtVertex nv;
-        if (!pt_bounce(PT_SCENE, v, seed, i, rc_rough, &nv, &wi, &pdf, &fcos, errors))
+        if (!pt_bounce(PT_SCENE, v, seed, src.pss, i, rc_rough, &nv, &wi, &pdf, &fcos, errors))
             return out;
         if (pt_connectible(v, nv, rc_dist))
             return out; /* r's sampler would reconnect at y_(i+1): not invertible */
@@ -117,7 +117,7 @@ inline PtShift pt_shift(PT_SCENE_PARAMS, PathReservoir src, PtVertex y1, __globa
             float3 lop, fl, wl;
             float lpdf;
             int d;
-            if (!pt_nee(PT_SCENE, v, seed, n - 1u, params->light_count, &lop, &fl, &wl, &lpdf, &d, errors))
+            if (!pt_nee(PT_SCENE, v, seed, src.pss, n - 1u, params->light_count, &lop, &fl, &wl, &lpdf, &d, errors))
                 return out;
             float w = d ? 1.0f : pt_balance(lpdf, shading_bsdf_pdf(v.sp, wl));
             F = beta * fl * lop * w;
