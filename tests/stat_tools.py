@@ -188,8 +188,9 @@ def block_se(pixel_se, block: int) -> np.ndarray:
 
 def frame_average_blocks(renderer, settings, frames: int, block: int, weights) -> np.ndarray:
     """Tile means of ``frames`` frames of ``settings`` from a reset sequence, averaged
-    and reduced to one channel by ``weights`` (e.g. luminance). Every frame's device
-    error counts must be zero."""
+    and reduced to one channel by ``weights`` (e.g. luminance), or to m channels by a
+    (3, m) matrix (then (m, tiles_y, tiles_x)). Every frame's device error counts must
+    be zero."""
     renderer.set_settings(settings)
     renderer.reset()
     acc = 0.0
@@ -197,7 +198,8 @@ def frame_average_blocks(renderer, settings, frames: int, block: int, weights) -
         res = renderer.render_frame()
         assert not any(res.errors.values()), res.errors
         acc = acc + res.image
-    return block_means((acc / frames) @ weights, block)
+    proj = (acc / frames) @ weights
+    return block_means(np.moveaxis(proj, -1, 0) if proj.ndim == 3 else proj, block)
 
 
 def seed_block_stats(renderer, base, seeds: int, frames: int, block: int, weights, **knobs):

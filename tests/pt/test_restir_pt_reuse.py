@@ -65,11 +65,13 @@ def floor_scene(roughness: float, checker: bool = False):
                             f"floor_scene({roughness}, checker={checker})")
 
 
-def _paired_rejects(r, base, seeds, flags=0, frames=FRAMES, reuse=None, **knobs):
+def _paired_rejects(r, base, seeds, flags=0, frames=FRAMES, reuse=None, weights=LUM, block=BLOCK, **knobs):
     """Blocks where reuse's mean differs from the initial-only estimator's (module
     docstring), and the smallest p-value. `reuse`: the knobs of the reuse run (default:
     base's spatial reuse, no temporal); the initial-only run has neither. The frames of
-    one seed are averaged (each frame draws new initial paths)."""
+    one seed are averaged (each frame draws new initial paths). `weights`: the RGB
+    projection tested (luminance), or a (3, m) matrix of m projections, all tested;
+    `block`: the tile size of the t-tests."""
     r.integrator.test_flags = flags
     reuse = reuse or dict(spatial_neighbors=base.spatial_neighbors, temporal=False)
     d = []
@@ -77,7 +79,7 @@ def _paired_rejects(r, base, seeds, flags=0, frames=FRAMES, reuse=None, **knobs)
         for s in range(seeds):
             acc = []
             for run in (reuse, dict(spatial_neighbors=0, temporal=False)):
-                acc.append(frame_average_blocks(r, base.replace(seed=s + 1, **run, **knobs), frames, BLOCK, LUM))
+                acc.append(frame_average_blocks(r, base.replace(seed=s + 1, **run, **knobs), frames, block, weights))
             d.append(acc[0] - acc[1])
     finally:
         r.integrator.test_flags = 0
