@@ -426,8 +426,10 @@ def scenes():
 def sweep(scene, grid, seeds, reference_spp, corr_radius, out_dir, scheduler, workers, cache_dir, no_progress, **kw):
     """Speed vs accuracy over a grid of knobs on SCENE (default 128x128, 8 frames).
 
-    Other knob options set the values the grid does not vary."""
-    from clrestir.sweep import DEFAULT_FRAMES, DEFAULT_RESOLUTION, parse_grid, run_sweep
+    Other knob options set the values the grid does not vary. --integrator pt sweeps
+    ReSTIR PT at --max-depth (and --indirect-only) against the path reference of the
+    same depth; a knob PT does not read is an error there."""
+    from clrestir.sweep import DEFAULT_FRAMES, DEFAULT_RESOLUTION, check_integrator_knobs, parse_grid, run_sweep
 
     grid_dict = parse_grid(grid)
     if scheduler is not None and workers is not None:
@@ -436,6 +438,7 @@ def sweep(scene, grid, seeds, reference_spp, corr_radius, out_dir, scheduler, wo
     if not kw.get("resolution"):
         kw["resolution"] = "{}x{}".format(*DEFAULT_RESOLUTION)
     path, sc, base = load_scene_and_settings(scene, kw)
+    check_integrator_knobs(base.integrator, [k for k in KNOBS if kw.get(k) is not None], where="--")
     if out_dir is None:
         stem = path.parent.name if path.name == "scene.toml" else path.stem
         out_dir = str(Path("out") / f"sweep-{stem}")
@@ -463,8 +466,9 @@ def _knob_options_except_mutations(f):
 @cli.command()
 @click.argument("scene")
 @click.option("--seeds", type=click.IntRange(min=2), default=16, show_default=True, help="independent seeds per setting")
-@click.option("--mutations", "mutation_list", default="0,1,4", show_default=True,
-              help="comma-separated mutation counts to compare")
+@click.option("--mutations", "mutation_list", default=None,
+              help="comma-separated mutation counts to compare [default: 0,1,4; 0 with --integrator pt, which has "
+                   "no mutation pass yet]")
 @click.option("--reference-spp", type=click.IntRange(min=1), default=1024, show_default=True)
 @click.option("-o", "--output", "out_dir", default=None, help="output folder [default: out/covariance-SCENE]")
 @click.option("--no-denoise", is_flag=True, help="skip the OIDN-denoised errors")
@@ -472,15 +476,20 @@ def _knob_options_except_mutations(f):
 @_knob_options_except_mutations
 def covariance(scene, seeds, mutation_list, reference_spp, out_dir, no_denoise, **kw):
     """Per-pixel variance, pixel-pair correlation vs offset and errors over seeds,
-    per mutation count (see docs/covariance.md). --frames sets the sequence length."""
+    per mutation count (see docs/covariance.md). --frames sets the sequence length.
+    --integrator pt measures ReSTIR PT at --max-depth against the path reference."""
     from clrestir.covariance import run_covariance
+    from clrestir.sweep import check_integrator_knobs
 
+    resolution = kw.pop("resolution", None)
+    path, sc, settings = load_scene_and_settings(scene, kw)
+    check_integrator_knobs(settings.integrator, [k for k in KNOBS if kw.get(k) is not None], where="--")
+    if mutation_list is None:
+        mutation_list = "0" if settings.integrator == "pt" else "0,1,4"
     try:
         muts = [int(x) for x in mutation_list.split(",") if x.strip()]
     except ValueError:
         raise ClrestirError(f"--mutations: expected comma-separated integers, got {mutation_list!r}") from None
-    resolution = kw.pop("resolution", None)
-    path, sc, settings = load_scene_and_settings(scene, kw)
     if resolution:
         settings = settings.replace(resolution=_parse_resolution(resolution)).validate()
     stem = path.parent.name if path.name == "scene.toml" else path.stem

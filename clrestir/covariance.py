@@ -6,7 +6,9 @@ renders the same F-frame sequence with S seeds and reports, over the seeds of th
 last frame: per-pixel luminance variance, the Pearson correlation between pixels as
 a function of offset up to the spatial radius, MSE / relMSE / FLIP against the
 reference estimator (raw, Gaussian-blurred and OIDN-denoised), and the fraction of
-duplicated reservoir samples. Writes EXR maps, CSVs, a Markdown table, PNG plots
+duplicated reservoir samples. With ``settings.integrator`` = ``pt`` it measures ReSTIR
+PT against the path reference at the same ``max_depth`` / ``indirect_only``
+(``clrestir.integrators.path``); PT has no mutation pass yet, so its only count is 0. Writes EXR maps, CSVs, a Markdown table, PNG plots
 and an image grid (raw / denoised, full frame / zoomed crop, per setting).
 """
 
@@ -25,7 +27,7 @@ from . import metrics
 from .errors import ClrestirError
 from .atomic import save_figure, write_text
 from .imageio import rgb_channels, write_exr
-from .instruments import duplicate_fraction, shared_fraction
+from .instruments import duplicate_fraction, path_shared_fraction, shared_fraction
 
 NEAR_DISTANCE = 2.0  # "neighbour" offsets: 0 < |d| <= 2 px
 BLUR_SIGMA_PX = 2.0  # Gaussian blur used for the blurred errors
@@ -37,6 +39,8 @@ COLUMNS = (
     "flip", "blur_mse", "blur_relmse", "denoise_mse", "denoise_relmse", "denoise_flip", "duplicate_fraction", "shared_fraction",
     "black_fraction", "blotch_fraction", "acceptance_rate", "reference_spp", "reference_mse_floor", "render_s",
 )
+#: Columns a pt run adds (a DI run's CSV is what it was).
+PT_COLUMNS = ("integrator", "max_depth", "indirect_only")
 
 
 def render_stack(renderer, settings, seeds: int, frames: int, seed_base: int = 0, on_render=None):
@@ -44,7 +48,10 @@ def render_stack(renderer, settings, seeds: int, frames: int, seed_base: int = 0
 
     Returns (stack (S, H, W, 3) float64 of the last frames, (S, 2) array of
     (duplicate_fraction, shared_fraction) of the last frames' final reservoirs
-    (clrestir.instruments), mean acceptance rate of the last frames or None, seconds)."""
+    (clrestir.instruments; for ReSTIR PT's path reservoirs, one per pixel, 0 and
+    ``path_shared_fraction``), mean acceptance rate of the last frames or None, seconds)."""
+    from . import layout
+
     images, dups, acc = [], [], []
     t0 = time.perf_counter()
     for k in range(seeds):
@@ -54,7 +61,10 @@ def render_stack(renderer, settings, seeds: int, frames: int, seed_base: int = 0
             raise ClrestirError(f"seed {seed_base + k}: the frame contains NaN or Inf")
         images.append(last.image.astype(np.float64))
         res = renderer.reservoirs()
-        dups.append((duplicate_fraction(res), shared_fraction(res)))
+        if res.dtype == layout.PATH_RESERVOIR.dtype:
+            dups.append((0.0, path_shared_fraction(res)))
+        else:
+            dups.append((duplicate_fraction(res), shared_fraction(res)))
         if last.acceptance_rate is not None:
             acc.append(last.acceptance_rate)
         if on_render is not None:
@@ -239,6 +249,14 @@ def run_covariance(scene, settings, seeds: int, frames: int, mutations: list[int
     ``reference`` = (mean, stderr) (H, W, 3) reuses a reference computed before (with
     ``reference_spp`` samples, for the last frame's camera) instead of rendering one.
 
+    ``settings.integrator`` = ``pt``: ReSTIR PT, and "the reference estimator" above is
+    the path reference (``PathReference``, NEE + BSDF sampling with MIS at every vertex)
+    at ``settings.max_depth`` / ``indirect_only``; ``mutations`` must be [0] (PT has no
+    mutation pass yet), a knob PT does not read is the caller's to refuse
+    (``clrestir.sweep.check_integrator_knobs``), and the rows add ``PT_COLUMNS``. With
+    ``indirect_only`` the frames contain no directly seen emission, so none is added
+    back undenoised.
+
     Returns one dict per setting with the keys in ``COLUMNS``; writes into ``out_dir``:
     ``covariance.csv``, ``summary.md``, ``correlation_k{k}.csv``, ``maps_k{k}.exr``,
     ``reference.exr``, ``correlation_vs_distance.png``, ``image_grid.png`` (seed 0 of
@@ -253,6 +271,10 @@ def run_covariance(scene, settings, seeds: int, frames: int, mutations: list[int
         raise ClrestirError("frames and reference-spp must be >= 1")
     if not mutations or any((not isinstance(k, int)) or k < 0 for k in mutations):
         raise ClrestirError(f"mutations: need a list of integers >= 0, got {mutations!r}")
+    pt = settings.integrator == "pt"
+    if pt and any(k > 0 for k in mutations):
+        raise ClrestirError(f"--mutations {','.join(map(str, mutations))}: does not apply to --integrator pt "
+                            "(ReSTIR PT has no mutation pass yet); use --mutations 0")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     name = name or (getattr(scene, "source", None) and Path(str(scene.source)).stem) or "scene"
@@ -266,13 +288,22 @@ def run_covariance(scene, settings, seeds: int, frames: int, mutations: list[int
         bar = tqdm(total=seeds * len(mutations), desc=f"covariance {name}", unit="render", disable=None)
 
     if reference is None:
-        ref, ref_se = renderer.reference(reference_spp, seed=reference_seed, frame=frames - 1)
+        if pt:
+            from .integrators.path import PathReference
+
+            estimator = PathReference(scene, base, device=renderer.device, data=renderer.data)
+        else:
+            estimator = renderer
+        ref, ref_se = estimator.reference(reference_spp, seed=reference_seed, frame=frames - 1)
     else:
         ref, ref_se = (np.asarray(a, np.float64) for a in reference)
         if ref.shape != (base.resolution[1], base.resolution[0], 3):
             raise ClrestirError(f"reference: shape {ref.shape} does not match the resolution {base.resolution}")
     aovs = renderer.aovs(frames - 1)
-    albedo, normal, emitted = aovs["albedo"], aovs["normal"], aovs["emission"].astype(np.float64)
+    albedo, normal = aovs["albedo"], aovs["normal"]
+    from .sweep import seen_emission
+
+    emitted = seen_emission(aovs["emission"].astype(np.float64), base.integrator, base.indirect_only)
     ref_floor = float(np.mean(ref_se**2))
     write_exr(out / "reference.exr", {**rgb_channels(ref.astype(np.float32)),
                                       **rgb_channels(ref_se.astype(np.float32), "stderr")})
@@ -287,7 +318,8 @@ def run_covariance(scene, settings, seeds: int, frames: int, mutations: list[int
             return emitted
         if i not in emitted_cache:
             renderer.set_settings(base.replace(seed=i))
-            emitted_cache[i] = renderer.aovs(frames - 1)["emission"].astype(np.float64)
+            emitted_cache[i] = seen_emission(renderer.aovs(frames - 1)["emission"].astype(np.float64),
+                                             base.integrator, base.indirect_only)
         return emitted_cache[i]
     rows, curves, first_loo, grid = [], {}, None, []
     try:
@@ -343,6 +375,8 @@ def run_covariance(scene, settings, seeds: int, frames: int, mutations: list[int
                 "acceptance_rate": acc, "reference_spp": reference_spp, "reference_mse_floor": ref_floor,
                 "render_s": secs,
             }
+            if pt:
+                row.update(integrator="pt", max_depth=s.max_depth, indirect_only=s.indirect_only)
             for key, vals in per.items():
                 row[key] = float(np.mean(vals)) if vals else None
             rows.append(row)
@@ -364,10 +398,12 @@ def run_covariance(scene, settings, seeds: int, frames: int, mutations: list[int
         if bar is not None:
             bar.close()
 
-    _write_csv(out / "covariance.csv", rows, COLUMNS)
+    _write_csv(out / "covariance.csv", rows, COLUMNS + (PT_COLUMNS if pt else ()))
     s0 = rows[0]
     title = (f"{name}: {s0['width']}x{s0['height']}, {seeds} seeds, {frames} frames, "
              f"{s0['spatial_neighbors']} neighbours r={s0['spatial_radius']:g}, mis={s0['mis']}")
+    if pt:
+        title += f", ReSTIR PT max depth {base.max_depth}{' indirect only' if base.indirect_only else ''}"
     _write_text(out / "summary.md", summary_markdown(rows, title))
     plot_correlation(curves, out / "correlation_vs_distance.png", title)
     # Image grid (seed 0 of every setting: the same random numbers up to the

@@ -72,3 +72,23 @@ def shared_fraction(reservoirs: np.ndarray) -> float:
     if not valid.any():
         return 0.0
     return float(shared_mask(r)[valid].mean())
+
+
+def path_shared_fraction(reservoirs: np.ndarray) -> float:
+    """``shared_fraction`` for ReSTIR PT's path reservoirs (``Renderer.reservoirs()`` of
+    the pt integrator, (H, W) of ``layout.PATH_RESERVOIR``): the fraction of non-empty
+    samples whose path is a copy of a path another pixel holds. A path is identified by
+    its random-replay seed and its reconnection vertex (triangle and bit-identical
+    barycentrics): each pixel's initial path gets its own seed every frame
+    (kernels/restir/pt/path.h pt_path_seed), and a shift keeps the seed and the vertex
+    (kernels/restir/pt/shift.h), so equal keys mean one sampled path reused in several
+    pixels. Non-empty: path length >= 2 and W > 0 (pt_has_sample). 0.0 if empty."""
+    r = np.asarray(reservoirs).ravel()
+    valid = ((r["flags"] & 15) >= 2) & (r["ucw"] > 0)
+    if not valid.any():
+        return 0.0
+    r = r[valid]
+    keys = np.stack([r["seed"].astype(np.uint64), r["rc_triangle"].astype(np.int64).view(np.uint64),
+                     r["rc_b1"].view(np.uint32).astype(np.uint64), r["rc_b2"].view(np.uint32).astype(np.uint64)], 1)
+    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    return float(np.mean(counts[inverse.ravel()] > 1))

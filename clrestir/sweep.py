@@ -1,7 +1,10 @@
 """Speed-versus-accuracy sweeps: render a grid of knob configurations, time them,
 and score each frame against a cached high-spp reference.
 
-Takes a scene (path, shipped name or ``Scene``) and a grid ``{knob: [values]}``;
+Takes a scene (path, shipped name or ``Scene``) and a grid ``{knob: [values]}``, with
+either integrator (``integrator`` = ``di``: ReSTIR DI, scored against the direct-light
+reference estimator; ``pt``: ReSTIR PT, scored against the path reference at the same
+``max_depth`` and ``indirect_only``, ``clrestir.integrators.path``);
 produces one row per configuration (median ms per frame and per stage, MSE, relMSE,
 FLIP, relMSE after OIDN, neighbour correlation, efficiency 1/(relMSE x ms), Pareto
 flag, equal-time error ratio against independent sampling) and an output folder
@@ -34,7 +37,22 @@ NOT_IN_GRID = {
     "seed": "use seeds (--seeds)",
     "device": "not a render knob",
     "pixel_filter": "the reference depends on it: use --pixel-filter",
+    "integrator": "the reference depends on it: use --integrator",
+    "max_depth": "the reference depends on it: use --max-depth",
+    "indirect_only": "the reference depends on it: use --indirect-only",
 }
+#: The knobs ReSTIR PT reads (clrestir/integrators/pt.py ``_pt_values`` and the host's
+#: G-buffer pass); every other knob is ReSTIR DI's alone (candidate counts, visibility
+#: reuse, spatial rounds, the mutation pass, which PT does not have yet), and a sweep or
+#: covariance run of pt that names one is refused rather than silently ignoring it.
+#: tests/pt/test_pt_sweep.py checks that each knob outside this set leaves a PT frame
+#: bit-identical.
+PT_KNOBS = frozenset({"integrator", "resolution", "frames", "seed", "temporal", "temporal_cap", "spatial_neighbors",
+                      "spatial_radius", "mis", "normal_threshold", "depth_threshold", "pixel_filter", "max_depth",
+                      "indirect_only", "device"})
+#: The knobs only path integrators read (DI ignores them).
+PATH_ONLY_KNOBS = ("max_depth", "indirect_only")
+PT_MIS = ("pairwise", "constant")  # integrators/pt.py refuses the others
 DEFAULT_RESOLUTION = (128, 128)
 DEFAULT_FRAMES = 8
 REFERENCE_SEED = 0x5EED  # the high-spp reference; equal-time runs use other seeds
@@ -98,9 +116,23 @@ def _check_name(name: str, shown: str | None = None):
         raise ClrestirError(f"--grid {shown}: unknown knob; choose from {', '.join(k for k in KNOBS if k not in NOT_IN_GRID)}")
 
 
+def check_integrator_knobs(integrator: str, names, where: str = "--grid ") -> None:
+    """Raise ClrestirError (one line) for the first knob of ``names`` that ``integrator``
+    does not read: a DI-only knob with ``pt`` (``PT_KNOBS``), ``max_depth`` or
+    ``indirect_only`` with ``di``."""
+    for name in names:
+        opt = where + name.replace("_", "-")
+        if integrator == "pt" and name not in PT_KNOBS:
+            why = "ReSTIR PT has no mutation pass yet" if name.startswith("mutation") else "a ReSTIR DI knob"
+            raise ClrestirError(f"{opt}: does not apply to --integrator pt ({why})")
+        if integrator == "di" and name in PATH_ONLY_KNOBS:
+            raise ClrestirError(f"{opt}: only with --integrator pt (ReSTIR DI renders direct light)")
+
+
 def validate_grid(grid: dict, base: RenderSettings) -> list[dict]:
     """Every configuration of ``grid`` (cartesian product, in the grid's order) as a
-    dict of knob values, each validated; raises ClrestirError before any work."""
+    dict of knob values, each validated; raises ClrestirError before any work (also for
+    a knob the base's integrator does not read, ``check_integrator_knobs``)."""
     if not isinstance(grid, dict):
         raise ClrestirError("grid: expected a mapping {knob: [values]}")
     defaults = RenderSettings()
@@ -118,7 +150,12 @@ def validate_grid(grid: dict, base: RenderSettings) -> list[dict]:
             except ClrestirError as err:
                 raise ClrestirError(f"--grid {name}={v}: {err}") from None
         clean[name] = values
-    if any(v > 0 for v in clean.get("mutations", [base.mutations])):
+    check_integrator_knobs(base.integrator, clean)
+    if base.integrator == "pt":
+        bad = [v for v in clean.get("mis", [base.mis]) if v not in PT_MIS]
+        if bad:
+            raise ClrestirError(f"mis={bad[0]}: the pt integrator supports {' and '.join(PT_MIS)} (constant is biased)")
+    if base.integrator == "di" and any(v > 0 for v in clean.get("mutations", [base.mutations])):
         from . import program
         from .passes import MUTATE
 
@@ -186,15 +223,18 @@ def scene_hash(scene) -> str:
     return h.hexdigest()
 
 
-def _reference_kernel_hash() -> str:
-    """Hash of the device code the reference estimator depends on (not the ReSTIR passes)."""
-    from . import layout, program
+def _reference_kernel_hash(integrator: str = "di") -> str:
+    """Hash of the device code the reference estimator of ``integrator`` depends on (not
+    the ReSTIR passes): for ``pt`` the path reference's kernel too."""
+    from . import layout, passes, program
 
     root = program.KERNEL_DIR
     # whole folders, so a header that moves or is added still counts (restir/ holds the
     # target functions the reference shares with ReSTIR; a change there may move both)
     files = sorted(p for d in ("common", "scene", "restir") for p in (root / d).rglob("*") if p.is_file())
     files += [root / "passes" / "reference.cl", root / "passes" / "gbuffer.cl"]
+    if integrator == "pt":
+        files.append(root / passes.PATH_REFERENCE.file)
     h = hashlib.sha256(Path(layout.__file__).read_bytes())
     for p in files:
         h.update(str(p.relative_to(root)).encode())
@@ -203,16 +243,25 @@ def _reference_kernel_hash() -> str:
 
 
 def reference_key(scene, resolution, frame: int, spp: int, seed: int = REFERENCE_SEED,
-                  pixel_filter: str = "box") -> str:
+                  pixel_filter: str = "box", integrator: str = "di", max_depth: int | None = None,
+                  indirect_only: bool = False) -> str:
     """Cache key of a reference: scene content, camera of ``frame``, resolution, spp,
-    seed, pixel filter and the reference estimator's device code."""
+    seed, pixel filter and the reference estimator's device code; for ``integrator``
+    ``pt`` (the path reference) also the integrator, ``max_depth`` and ``indirect_only``,
+    which change what is estimated (a DI key is what it was before pt existed, so DI
+    cache entries stay valid)."""
     cam = scene.camera_at(frame)
-    doc = json.dumps(
-        {"scene": scene_hash(scene), "camera": dataclasses.astuple(cam), "resolution": list(resolution),
-         "spp": spp, "seed": seed, "kernels": _reference_kernel_hash(), "format": 3,  # 2: + emission AOV; 3: + pixel checksum
-         "pixel_filter": pixel_filter},
-        sort_keys=True, default=str,
-    )
+    fields = {"scene": scene_hash(scene), "camera": dataclasses.astuple(cam), "resolution": list(resolution),
+              "spp": spp, "seed": seed, "kernels": _reference_kernel_hash(integrator),
+              "format": 3,  # 2: + emission AOV; 3: + pixel checksum
+              "pixel_filter": pixel_filter}
+    if integrator == "pt":
+        if max_depth is None:
+            raise ClrestirError("reference_key: the pt reference needs max_depth")
+        fields.update(integrator="path", max_depth=int(max_depth), indirect_only=bool(indirect_only))
+    elif integrator != "di":
+        raise ClrestirError(f"reference_key: unknown integrator {integrator!r}")
+    doc = json.dumps(fields, sort_keys=True, default=str)
     return hashlib.sha256(doc.encode()).hexdigest()[:24]
 
 
@@ -222,7 +271,24 @@ def default_cache_dir() -> Path:
 
 
 # --------------------------------------------------------------------------- per-process renderers
-_RENDERERS: dict = {}  # (scene key, resolution, device) -> (Renderer, info); one per process (Dask worker)
+_RENDERERS: dict = {}  # (scene key, resolution, device, filter, integrator) -> (Renderer, info); one per process
+
+
+def path_knobs(settings) -> tuple:
+    """(integrator, max_depth, indirect_only) of a RenderSettings or a knob dict: what,
+    besides the scene, camera and pixel filter, decides which reference a sweep needs
+    (max_depth and indirect_only only matter for pt)."""
+    get = settings.get if isinstance(settings, dict) else (lambda k, d=None: getattr(settings, k, d))
+    integrator = get("integrator", "di")
+    if integrator == "pt":
+        return "pt", int(get("max_depth", RenderSettings().max_depth)), bool(get("indirect_only", False))
+    return "di", None, False
+
+
+def seen_emission(emission, integrator: str = "di", indirect_only: bool = False):
+    """The directly seen emission a frame contains (the ``emission`` AOV), which the
+    denoised score adds back undenoised: none when pt leaves out paths of 1 segment."""
+    return np.zeros_like(emission) if integrator == "pt" and indirect_only else emission
 
 
 def _scene_key(scene_arg) -> str:
@@ -231,33 +297,54 @@ def _scene_key(scene_arg) -> str:
     return scene_hash(scene_arg) if isinstance(scene_arg, Scene) else str(scene_arg)
 
 
-def get_renderer(scene_arg, resolution, device_spec=None, pixel_filter: str = "box"):
-    """The process's Renderer for this scene, resolution and pixel filter (its
-    reference and ``ms_per_spp`` depend on the filter), built and warmed up once.
+def get_renderer(scene_arg, resolution, device_spec=None, pixel_filter: str = "box", integrator: str = "di",
+                 max_depth: int | None = None, indirect_only: bool = False):
+    """The process's Renderer for this scene, resolution, pixel filter and integrator
+    (its reference and ``ms_per_spp`` depend on them; for ``pt`` on ``max_depth`` and
+    ``indirect_only`` too), built and warmed up once.
 
     Warm-up renders two frames with every pass enabled (mutation too when its kernel
     exists) and a few reference samples, so lazy kernel compilation never lands in
-    a timed frame. ``info["ms_per_spp"]`` is the reference estimator's wall time per
-    sample per pixel, measured here after warm-up.
+    a timed frame. ``info["independent"]`` is the independent estimator of what the
+    integrator estimates (an object with ``reference(spp, seed, frame, batch,
+    on_batch)``): the Renderer's own reference estimator for ``di``, the path reference
+    (``clrestir.integrators.path.PathReference`` on the Renderer's scene buffers) at the
+    same depth for ``pt``. ``info["ms_per_spp"]`` is its wall time per sample per pixel,
+    measured here after warm-up.
     """
     from .pipeline import Renderer
 
+    integrator, max_depth, indirect_only = path_knobs(
+        {"integrator": integrator, "max_depth": max_depth, "indirect_only": indirect_only})
     key = (_scene_key(scene_arg), tuple(resolution), device_spec, pixel_filter)
+    if integrator == "pt":  # a DI key is what it was
+        key += (integrator, max_depth, indirect_only)
     if key in _RENDERERS:
         return _RENDERERS[key]
     scene = load_sweep_scene(scene_arg)
     base = RenderSettings(resolution=tuple(resolution), frames=2, device=device_spec, pixel_filter=pixel_filter)
-    r = Renderer(scene, base)
-    r.set_settings(base.replace(mutations=1, spatial_neighbors=1))
-    r.render(2)
-    r.reference(4, seed=INDEPENDENT_SEED - 1)
-    info = {"ms_per_spp": measure_ms_per_spp(r)}
+    if integrator == "pt":
+        from .integrators.path import PathReference
+
+        base = base.replace(integrator="pt", max_depth=max_depth, indirect_only=indirect_only)
+        r = Renderer(scene, base)
+        r.set_settings(base.replace(spatial_neighbors=1))  # temporal is on: every PT pass runs
+        r.render(2)
+        independent = PathReference(scene, base, device=r.device, data=r.data)
+    else:
+        r = Renderer(scene, base)
+        r.set_settings(base.replace(mutations=1, spatial_neighbors=1))
+        r.render(2)
+        independent = r
+    independent.reference(4, seed=INDEPENDENT_SEED - 1)
+    info = {"ms_per_spp": measure_ms_per_spp(independent), "independent": independent}
     _RENDERERS[key] = (r, info)
     return r, info
 
 
 def measure_ms_per_spp(r, spp: int = 16, repeats: int = 3) -> float:
-    """Median wall ms per spp of ``Renderer.reference`` (G-buffer and readback included)."""
+    """Median wall ms per spp of ``r.reference`` (``Renderer.reference`` or
+    ``PathReference.reference``; G-buffer and readback included)."""
     times = []
     for i in range(repeats):
         t0 = time.perf_counter()
@@ -268,9 +355,11 @@ def measure_ms_per_spp(r, spp: int = 16, repeats: int = 3) -> float:
 
 # --------------------------------------------------------------------------- references
 def _compute_reference(scene_arg, resolution, frame: int, spp: int, seed: int, device_spec=None, progress=False,
-                       pixel_filter: str = "box"):
-    """Render the reference mean/stderr and the primary-hit albedo/normal of ``frame``."""
-    r, _ = get_renderer(scene_arg, resolution, device_spec, pixel_filter)
+                       pixel_filter: str = "box", integrator: str = "di", max_depth: int | None = None,
+                       indirect_only: bool = False):
+    """Render the reference mean/stderr (``get_renderer``'s independent estimator of
+    ``integrator``) and the primary-hit albedo/normal/seen emission of ``frame``."""
+    r, info = get_renderer(scene_arg, resolution, device_spec, pixel_filter, integrator, max_depth, indirect_only)
     bar = None
     on_batch = None
     if progress:
@@ -283,13 +372,14 @@ def _compute_reference(scene_arg, resolution, frame: int, spp: int, seed: int, d
             bar.update(done - state["done"])
             state["done"] = done
 
-    mean, stderr = r.reference(spp, seed=seed, frame=frame, batch=64, on_batch=on_batch)
+    mean, stderr = info["independent"].reference(spp, seed=seed, frame=frame, batch=64, on_batch=on_batch)
     if bar is not None:
         bar.close()
     aov = r.aovs(frame)
+    emission = seen_emission(aov["emission"], integrator, indirect_only)
     return {"mean": mean.astype(np.float32), "stderr": stderr.astype(np.float32),
             "albedo": aov["albedo"].astype(np.float32), "normal": aov["normal"].astype(np.float32),
-            "emission": aov["emission"].astype(np.float32)}
+            "emission": emission.astype(np.float32)}
 
 
 def _read_reference(path: Path, names: dict, resolution) -> dict | None:
@@ -319,17 +409,23 @@ def _read_reference(path: Path, names: dict, resolution) -> dict | None:
 
 
 def load_or_compute_reference(scene_arg, scene, resolution, frame, spp, cache_dir, device_spec=None,
-                              progress=False, compute=None, pixel_filter: str = "box") -> tuple[dict, Path, bool]:
-    """The reference of ``frame`` from the cache, computing and storing it when absent.
+                              progress=False, compute=None, pixel_filter: str = "box", integrator: str = "di",
+                              max_depth: int | None = None, indirect_only: bool = False) -> tuple[dict, Path, bool]:
+    """The reference of ``frame`` from the cache, computing and storing it when absent
+    (for ``integrator`` ``pt``: the path reference at ``max_depth``/``indirect_only``).
 
     Returns (arrays, path, was_cached). ``compute`` (a zero-argument callable) replaces
     the local computation, e.g. to run it as a Dask task.
     """
     from .imageio import write_exr
 
+    integrator, max_depth, indirect_only = path_knobs(
+        {"integrator": integrator, "max_depth": max_depth, "indirect_only": indirect_only})
     cache_dir = Path(cache_dir)
     cache_dir.mkdir(parents=True, exist_ok=True)
-    path = cache_dir / f"{reference_key(scene, resolution, frame, spp, pixel_filter=pixel_filter)}.exr"
+    key = reference_key(scene, resolution, frame, spp, pixel_filter=pixel_filter, integrator=integrator,
+                        max_depth=max_depth, indirect_only=indirect_only)
+    path = cache_dir / f"{key}.exr"
     names = {"mean": ("R", "G", "B"), "stderr": ("stderr.R", "stderr.G", "stderr.B"),
              "albedo": ("albedo.R", "albedo.G", "albedo.B"), "normal": ("normal.X", "normal.Y", "normal.Z"),
              "emission": ("emission.R", "emission.G", "emission.B")}
@@ -338,7 +434,8 @@ def load_or_compute_reference(scene_arg, scene, resolution, frame, spp, cache_di
         if cached is not None:
             return cached, path, True
     ref = compute() if compute is not None else _compute_reference(
-        scene_arg, resolution, frame, spp, REFERENCE_SEED, device_spec, progress, pixel_filter)
+        scene_arg, resolution, frame, spp, REFERENCE_SEED, device_spec, progress, pixel_filter, integrator,
+        max_depth, indirect_only)
     write_exr(path, {c: ref[k][..., i] for k, cs in names.items() for i, c in enumerate(cs)})
     return ref, path, False
 
@@ -350,9 +447,13 @@ def run_task(scene_arg, resolution, settings_dict: dict, frames: int, device_spe
     Returns the last frame's image, median wall ms per frame and per stage over the
     steady-state frames (frame 0 has no temporal input and is left out when frames > 1),
     device anomaly counts, and an independent-sampling estimate at the spp that fits
-    the same wall time per frame (``Renderer.reference``, timed in this process).
+    the same wall time per frame (``get_renderer``'s independent estimator: DI's
+    reference estimator, or for pt the path reference at the same depth; timed in this
+    process).
     """
-    r, info = get_renderer(scene_arg, resolution, device_spec, settings_dict.get("pixel_filter", "box"))
+    integrator, max_depth, indirect_only = path_knobs(settings_dict)
+    r, info = get_renderer(scene_arg, resolution, device_spec, settings_dict.get("pixel_filter", "box"), integrator,
+                           max_depth, indirect_only)
     settings = RenderSettings(**settings_dict, resolution=tuple(resolution), frames=frames, device=device_spec)
     r.set_settings(settings.validate())
     results = []
@@ -371,11 +472,11 @@ def run_task(scene_arg, resolution, settings_dict: dict, frames: int, device_spe
     # independent samples has variance proportional to 1/n).
     spp_equal = wall / info["ms_per_spp"]
     n = max(1, int(round(spp_equal)))
-    indep, _ = r.reference(n, seed=INDEPENDENT_SEED + settings.seed, frame=frames - 1)
+    indep, _ = info["independent"].reference(n, seed=INDEPENDENT_SEED + settings.seed, frame=frames - 1)
     return {
         "image": last.image.copy(),
         # the emission this sequence's last frame saw (box filter: its own jitter), for the denoised score
-        "emission": r.aovs(frames - 1)["emission"].copy(),
+        "emission": seen_emission(r.aovs(frames - 1)["emission"], integrator, indirect_only).copy(),
         "ms_per_frame": wall,
         "stage_ms": stage_ms,
         "anomalies": anomalies,
@@ -447,8 +548,12 @@ def run_sweep(scene_path_or_scene, grid: dict, frames: int = DEFAULT_FRAMES, see
     scheduler, workers : Dask scheduler address, or a LocalCluster of ``workers``
         single-threaded processes; both None runs serially in this process.
     base : settings for the knobs not in the grid (default: the scene's [render]
-        table over RenderSettings()).
-    reference_spp : spp of the cached reference (independent light+BSDF MIS).
+        table over RenderSettings()). ``base.integrator`` picks the integrator: ``di``
+        (ReSTIR DI, the default) or ``pt`` (ReSTIR PT at ``base.max_depth``, with
+        ``base.indirect_only``); a grid knob that integrator does not read is an error
+        (``check_integrator_knobs``).
+    reference_spp : spp of the cached reference (di: independent light+BSDF MIS; pt:
+        the path reference, NEE + BSDF sampling with MIS at every vertex, same depth).
     cache_dir : reference cache (default ``$XDG_CACHE_HOME/clrestir/references``).
 
     Returns
@@ -457,8 +562,9 @@ def run_sweep(scene_path_or_scene, grid: dict, frames: int = DEFAULT_FRAMES, see
     ms after warm-up), ``ms_<stage>`` (median profiling-event ms), ``mse``, ``relmse``,
     ``flip``, ``relmse_denoised`` (seed means), ``corr`` (seeds > 1), ``efficiency`` =
     1/(relMSE x s per frame), ``pareto``, ``spp_equal``, ``relmse_independent`` (at
-    equal time) and ``error_ratio`` = relmse_independent / relmse; and ``images``
-    (the seeds' last frames, not written to the CSV).
+    equal time) and ``error_ratio`` = relmse_independent / relmse; for pt also
+    ``integrator``, ``max_depth`` and ``indirect_only``; and ``images`` (the seeds' last
+    frames, not written to the CSV).
     """
     from .scene.model import Scene
 
@@ -483,6 +589,7 @@ def run_sweep(scene_path_or_scene, grid: dict, frames: int = DEFAULT_FRAMES, see
         base = settings_from_dict(vals, f"{scene.source or 'scene'} [render]")
     base = base.replace(resolution=resolution, frames=frames, device=device)
     configs = validate_grid(grid, base)
+    integrator, max_depth, indirect_only = path_knobs(base)
     # Tasks get the scene as a path string where we have one (workers load it),
     # otherwise the Scene object itself.
     if isinstance(scene_path_or_scene, Scene):
@@ -509,8 +616,10 @@ def run_sweep(scene_path_or_scene, grid: dict, frames: int = DEFAULT_FRAMES, see
             scene_arg, scene, resolution, ref_frame, reference_spp, cache_dir, device, progress and ex.local,
             compute=None if ex.local else (lambda: ex.call(_compute_reference, scene_arg, resolution, ref_frame,
                                                            reference_spp, REFERENCE_SEED, device, False,
-                                                           base.pixel_filter)),
+                                                           base.pixel_filter, integrator, max_depth,
+                                                           indirect_only)),
             pixel_filter=base.pixel_filter,  # the reference integrates the pixel as the configurations do
+            integrator=integrator, max_depth=max_depth, indirect_only=indirect_only,
         )
         calls = [(run_task, scene_arg, resolution, {**knob_dicts[ci], "seed": base.seed + si}, frames, device)
                  for ci, si in tasks]
@@ -521,6 +630,8 @@ def run_sweep(scene_path_or_scene, grid: dict, frames: int = DEFAULT_FRAMES, see
         per_seed = [outs[i] for i, (c, _) in enumerate(tasks) if c == ci]
         scores = [score(o["image"], ref, o.get("emission")) for o in per_seed]
         row = {"config": f"c{ci:02d}", **config}
+        if integrator == "pt":  # what was integrated (a DI row is what it was)
+            row.update(integrator=integrator, max_depth=max_depth, indirect_only=indirect_only)
         row["label"] = config_label(config)
         row["seeds"] = seeds
         row["ms_per_frame"] = float(np.median([o["ms_per_frame"] for o in per_seed]))
@@ -549,7 +660,9 @@ def run_sweep(scene_path_or_scene, grid: dict, frames: int = DEFAULT_FRAMES, see
     for row, p in zip(rows, pareto_mask(rows)):
         row["pareto"] = bool(p)
     if out_dir is not None:
-        write_outputs(rows, list(grid), out_dir, ref, ref_path, scene, resolution, frames, reference_spp)
+        what = "" if integrator == "di" else (f", ReSTIR PT max depth {max_depth}"
+                                              f"{' indirect only' if indirect_only else ''} vs the path reference")
+        write_outputs(rows, list(grid), out_dir, ref, ref_path, scene, resolution, frames, reference_spp, what)
     return rows
 
 
@@ -648,8 +761,9 @@ def plot_stages(rows, path: Path, title: str = ""):
     plt.close(fig)
 
 
-def write_outputs(rows, knobs, out_dir: Path, ref, ref_path, scene, resolution, frames, reference_spp):
-    """results.csv, results.md, pareto.png, stages.png, images/<config>.exr|png, reference.png."""
+def write_outputs(rows, knobs, out_dir: Path, ref, ref_path, scene, resolution, frames, reference_spp, what=""):
+    """results.csv, results.md, pareto.png, stages.png, images/<config>.exr|png, reference.png
+    (``what``: words the title adds after the reference's spp)."""
     from .imageio import rgb_channels, write_exr, write_png
 
     out_dir = Path(out_dir)
@@ -659,7 +773,7 @@ def write_outputs(rows, knobs, out_dir: Path, ref, ref_path, scene, resolution, 
     write_png(out_dir / "reference.png", ref["mean"])
     _atomic_text(out_dir / "results.csv", rows_to_csv(rows))
     name = Path(scene.source).parent.name if scene.source else "scene"
-    title = f"{name} {resolution[0]}x{resolution[1]}, {frames} frames, reference {reference_spp} spp"
+    title = f"{name} {resolution[0]}x{resolution[1]}, {frames} frames, reference {reference_spp} spp{what}"
     legend = "\n".join(f"- `{r['config']}`: {r['label']}" for r in rows)
     _atomic_text(out_dir / "results.md", f"# Sweep: {title}\n\n{rows_to_markdown(rows, knobs)}\n{legend}\n\n"
                                          f"Reference: `{ref_path}`\n")
