@@ -1,15 +1,20 @@
 """Frame-time benchmark: per-stage milliseconds of the default ReSTIR DI configuration
-(one mutation per pixel), start-up cold and warm, memory; with an anchor measured in
-the same run.
+(one mutation per pixel) and of ReSTIR PT (``--integrator pt``, default reuse knobs) at
+max depth 3 and 5, start-up cold and warm, memory; with an anchor measured in the same
+run.
 
 Anchor: Embree (through ``embreex``, two Python threads) tracing the rays one of our
-frames traces — one primary ray, N_B BSDF rays and one shadow ray per pixel — so
-``frame / embree`` says how far the whole frame is from pure traversal on a
-state-of-the-art CPU tracer. Machines here are noisy (±30 %); only the ratios,
-measured side by side, mean much.
+frames traces — for DI one primary ray, N_B BSDF rays and one shadow ray per pixel; for
+PT the rays ``pt_rays`` counts (a primary ray, the initial path's NEE and BSDF rays, the
+shifts' replay and visibility rays) — so ``frame / embree`` says how far the whole frame
+is from pure traversal on a state-of-the-art CPU tracer. Machines here are noisy
+(±30 %); only the ratios, measured side by side, mean much. Issue 15's PT targets: at
+512x512 and depth 3, at most 1.5 s per frame and at most 2.5x Embree.
 
-    python benchmarks/bench_frame.py                      # 512x512, cornell-box + cornell-many-lights
+    python benchmarks/bench_frame.py                      # 512x512, DI: cornell-box + cornell-many-lights,
+                                                          # PT: cornell-box + door-ajar at depths 3 and 5
     python benchmarks/bench_frame.py --quick              # 256x256, fewer frames, no start-up/memory runs
+    python benchmarks/bench_frame.py --no-di --no-startup # the PT rows only
 """
 
 from __future__ import annotations
@@ -33,16 +38,40 @@ from clrestir.scene.catalog import shipped_scenes
 from clrestir.settings import RenderSettings
 
 
-def embree_frame_ms(scene, renderer: Renderer, repeats: int = 3) -> float | None:
-    """Median ms for Embree to trace a frame's rays (primary + N_B bounce + shadow)."""
-    if not optional.probe_embree().ok:  # probed in a child: a broken Embree cannot crash this run
-        return None
+def _embree_scene(scene):
     from embreex import rtcore_scene as rtcs
     from embreex.mesh_construction import TriangleMesh
 
     tri = scene.positions[scene.indices].astype(np.float32)
     es = rtcs.EmbreeScene()
     TriangleMesh(es, tri)
+    return es
+
+
+def _embree_time_ms(es, jobs, repeats: int) -> float:
+    """Median ms for Embree to trace ``jobs`` ((origins, directions, distances or None,
+    query) each), every job split over two threads."""
+    def run(job, half):
+        o, dd, dist, q = job
+        sl = slice(0, len(o) // 2) if half == 0 else slice(len(o) // 2, None)
+        kw = {"dists": dist[sl]} if dist is not None else {}
+        return es.run(np.ascontiguousarray(o[sl]), np.ascontiguousarray(dd[sl]), query=q, **kw)
+
+    times = []
+    with ThreadPoolExecutor(2) as pool:  # embreex releases the GIL: two threads use both cores
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            for job in jobs:
+                list(pool.map(lambda h: run(job, h), (0, 1)))
+            times.append((time.perf_counter() - t0) * 1e3)
+    return statistics.median(times)
+
+
+def embree_frame_ms(scene, renderer: Renderer, repeats: int = 3) -> float | None:
+    """Median ms for Embree to trace a frame's rays (primary + N_B bounce + shadow)."""
+    if not optional.probe_embree().ok:  # probed in a child: a broken Embree cannot crash this run
+        return None
+    es = _embree_scene(scene)
     g = renderer.gbuffer(0)
     hit = g["triangle"].reshape(-1) >= 0
     p = g["position"].reshape(-1, 4)[hit, :3].astype(np.float32)
@@ -65,21 +94,165 @@ def embree_frame_ms(scene, renderer: Renderer, repeats: int = 3) -> float | None
     jobs = [(org, prim_dir, None, "INTERSECT")]
     jobs += [(off, d, None, "INTERSECT")] * nb
     jobs += [(off, sdir, (sdist * 0.999).astype(np.float32), "OCCLUDED")]
+    return _embree_time_ms(es, jobs, repeats)
 
-    def run(job, half):
-        o, dd, dist, q = job
-        sl = slice(0, len(o) // 2) if half == 0 else slice(len(o) // 2, None)
-        kw = {"dists": dist[sl]} if dist is not None else {}
-        return es.run(np.ascontiguousarray(o[sl]), np.ascontiguousarray(dd[sl]), query=q, **kw)
 
-    times = []
-    with ThreadPoolExecutor(2) as pool:  # embreex releases the GIL: two threads use both cores
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            for job in jobs:
-                list(pool.map(lambda h: run(job, h), (0, 1)))
-            times.append((time.perf_counter() - t0) * 1e3)
-    return statistics.median(times)
+def _cosine_dirs(n, rng):
+    """Directions about the unit normals ``n`` (N, 3), cosine-weighted: the Lambert BSDF's
+    sampling, which is what PT's bounces are on these scenes' walls."""
+    d = rng.normal(size=n.shape)
+    d = n + d / np.linalg.norm(d, axis=1, keepdims=True)
+    return (d / np.linalg.norm(d, axis=1, keepdims=True)).astype(np.float32)
+
+
+def _offset(p, n):
+    return (p + 1e-3 * n).astype(np.float32)
+
+
+def shift_rays(reservoirs) -> tuple[np.ndarray, np.ndarray]:
+    """Per path reservoir (layout.PATH_RESERVOIR), the rays one hybrid shift of its
+    sample traces (kernels/restir/pt/shift.h pt_shift), as (replay, final): a sample of
+    length n with reconnection index k replays k - 2 bounces (one intersection ray each)
+    and traces one visibility ray to x_k; with k = 0 it replays the whole path, n - 2
+    bounces ending in NEE (then one NEE shadow ray) or n - 1 ending in a BSDF hit; an
+    empty reservoir (pt_has_sample false) shifts nothing. A shift that fails early
+    (a non-invertible vertex, a zero BSDF) traces fewer: these are upper bounds."""
+    r = np.asarray(reservoirs).ravel()
+    flags = r["flags"].astype(np.int64)
+    n, k = flags & 15, (flags >> 4) & 15
+    nee = (flags & layout.CONSTANTS["CLR_PT_NEE"]) != 0
+    has = (n >= 2) & (r["ucw"] > 0)
+    last = np.where(k > 0, k - 1, np.where(nee, n - 1, n))
+    replay = np.where(has, np.maximum(last - 1, 0), 0)
+    final = np.where(has, np.where(k > 0, 1, nee.astype(np.int64)), 0)
+    return replay, final
+
+
+def _spatial_acceptance(g, settings, rng, draws: int = 4) -> float:
+    """Fraction of (pixel, neighbour) pairs that spatial reuse would combine: the
+    neighbour a uniform point of the disk of radius spatial_radius px (the kernel's Vogel
+    spiral with a per-pixel random rotation is uniform over it), inside the image, and
+    pt_similar (kernels/restir/pt/reuse.h: both hit, normals within normal_threshold,
+    depths within depth_threshold)."""
+    h, w = g.shape
+    ys, xs = np.mgrid[0:h, 0:w]
+    ok = []
+    for _ in range(draws):
+        rad = settings.spatial_radius * np.sqrt(rng.random((h, w)))
+        ang = 2 * np.pi * rng.random((h, w))
+        qx = np.floor(xs + 0.5 + rad * np.cos(ang)).astype(int)
+        qy = np.floor(ys + 0.5 + rad * np.sin(ang)).astype(int)
+        inside = (qx >= 0) & (qy >= 0) & (qx < w) & (qy < h) & ((qx != xs) | (qy != ys))
+        q = g[np.clip(qy, 0, h - 1), np.clip(qx, 0, w - 1)]
+        na, nb = g["shading_normal"][..., :3], q["shading_normal"][..., :3]
+        sim = ((g["triangle"] >= 0) & (q["triangle"] >= 0) & ((na * nb).sum(-1) >= settings.normal_threshold)
+               & (np.abs(g["depth"] - q["depth"]) <= settings.depth_threshold * g["depth"]))
+        ok.append(inside & sim)
+    return float(np.mean(ok))
+
+
+def pt_rays(scene, renderer: Renderer, rng) -> tuple[list, dict]:
+    """The rays one ReSTIR PT frame traces, per pixel, as Embree jobs ((origins,
+    directions, distances or None, query) each) and the counts per pixel.
+
+    How they are counted (kernels/passes/pt/, kernels/restir/pt/):
+      - primary: one per pixel (the G-buffer pass), as for DI;
+      - initial path (pt_sample_path): at each of the vertices x_1 .. x_(D-1) an NEE
+        shadow ray (when the light point is above the surface) and one BSDF ray, the
+        walk ending when a ray leaves the scene. Embree walks the same structure itself
+        (cosine-sampled bounces from the G-buffer's hits, a shadow ray to a random
+        light's vertex at each), so these rays are both traced and counted by it;
+      - reuse: a combine over k inputs traces two shifts per input (pt_combine: the
+        canonical sample to the input's pixel, the input's sample here), temporal reuse
+        k = 1 where the pixel has a primary hit (the cameras here are static, so the
+        history is the same surface), spatial reuse k = spatial_neighbors times the
+        fraction of neighbours it accepts (``_spatial_acceptance``), each shift costing
+        ``shift_rays`` of the frame's reservoirs after temporal reuse (their mean over
+        pixels, empty ones 0). Replays are traced as cosine bounces from the primary
+        hits, visibility rays as segments from the primary hits to the walk's x_2 of
+        random pixels (reconnection edges). Upper bounds (failed shifts stop early).
+    """
+    s = renderer.settings
+    g = renderer.gbuffer(0)
+    n_px = g.size
+    gh = g.reshape(-1)
+    hit = gh["triangle"] >= 0
+    p = gh["position"][hit, :3].astype(np.float64)
+    cam = renderer.scene.camera_at(0)
+    org = np.broadcast_to(np.asarray(cam.origin, np.float64) + renderer.world_origin, p.shape)
+    prim_dir = (p - org) / np.linalg.norm(p - org, axis=1, keepdims=True)
+    n = gh["geo_normal"][hit, :3].astype(np.float64)
+    n = np.where(((n * prim_dir).sum(1) > 0)[:, None], -n, n)  # facing the eye (two-sided surfaces)
+    jobs = [(org.astype(np.float32), prim_dir.astype(np.float32), None, "INTERSECT")]
+    es = _embree_scene(scene)
+    lights = renderer.data.lights_host
+    lp_all = lights["p0"][:, :3].astype(np.float64) + renderer.world_origin
+    walk = 0
+    x2 = None
+    v_p, v_n, v_in = p, n, prim_dir
+    for i in range(1, s.max_depth):
+        lp = lp_all[rng.integers(0, max(len(lp_all), 1), len(v_p))]
+        sd = lp - v_p
+        dist = np.linalg.norm(sd, axis=1)
+        sd = sd / dist[:, None]
+        up = (sd * v_n).sum(1) > 0  # NEE traces no ray to a light point below the surface
+        jobs.append((_offset(v_p[up], v_n[up]), sd[up].astype(np.float32), (dist[up] * 0.999).astype(np.float32),
+                     "OCCLUDED"))
+        d = _cosine_dirs(v_n, rng)
+        o = _offset(v_p, v_n)
+        jobs.append((o, d, None, "INTERSECT"))
+        walk += int(up.sum()) + len(v_p)
+        out = es.run(o, d, output=1)
+        ok = out["primID"] >= 0
+        v_p = o[ok].astype(np.float64) + out["tfar"][ok, None] * d[ok]
+        ng = out["Ng"][ok].astype(np.float64)
+        ng /= np.maximum(np.linalg.norm(ng, axis=1, keepdims=True), 1e-30)
+        v_n = np.where(((ng * d[ok]).sum(1) > 0)[:, None], -ng, ng)
+        if x2 is None:
+            x2 = v_p
+        if not len(v_p):
+            break
+    replay, final = shift_rays(renderer.reservoirs(final=False))
+    inputs = (1.0 * hit.mean() if s.temporal else 0.0) + s.spatial_neighbors * _spatial_acceptance(
+        g, s, rng)
+    per_px_replay, per_px_final = 2 * inputs * replay.mean(), 2 * inputs * final.mean()
+    n_replay, n_final = int(round(per_px_replay * n_px)), int(round(per_px_final * n_px))
+    src = rng.integers(0, len(p), max(n_replay, n_final, 1))
+    if n_replay:
+        idx = src[:n_replay]
+        jobs.append((_offset(p[idx], n[idx]), _cosine_dirs(n[idx], rng), None, "INTERSECT"))
+    if n_final and x2 is not None and len(x2):
+        a = src[:n_final]
+        b = x2[rng.integers(0, len(x2), n_final)]
+        e = b - p[a]
+        dist = np.linalg.norm(e, axis=1)
+        good = dist > 1e-3
+        a, e, dist = a[good], e[good], dist[good]
+        jobs.append((_offset(p[a], n[a]), (e / dist[:, None]).astype(np.float32), (dist * 0.999).astype(np.float32),
+                     "OCCLUDED"))
+    counts = {"primary": hit.sum() / n_px, "initial": walk / n_px, "reuse_replay": per_px_replay,
+              "reuse_visibility": per_px_final, "reuse_inputs": inputs}
+    counts["total"] = counts["primary"] + counts["initial"] + per_px_replay + per_px_final
+    return jobs, counts
+
+
+def bench_pt_scene(name: str, path, resolution, frames: int, depth: int, repeats: int = 3) -> dict:
+    """ReSTIR PT at the default reuse knobs and max depth ``depth``: median wall and stage
+    ms of ``frames`` frames after warm-up, and Embree's time for the rays ``pt_rays``
+    counts (None without Embree)."""
+    scene = load_scene(path)
+    r = Renderer(scene, RenderSettings(resolution=resolution, integrator="pt", max_depth=depth))
+    for _ in range(2):  # warm-up: PoCL compiles each kernel at its first launch
+        r.render_frame()
+    results = [r.render_frame() for _ in range(frames)]
+    stages = {k: statistics.median(res.stage_ms.get(k, 0.0) for res in results) for k in results[0].stage_ms}
+    wall = statistics.median(res.wall_ms for res in results)
+    emb, counts = None, None
+    if optional.probe_embree().ok:
+        jobs, counts = pt_rays(scene, r, np.random.default_rng(1))
+        emb = _embree_time_ms(_embree_scene(scene), jobs, repeats)
+    return {"scene": name, "depth": depth, "wall_ms": wall, "stages": stages, "embree_ms": emb, "rays": counts,
+            "anomalies": sum(sum(res.errors.values()) for res in results)}
 
 
 def bench_scene(name: str, path, resolution, frames: int, quality_spp: int = 0) -> dict:
@@ -134,6 +307,11 @@ def main():
     ap.add_argument("--resolution", default="512x512")
     ap.add_argument("--frames", type=int, default=8)
     ap.add_argument("--scenes", default="cornell-box,cornell-many-lights")
+    ap.add_argument("--pt-scenes", default="cornell-box,door-ajar")
+    ap.add_argument("--pt-depths", default="3,5")
+    ap.add_argument("--no-di", action="store_true", help="skip the DI rows")
+    ap.add_argument("--no-pt", action="store_true", help="skip the PT rows")
+    ap.add_argument("--no-startup", action="store_true", help="skip the start-up and large-scene runs")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--quality-spp", type=int, default=64,
                     help="reference spp for the quality line (relMSE, black pixels) of the last frame; 0: none")
@@ -146,7 +324,7 @@ def main():
     print(f"frame time at {res[0]}x{res[1]}, default settings ({RenderSettings().initial_light_candidates} light + "
           f"{RenderSettings().initial_bsdf_candidates} BSDF candidates, temporal, {RenderSettings().spatial_neighbors} "
           f"spatial neighbours, {RenderSettings().mutations} mutation), median of {a.frames} frames after warm-up")
-    for name in a.scenes.split(","):
+    for name in ([] if a.no_di else a.scenes.split(",")):
         b = bench_scene(name, paths[name], res, a.frames, a.quality_spp)
         st = b["stages"]
         mut = st.get("mutation", 0.0)
@@ -166,10 +344,13 @@ def main():
                   f"black pixels {100 * q['black_fraction']:.2f} % of the lit ones, "
                   f"{100 * q['blotch_fraction']:.2f} % in blotches (largest {q['largest_blotch']} px)")
 
-    print(f"\nmemory: reservoir {layout.RESERVOIR.dtype.itemsize} bytes per pixel per sample (float32 fields); "
-          f"per-pixel device buffers {frame_bytes(RenderSettings(resolution=res)) / 2**20:.1f} MiB at "
-          f"{res[0]}x{res[1]}")
-    if a.quick:
+    if not a.no_di:
+        print(f"\nmemory: reservoir {layout.RESERVOIR.dtype.itemsize} bytes per pixel per sample (float32 fields); "
+              f"per-pixel device buffers {frame_bytes(RenderSettings(resolution=res)) / 2**20:.1f} MiB at "
+              f"{res[0]}x{res[1]}")
+    if not a.no_pt:
+        pt_rows(a, res, paths)
+    if a.quick or a.no_startup:
         return
     with tempfile.TemporaryDirectory() as cache:
         cold = startup(paths["cornell-box"], res, cache)
@@ -181,6 +362,40 @@ def main():
         big = startup(paths["large"], res, cache)
     print(f"large scene (~1 M triangles) at {res[0]}x{res[1]}: BVH build {big['bvh_s']:.2f} s, "
           f"peak host memory {big['peak_rss_mib']:.0f} MiB, first frame {big['first_frame_s']:.2f} s")
+
+
+def pt_rows(a, res, paths) -> None:
+    """The ReSTIR PT rows: per scene and depth, frame and stage ms, rays per pixel, the
+    Embree anchor and issue 15's targets (depth 3: <= 1.5 s per frame, <= 2.5x Embree)."""
+    from clrestir.integrators.pt import pt_frame_bytes
+
+    s = RenderSettings(integrator="pt")
+    print(f"\nReSTIR PT at {res[0]}x{res[1]}, default reuse knobs (temporal, {s.spatial_neighbors} spatial "
+          f"neighbours, radius {s.spatial_radius:g} px, {s.mis} MIS), median of {a.frames} frames after warm-up")
+    for name in a.pt_scenes.split(","):
+        for depth in (int(d) for d in a.pt_depths.split(",")):
+            b = bench_pt_scene(name, paths[name], res, a.frames, depth)
+            st = b["stages"]
+            print(f"\n{name}, max depth {depth}: {b['wall_ms']:.1f} ms/frame (sum of stages {sum(st.values()):.1f} ms)"
+                  + (f"; {b['anomalies']} device anomalies" if b["anomalies"] else ""))
+            for k, v in st.items():
+                print(f"  {k:10s} {v:8.1f} ms")
+            if b["embree_ms"] is None:
+                print(f"  anchor: {optional.probe_embree().reason} — no ratio")
+                continue
+            c = b["rays"]
+            ratio = b["wall_ms"] / b["embree_ms"]
+            print(f"  rays per pixel: {c['primary']:.2f} primary + {c['initial']:.2f} initial path + "
+                  f"{c['reuse_replay']:.2f} shift replay + {c['reuse_visibility']:.2f} shift visibility "
+                  f"({c['reuse_inputs']:.2f} reuse inputs per pixel) = {c['total']:.2f}")
+            print(f"  anchor: Embree traces them in {b['embree_ms']:.1f} ms -> frame / embree = {ratio:.2f}x")
+            if depth == 3 and res == (512, 512):
+                print(f"  issue 15 targets at 512x512, depth 3: frame {b['wall_ms'] / 1e3:.2f} s (<= 1.5 s: "
+                      f"{'met' if b['wall_ms'] <= 1500 else 'not met'}), {ratio:.2f}x Embree (<= 2.5x: "
+                      f"{'met' if ratio <= 2.5 else 'not met'})")
+    print(f"\nmemory: path reservoir {layout.PATH_RESERVOIR.dtype.itemsize} bytes per pixel (target <= 96); "
+          f"per-pixel device buffers {pt_frame_bytes(s.replace(resolution=res)) / 2**20:.1f} MiB at "
+          f"{res[0]}x{res[1]}")
 
 
 if __name__ == "__main__":
