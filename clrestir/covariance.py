@@ -272,6 +272,9 @@ def run_covariance(scene, settings, seeds: int, frames: int, mutations: list[int
     if not mutations or any((not isinstance(k, int)) or k < 0 for k in mutations):
         raise ClrestirError(f"mutations: need a list of integers >= 0, got {mutations!r}")
     pt = settings.integrator == "pt"
+    from .sweep import check_path_depth
+
+    check_path_depth(settings)
     if pt and any(k > 0 for k in mutations):
         raise ClrestirError(f"--mutations {','.join(map(str, mutations))}: does not apply to --integrator pt "
                             "(ReSTIR PT has no mutation pass yet); use --mutations 0")

@@ -76,6 +76,10 @@ def flip(img, ref) -> float:
         raise ClrestirError("flip: images contain NaN or Inf")
     a = np.ascontiguousarray(np.maximum(a, 0.0), np.float32)
     b = np.ascontiguousarray(np.maximum(b, 0.0), np.float32)
+    if not np.any(b > 0):
+        # no exposure range from an all-black reference: flip-evaluator would print
+        # "Start exposure must be smaller than stop exposure!" and end the process
+        return float("nan")
     _, mean_error, _ = flip_evaluator.evaluate(b, a, "HDR", applyMagma=False)
     return float(mean_error)
 

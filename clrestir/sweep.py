@@ -129,6 +129,15 @@ def check_integrator_knobs(integrator: str, names, where: str = "--grid ") -> No
             raise ClrestirError(f"{opt}: only with --integrator pt (ReSTIR DI renders direct light)")
 
 
+def check_path_depth(settings) -> None:
+    """Raise ClrestirError (one line) for pt with ``indirect_only`` and ``max_depth`` < 3:
+    indirect light needs paths of 3 segments or more, so that image is black by
+    definition (nothing to measure, and no error scale for relMSE or FLIP)."""
+    if settings.integrator == "pt" and settings.indirect_only and settings.max_depth < 3:
+        raise ClrestirError(f"--indirect-only with --max-depth {settings.max_depth}: indirect light needs paths of "
+                            "3 or more segments (--max-depth >= 3); the image would be black")
+
+
 def validate_grid(grid: dict, base: RenderSettings) -> list[dict]:
     """Every configuration of ``grid`` (cartesian product, in the grid's order) as a
     dict of knob values, each validated; raises ClrestirError before any work (also for
@@ -151,6 +160,7 @@ def validate_grid(grid: dict, base: RenderSettings) -> list[dict]:
                 raise ClrestirError(f"--grid {name}={v}: {err}") from None
         clean[name] = values
     check_integrator_knobs(base.integrator, clean)
+    check_path_depth(base)
     if base.integrator == "pt":
         bad = [v for v in clean.get("mis", [base.mis]) if v not in PT_MIS]
         if bad:
@@ -448,8 +458,8 @@ def run_task(scene_arg, resolution, settings_dict: dict, frames: int, device_spe
     steady-state frames (frame 0 has no temporal input and is left out when frames > 1),
     device anomaly counts, and an independent-sampling estimate at the spp that fits
     the same wall time per frame (``get_renderer``'s independent estimator: DI's
-    reference estimator, or for pt the path reference at the same depth; timed in this
-    process).
+    reference estimator, timed once in this process, or for pt the path reference at
+    the same depth, timed again right after this task's frames).
     """
     integrator, max_depth, indirect_only = path_knobs(settings_dict)
     r, info = get_renderer(scene_arg, resolution, device_spec, settings_dict.get("pixel_filter", "box"), integrator,
@@ -470,7 +480,14 @@ def run_task(scene_arg, resolution, settings_dict: dict, frames: int, device_spe
     # Equal time: spp_equal = wall / ms_per_spp may be fractional; render round(.)>=1
     # samples and let the caller rescale the error by n / spp_equal (an average of n
     # independent samples has variance proportional to 1/n).
-    spp_equal = wall / info["ms_per_spp"]
+    ms_per_spp = info["ms_per_spp"]
+    if integrator == "pt":
+        # ReSTIR PT's baseline is timed right after this sequence's frames, so that both
+        # sides of the ratio see the same load of a shared machine: timed once per process
+        # (DI's way, kept for its published rows), two runs of door-ajar at 128^2 (same
+        # images, bit for bit) gave one configuration 0.70x and 1.92x (2026-12-17).
+        ms_per_spp = measure_ms_per_spp(info["independent"], spp=8)
+    spp_equal = wall / ms_per_spp
     n = max(1, int(round(spp_equal)))
     indep, _ = info["independent"].reference(n, seed=INDEPENDENT_SEED + settings.seed, frame=frames - 1)
     return {
@@ -481,7 +498,7 @@ def run_task(scene_arg, resolution, settings_dict: dict, frames: int, device_spe
         "stage_ms": stage_ms,
         "anomalies": anomalies,
         "acceptance_rate": float(np.mean(acc)) if acc else None,
-        "ms_per_spp": info["ms_per_spp"],
+        "ms_per_spp": ms_per_spp,
         "spp_equal": spp_equal,
         "independent_spp": n,
         "independent": indep.astype(np.float32),

@@ -45,7 +45,7 @@ def _path_reference(scene_name, settings, spp, seed, frame):
     return PathReference(scene, settings.replace(resolution=RES)).reference(spp, seed=seed, frame=frame)
 
 
-def test_pt_sweep_columns_and_path_reference(tmp_path):
+def test_pt_sweep_columns_and_path_reference(tmp_path, oidn):
     """A two-configuration pt sweep: its rows carry the integrator and depth, every timing
     and error column, the equal-time columns consistent with each other, no anomalies;
     the reference it scored against is the path reference of the same depth, bit for
@@ -62,7 +62,8 @@ def test_pt_sweep_columns_and_path_reference(tmp_path):
             assert np.isfinite(r[k]) and r[k] > 0, (k, r[k])
         assert r["ms_mutation"] == 0.0  # PT has no mutation pass
         assert np.isclose(r["error_ratio"], r["relmse_independent"] / r["relmse"])
-        assert np.isclose(r["spp_equal"], r["ms_per_frame"] / r["ms_per_spp"])
+        # medians over seeds of per-seed quantities (each seed times its own baseline)
+        assert np.isclose(r["spp_equal"], r["ms_per_frame"] / r["ms_per_spp"], rtol=0.5)
         assert np.isfinite(r["corr"]) and r["anomalies"] == 0
         assert np.isnan(r["acceptance_rate"])
     assert rows[0]["ms_spatial"] == 0.0 and rows[1]["ms_spatial"] > 0.0
@@ -162,7 +163,33 @@ def test_pt_sweep_and_covariance_cli_errors(tmp_path):
     _one_line_error(run(cli, ["covariance", "cornell-box", "--integrator", "pt", "--initial-light-candidates", "4",
                               "-o", out]), "--initial-light-candidates")
     _one_line_error(run(cli, ["covariance", "cornell-box", "--indirect-only", "-o", out]), "--indirect-only")
+    # indirect light needs >= 3 segments: a black image by definition is refused, not scored
+    for cmd in ("sweep", "covariance"):
+        _one_line_error(run(cli, [cmd, "cornell-box", "--integrator", "pt", "--max-depth", "2", "--indirect-only",
+                                  "-o", out]), "--max-depth 2", "3 or more")
     assert not (tmp_path / "x").exists()
+
+
+def test_pt_sweep_and_covariance_cli_run(tmp_path, oidn):
+    """The commands run with --integrator pt and write what they say, with the pt columns."""
+    from cli.main import cli
+
+    run = CliRunner().invoke
+    r = run(cli, ["sweep", "cornell-box", "--integrator", "pt", "--max-depth", "2", "--grid", "spatial-neighbors=0,2",
+                  "--frames", "2", "--resolution", "16x16", "--reference-spp", "16", "--cache-dir", str(tmp_path / "c"),
+                  "-o", str(tmp_path / "s"), "--no-progress"])
+    assert r.exit_code == 0, r.output
+    with open(tmp_path / "s" / "results.csv") as f:
+        table = list(csv.DictReader(f))
+    assert [(t["integrator"], t["max_depth"], t["spatial_neighbors"]) for t in table] == [("pt", "2", "0"),
+                                                                                           ("pt", "2", "2")]
+    r = run(cli, ["covariance", "cornell-box", "--integrator", "pt", "--max-depth", "3", "--indirect-only",
+                  "--resolution", "16x16", "--seeds", "2", "--frames", "2", "--reference-spp", "8", "--no-denoise",
+                  "-o", str(tmp_path / "v")])
+    assert r.exit_code == 0, r.output
+    with open(tmp_path / "v" / "covariance.csv") as f:
+        row = next(csv.DictReader(f))
+    assert (row["integrator"], row["max_depth"], row["indirect_only"], row["mutations"]) == ("pt", "3", "True", "0")
 
 
 def _alternatives(k: knobs.Knob) -> list:
@@ -249,3 +276,12 @@ def test_path_shared_fraction_sees_spatial_reuse(device):
     r.set_settings(base.replace(spatial_neighbors=4, spatial_radius=3.0))
     r.render(1)
     assert path_shared_fraction(r.reservoirs()) > 0.0
+
+
+def test_flip_of_a_black_reference_is_nan_not_an_exit():
+    """flip-evaluator ends the process on an all-black reference (no exposure range); the
+    score is NaN instead, so an instrument over such a frame reports rather than dies."""
+    from clrestir import metrics
+
+    assert np.isnan(metrics.flip(np.ones((8, 8, 3)), np.zeros((8, 8, 3))))
+    assert np.isfinite(metrics.flip(np.zeros((8, 8, 3)), np.ones((8, 8, 3))))
