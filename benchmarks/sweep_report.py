@@ -16,6 +16,12 @@ Usage: python benchmarks/sweep_report.py [--resolution 128] [--frames 8] [--seed
        [--large-scene lamp-hall] [--large-resolution 512] [--large-reference-spp 512]
        [--no-large] [--scenes SCENE ...]   (a subset: printed, the doc is left alone)
        [--equal-time-only]   only the EQUAL-TIME block (scenes with a target, MANY_GRID)
+       [--pt-only] [--pt-depth 3] [--pt-reference-spp 4096] [--pt-frames 8,32]
+                             only the PT-EQUAL-TIME block: ReSTIR PT (``--integrator pt``)
+                             on PT_SCENES with PT_GRID against the path reference at the same
+                             depth, and its equal-time ratio against the issue-15 target, for
+                             sequences of each --pt-frames length (the last frame is scored;
+                             temporal reuse reaches its confidence cap of 20 only after 20)
 """
 
 from __future__ import annotations
@@ -60,9 +66,17 @@ GRID = {
 }
 
 
+# ReSTIR PT (issue 15): equal time against the path reference (``PathReference``, NEE +
+# BSDF sampling, MIS at every vertex, the same depth) on the indirect-dominated scene;
+# target >= 3x lower relMSE. The grid is what PT reads (sweep.PT_KNOBS): reuse on/off.
+PT_SCENES = ("door-ajar",)
+PT_TARGET = 3.0
+PT_GRID = {"temporal": [False, True], "spatial_neighbors": [0, 4, 8]}
+
 DOC = ROOT / "docs" / "speed-accuracy.md"
 BEGIN, END = "<!-- RESULTS:BEGIN (benchmarks/sweep_report.py) -->", "<!-- RESULTS:END -->"
 EQ_BEGIN, EQ_END = "<!-- EQUAL-TIME:BEGIN (benchmarks/sweep_report.py) -->", "<!-- EQUAL-TIME:END -->"
+PT_BEGIN, PT_END = "<!-- PT-EQUAL-TIME:BEGIN (benchmarks/sweep_report.py --pt-only) -->", "<!-- PT-EQUAL-TIME:END -->"
 
 
 def results_markdown(name: str, rows: list[dict]) -> str:
@@ -307,6 +321,57 @@ def equal_time_markdown(summary: list[dict], large: dict | None, args) -> str:
     return "\n".join(lines) + "\n"
 
 
+def pt_markdown(per_scene: list[tuple[str, int, list[dict]]], args) -> str:
+    """The PT equal-time block: every configuration of PT_GRID per scene and sequence
+    length, its ratio, the best one against PT_TARGET, and the CLI command that gives
+    the same rows."""
+    grid_args = " ".join(f"--grid {k}={','.join(str(v).lower() for v in vals)}" for k, vals in PT_GRID.items())
+    lines = [f"ReSTIR PT (`--integrator pt --max-depth {args.pt_depth}`) against the path reference at the same "
+             f"depth: {args.resolution}x{args.resolution}, {args.seeds} seeds, reference {args.pt_reference_spp} "
+             "spp, the last frame of sequences of F frames scored; the equal-time baseline is the path "
+             "reference's own estimator at the spp that fits ReSTIR PT's ms per frame, its ms per spp timed right "
+             "after each configuration's frames (median over seeds). All ratios from this one run (shared "
+             "machine: compare ratios, not milliseconds, across runs). The same rows:", "",
+             f"    clrestir sweep SCENE --integrator pt --max-depth {args.pt_depth} --resolution "
+             f"{args.resolution}x{args.resolution} --frames F --seeds {args.seeds} --reference-spp "
+             f"{args.pt_reference_spp} {grid_args}", ""]
+    for name, frames, rows in per_scene:
+        best = best_config(rows)
+        verdict = f"{PT_TARGET:g}x: " + ("met" if best["error_ratio"] >= PT_TARGET else "**not met**")
+        lines += [f"{name}, F = {frames} frames:", "",
+                  "| config | temporal | neighbours | ms/frame | relMSE | relMSE (OIDN) | path ref. ms/spp | "
+                  "equal-time spp | path ref. relMSE at equal time | x lower error |", "|" + "---|" * 10]
+        for r in rows:
+            lines.append(f"| {r['config']} | {r['temporal']} | {r['spatial_neighbors']} | {r['ms_per_frame']:.1f} | "
+                         f"{r['relmse']:.4g} | {r['relmse_denoised']:.4g} | {r['ms_per_spp']:.1f} | {r['spp_equal']:.1f} | "
+                         f"{r['relmse_independent']:.4g} | {r['error_ratio']:.2f} |")
+        lines += ["", f"Best: {best['config']} ({best['label']}), {best['error_ratio']:.2f}x; target {verdict}.", ""]
+    return "\n".join(lines)
+
+
+def pt_main(args, argv) -> None:
+    """--pt-only: the PT sweeps and the PT-EQUAL-TIME block of the doc."""
+    t0 = time.perf_counter()
+    per_scene = []
+    for name in PT_SCENES:
+        for frames in (int(f) for f in args.pt_frames.split(",")):
+            out = Path(args.out) / f"{name}-pt-depth{args.pt_depth}-{frames}f"
+            rows = sweep.run_sweep(name, PT_GRID, frames=frames, seeds=args.seeds,
+                                   resolution=(args.resolution, args.resolution), out_dir=out,
+                                   base=RenderSettings(integrator="pt", max_depth=args.pt_depth),
+                                   reference_spp=args.pt_reference_spp, workers=args.workers)
+            print(f"\n### {name} (ReSTIR PT, max depth {args.pt_depth}, {frames} frames)\n")
+            print((out / "results.md").read_text())
+            per_scene.append((name, frames, rows))
+    seconds = time.perf_counter() - t0
+    cmd = "python benchmarks/sweep_report.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    from clrestir.atomic import write_text
+
+    head = f"\nGenerated by `{cmd.strip()}` in {seconds:.0f} s.\n\n"
+    write_text(DOC, replace_block(DOC.read_text(), PT_BEGIN, PT_END, head + pt_markdown(per_scene, args)))
+    print(f"\nwrote the PT-EQUAL-TIME block of {DOC} ({seconds:.0f} s)")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--resolution", type=int, default=128)
@@ -326,7 +391,14 @@ def main(argv=None):
     ap.add_argument("--equal-time-only", action="store_true",
                     help="only the EQUAL-TIME block: the scenes with a target swept with MANY_GRID, the "
                          "diagnostics of every scene; the RESULTS block is left as it is")
+    ap.add_argument("--pt-only", action="store_true",
+                    help="only the PT-EQUAL-TIME block: ReSTIR PT on PT_SCENES against the path reference")
+    ap.add_argument("--pt-depth", type=int, default=3, help="--pt-only: max depth (Mitsuba's convention)")
+    ap.add_argument("--pt-reference-spp", type=int, default=4096, help="--pt-only: spp of the path reference")
+    ap.add_argument("--pt-frames", default="8,32", help="--pt-only: sequence lengths, comma-separated")
     args = ap.parse_args(argv)
+    if args.pt_only:
+        return pt_main(args, argv)
     img = ROOT / "docs" / "img"
     img.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
