@@ -8,8 +8,9 @@ a function of offset up to the spatial radius, MSE / relMSE / FLIP against the
 reference estimator (raw, Gaussian-blurred and OIDN-denoised), and the fraction of
 duplicated reservoir samples. With ``settings.integrator`` = ``pt`` it measures ReSTIR
 PT against the path reference at the same ``max_depth`` / ``indirect_only``
-(``clrestir.integrators.path``); PT has no mutation pass yet, so its only count is 0. Writes EXR maps, CSVs, a Markdown table, PNG plots
-and an image grid (raw / denoised, full frame / zoomed crop, per setting).
+(``clrestir.integrators.path``); PT has no mutation pass yet, so its only count is 0.
+Writes EXR maps, CSVs, a Markdown table, PNG plots and an image grid (raw / denoised,
+full frame / zoomed crop, per setting).
 """
 
 from __future__ import annotations
