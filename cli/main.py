@@ -467,8 +467,7 @@ def _knob_options_except_mutations(f):
 @click.argument("scene")
 @click.option("--seeds", type=click.IntRange(min=2), default=16, show_default=True, help="independent seeds per setting")
 @click.option("--mutations", "mutation_list", default=None,
-              help="comma-separated mutation counts to compare [default: 0,1,4; 0 with --integrator pt, which has "
-                   "no mutation pass yet]")
+              help="comma-separated mutation counts to compare [default: 0,1,4]")
 @click.option("--reference-spp", type=click.IntRange(min=1), default=1024, show_default=True)
 @click.option("-o", "--output", "out_dir", default=None, help="output folder [default: out/covariance-SCENE]")
 @click.option("--no-denoise", is_flag=True, help="skip the OIDN-denoised errors")
@@ -485,7 +484,7 @@ def covariance(scene, seeds, mutation_list, reference_spp, out_dir, no_denoise, 
     path, sc, settings = load_scene_and_settings(scene, kw)
     check_integrator_knobs(settings.integrator, [k for k in KNOBS if kw.get(k) is not None], where="--")
     if mutation_list is None:
-        mutation_list = "0" if settings.integrator == "pt" else "0,1,4"
+        mutation_list = "0,1,4"
     try:
         muts = [int(x) for x in mutation_list.split(",") if x.strip()]
     except ValueError:

@@ -8,7 +8,7 @@ a function of offset up to the spatial radius, MSE / relMSE / FLIP against the
 reference estimator (raw, Gaussian-blurred and OIDN-denoised), and the fraction of
 duplicated reservoir samples. With ``settings.integrator`` = ``pt`` it measures ReSTIR
 PT against the path reference at the same ``max_depth`` / ``indirect_only``
-(``clrestir.integrators.path``); PT has no mutation pass yet, so its only count is 0.
+(``clrestir.integrators.path``); its mutation counts are the path mutation pass's.
 Writes EXR maps, CSVs, a Markdown table, PNG plots and an image grid (raw / denoised,
 full frame / zoomed crop, per setting).
 """
@@ -252,8 +252,8 @@ def run_covariance(scene, settings, seeds: int, frames: int, mutations: list[int
 
     ``settings.integrator`` = ``pt``: ReSTIR PT, and "the reference estimator" above is
     the path reference (``PathReference``, NEE + BSDF sampling with MIS at every vertex)
-    at ``settings.max_depth`` / ``indirect_only``; ``mutations`` must be [0] (PT has no
-    mutation pass yet), a knob PT does not read is the caller's to refuse
+    at ``settings.max_depth`` / ``indirect_only``; ``mutations`` are the steps of PT's
+    path mutation pass (kernels/restir/pt/mutation.h), a knob PT does not read is the caller's to refuse
     (``clrestir.sweep.check_integrator_knobs``), and the rows add ``PT_COLUMNS``. With
     ``indirect_only`` the frames contain no directly seen emission, so none is added
     back undenoised.
@@ -276,9 +276,6 @@ def run_covariance(scene, settings, seeds: int, frames: int, mutations: list[int
     from .sweep import check_path_depth
 
     check_path_depth(settings)
-    if pt and any(k > 0 for k in mutations):
-        raise ClrestirError(f"--mutations {','.join(map(str, mutations))}: does not apply to --integrator pt "
-                            "(ReSTIR PT has no mutation pass yet); use --mutations 0")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     name = name or (getattr(scene, "source", None) and Path(str(scene.source)).stem) or "scene"

@@ -49,7 +49,8 @@ NOT_IN_GRID = {
 #: bit-identical.
 PT_KNOBS = frozenset({"integrator", "resolution", "frames", "seed", "temporal", "temporal_cap", "spatial_neighbors",
                       "spatial_radius", "mis", "normal_threshold", "depth_threshold", "pixel_filter", "max_depth",
-                      "indirect_only", "device"})
+                      "indirect_only", "device", "mutations", "mutation_step", "mutation_kernel",
+                      "mutation_independent_prob"})
 #: The knobs only path integrators read (DI ignores them).
 PATH_ONLY_KNOBS = ("max_depth", "indirect_only")
 PT_MIS = ("pairwise", "constant")  # integrators/pt.py refuses the others
@@ -123,7 +124,8 @@ def check_integrator_knobs(integrator: str, names, where: str = "--grid ") -> No
     for name in names:
         opt = where + name.replace("_", "-")
         if integrator == "pt" and name not in PT_KNOBS:
-            why = "ReSTIR PT has no mutation pass yet" if name.startswith("mutation") else "a ReSTIR DI knob"
+            why = ("ReSTIR PT mutates after temporal reuse only" if name == "mutation_placement"
+                   else "a ReSTIR DI knob")
             raise ClrestirError(f"{opt}: does not apply to --integrator pt ({why})")
         if integrator == "di" and name in PATH_ONLY_KNOBS:
             raise ClrestirError(f"{opt}: only with --integrator pt (ReSTIR DI renders direct light)")

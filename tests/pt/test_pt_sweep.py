@@ -57,15 +57,14 @@ def test_pt_sweep_columns_and_path_reference(tmp_path, oidn):
     assert [r["spatial_neighbors"] for r in rows] == [0, 2]
     for r in rows:
         assert (r["integrator"], r["max_depth"], r["indirect_only"]) == ("pt", 3, False)
-        for k in ("ms_per_frame", "ms_gbuffer", "ms_initial", "ms_temporal", "ms_shade", "relmse", "mse",
-                  "relmse_independent", "ms_per_spp", "spp_equal"):
+        for k in ("ms_per_frame", "ms_gbuffer", "ms_initial", "ms_temporal", "ms_mutation", "ms_shade", "relmse",
+                  "mse", "relmse_independent", "ms_per_spp", "spp_equal"):
             assert np.isfinite(r[k]) and r[k] > 0, (k, r[k])
-        assert r["ms_mutation"] == 0.0  # PT has no mutation pass
         assert np.isclose(r["error_ratio"], r["relmse_independent"] / r["relmse"])
         # medians over seeds of per-seed quantities (each seed times its own baseline)
         assert np.isclose(r["spp_equal"], r["ms_per_frame"] / r["ms_per_spp"], rtol=0.5)
         assert np.isfinite(r["corr"]) and r["anomalies"] == 0
-        assert np.isnan(r["acceptance_rate"])
+        assert 0.0 <= r["acceptance_rate"] <= 1.0  # the path mutation pass's (default: 1 step)
     assert rows[0]["ms_spatial"] == 0.0 and rows[1]["ms_spatial"] > 0.0
     with open(tmp_path / "out" / "results.csv") as f:
         table = list(csv.DictReader(f))
@@ -130,8 +129,8 @@ def test_pt_sweep_refuses_knobs_pt_does_not_read(monkeypatch, tmp_path):
 
     monkeypatch.setattr(sweep, "get_renderer", no_work)
     monkeypatch.setattr(sweep, "_compute_reference", no_work)
-    for grid, words in [({"mutations": [0, 1]}, ("mutations", "--integrator pt", "mutation pass")),
-                        ({"mutation_placement": ["on-read"]}, ("mutation-placement", "--integrator pt")),
+    for grid, words in [({"mutation_placement": ["on-read"]}, ("mutation-placement", "--integrator pt")),
+                        ({"mutation_visibility": [False]}, ("mutation-visibility", "ReSTIR DI")),
                         ({"initial_light_candidates": [4, 8]}, ("initial-light-candidates", "ReSTIR DI")),
                         ({"spatial_rounds": [1, 2]}, ("spatial-rounds", "--integrator pt")),
                         ({"mis": ["pairwise", "balance"]}, ("mis=balance", "pt")),
@@ -146,20 +145,20 @@ def test_pt_sweep_refuses_knobs_pt_does_not_read(monkeypatch, tmp_path):
 
 
 def test_pt_sweep_and_covariance_cli_errors(tmp_path):
-    """The CLI refuses DI-only options with --integrator pt, path-only options with DI,
-    and mutation counts for pt, one line each, before writing anything."""
+    """The CLI refuses DI-only options with --integrator pt (mutation placements other
+    than PT's), path-only options with DI, one line each, before writing anything."""
     from cli.main import cli
 
     out = str(tmp_path / "x")
     run = CliRunner().invoke
     _one_line_error(run(cli, ["sweep", "cornell-box", "--integrator", "pt", "--mutation-placement", "on-read",
                               "-o", out]), "--mutation-placement", "--integrator pt")
-    _one_line_error(run(cli, ["sweep", "cornell-box", "--integrator", "pt", "--grid", "mutations=0,1", "-o", out]),
-                    "mutations", "--integrator pt")
+    _one_line_error(run(cli, ["sweep", "cornell-box", "--integrator", "pt", "--grid", "mutation-hop-prob=0,0.1",
+                              "-o", out]), "mutation-hop-prob", "--integrator pt")
     _one_line_error(run(cli, ["sweep", "cornell-box", "--max-depth", "4", "-o", out]), "--max-depth",
                     "only with --integrator pt")
-    _one_line_error(run(cli, ["covariance", "cornell-box", "--integrator", "pt", "--mutations", "0,1", "-o", out]),
-                    "--mutations", "--integrator pt")
+    _one_line_error(run(cli, ["covariance", "cornell-box", "--integrator", "pt", "--mutation-placement", "on-read",
+                              "-o", out]), "--mutation-placement", "--integrator pt")
     _one_line_error(run(cli, ["covariance", "cornell-box", "--integrator", "pt", "--initial-light-candidates", "4",
                               "-o", out]), "--initial-light-candidates")
     _one_line_error(run(cli, ["covariance", "cornell-box", "--indirect-only", "-o", out]), "--indirect-only")
@@ -185,11 +184,12 @@ def test_pt_sweep_and_covariance_cli_run(tmp_path, oidn):
                                                                                            ("pt", "2", "2")]
     r = run(cli, ["covariance", "cornell-box", "--integrator", "pt", "--max-depth", "3", "--indirect-only",
                   "--resolution", "16x16", "--seeds", "2", "--frames", "2", "--reference-spp", "8", "--no-denoise",
-                  "-o", str(tmp_path / "v")])
+                  "--mutations", "0,1", "-o", str(tmp_path / "v")])
     assert r.exit_code == 0, r.output
     with open(tmp_path / "v" / "covariance.csv") as f:
-        row = next(csv.DictReader(f))
-    assert (row["integrator"], row["max_depth"], row["indirect_only"], row["mutations"]) == ("pt", "3", "True", "0")
+        rows = list(csv.DictReader(f))
+    assert [(row["integrator"], row["max_depth"], row["indirect_only"], row["mutations"]) for row in rows] == [
+        ("pt", "3", "True", "0"), ("pt", "3", "True", "1")]
 
 
 def _alternatives(k: knobs.Knob) -> list:
@@ -202,6 +202,10 @@ def _alternatives(k: knobs.Knob) -> list:
     if isinstance(d, int):
         return [d + 1 if k.high is None or d + 1 <= k.high else d - 1]
     return [d * 0.02, d * 0.5] if d > 0 else [0.1]
+
+
+#: Knobs a PT renderer refuses at other values than their defaults (one-line errors).
+PT_REFUSES = {"samples_per_pixel", "mutation_placement", "mutation_hop_prob", "mutation_step_mode"}
 
 
 def test_knobs_outside_pt_knobs_leave_a_pt_frame_unchanged(device):
@@ -220,7 +224,7 @@ def test_knobs_outside_pt_knobs_leave_a_pt_frame_unchanged(device):
         return r.render(3).image.copy()
 
     ref = frame()
-    checked = 0
+    checked, refused = set(), set()
     for k in knobs.KNOBS:
         if k.name in sweep.PT_KNOBS:
             continue
@@ -228,12 +232,15 @@ def test_knobs_outside_pt_knobs_leave_a_pt_frame_unchanged(device):
             try:
                 img = frame(**{k.name: v})
             except ClrestirError:  # refused by PT itself (e.g. samples_per_pixel): not silently ignored either
+                refused.add(k.name)
                 continue
             assert np.array_equal(img, ref), f"{k.name}={v} changes a PT frame: it belongs in sweep.PT_KNOBS"
-            checked += 1
-    assert checked >= 10
+            checked.add(k.name)
+    # what PT refuses is what it says it refuses (integrators/pt.py, pt_mutation.check); all else was compared
+    assert refused == PT_REFUSES, refused
+    assert checked == {k.name for k in knobs.KNOBS} - sweep.PT_KNOBS - PT_REFUSES
     for name in ("temporal", "temporal_cap", "spatial_neighbors", "spatial_radius", "mis", "normal_threshold",
-                 "depth_threshold", "max_depth", "indirect_only", "pixel_filter", "seed"):
+                 "depth_threshold", "max_depth", "indirect_only", "pixel_filter", "seed", "mutations", "mutation_step"):
         k = knobs.BY_NAME[name]
         alts = _alternatives(k) if name != "seed" else [1]
         if name == "mis":
@@ -258,9 +265,9 @@ def test_pt_covariance_writes_its_columns(tmp_path):
     ch = read_exr(tmp_path / "reference.exr")
     mean, _ = PathReference(scene, settings).reference(16, seed=7, frame=1)
     assert np.array_equal(np.stack([ch[c] for c in "RGB"], -1), mean.astype(np.float32))
-    with pytest.raises(ClrestirError, match="mutation pass"):
-        run_covariance(scene, settings, seeds=2, frames=2, mutations=[0, 1], reference_spp=4, out_dir=tmp_path,
-                       progress=False)
+    with pytest.raises(ClrestirError, match="not supported for pt"):
+        run_covariance(scene, settings.replace(mutation_placement="on-read"), seeds=2, frames=2, mutations=[0, 1],
+                       reference_spp=4, out_dir=tmp_path / "x", progress=False)
 
 
 def test_path_shared_fraction_sees_spatial_reuse(device):
