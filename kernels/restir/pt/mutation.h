@@ -1,5 +1,5 @@
 /* ReSTIR PT: MCMC mutations of path samples (Sawhney et al. 2024, for path reuse;
- * docs/algorithm.md §3, ALGORITHM.md "For path reuse"). Takes one path reservoir (X, W)
+ * docs/algorithm.md §3, docs/restir-pt.md "Mutations"). Takes one path reservoir (X, W)
  * at pixel q and applies k Metropolis-Hastings steps that leave the target p-hat
  * invariant; W is updated by supplement eq. S(1), as for DI (restir/di/mutation.h,
  * whose proof this one follows). Used by kernels/passes/pt/mutate.cl.
