@@ -155,11 +155,12 @@ def _label_mask(text: str, width: int, height: int) -> np.ndarray:
 
 
 def write_image_grid(path: Path, rows: list[tuple[str, np.ndarray, np.ndarray | None]], crop: tuple[int, int, int],
-                     exposure: float) -> None:
+                     exposure: float, captions: list[list[str]] | None = None) -> None:
     """PNG grid, one row per (label, raw frame, denoised frame or None) (H, W, 3)
     linear RGB: full frame | zoomed crop (raw), then the same denoised. The crop
-    window (x0, y0, size) is outlined in the full frames. Written with
-    imageio.write_png (labels are drawn as white pixels into the linear canvas)."""
+    window (x0, y0, size) is outlined in the full frames. ``captions`` (one list per
+    row, one string per column) are printed under the tiles (e.g. their MSE and FLIP).
+    Written with imageio.write_png (labels are drawn as white pixels into the linear canvas)."""
     from .imageio import write_png
 
     h, w = rows[0][1].shape[:2]
@@ -170,7 +171,8 @@ def write_image_grid(path: Path, rows: list[tuple[str, np.ndarray, np.ndarray | 
     gap, head = 4, 14
     denoised = any(r[2] is not None for r in rows)
     cols = 4 if denoised else 2
-    canvas = np.zeros((head + len(rows) * (th + head + gap), cols * (tw + gap), 3), np.float32)
+    foot = head if captions else 0
+    canvas = np.zeros((head + len(rows) * (th + head + foot + gap), cols * (tw + gap), 3), np.float32)
     gain = np.float32(2.0**exposure)
 
     def put(img, c, top, what):
@@ -195,7 +197,7 @@ def write_image_grid(path: Path, rows: list[tuple[str, np.ndarray, np.ndarray | 
     for c, n in enumerate(names):
         label(n, c * (tw + gap), 0)
     for i, (text, raw, dn) in enumerate(rows):
-        top = head + i * (th + head + gap)
+        top = head + i * (th + head + foot + gap)
         label(text, 0, top)
         top += head
         put(raw, 0, top, "full")
@@ -203,6 +205,9 @@ def write_image_grid(path: Path, rows: list[tuple[str, np.ndarray, np.ndarray | 
         if denoised:
             put(dn, 2, top, "full")
             put(dn, 3, top, "crop")
+        if captions:
+            for c, cap in enumerate(captions[i][:cols]):
+                label(cap, c * (tw + gap), top + th)
     write_png(path, canvas)
 
 
