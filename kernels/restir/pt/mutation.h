@@ -205,7 +205,11 @@ inline void pt_mutation_chain(PT_SCENE_PARAMS, PathReservoir* r, PtVertex x1, __
                 /* symmetric in u: a = p-hat(y) / p-hat(x). Control: f-hat = p-hat p (no |dx/du|) */
                 ratio = no_jac ? (ty * py) / (tx * px) : ty / tx;
             } else {
-                /* replayed prefix, reconnection to the same x_k: a = p-hat(y) J / p-hat(x) */
+                /* replayed prefix, reconnection to the same x_k: a = p-hat(y) J / p-hat(x), both
+                 * p-hat PSS densities at this pixel; the step on u_1 is symmetric and the
+                 * numbers of the reconnection edge follow from (u_1', x_k), so the move is the
+                 * deterministic map u_X -> u_Y whose |du_Y/du_X| is the shift's Jacobian J
+                 * (restir/pt/shift.h: the edge's geometry ratio times the pdf ratio). */
                 PtShift sh = pt_shift(PT_SCENE, src, x1, params, pt_params, errors);
                 if (!sh.ok)
                     continue;
