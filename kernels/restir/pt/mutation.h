@@ -20,8 +20,10 @@
  * and the numbers that would generate them at this pixel are not known. What IS known
  * for every sample, shifted or not: the random-replay numbers of its prefix (bounces 1
  * .. k-2, the whole path for k = 0), which the shift keeps, replays and which are
- * therefore the path's own PSS coordinates there. The moves below use only those, so
- * each is a function of the path alone (a kernel that looked at how a reservoir came
+ * therefore the path's own PSS coordinates there; and the path-space data themselves
+ * (x_k, and for k = 2 the direction x_1 -> x_2, x_1 being this pixel's). The moves
+ * below use only those, so each is a function of the path alone (a kernel that looked
+ * at how a reservoir came
  * to hold its path, e.g. "mutate only unshifted samples", would not leave p-hat
  * invariant for W: the UCW property says nothing about such a selection). Hybrid
  * coordinates of a path with index k >= 2: (u_1 .. u_(k-2); x_k in area measure; the
