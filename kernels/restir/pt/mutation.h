@@ -23,14 +23,13 @@
  * therefore the path's own PSS coordinates there; and the path-space data themselves
  * (x_k, and for k = 2 the direction x_1 -> x_2, x_1 being this pixel's). The moves
  * below use only those, so each is a function of the path alone (a kernel that looked
- * at how a reservoir came
- * to hold its path, e.g. "mutate only unshifted samples", would not leave p-hat
- * invariant for W: the UCW property says nothing about such a selection). Hybrid
- * coordinates of a path with index k >= 2: (u_1 .. u_(k-2); x_k in area measure; the
- * suffix as stored); with k = 0: all of u. The change from PSS to hybrid coordinates
- * has the Jacobian of the reconnection (shift.h: p(y_(k-1) -> x_k) G(y_(k-1), x_k)
- * [p(x_k: omega_out | omega_in)]); k is a function of the path (the first connectible
- * vertex), so the sub-space (n, ending, k) is too.
+ * at how a reservoir came to hold its path, e.g. "mutate only unshifted samples", would
+ * not leave p-hat invariant for W: the UCW property says nothing about such a
+ * selection). Hybrid coordinates of a path with index k >= 2: (u_1 .. u_(k-2); x_k in
+ * area measure; the suffix as stored); with k = 0: all of u. The change from PSS to
+ * hybrid coordinates has the Jacobian of the reconnection (shift.h: p(y_(k-1) -> x_k)
+ * G(y_(k-1), x_k) [p(x_k: omega_out | omega_in)]); k is a function of the path (the
+ * first connectible vertex), so the sub-space (n, ending, k) is too.
  *
  * Moves, chosen with fixed (state-independent) probabilities, each satisfying detailed
  * balance on its own, so their mixture leaves p-hat invariant:
@@ -64,8 +63,8 @@
  *       light sampler's point does not depend on x_2: light_sample reads u alone, so
  *       holding x_3 fixed in area measure is holding u(2, LIGHT) fixed), x_3 in area
  *       measure for a BSDF hit. The map from the PSS numbers of the bounces at x_1 and
- *       x_2 to z has the Jacobian (p_bsdf the mixture pdf of bsdf_sample, all three
- *       numbers of a bounce; the lobe number does not change where the direction lands)
+ *       x_2 to z has the Jacobian (p_bsdf the mixture pdf of bsdf_sample: the density
+ *       of the direction its three numbers produce, whichever lobe the third picks)
  *           du_1 = p_bsdf(x_1 -> x_2) d omega_1,
  *           du_2 = p_bsdf(x_2: -> x_3 | x_1) G(x_2, x_3) dA(x_3)   (BSDF hit at x_3 only),
  *       so the target's density in z is p-hat_z = p-hat D with
