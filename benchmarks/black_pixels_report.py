@@ -23,7 +23,6 @@ scale 1 with the scenes' own frame counts.)
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import hashlib
 import json
 import sys
@@ -92,7 +91,7 @@ def measure_scene(sc, base, configs: list[str], frames: int, ref, ref_se) -> dic
     """Render every configuration's sequence interleaved frame by frame (one Renderer
     each, the order rotated every frame), so that their frame times are measured side
     by side under the same machine load; then the last frames' black-pixel reports."""
-    rs = {c: Renderer(sc, dataclasses.replace(base, **CONFIGS[c]).validate()) for c in configs}
+    rs = {c: Renderer(sc, base.replace(**CONFIGS[c]).validate()) for c in configs}
     times = {c: [] for c in configs}
     last = {}
     for f in range(frames):
@@ -150,7 +149,7 @@ def filter_check(names: list[str], spp: int, out: Path) -> str:
     for name in names:
         sc, base = scene_and_settings(name)
         for pf in ("box", "centre"):
-            s = dataclasses.replace(base, seed=0, pixel_filter=pf)
+            s = base.replace(seed=0, pixel_filter=pf)
             r = Renderer(sc, s)
             ref, se = reference(r, f"{name}-{pf}", spp, out, s.frames - 1)
             rep = metrics.black_pixel_report(r.render().image, ref, se)
@@ -197,7 +196,7 @@ def main(argv=None):
         w, h = base.resolution
         res = (max(1, int(w * args.scale)), max(1, int(h * args.scale)))
         frames = args.frames or base.frames
-        base = dataclasses.replace(base, resolution=res, seed=0)
+        base = base.replace(resolution=res, seed=0)
         ref, ref_se = reference(Renderer(sc, base), name, args.reference_spp, Path(args.out), frames - 1)
         todo = [c for c in configs if c in PRIMARY or name in full]
         key = hashlib.sha1(repr([sorted(CONFIGS[c].items()) for c in todo]).encode()).hexdigest()[:10]

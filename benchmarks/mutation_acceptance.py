@@ -24,9 +24,9 @@ from clrestir.settings import RenderSettings
 from clrestir.cli.main import resolve_scene_path
 
 PROPOSALS = {  # name: knobs
-    "walk fixed 0.05": dict(mutation_independent_prob=0.0, mutation_step=0.05),
-    "walk adaptive 0.1": dict(mutation_independent_prob=0.0, mutation_step_mode="adaptive", mutation_step=0.1),
-    "walk adaptive 0.5": dict(mutation_independent_prob=0.0, mutation_step_mode="adaptive", mutation_step=0.5),
+    "walk fixed 0.05": dict(mutation_independent_prob=0.0, mutation_step_mode="fixed", mutation_step=0.05),
+    "walk adaptive 0.1": dict(mutation_independent_prob=0.0, mutation_step_mode="adaptive", mutation_adaptive_step=0.1),
+    "walk adaptive 0.5": dict(mutation_independent_prob=0.0, mutation_step_mode="adaptive", mutation_adaptive_step=0.5),
     "independence": dict(mutation_independent_prob=1.0),
 }
 

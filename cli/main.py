@@ -14,7 +14,6 @@ line; ``--verbose`` (or ``CLRESTIR_VERBOSE=1``) adds the device and kernel build
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import signal
 import sys
@@ -62,7 +61,7 @@ def knob_option(name: str):
     default from the table."""
     k = knobs.BY_NAME[name]
     opt = "--" + k.option
-    shown = f"{k.help} [default: {k.default}]"
+    shown = f"{k.help} [default: {k.shown_default}]"
     if isinstance(k.default, bool):
         return click.option(f"{opt}/--no-{k.option}", k.name, default=None, help=shown)
     if k.choices is not None:
@@ -129,7 +128,7 @@ def load_scene_and_settings(scene: str, kw: dict):
     for k in KNOBS:
         if k != "resolution" and kw.get(k) is not None:
             values[k] = kw[k]
-    settings = dataclasses.replace(DEFAULTS, **values, device=kw.get("device"))
+    settings = DEFAULTS.replace(**values, device=kw.get("device"))  # re-resolves the integrator's defaults
     return path, sc, settings.validate()
 
 

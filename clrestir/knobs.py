@@ -27,8 +27,9 @@ MAX_MUTATIONS = 1 << 20
 MAX_NEIGHBORS = CONSTANTS["CLR_MAX_NEIGHBORS"]
 
 STEP_KERNELS = {"gaussian": CONSTANTS["CLR_STEP_GAUSSIAN"], "exponential": CONSTANTS["CLR_STEP_EXPONENTIAL"]}
-#: fixed: the walk's scale is mutation_step in (u, v); adaptive: mutation_step times the
-#: BSDF lobe's width over the emitter's angular size (kernels/restir/di/mutation.h).
+#: fixed: the walk's scale is mutation_step in (u, v); adaptive: mutation_adaptive_step
+#: times the BSDF lobe's width over the emitter's angular size (kernels/restir/di/mutation.h).
+#: PT's walk is in primary sample space and has only the fixed scale.
 STEP_MODES = {"fixed": CONSTANTS["CLR_STEP_MODE_FIXED"], "adaptive": CONSTANTS["CLR_STEP_MODE_ADAPTIVE"]}
 #: Spatial reuse rounds per frame: each one a full pass over the image.
 MAX_SPATIAL_ROUNDS = 16
@@ -80,6 +81,10 @@ class Knob:
         {"argument.field": converter} gives the fields that need their own converter
         (a knob that two integrators read in different forms); the others take the default.
     note : words after the upper limit in its error message (" per frame").
+    integrator_defaults : {integrator: default} where an integrator's default differs
+        from ``default`` (which is di's): a knob that two integrators read with
+        different measured optima (the mutation defaults, docs/speed-accuracy.md
+        "Mutation defaults"). RenderSettings resolves it from its own ``integrator``.
     """
 
     name: str
@@ -91,6 +96,17 @@ class Knob:
     param: str | tuple[str, ...] | None = None
     to_param: Callable | dict | None = None
     note: str = ""
+    integrator_defaults: dict | None = None
+
+    def default_for(self, integrator: str):
+        """The default under ``integrator``."""
+        return (self.integrator_defaults or {}).get(integrator, self.default)
+
+    @property
+    def shown_default(self) -> str:
+        """The default as help shows it: ``0.9 (pt: 0.1)``."""
+        extra = "".join(f"; {i}: {v}" for i, v in (self.integrator_defaults or {}).items())
+        return f"{self.default}{extra}"
 
     @property
     def option(self) -> str:
@@ -154,12 +170,15 @@ KNOBS: tuple[Knob, ...] = (
          "defensive-pairwise", choices=MIS_MODES, param=("temporal.mis", "spatial.mis")),
     Knob("mutations", 1, "k Metropolis-Hastings steps per reservoir sample per frame", low=0, high=MAX_MUTATIONS,
          note=" per frame", param="mutation.steps"),
-    Knob("mutation_step", 0.05, "random-walk scale in the emitter's (u, v) square (adaptive: per radian of lobe "
-         "width over the emitter's angular size)", low=0.0, high=1.0, param="mutation.step"),
-    Knob("mutation_step_mode", "fixed", "random-walk scale: fixed (mutation_step in uv) | adaptive (from the "
-         "emitter's solid angle and the BSDF lobe's width)", choices=STEP_MODES, param="mutation.step_mode"),
-    Knob("mutation_independent_prob", 0.1, "probability of an independence move", low=0.0, high=1.0,
-         param="mutation.independent_prob"),
+    Knob("mutation_step", 0.05, "fixed random-walk scale: in the emitter's (u, v) square (di), in primary sample "
+         "space (pt)", low=0.0, high=1.0, param="mutation.step"),
+    Knob("mutation_adaptive_step", 0.5, "adaptive random-walk scale (di): the angular step in units of the BSDF "
+         "lobe's width", low=0.0, high=16.0, param="mutation.adaptive_step"),
+    Knob("mutation_step_mode", "adaptive", "random-walk scale: fixed (mutation_step) | adaptive "
+         "(mutation_adaptive_step times the lobe width over the emitter's angular size; di only)",
+         choices=STEP_MODES, param="mutation.step_mode", integrator_defaults={"pt": "fixed"}),
+    Knob("mutation_independent_prob", 0.9, "probability of an independence move (a fresh sample from the light / "
+         "path sampler)", low=0.0, high=1.0, param="mutation.independent_prob", integrator_defaults={"pt": 0.1}),
     Knob("mutation_hop_prob", 0.0, "probability of a triangle hop (experiments; needs the area Jacobian)",
          low=0.0, high=1.0, param="mutation.hop_prob"),
     Knob("mutation_visibility", True, "include visibility in the mutation target (a shadow ray per step); needed "

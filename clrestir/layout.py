@@ -334,13 +334,16 @@ MUTATION_PARAMS = _s(
     "MCMC mutations (passes/di/mutate.cl, and the on-read chains of spatial_reuse_mutate; "
     "kernel argument `mutation`; kernels/restir/di/mutation.h).",
     ("steps", "uint", "k: Metropolis-Hastings steps per reservoir sample"),
-    ("step", "float", "random-walk step size in the emitter's (u,v) square"),
+    ("step", "float", "fixed random-walk scale: in the emitter's (u,v) square (DI), in primary sample space (PT)"),
+    ("adaptive_step", "float", "adaptive random walk (DI): angular step in units of the BSDF lobe's width "
+     "(kernels/restir/di/mutation.h mutation_walk_scale)"),
     ("independent_prob", "float", "probability of an independence move (fresh light sample)"),
     ("hop_prob", "float", "probability of a triangle hop: same (u,v) on a uniformly chosen emissive triangle"),
     ("visibility", "uint", "1: the mutation target includes visibility (one shadow ray per step)"),
     ("step_kernel", "uint", "CLR_STEP_GAUSSIAN or CLR_STEP_EXPONENTIAL"),
     ("read_target", "uint", "on-read mutation: CLR_READ_TARGET_NEIGHBOR or _RECEIVER, | CLR_READ_CANONICAL"),
-    ("step_mode", "uint", "CLR_STEP_MODE_FIXED (walk scale = step) or CLR_STEP_MODE_ADAPTIVE (kernels/restir/di/mutation.h)"),
+    ("step_mode", "uint", "CLR_STEP_MODE_FIXED (walk scale = step) or CLR_STEP_MODE_ADAPTIVE (scale from adaptive_step; "
+     "kernels/restir/di/mutation.h)"),
 )
 
 PATH_PARAMS = _s(

@@ -22,15 +22,45 @@ def _validate(self) -> "RenderSettings":
     return self
 
 
+class _IntegratorDefault:
+    """Field default of a knob whose default depends on the integrator
+    (``Knob.integrator_defaults``): replaced in __post_init__ by the default for the
+    settings' own ``integrator``."""
+
+    def __repr__(self):
+        return "<the integrator's default>"
+
+
+INTEGRATOR_DEFAULT = _IntegratorDefault()
+_BY_INTEGRATOR = tuple(k for k in knobs.KNOBS if k.integrator_defaults)
+
+
+def _post_init(self) -> None:
+    # Which fields took their integrator's default: replace() re-resolves those when
+    # it changes the integrator (RenderSettings(integrator="pt") and
+    # RenderSettings().replace(integrator="pt") are the same settings).
+    unset = set()
+    for k in _BY_INTEGRATOR:
+        if getattr(self, k.name) is INTEGRATOR_DEFAULT:
+            setattr(self, k.name, k.default_for(self.integrator))
+            unset.add(k.name)
+    self._integrator_defaulted = frozenset(unset)
+
+
 def _replace(self, **changes) -> "RenderSettings":
-    return dataclasses.replace(self, **changes)
+    keep = {n: INTEGRATOR_DEFAULT for n in getattr(self, "_integrator_defaulted", ()) if n not in changes}
+    return dataclasses.replace(self, **keep, **changes)
+
+
+def _field(k):
+    default = INTEGRATOR_DEFAULT if k.integrator_defaults else k.default
+    return (k.name, object if k.default is None else type(k.default), field(default=default, metadata={"help": k.help}))
 
 
 RenderSettings = dataclasses.make_dataclass(
     "RenderSettings",
-    [(k.name, object if k.default is None else type(k.default), field(default=k.default, metadata={"help": k.help}))
-     for k in knobs.KNOBS],
-    namespace={"validate": _validate, "replace": _replace, "__module__": __name__},
+    [_field(k) for k in knobs.KNOBS],
+    namespace={"validate": _validate, "replace": _replace, "__post_init__": _post_init, "__module__": __name__},
 )
 RenderSettings.__doc__ = """Knobs of the ReSTIR DI pipeline, one field per row of ``clrestir.knobs.KNOBS``
 (default, limits, and the meaning, unit and cost in each field's ``help``, which the CLI

@@ -177,6 +177,7 @@ class Toy:
         m = layout.MUTATION_PARAMS.zeros(1)
         m["steps"] = steps
         m["step"] = knobs.get("step", 0.1)
+        m["adaptive_step"] = knobs.get("step", 0.1)  # "step" is the walk's scale in whichever mode the toy runs
         m["independent_prob"] = knobs.get("independent_prob", 0.0)
         m["hop_prob"] = knobs.get("hop_prob", 0.0)
         m["step_kernel"] = C["CLR_STEP_EXPONENTIAL"] if knobs.get("exponential") else C["CLR_STEP_GAUSSIAN"]

@@ -258,7 +258,8 @@ def test_mutation_scene_unbiased(cornell):
     cv = ref_l_se * np.sqrt(2048) / np.maximum(ref_l, 1e-30)
     tested = (cv < MAX_CV) | (ref_l_se == 0)
     assert tested.mean() > 0.8, f"only {tested.mean():.0%} of the pixels are testable"
-    knobs = dict(mutations=3, mutation_independent_prob=0.3, mutation_hop_prob=0.2, mutation_step=0.1)
+    knobs = dict(mutations=3, mutation_independent_prob=0.3, mutation_hop_prob=0.2, mutation_step=0.1,
+                 mutation_step_mode="fixed")
     good, acc = restir_seed_means(r, **knobs)
     ok, detail, mde = scene_decisions(good, ref_l, ref_l_se, tested, ALPHA)
     assert ok, detail
@@ -285,7 +286,7 @@ def test_mutation_acceptance_rate_falls_with_step(cornell):
         per_seed = []
         for seed in range(4):
             r.set_settings(r.settings.replace(seed=7 + seed, mutations=2, mutation_independent_prob=0.0,
-                                              mutation_hop_prob=0.0, mutation_step=step))
+                                              mutation_hop_prob=0.0, mutation_step=step, mutation_step_mode="fixed"))
             acc = []
             r.render(frames=2, on_frame=lambda fr: acc.append(fr.acceptance_rate))
             assert all(a is not None for a in acc)

@@ -64,7 +64,7 @@ def test_adaptive_scale_differs_from_fixed(toy, start):
     assert adaptive > 1.3 * fixed, f"mean move: fixed {fixed:.4f}, adaptive {adaptive:.4f}"
 
 
-ADAPTIVE_CHAIN = dict(mutations=3, mutation_step_mode="adaptive", mutation_step=0.5, mutation_independent_prob=0.3)
+ADAPTIVE_CHAIN = dict(mutations=3, mutation_step_mode="adaptive", mutation_adaptive_step=0.5, mutation_independent_prob=0.3)
 
 
 @pytest.mark.parametrize("placement", ["after-temporal", "on-read"])

@@ -31,7 +31,8 @@ from test_restir_unbiased import _rejected_blocks, setup  # noqa: F401  (setup i
 #: several steps per copy with independence and hop moves: the chain moves far, so a
 #: wrong stationary density or W update shows; the moves themselves are the mutation
 #: pass's (tests/di/test_mutation.py tests each one's invariance on its own).
-CHAIN = dict(mutations=3, mutation_independent_prob=0.3, mutation_hop_prob=0.1, mutation_step=0.1)
+CHAIN = dict(mutations=3, mutation_independent_prob=0.3, mutation_hop_prob=0.1, mutation_step=0.1,
+             mutation_step_mode="fixed")
 #: on-read-receiver restricts its chain to p-hat_i > 0, which is input i's support only
 #: without visibility-aware reuse (clrestir.knobs.bias_status): pinned visibility-free.
 VIS_FREE = dict(temporal_visibility=False, spatial_visibility=False)

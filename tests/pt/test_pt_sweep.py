@@ -193,8 +193,8 @@ def test_pt_sweep_and_covariance_cli_run(tmp_path, oidn):
 
 
 def _alternatives(k: knobs.Knob) -> list:
-    """Valid values of knob ``k`` other than its default: a far one and a near one."""
-    d = k.default
+    """Valid values of knob ``k`` other than its default under pt: a far one and a near one."""
+    d = k.default_for("pt")
     if isinstance(d, bool):
         return [not d]
     if k.choices is not None:

@@ -24,12 +24,12 @@
  *       the Jacobian A cancels: a = min(1, p-hat_A(y) / p-hat_A(x)).
  *       Scale s (mutation_walk_scale): fixed, s = step; or adaptive, s = s(sp, i) a
  *       function of the shading point and the *triangle* i only, never of (u, v):
- *           s = clamp(step * w(sp) / theta_i(sp), CLR_MUTATION_SCALE_MIN, CLR_MUTATION_SCALE_MAX),
+ *           s = clamp(adaptive_step * w(sp) / theta_i(sp), CLR_MUTATION_SCALE_MIN, CLR_MUTATION_SCALE_MAX),
  *       theta_i = sqrt(Omega_i), Omega_i = A_i |cos theta_c| / d_c^2 the solid angle of
  *       triangle i seen from sp, taken at its centroid c (capped at 2 pi), and w the
  *       BSDF lobe's angular width in radians (1 for Lambert; GGX: 2 alpha, mixed with 1
  *       by the specular lobe's sampling probability). A uv offset s moves the light
- *       point by about s theta_i radians as seen from sp, so `step` is the walk's
+ *       point by about s theta_i radians as seen from sp, so `adaptive_step` is the walk's
  *       angular step in units of the lobe width: the target varies over about one
  *       lobe width, and a walk scaled to it neither stalls (tiny steps on a flat
  *       target) nor is always rejected (huge steps on a peaked one). Why this keeps
@@ -171,7 +171,8 @@
 
 typedef struct {
     uint steps;             /* k: MH steps per sample */
-    float step;             /* random-walk scale in the unit (u, v) square */
+    float step;             /* fixed random-walk scale in the unit (u, v) square */
+    float adaptive_step;    /* adaptive walk: angular step in units of the BSDF lobe's width */
     float independent_prob; /* probability of an independence move */
     float hop_prob;         /* probability of a triangle hop */
     uint step_kernel;       /* CLR_STEP_GAUSSIAN or CLR_STEP_EXPONENTIAL */
@@ -186,6 +187,7 @@ inline MutationConfig mutation_config(__global const FrameParams* p, __global co
     MutationConfig c;
     c.steps = mut->steps;
     c.step = mut->step;
+    c.adaptive_step = mut->adaptive_step;
     c.independent_prob = mut->independent_prob;
     c.hop_prob = mut->hop_prob;
     c.step_kernel = mut->step_kernel;
@@ -282,7 +284,7 @@ inline float mutation_walk_scale(MutationConfig cfg, ShadingPoint sp, __global c
     float d2 = fmax(dot(d, d), CLR_MIN_DIST2);
     /* Omega = A |cos theta_c| / d^2, |cos theta_c| = |n . d| / |d| */
     float omega = fmin(L.area * fabs(dot(n, d)) * rsqrt(d2) / d2, CLR_TWO_PI);
-    float s = cfg.step * mutation_lobe_width(sp) / sqrt(omega); /* +Inf or NaN for omega = 0 */
+    float s = cfg.adaptive_step * mutation_lobe_width(sp) / sqrt(omega); /* +Inf or NaN for omega = 0 */
     return (s < CLR_MUTATION_SCALE_MAX) ? fmax(s, CLR_MUTATION_SCALE_MIN) : CLR_MUTATION_SCALE_MAX;
 }
 
