@@ -48,3 +48,41 @@ def test_knob_rows_name_existing_parameter_fields(monkeypatch):
     monkeypatch.setattr(knobs, "KNOBS", knobs.KNOBS[:-1] + (twice,))
     with pytest.raises(ValueError, match="knobs spatial_radius and bogus both fill spatial.radius"):
         knobs._check_targets()
+
+
+def test_integrator_defaults_follow_the_settings_integrator(tmp_path):
+    """A knob with Knob.integrator_defaults takes the default of the settings' own
+    integrator, however the settings were made (constructor, replace, scene file, CLI),
+    and a value set explicitly is kept. The control: dataclasses.replace, which does
+    not re-resolve, carries di's defaults into pt settings (the reason the CLI uses
+    replace())."""
+    import dataclasses
+
+    from click.testing import CliRunner
+
+    from clrestir.cli.main import cli
+    from clrestir.settings import settings_from_dict
+
+    by_integrator = [k for k in knobs.KNOBS if k.integrator_defaults]
+    assert {k.name for k in by_integrator} >= {"mutation_step_mode", "mutation_independent_prob"}
+    for k in by_integrator:
+        di, pt = k.default_for("di"), k.default_for("pt")
+        assert di != pt, k.name
+        assert getattr(RenderSettings(), k.name) == di
+        assert getattr(RenderSettings(integrator="pt"), k.name) == pt
+        assert getattr(RenderSettings().replace(integrator="pt"), k.name) == pt
+        assert getattr(RenderSettings(integrator="pt").replace(integrator="di"), k.name) == di
+        assert getattr(settings_from_dict({"integrator": "pt"}), k.name) == pt
+        # negative control: dataclasses.replace keeps the resolved di value
+        assert getattr(dataclasses.replace(RenderSettings(), integrator="pt"), k.name) == di
+    # explicit values survive a change of integrator
+    s = RenderSettings(mutation_independent_prob=0.3).replace(integrator="pt")
+    assert s.mutation_independent_prob == 0.3 and s.mutation_step_mode == "fixed"
+    # the CLI: pt with the default mutation knobs renders (di's adaptive walk would be refused)
+    out = tmp_path / "pt.exr"
+    res = CliRunner().invoke(cli, ["render", "cornell-box", "--integrator", "pt", "--frames", "1",
+                                   "--resolution", "8x8", "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    res = CliRunner().invoke(cli, ["render", "cornell-box", "--integrator", "pt", "--frames", "1",
+                                   "--resolution", "8x8", "--mutation-step-mode", "adaptive", "-o", str(out)])
+    assert res.exit_code == 2 and "mutation-step-mode" in res.output
