@@ -39,6 +39,8 @@ MAX_SPATIAL_ROUNDS = 16
 MUTATION_PLACEMENTS = ("after-temporal", "before-temporal", "after-spatial", "on-read", "on-read-receiver",
                        "on-read-all")
 INF = float("inf")
+#: light_sampler: the source of light candidates (kernels/scene/light_bvh.h).
+LIGHT_SAMPLERS = {"power": CONSTANTS["CLR_LIGHT_SAMPLER_POWER"], "bvh": CONSTANTS["CLR_LIGHT_SAMPLER_BVH"]}
 #: The integrators a renderer can run (clrestir.integrators.INTEGRATORS maps each to its class).
 INTEGRATORS = ("di", "pt")
 
@@ -177,6 +179,10 @@ KNOBS: tuple[Knob, ...] = (
          param=("temporal.normal_threshold", "spatial.normal_threshold")),
     Knob("depth_threshold", 0.1, "reuse needs |d_q - d_r| <= this * d_q", low=0.0, high=INF,
          param=("temporal.depth_threshold", "spatial.depth_threshold")),
+    Knob("light_sampler", "power", "which light the light candidates, the mutation's independence move and the DI "
+         "reference draw: power (alias table over emitted power) | bvh (light-bounds BVH: pmf by distance and "
+         "orientation at the shading point; costs ~log2(lights) bound evaluations per sample); DI only",
+         choices=LIGHT_SAMPLERS, param="params.light_sampler"),
     Knob("pixel_filter", "box", "box (mean over the pixel's area: jittered primary rays) | centre (one ray "
          "through the pixel centre)", choices=PIXEL_FILTERS, param="params.pixel_filter"),
     Knob("max_depth", 3, "path integrators (pt, reference --integrator path): longest path, in segments from the "
@@ -255,6 +261,9 @@ def validate(values: dict) -> None:
         raise ClrestirError("initial-light-candidates + initial-bsdf-candidates must be >= 1")
     if values["mutation_independent_prob"] + values["mutation_hop_prob"] > 1.0:
         raise ClrestirError("mutation-independent-prob + mutation-hop-prob must be <= 1")
+    if values["light_sampler"] != "power" and values["integrator"] != "di":
+        raise ClrestirError(f"light-sampler: {values['light_sampler']} is implemented for --integrator di only; "
+                            f"use light-sampler power with {values['integrator']}")
 
 
 def param_values(settings, features) -> dict:

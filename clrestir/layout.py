@@ -181,6 +181,20 @@ ALIAS_ENTRY = _s(
     ("pad", "uint", "padding"),
 )
 
+LIGHT_BVH_NODE = _s(
+    "LightBvhNode",
+    "A node of the light-bounds BVH (light_sampler bvh; clrestir.lights.build_light_bvh, "
+    "kernels/scene/light_bvh.h): nodes 0 .. L-1 are the leaves, node i = light i; the "
+    "internal nodes follow, the root at L (at 0 when L = 1).",
+    ("bmin", "float4", "bounding box min corner; w = phi, the importance scale (sum over the subtree)"),
+    ("bmax", "float4", "bounding box max corner; w = cos(theta_o), the normal cone's half-angle"),
+    ("axis", "float4", "normal cone axis (unit); w = cos(theta_e), the emission spread beyond the cone"),
+    ("left", "int", "internal: first child's node index; leaf: -1"),
+    ("right", "int", "internal: second child's node index; leaf: -1"),
+    ("trail", "uint", "leaf: the path from the root, bit d = 1 where level d takes `right`"),
+    ("flags", "uint", "bits 0-7: the leaf's depth; CLR_LIGHT_BVH_TWO_SIDED: the cone is mirrored too"),
+)
+
 MUTATION_STATS = _s(
     "MutationStats",
     "The mutation pass's per-frame counts as 64-bit numbers in two uint words each "
@@ -293,6 +307,10 @@ FRAME_PARAMS = _s(
     ("pixel_filter", "uint", "CLR_PIXEL_FILTER_BOX (jittered primary rays) or CLR_PIXEL_FILTER_CENTRE"),
     ("jitter", "float2", "box filter: this frame's Halton point in [0,1)^2, rotated per pixel into its ray's offset (scene/camera.h)"),
     ("prev_jitter", "float2", "box filter: the previous frame's Halton point (its G-buffer's offsets)"),
+    ("light_sampler", "uint", "CLR_LIGHT_SAMPLER_POWER (alias table) or CLR_LIGHT_SAMPLER_BVH (light-bounds BVH)"),
+    ("pad0", "uint", "padding"),
+    ("pad1", "uint", "padding"),
+    ("pad2", "uint", "padding"),
 )
 
 # Per-stage structs (RTXDI's ReSTIRDIParameters.h has one per stage): each pass kernel
@@ -393,6 +411,7 @@ STRUCTS: tuple[Struct, ...] = (
     MATERIAL,
     LIGHT,
     ALIAS_ENTRY,
+    LIGHT_BVH_NODE,
     MUTATION_STATS,
     SURFACE,
     RESERVOIR,
@@ -432,6 +451,11 @@ CONSTANTS = {
     "CLR_LIGHT_POINT": 1,
     "CLR_LIGHT_SPOT": 2,
     "CLR_LIGHT_DOUBLE_SIDED": 1,
+    # light_sampler knob (FrameParams.light_sampler) and LightBvhNode.flags
+    "CLR_LIGHT_SAMPLER_POWER": 0,
+    "CLR_LIGHT_SAMPLER_BVH": 1,
+    "CLR_LIGHT_BVH_TWO_SIDED": 256,
+    "CLR_LIGHT_BVH_DEPTH_MASK": 255,
     "CLR_MATERIAL_DOUBLE_SIDED": 1,
     # BSDF kinds (Material.bsdf). The kernels are built with CLR_BSDF_KINDS, the bit
     # mask sum(1 << kind) of the kinds the scene's materials use.
@@ -456,7 +480,9 @@ CONSTANTS = {
     "CLR_TEST_ADAPTIVE_AT_STATE": 64,  # adaptive walk scale from the current point, without the Hastings ratio
     "CLR_TEST_PATH_NO_MIS": 1 << 12,  # path reference: light and BSDF strategies both weighted 1 (direct light counted twice)
     "CLR_TEST_PATH_EXTRA_NEE": 1 << 13,  # path reference: NEE also at the last vertex (paths of max_depth + 1 segments)
-    "CLR_TEST_VIS_TARGET_ONLY": 128,  # visibility-aware GRIS: V in the receiver's target, not in the MIS weights
+    "CLR_TEST_VIS_TARGET_ONLY": 128,
+    "CLR_TEST_BVH_POWER_PDF": 1 << 10,  # light_sampler bvh: light_sampler_pdf reports light_at's power pdf (MIS and Hastings ratios wrong)
+    "CLR_LIGHT_SAMPLER_BVH_POWER_PDF": 2,  # the sampler code of that negative control (kernels/scene/light_bvh.h)  # visibility-aware GRIS: V in the receiver's target, not in the MIS weights
     "CLR_RES_VISIBLE": 1,  # Reservoir.flags bit: `target` is p-hat * V at the owner (V = 1 was traced)
     "CLR_READ_TARGET_NEIGHBOR": 0,
     "CLR_READ_TARGET_RECEIVER": 1,

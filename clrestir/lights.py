@@ -257,3 +257,257 @@ def light_kinds_mask(lights: np.ndarray) -> int:
     for kind in np.unique(lights["kind"]) if lights.size else ():
         mask |= KIND_BITS[int(kind)]
     return mask
+
+
+# --------------------------------------------------------------------------------------
+# Light-bounds BVH (light_sampler = bvh; kernels/scene/light_bvh.h)
+#
+# The design of Conty Estevez & Kulla 2018 ("Importance sampling of many lights with
+# adaptive tree splitting") as in pbrt-v4's BVHLightSampler: every node bounds its
+# lights by a box, a total "power" phi, a cone of normals (axis, theta_o) and the
+# spread theta_e of emission beyond it; the importance of a node at a shading point
+# (x, n) is an estimate of the light it sends there that is 0 only where every light
+# below it sends none (see ``light_bvh_importance``). Traversal picks a child with
+# probability proportional to its importance, so the pmf of a light is the product of
+# the choices on its path. Built here in float64 numpy, stored in float32.
+#
+# The tree: lights sorted along a Morton curve of their box centres (orientation as
+# the last key bits), split at the middle of each range, so the depth is
+# ceil(log2 L) (<= 32: the leaf's path fits LightBvhNode.trail). A simplification of
+# pbrt's SAOH build (cost of area and orientation per split), which groups by
+# orientation earlier; it costs quality, never correctness.
+
+#: Conservative margin of the cosine tests of ``light_bvh_importance`` (device and
+#: oracle): a subtree is culled only when the bound misses by more than this in
+#: cosine, far above the float32 rounding of the stored bounds (~1e-7) and of the
+#: device's own arithmetic, so rounding never culls a light that emits towards x.
+LIGHT_BVH_COS_MARGIN = 1e-3
+
+
+def _cone_union(wa, ta, wb, tb):
+    """Smallest-ish cone (axis, half-angle) containing cones (wa, ta) and (wb, tb),
+    vectorised over rows (pbrt-v4's DirectionCone Union, then widened so that both
+    inputs are contained whatever the rounding)."""
+    wa, wb = np.asarray(wa, np.float64), np.asarray(wb, np.float64)
+    ta, tb = np.asarray(ta, np.float64), np.asarray(tb, np.float64)
+    td = np.arccos(np.clip(np.sum(wa * wb, axis=1), -1.0, 1.0))
+    w, t = wa.copy(), ta.copy()
+    b_in = np.minimum(td + ta, np.pi) <= tb
+    w[b_in], t[b_in] = wb[b_in], tb[b_in]
+    a_in = np.minimum(td + tb, np.pi) <= ta
+    mix = ~(a_in | b_in)
+    if np.any(mix):
+        t_new = 0.5 * (ta[mix] + td[mix] + tb[mix])
+        k = np.cross(wa[mix], wb[mix])
+        kn = np.linalg.norm(k, axis=1)
+        deg = kn < 1e-12  # opposite axes: any perpendicular axis of rotation
+        if np.any(deg):
+            a = wa[mix][deg]
+            alt = np.where(np.abs(a[:, :1]) < 0.9, np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]]))
+            k[deg] = np.cross(a, alt)
+            kn[deg] = np.linalg.norm(k[deg], axis=1)
+        k /= kn[:, None]
+        rot = t_new - ta[mix]
+        wn = wa[mix] * np.cos(rot)[:, None] + np.cross(k, wa[mix]) * np.sin(rot)[:, None]
+        wn /= np.linalg.norm(wn, axis=1, keepdims=True)
+        # widen to contain both inputs exactly as computed (rounding of the rotation)
+        ca = np.arccos(np.clip(np.sum(wn * wa[mix], axis=1), -1, 1)) + ta[mix]
+        cb = np.arccos(np.clip(np.sum(wn * wb[mix], axis=1), -1, 1)) + tb[mix]
+        w[mix], t[mix] = wn, np.maximum(t_new, np.maximum(ca, cb))
+    full = (ta >= np.pi) | (tb >= np.pi) | (t >= np.pi)
+    t[full] = np.pi
+    return w, np.minimum(t, np.pi)
+
+
+def light_leaf_bounds(lights: np.ndarray):
+    """Per-light bounds (float64): bmin, bmax (L, 3), phi (L,), axis (L, 3), theta_o,
+    theta_e (L,), two_sided (L,) bool.
+
+    phi is the light's luminance intensity scale in W/sr: L A for an emissive triangle
+    (its intensity along the normal; both sides the same when double-sided), I for a
+    point or spot light, so that phi cos / d^2 is an irradiance in the same unit for
+    every kind. Cones: a one-sided triangle emits into the hemisphere of its normal
+    (theta_o = 0, theta_e = pi/2), a double-sided one into both (the mirrored cone,
+    flag two_sided); a point light everywhere (theta_o = pi); a spot inside its outer
+    cone (theta_o = outer, theta_e = 0).
+    """
+    n = lights.size
+    kind = lights["kind"]
+    p = [np.asarray(lights[f][:, :3], np.float64) for f in ("p0", "p1", "p2")]
+    tri = kind == _C["CLR_LIGHT_TRIANGLE"]
+    spot = kind == _C["CLR_LIGHT_SPOT"]
+    bmin = np.where(tri[:, None], np.minimum(np.minimum(p[0], p[1]), p[2]), p[0])
+    bmax = np.where(tri[:, None], np.maximum(np.maximum(p[0], p[1]), p[2]), p[0])
+    lum = luminance(np.maximum(np.asarray(lights["emission"][:, :3], np.float64), 0.0))
+    phi = np.where(tri, lum * np.asarray(lights["area"], np.float64), lum)
+    axis = np.zeros((n, 3))
+    axis[:, 2] = 1.0
+    normal = np.stack([lights["p0"][:, 3], lights["p1"][:, 3], lights["p2"][:, 3]], axis=1).astype(np.float64)
+    axis[tri] = normal[tri]
+    axis[spot] = p[1][spot]
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    theta_o = np.full(n, np.pi)
+    theta_o[tri] = 0.0
+    theta_o[spot] = np.arccos(np.clip(np.asarray(lights["p1"][spot, 3], np.float64), -1, 1))
+    theta_e = np.where(spot, 0.0, 0.5 * np.pi)
+    two_sided = tri & ((lights["flags"] & _C["CLR_LIGHT_DOUBLE_SIDED"]) != 0)
+    return bmin, bmax, phi, axis, theta_o, theta_e, two_sided
+
+
+def _morton_keys(centre, axis):
+    """64-bit sort keys: a 10-bit-per-axis Morton code of the centre in the lights'
+    bounding box, then 3 bits of the axis' octant (orientation breaks ties last)."""
+    lo, hi = centre.min(axis=0), centre.max(axis=0)
+    q = np.clip(((centre - lo) / np.where(hi > lo, hi - lo, 1.0) * 1023.0).astype(np.int64), 0, 1023)
+    code = np.zeros(centre.shape[0], np.int64)
+    for bit in range(9, -1, -1):
+        for a in range(3):
+            code = (code << 1) | ((q[:, a] >> bit) & 1)
+    octant = ((axis[:, 0] > 0).astype(np.int64) << 2) | ((axis[:, 1] > 0).astype(np.int64) << 1) | (axis[:, 2] > 0)
+    return (code << 3) | octant
+
+
+def build_light_bvh(lights: np.ndarray) -> np.ndarray:
+    """The light-bounds BVH (``layout.LIGHT_BVH_NODE``) over a Light table: 2L - 1
+    nodes, leaf i = light i, internal nodes from L on in breadth-first order (root L;
+    a single light is its own root). An empty table gives one zero node (never read:
+    light_count = 0 samples nothing)."""
+    n = lights.size
+    nodes = layout.LIGHT_BVH_NODE.zeros(max(2 * n - 1, 1))
+    nodes["left"] = nodes["right"] = -1
+    if n == 0:
+        return nodes
+    bmin, bmax, phi, axis, theta_o, theta_e, two = light_leaf_bounds(lights)
+    total = phi.sum()
+    if not (np.isfinite(total) and total > 0):
+        raise ValueError("light powers must be finite with a positive sum")
+    m = 2 * n - 1
+    B0, B1 = np.zeros((m, 3)), np.zeros((m, 3))
+    PHI, AX, TO, TE = np.zeros(m), np.zeros((m, 3)), np.zeros(m), np.zeros(m)
+    TWO = np.zeros(m, bool)
+    B0[:n], B1[:n], PHI[:n], AX[:n], TO[:n], TE[:n], TWO[:n] = bmin, bmax, phi / total, axis, theta_o, theta_e, two
+    left, right = np.full(m, -1, np.int64), np.full(m, -1, np.int64)
+    trail, depth = np.zeros(m, np.int64), np.zeros(m, np.int64)
+
+    order = np.argsort(_morton_keys(0.5 * (bmin + bmax), axis), kind="stable")
+    # breadth-first: ranges [a, b) of `order` of the current level's internal nodes
+    levels = []
+    if n > 1:
+        a, b, ids = np.array([0]), np.array([n]), np.array([n])
+        next_id, d = n + 1, 0
+        while a.size:
+            levels.append(ids)
+            mid = a + (b - a + 1) // 2
+            kids = []
+            for lo, hi, side in ((a, mid, 0), (mid, b, 1)):
+                leaf = hi - lo == 1
+                cid = np.empty(lo.size, np.int64)
+                cid[leaf] = order[lo[leaf]]
+                cnt = int(np.count_nonzero(~leaf))
+                cid[~leaf] = np.arange(next_id, next_id + cnt)
+                next_id += cnt
+                (left if side == 0 else right)[ids] = cid
+                trail[cid] = trail[ids] | (side << d)
+                depth[cid] = d + 1
+                kids.append((lo[~leaf], hi[~leaf], cid[~leaf]))
+            a = np.concatenate([kids[0][0], kids[1][0]])
+            b = np.concatenate([kids[0][1], kids[1][1]])
+            ids = np.concatenate([kids[0][2], kids[1][2]])
+            d += 1
+        assert next_id == m and d <= 32
+    for ids in reversed(levels):  # children before parents
+        l, r = left[ids], right[ids]
+        B0[ids], B1[ids] = np.minimum(B0[l], B0[r]), np.maximum(B1[l], B1[r])
+        PHI[ids] = PHI[l] + PHI[r]
+        AX[ids], TO[ids] = _cone_union(AX[l], TO[l], AX[r], TO[r])
+        TE[ids] = np.maximum(TE[l], TE[r])
+        TWO[ids] = TWO[l] | TWO[r]
+    nodes["bmin"] = layout.pack_float4(B0, PHI)
+    nodes["bmax"] = layout.pack_float4(B1, np.cos(TO))
+    nodes["axis"] = layout.pack_float4(AX, np.cos(TE))
+    nodes["left"], nodes["right"] = left, right
+    nodes["trail"] = trail
+    nodes["flags"] = depth | np.where(TWO, _C["CLR_LIGHT_BVH_TWO_SIDED"], 0)
+    return nodes
+
+
+def light_bvh_root(count: int) -> int:
+    """Root node index of a light BVH over ``count`` lights (the device's rule)."""
+    return count if count > 1 else 0
+
+
+def light_bvh_importance(nodes: np.ndarray, x, n, use_normal: bool = True) -> np.ndarray:
+    """Importance (float64) of every node at shading point x with geometric normal n
+    (unit, the side light arrives from): the numpy oracle of the device's
+    light_bvh_importance (kernels/scene/light_bvh.h), with the same margins.
+
+        I = phi * cos(theta_p)' * cos(theta_i)' / max(d^2, r^2),
+    d the distance from x to the box centre, r the box's bounding-sphere radius,
+    theta_b the half-angle of that sphere seen from x (pi when x is inside it),
+    theta_p = max(0, theta_w - theta_o - theta_b) the least angle between the cone and a
+    direction from the box to x (theta_w: from the axis, mirrored when two-sided),
+    theta_i = max(0, angle(n, centre - x) - theta_b) the least angle between n and a
+    direction to the box. Zero when theta_p exceeds theta_e or theta_i exceeds pi/2 by
+    more than the margin (no light below emits towards x, or all are below x's
+    horizon, where the DI integrand is 0); otherwise each cosine factor is
+    max(cos, 0) + margin, so a light that might reach x keeps a positive pmf.
+    ``use_normal = False`` drops the theta_i factor (a negative control for tests).
+    """
+    x = np.asarray(x, np.float64)
+    nn = np.asarray(n, np.float64)
+    b0 = nodes["bmin"][:, :3].astype(np.float64)
+    b1 = nodes["bmax"][:, :3].astype(np.float64)
+    phi = nodes["bmin"][:, 3].astype(np.float64)
+    cos_o = nodes["bmax"][:, 3].astype(np.float64)
+    axis = nodes["axis"][:, :3].astype(np.float64)
+    cos_e = nodes["axis"][:, 3].astype(np.float64)
+    two = (nodes["flags"] & _C["CLR_LIGHT_BVH_TWO_SIDED"]) != 0
+    eps = LIGHT_BVH_COS_MARGIN
+    pc = 0.5 * (b0 + b1)
+    r2 = 0.25 * np.sum((b1 - b0) ** 2, axis=1)
+    d = x - pc
+    d2 = np.sum(d * d, axis=1)
+    inside = d2 <= r2
+    wi = d / np.sqrt(np.maximum(d2, 1e-300))[:, None]
+    cos_b = np.where(inside, -1.0, np.sqrt(np.maximum(0.0, 1.0 - r2 / np.maximum(d2, 1e-300))))
+    sin_b = np.sqrt(np.maximum(0.0, 1.0 - cos_b**2))
+    cos_w = np.sum(axis * wi, axis=1)
+    cos_w = np.where(two, np.abs(cos_w), cos_w)
+    sin_w = np.sqrt(np.maximum(0.0, 1.0 - cos_w**2))
+    sin_o = np.sqrt(np.maximum(0.0, 1.0 - cos_o**2))
+    cos_x = np.where(cos_w >= cos_o, 1.0, cos_w * cos_o + sin_w * sin_o)
+    sin_x = np.where(cos_w >= cos_o, 0.0, sin_w * cos_o - cos_w * sin_o)
+    cos_p = np.where(cos_x >= cos_b, 1.0, cos_x * cos_b + sin_x * sin_b)
+    cos_i = -np.sum(nn * wi, axis=1)
+    sin_i = np.sqrt(np.maximum(0.0, 1.0 - cos_i**2))
+    cos_ip = np.where(cos_i >= cos_b, 1.0, cos_i * cos_b + sin_i * sin_b)
+    if not use_normal:
+        cos_ip = np.ones_like(cos_ip)
+    imp = phi * (np.maximum(cos_p, 0.0) + eps) * (np.maximum(cos_ip, 0.0) + eps) / np.maximum(
+        np.maximum(d2, r2), 1e-12)
+    return np.where((cos_p < cos_e - eps) | (cos_ip < -eps), 0.0, imp)
+
+
+def light_bvh_pmf(nodes: np.ndarray, count: int, x, n, use_normal: bool = True) -> np.ndarray:
+    """pmf (float64) of every light at (x, n) under the BVH sampler: the product of
+    the child probabilities along its path, I_child / (I_left + I_right), or
+    phi_child / (phi_left + phi_right) at a node whose children both have importance 0
+    (no light below reaches x: its samples are wasted either way, and this keeps the
+    pmf a distribution over all lights, summing to 1)."""
+    if count == 0:
+        return np.zeros(0)
+    imp = light_bvh_importance(nodes, x, n, use_normal)
+    phi = nodes["bmin"][:, 3].astype(np.float64)
+    prob = np.zeros(nodes.size)
+    root = light_bvh_root(count)
+    prob[root] = 1.0
+    front = np.array([root])
+    while front.size:
+        front = front[nodes["left"][front] >= 0]
+        l, r = nodes["left"][front], nodes["right"][front]
+        s = imp[l] + imp[r]
+        p0 = np.where(s > 0, imp[l] / np.where(s > 0, s, 1.0), phi[l] / (phi[l] + phi[r]))
+        prob[l] = prob[front] * p0
+        prob[r] = prob[front] * (1.0 - p0)
+        front = np.concatenate([l, r])
+    return prob[:count]

@@ -103,8 +103,8 @@ GBUFFER = Pass("gbuffer", "passes/gbuffer.cl", "gbuffer",
                ("nodes", "blocks", "tris", "shading", "materials", *TEXTURES, "surfaces", *COMMON),
                writes=frozenset({"surfaces", "errors"}), optional=frozenset(TEXTURES))
 INITIAL = Pass("initial", "passes/di/initial.cl", "initial_candidates",
-               ("nodes", "blocks", "light_nodes", "light_blocks", "light_tri_light", "lights", "alias", "surfaces",
-                "reservoirs", "initial", *COMMON),
+               ("nodes", "blocks", "light_nodes", "light_blocks", "light_tri_light", "lights", "alias", "light_tree",
+                "surfaces", "reservoirs", "initial", *COMMON),
                writes=frozenset({"reservoirs", "errors"}))
 TEMPORAL = Pass("temporal", "passes/di/temporal.cl", "temporal_reuse",
                 ("lights", "alias", "surfaces", "prev_surfaces", "prev_reservoirs", "reservoirs", "temporal", *COMMON),
@@ -116,7 +116,8 @@ TEMPORAL_VISIBLE = Pass("temporal", "passes/di/temporal.cl", "temporal_reuse_vis
                          "reservoirs", "temporal", *COMMON),
                         writes=frozenset({"reservoirs", "errors"}))
 MUTATE = Pass("mutation", "passes/di/mutate.cl", "mutate",
-              ("nodes", "blocks", "lights", "alias", "surfaces", "reservoirs", "stats", "mutation", *COMMON),
+              ("nodes", "blocks", "lights", "alias", "light_tree", "surfaces", "reservoirs", "stats", "mutation",
+               *COMMON),
               writes=frozenset({"reservoirs", "stats", "errors"}))
 SPATIAL = Pass("spatial", "passes/di/spatial.cl", "spatial_reuse",
                ("lights", "alias", "surfaces", "reservoirs", "out", "spatial", *COMMON),
@@ -124,7 +125,8 @@ SPATIAL = Pass("spatial", "passes/di/spatial.cl", "spatial_reuse",
 # Spatial reuse with on-read mutation (mutation_placement on-read*): the same file, a
 # second kernel, so that SPATIAL stays the same code.
 SPATIAL_MUTATE = Pass("spatial", "passes/di/spatial.cl", "spatial_reuse_mutate",
-                      ("nodes", "blocks", "lights", "alias", "surfaces", "reservoirs", "out", "stats", "spatial",
+                      ("nodes", "blocks", "lights", "alias", "light_tree", "surfaces", "reservoirs", "out", "stats",
+                       "spatial",
                        "mutation", *COMMON),
                       writes=frozenset({"out", "stats", "errors"}))
 # Spatial reuse with visibility in its targets (spatial_visibility), without on-read
@@ -137,8 +139,8 @@ SHADE = Pass("shade", "passes/di/shade.cl", "shade",
              writes=frozenset({"image", "errors"}))
 # The reference writes `surfaces` with the box filter: each sample's own primary hit.
 REFERENCE = Pass("reference", "passes/reference.cl", "reference",
-                 ("nodes", "blocks", "tris", "shading", "materials", *TEXTURES, "lights", "alias", "surfaces", "sum",
-                  "sum_sq", "reference", *COMMON),
+                 ("nodes", "blocks", "tris", "shading", "materials", *TEXTURES, "lights", "alias", "light_tree",
+                  "surfaces", "sum", "sum_sq", "reference", *COMMON),
                  writes=frozenset({"surfaces", "sum", "sum_sq", "errors"}), optional=frozenset(TEXTURES))
 
 DI_PASSES = (GBUFFER, INITIAL, TEMPORAL, TEMPORAL_VISIBLE, MUTATE, SPATIAL, SPATIAL_MUTATE, SPATIAL_VISIBLE, SHADE,

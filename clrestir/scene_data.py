@@ -20,7 +20,7 @@ from . import layout
 from .accel import build_bvh, collapse8, leaf_blocks
 from .device import Device
 from .errors import ClrestirError
-from .lights import build_lights, light_kinds_mask
+from .lights import build_light_bvh, build_lights, light_kinds_mask
 from .scene.model import Scene
 
 MF = cl.mem_flags
@@ -141,6 +141,12 @@ class SceneData:
         self.materials = up(mats)
         self.lights = up(lights if len(lights) else layout.LIGHT.zeros(1))
         self.alias = up(alias if len(alias) else layout.ALIAS_ENTRY.zeros(1))
+        # The light-bounds BVH of light_sampler bvh (kernels/scene/light_bvh.h): built for
+        # every scene (numpy, ~0.2 s per 100 k lights), read only when the knob asks.
+        t0 = time.perf_counter()
+        self.light_tree_host = build_light_bvh(lights)
+        self.light_bvh_build_s = time.perf_counter() - t0
+        self.light_tree = up(self.light_tree_host)
         self.light_nodes = up(light_nodes)
         self.light_blocks = up(light_blocks)
         self.light_tri_light = up(light_tri_light)
@@ -154,7 +160,7 @@ class SceneData:
         (clrestir/passes.py); the texture buffers only where the scene has textures."""
         b = {"nodes": self.nodes8, "blocks": self.blocks, "tris": self.tris, "shading": self.shading,
              "materials": self.materials, "lights": self.lights, "alias": self.alias, "light_nodes": self.light_nodes,
-             "light_blocks": self.light_blocks, "light_tri_light": self.light_tri_light}
+             "light_blocks": self.light_blocks, "light_tri_light": self.light_tri_light, "light_tree": self.light_tree}
         if "CLR_TEXTURES" in self.features:
             b.update(texels=self.texels, tex_info=self.tex_info)
         return b

@@ -13,7 +13,7 @@ import pytest
 
 from clrestir import layout, passes
 from clrestir.accel import build_bvh, collapse8, leaf_blocks
-from clrestir.lights import build_lights
+from clrestir.lights import build_light_bvh, build_lights
 from clrestir.metrics import LUMINANCE_WEIGHTS
 from clrestir.scene.model import Material
 from probes import DeclaredPass, upload
@@ -140,7 +140,8 @@ class Toy:
         ctx = device.context
         # the passes' tree: BVH8 nodes and Triangle4 leaf blocks
         self.scene = {"nodes": upload(device, b8.nodes), "blocks": upload(device, leaf_blocks(b8, t32[:, 0], t32[:, 1], t32[:, 2])),
-                      "lights": upload(device, self.lights), "alias": upload(device, self.alias)}
+                      "lights": upload(device, self.lights), "alias": upload(device, self.alias),
+                      "light_tree": upload(device, build_light_bvh(self.lights))}
         # Built like the pipeline, but with the Lambert-only BSDF (the CLR_BSDF_KINDS default).
         self.mutate = DeclaredPass(device, passes.MUTATE, {"CLR_LIGHT_KINDS": 1})
         self.errors = cl.Buffer(ctx, MF.READ_WRITE, 4 * C["CLR_ERR_COUNT"])
@@ -182,6 +183,7 @@ class Toy:
         m["step_kernel"] = C["CLR_STEP_EXPONENTIAL"] if knobs.get("exponential") else C["CLR_STEP_GAUSSIAN"]
         m["step_mode"] = C["CLR_STEP_MODE_ADAPTIVE"] if knobs.get("adaptive") else C["CLR_STEP_MODE_FIXED"]
         p["test_flags"] = knobs.get("test_flags", 0)
+        p["light_sampler"] = C["CLR_LIGHT_SAMPLER_BVH"] if knobs.get("light_sampler") == "bvh" else 0
         m["visibility"] = int(knobs.get("visibility", False))
         rbuf = upload(self.device, res, MF.READ_WRITE)
         cl.enqueue_fill_buffer(q, self.errors, np.uint32(0), 0, 4 * C["CLR_ERR_COUNT"])

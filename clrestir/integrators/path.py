@@ -57,6 +57,9 @@ class PathReference(PassHost):
         per sample; 0, the default, traces every path to ``max_depth``)."""
         if spp < 1:
             raise ClrestirError(f"spp: must be >= 1, got {spp}")
+        if self.settings.light_sampler != "power":
+            raise ClrestirError("light-sampler: bvh is implemented for the DI reference only; the path reference "
+                                "needs light-sampler power")
         if rr_depth < 0:
             raise ClrestirError(f"rr-depth: must be >= 0, got {rr_depth}")
         self._clear_errors()

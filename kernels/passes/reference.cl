@@ -17,6 +17,7 @@
 #include "common/rng.h"
 #include "scene/bvh8.h"
 #include "scene/camera.h"
+#include "scene/light_bvh.h"
 #include "scene/surface.h"
 #include "restir/di/target.h"
 
@@ -26,7 +27,8 @@
 CLR_PASS_KERNEL void reference(__global const Bvh8Node* nodes, __global const Triangle4* blocks,
                         __global const Triangle* tris, __global const TriangleShading* shading,
                         __global const Material* materials CLR_TEXTURE_ARGS, __global const Light* lights,
-                        __global const AliasEntry* alias, __global Surface* surfaces,
+                        __global const AliasEntry* alias, __global const LightBvhNode* light_tree,
+                        __global Surface* surfaces,
                         __global float4* sum, __global float4* sum_sq, __global const ReferenceParams* reference,
                         __global uint* errors, __global const FrameParams* params)
 {
@@ -64,8 +66,10 @@ CLR_PASS_KERNEL void reference(__global const Bvh8Node* nodes, __global const Tr
         }
         float3 L = reference->hide_emitters ? (float3)(0.0f) : le;
         if (sp.valid && params->light_count > 0) {
-            /* light strategy */
-            LightPoint lp = light_sample(lights, alias, params->light_count, rng_next3(&rng));
+            /* light strategy (light_sampler: power, or bvh at (sp.p, sp.ng); lp.pdf is its pdf) */
+            uint ls = light_sampler_mode(params);
+            LightPoint lp = light_sampler_sample(ls, light_tree, lights, alias, params->light_count, sp.p, sp.ng,
+                                                 rng_next3(&rng));
             float3 f = target_rgb(sp, lights, lp);
             float den = lp.pdf + bsdf_pdf_area(sp, lp);
             if (clr_max3(f) > 0.0f && den > 0.0f &&
@@ -84,7 +88,10 @@ CLR_PASS_KERNEL void reference(__global const Bvh8Node* nodes, __global const Tr
                     float2 uv = triangle_unwarp(hit.b1, hit.b2);
                     LightPoint lb = light_at(lights, alias, light, uv.x, uv.y);
                     float3 fb = target_rgb(sp, lights, lb);
-                    float denb = lb.pdf + bsdf_pdf_area(sp, lb);
+                    /* p_l(y_b): the light strategy's pdf of the hit at sp (0 if it cannot
+                     * produce it; the balance weights still sum to 1 at y_b) */
+                    float denb = light_sampler_pdf(ls, light_tree, lights, params->light_count, lb, sp.p, sp.ng) +
+                                 bsdf_pdf_area(sp, lb);
                     if (denb > 0.0f)
                         L += fb / denb; /* the hit itself is the visibility test */
                 }

@@ -54,6 +54,9 @@ def _stationarity(toy, start, steps, **knobs):
 
 MOVES = {
     "independence": (dict(independent_prob=1.0), dict(test_flags=C["CLR_TEST_NO_HASTINGS"])),
+    # the light-bounds BVH as the source (light_sampler bvh); negative control: the
+    # Hastings ratio with the power pdf of light_at for p_src(x)
+    "independence-bvh": (dict(independent_prob=1.0, light_sampler="bvh"), dict(test_flags=C["CLR_TEST_BVH_POWER_PDF"])),
     "hop": (dict(hop_prob=1.0), dict(test_flags=C["CLR_TEST_NO_AREA_JACOBIAN"])),
     "walk-gaussian": (dict(step=0.15), dict(test_flags=C["CLR_TEST_CLAMP_WALK"])),
     "walk-exponential": (dict(step=0.3, exponential=True), None),

@@ -18,13 +18,15 @@
 #include "common/math.h"
 #include "common/rng.h"
 #include "scene/bvh8.h"
+#include "scene/light_bvh.h"
 #include "restir/di/reservoir.h"
 #include "restir/di/target.h"
 
 CLR_PASS_KERNEL void initial_candidates(__global const Bvh8Node* nodes, __global const Triangle4* blocks,
                                  __global const Bvh8Node* light_nodes, __global const Triangle4* light_blocks,
                                  __global const int* light_tri_light, __global const Light* lights,
-                                 __global const AliasEntry* alias, __global const Surface* surfaces,
+                                 __global const AliasEntry* alias, __global const LightBvhNode* light_tree,
+                                 __global const Surface* surfaces,
                                  __global Reservoir* reservoirs, __global const InitialParams* initial,
                                  __global uint* errors, __global const FrameParams* params)
 {
@@ -42,10 +44,13 @@ CLR_PASS_KERNEL void initial_candidates(__global const Bvh8Node* nodes, __global
     Rng rng = rng_init_sub(params->seed, pixel, params->frame, CLR_PASS_INITIAL, sample);
     uint nl = initial->light_candidates, nb = initial->bsdf_candidates;
     float m = (float)(nl + nb);
+    uint ls = light_sampler_mode(params);
 
     for (uint i = 0; i < nl; ++i) {
         float4 u = rng_next4(&rng); /* xyz: the light point, w: the resampling decision */
-        LightPoint lp = light_sample(lights, alias, params->light_count, u.xyz);
+        /* light_sampler: power (alias table) or bvh (pmf at this shading point); lp.pdf is its pdf */
+        LightPoint lp = light_sampler_sample(ls, light_tree, lights, alias, params->light_count,
+                                             sp.p, sp.ng, u.xyz);
         float t = target_of(sp, lights, lp);
         float rnd = u.w;
         if (!(t > 0.0f))
@@ -71,7 +76,10 @@ CLR_PASS_KERNEL void initial_candidates(__global const Bvh8Node* nodes, __global
         float2 uv = triangle_unwarp(hit.b1, hit.b2);
         LightPoint lp = light_at(lights, alias, light, uv.x, uv.y);
         float t = target_of(sp, lights, lp);
-        float p_mix = ((float)nl * lp.pdf + (float)nb * bsdf_pdf_area(sp, lp)) / m;
+        /* the light strategy's pdf of this point at sp: 0 where it cannot produce it
+         * (bvh: a culled subtree), and then the BSDF strategy's weight is 1 */
+        float pl = light_sampler_pdf(ls, light_tree, lights, params->light_count, lp, sp.p, sp.ng);
+        float p_mix = ((float)nl * pl + (float)nb * bsdf_pdf_area(sp, lp)) / m;
         float w = (t > 0.0f && p_mix > 0.0f) ? t / (m * p_mix) : 0.0f;
         reservoir_stream(&r, w, lp.light, lp.u, lp.v, t, rnd);
     }

@@ -17,8 +17,9 @@
  * *accepts. nodes/tris are read only by on-read chains with visibility. */
 inline void spatial_item(__global const Bvh8Node* nodes, __global const Triangle4* tris,
                          __global const Light* lights, __global const AliasEntry* alias,
-                         __global const Surface* surfaces, __global const Reservoir* reservoirs,
-                         __global Reservoir* out, __global uint* errors, __global const FrameParams* params,
+                         __global const LightBvhNode* light_tree, __global const Surface* surfaces,
+                         __global const Reservoir* reservoirs, __global Reservoir* out, __global uint* errors,
+                         __global const FrameParams* params,
                          __global const SpatialParams* spatial, __global const MutationParams* mutation,
                          int on_read, uint* proposals, uint* accepts, uint vis)
 {
@@ -62,6 +63,7 @@ inline void spatial_item(__global const Bvh8Node* nodes, __global const Triangle
         ++n;
     }
     ReadMutation rm = on_read ? read_mutation(params, mutation, pixel, sample, spatial->round) : read_mutation_off();
+    rm.cfg.light_tree = light_tree; /* the chains' independence moves with light_sampler bvh */
     out[item] = gris_combine_mutated(r0, sp, surfaces, reservoirs, nsurf, nres, n, params->cam_origin.xyz, INFINITY,
                                      spatial->mis, lights, alias, params->light_count, &rng, rm, nodes, tris,
                                      proposals, accepts, errors, vis);
@@ -73,7 +75,7 @@ CLR_PASS_KERNEL void spatial_reuse(__global const Light* lights, __global const 
                             __global const FrameParams* params)
 {
     uint proposals = 0u, accepts = 0u;
-    spatial_item(0, 0, lights, alias, surfaces, reservoirs, out, errors, params, spatial, 0, 0, &proposals, &accepts,
+    spatial_item(0, 0, lights, alias, 0, surfaces, reservoirs, out, errors, params, spatial, 0, 0, &proposals, &accepts,
                  0u);
 }
 
@@ -90,7 +92,7 @@ CLR_PASS_KERNEL void spatial_reuse_visible(__global const Bvh8Node* nodes, __glo
                                     __global uint* errors, __global const FrameParams* params)
 {
     uint proposals = 0u, accepts = 0u;
-    spatial_item(nodes, blocks, lights, alias, surfaces, reservoirs, out, errors, params, spatial, 0, 0, &proposals,
+    spatial_item(nodes, blocks, lights, alias, 0, surfaces, reservoirs, out, errors, params, spatial, 0, 0, &proposals,
                  &accepts, gris_vis_mode(1u, params));
 }
 
@@ -99,13 +101,15 @@ CLR_PASS_KERNEL void spatial_reuse_visible(__global const Bvh8Node* nodes, __glo
  * chains' proposals and accepts to *stats once per work-group. */
 CLR_PASS_KERNEL void spatial_reuse_mutate(__global const Bvh8Node* nodes, __global const Triangle4* blocks,
                                    __global const Light* lights, __global const AliasEntry* alias,
-                                   __global const Surface* surfaces, __global const Reservoir* reservoirs,
-                                   __global Reservoir* out, __global MutationStats* stats,
+                                   __global const LightBvhNode* light_tree, __global const Surface* surfaces,
+                                   __global const Reservoir* reservoirs, __global Reservoir* out,
+                                   __global MutationStats* stats,
                                    __global const SpatialParams* spatial, __global const MutationParams* mutation,
                                    __global uint* errors, __global const FrameParams* params)
 {
     uint proposals = 0u, accepts = 0u;
-    spatial_item(nodes, blocks, lights, alias, surfaces, reservoirs, out, errors, params, spatial, mutation, 1, &proposals,
+    spatial_item(nodes, blocks, lights, alias, light_tree, surfaces, reservoirs, out, errors, params, spatial, mutation, 1,
+                 &proposals,
                  &accepts, gris_vis_mode(spatial->visibility, params));
     /* every item reaches the barrier in here (spatial_item returns, never exits) */
     __local uint wg_props[CLR_LOCAL_SIZE], wg_accs[CLR_LOCAL_SIZE];

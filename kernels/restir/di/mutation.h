@@ -160,6 +160,7 @@
 #include "common/rng.h"
 #include "scene/bvh8.h"
 #include "scene/lights.h"
+#include "scene/light_bvh.h"
 #include "restir/di/reservoir.h"
 #include "restir/di/target.h"
 
@@ -179,6 +180,10 @@ typedef struct {
     uint visibility;        /* 1: target includes visibility */
     uint test_flags;        /* CLR_TEST_* negative controls */
     uint light_count;       /* entries in the Light buffer */
+    uint light_sampler;     /* FrameParams.light_sampler: the independence move's source */
+    /* the light BVH (light_sampler bvh): set by the kernel that owns the buffer
+     * (passes/di/mutate.cl, spatial.cl); 0 where no chain samples from it */
+    __global const LightBvhNode* light_tree;
 } MutationConfig;
 
 inline MutationConfig mutation_config(__global const FrameParams* p, __global const MutationParams* mut)
@@ -193,6 +198,8 @@ inline MutationConfig mutation_config(__global const FrameParams* p, __global co
     c.visibility = mut->visibility;
     c.test_flags = p->test_flags;
     c.light_count = p->light_count;
+    c.light_sampler = light_sampler_mode(p);
+    c.light_tree = 0;
     return c;
 }
 
@@ -332,13 +339,17 @@ inline void mutation_chain(Reservoir* r, ShadingPoint sp, ShadingPoint sp2, uint
         LightPoint y;
         float ty, ratio;
         if (c.x < cfg.independent_prob) {
-            y = light_sample(lights, alias, cfg.light_count, q);
+            y = light_sampler_sample(cfg.light_sampler, cfg.light_tree, lights, alias, cfg.light_count, sp.p, sp.ng,
+                                     q);
             if (!(y.pdf > 0.0f))
                 continue;
             ty = target_of(sp, lights, y);
+            /* p_src(x): the same sampler's pdf of the current state at sp (x may come
+             * from a walk or a hop, whose light_at pdf is the power one) */
+            float px = light_sampler_pdf(cfg.light_sampler, cfg.light_tree, lights, cfg.light_count, x, sp.p, sp.ng);
             /* a = p-hat(y) T(y->x) / (p-hat(x) T(x->y)) with T(x->y) = p_src(y):
              * p-hat/p_src is a density ratio in the shared measure (area/counting). */
-            ratio = (cfg.test_flags & CLR_TEST_NO_HASTINGS) ? ty / tx : (ty * x.pdf) / (tx * y.pdf);
+            ratio = (cfg.test_flags & CLR_TEST_NO_HASTINGS) ? ty / tx : (ty * px) / (tx * y.pdf);
         } else if (c.x < cfg.independent_prob + cfg.hop_prob) {
             if (x.delta || ntri == 0u)
                 continue;
@@ -426,6 +437,7 @@ inline ReadMutation read_mutation_off(void)
     m.canonical = 0u;
     m.seed = m.pixel = m.frame = m.sample = 0u;
     m.cfg.steps = 0u;
+    m.cfg.light_tree = 0;
     return m;
 }
 
