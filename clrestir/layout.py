@@ -174,25 +174,33 @@ LIGHT = _s(
 
 ALIAS_ENTRY = _s(
     "AliasEntry",
-    "Walker/Vose alias table over lights, proportional to emitted power.",
+    "Per-light sampling tables: the Walker/Vose alias table over lights, proportional to emitted "
+    "power (column i: threshold, alias), light i's power pmf and its path in the light BVH.",
     ("threshold", "float", "keep this entry if u < threshold, else take alias"),
     ("alias", "uint", "alternative light index"),
     ("pmf", "float", "probability of picking this light (counting measure)"),
-    ("pad", "uint", "padding"),
+    ("bvh_path", "uint", "light_sampler bvh: this light's lanes from the light BVH's root, 2 bits per level from bit 0, under a leading 1 bit that marks the end"),
 )
 
 LIGHT_BVH_NODE = _s(
     "LightBvhNode",
-    "A node of the light-bounds BVH (light_sampler bvh; clrestir.lights.build_light_bvh, "
-    "kernels/scene/light_bvh.h): nodes 0 .. L-1 are the leaves, node i = light i; the "
-    "internal nodes follow, the root at L (at 0 when L = 1).",
-    ("bmin", "float4", "bounding box min corner; w = phi, the importance scale (sum over the subtree)"),
-    ("bmax", "float4", "bounding box max corner; w = cos(theta_o), the normal cone's half-angle"),
-    ("axis", "float4", "normal cone axis (unit); w = cos(theta_e), the emission spread beyond the cone"),
-    ("left", "int", "internal: first child's node index; leaf: -1"),
-    ("right", "int", "internal: second child's node index; leaf: -1"),
-    ("trail", "uint", "leaf: the path from the root, bit d = 1 where level d takes `right`"),
-    ("flags", "uint", "bits 0-7: the leaf's depth; CLR_LIGHT_BVH_TWO_SIDED: the cone is mirrored too"),
+    "An internal node of the 4-wide light-bounds BVH (light_sampler bvh; "
+    "clrestir.lights.build_light_bvh, kernels/scene/light_bvh.h), its four children's "
+    "bounds in lanes x, y, z, w (structure of arrays: one float4 operation bounds all "
+    "four). The root is node 0. An unused lane has phi 0.",
+    ("cx", "float4", "children's bounding-sphere centres, x"),
+    ("cy", "float4", "children's bounding-sphere centres, y"),
+    ("cz", "float4", "children's bounding-sphere centres, z"),
+    ("radius", "float4", "children's bounding-sphere radii (rounded up)"),
+    ("phi", "float4", "children's importance scale: summed luminance intensity (W/sr), normalised to 1 at the root"),
+    ("ax", "float4", "children's normal-cone axes (unit), x"),
+    ("ay", "float4", "children's normal-cone axes, y"),
+    ("az", "float4", "children's normal-cone axes, z"),
+    ("cos_o", "float4", "cos(theta_o), the normal cones' half-angles"),
+    ("sin_o", "float4", "sin(theta_o)"),
+    ("cos_e", "float4", "cos(theta_e), the emission spread beyond the cone"),
+    ("child", "int4", ">= 0: internal node index; < 0: the leaf of light -1 - child"),
+    ("flags", "uint4", "CLR_LIGHT_BVH_TWO_SIDED: the cone is mirrored too (a double-sided emitter below)"),
 )
 
 MUTATION_STATS = _s(
@@ -455,7 +463,6 @@ CONSTANTS = {
     "CLR_LIGHT_SAMPLER_POWER": 0,
     "CLR_LIGHT_SAMPLER_BVH": 1,
     "CLR_LIGHT_BVH_TWO_SIDED": 256,
-    "CLR_LIGHT_BVH_DEPTH_MASK": 255,
     "CLR_MATERIAL_DOUBLE_SIDED": 1,
     # BSDF kinds (Material.bsdf). The kernels are built with CLR_BSDF_KINDS, the bit
     # mask sum(1 << kind) of the kinds the scene's materials use.

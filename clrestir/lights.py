@@ -271,11 +271,12 @@ def light_kinds_mask(lights: np.ndarray) -> int:
 # probability proportional to its importance, so the pmf of a light is the product of
 # the choices on its path. Built here in float64 numpy, stored in float32.
 #
-# The tree: lights sorted along a Morton curve of their box centres (orientation as
-# the last key bits), split at the middle of each range, so the depth is
-# ceil(log2 L) (<= 32: the leaf's path fits LightBvhNode.trail). A simplification of
-# pbrt's SAOH build (cost of area and orientation per split), which groups by
-# orientation earlier; it costs quality, never correctness.
+# The tree is 4-wide, its nodes structure-of-arrays (layout.LIGHT_BVH_NODE): one float4
+# evaluation bounds all four children, and the depth is ceil(log4 L) (<= 15: a light's
+# path fits AliasEntry.bvh_path). Lights are sorted along a Morton curve of their box
+# centres (orientation as the last key bits) and each range is split into quarters. A
+# simplification of pbrt's SAOH build (a cost of area and orientation per split),
+# which groups by orientation earlier: it costs quality, never correctness.
 
 #: Conservative margin of the cosine tests of ``light_bvh_importance`` (device and
 #: oracle): a subtree is culled only when the bound misses by more than this in
@@ -367,147 +368,173 @@ def _morton_keys(centre, axis):
     return (code << 3) | octant
 
 
-def build_light_bvh(lights: np.ndarray) -> np.ndarray:
-    """The light-bounds BVH (``layout.LIGHT_BVH_NODE``) over a Light table: 2L - 1
-    nodes, leaf i = light i, internal nodes from L on in breadth-first order (root L;
-    a single light is its own root). An empty table gives one zero node (never read:
-    light_count = 0 samples nothing)."""
-    n = lights.size
-    nodes = layout.LIGHT_BVH_NODE.zeros(max(2 * n - 1, 1))
-    nodes["left"] = nodes["right"] = -1
-    if n == 0:
-        return nodes
+def build_light_bvh(lights: np.ndarray):
+    """The 4-wide light-bounds BVH over a Light table: ``(nodes, paths)``, nodes of
+    ``layout.LIGHT_BVH_NODE`` (root 0, breadth-first) and every light's path from the
+    root (``AliasEntry.bvh_path``: 2 bits per level from bit 0 under a leading 1). An
+    empty table gives one node without children."""
+    L = lights.size
+    if L == 0:
+        nodes = layout.LIGHT_BVH_NODE.zeros(1)
+        nodes["child"] = -1
+        return nodes, np.zeros(0, np.uint32)
     bmin, bmax, phi, axis, theta_o, theta_e, two = light_leaf_bounds(lights)
     total = phi.sum()
     if not (np.isfinite(total) and total > 0):
         raise ValueError("light powers must be finite with a positive sum")
-    m = 2 * n - 1
-    B0, B1 = np.zeros((m, 3)), np.zeros((m, 3))
-    PHI, AX, TO, TE = np.zeros(m), np.zeros((m, 3)), np.zeros(m), np.zeros(m)
-    TWO = np.zeros(m, bool)
-    B0[:n], B1[:n], PHI[:n], AX[:n], TO[:n], TE[:n], TWO[:n] = bmin, bmax, phi / total, axis, theta_o, theta_e, two
-    left, right = np.full(m, -1, np.int64), np.full(m, -1, np.int64)
-    trail, depth = np.zeros(m, np.int64), np.zeros(m, np.int64)
-
     order = np.argsort(_morton_keys(0.5 * (bmin + bmax), axis), kind="stable")
-    # breadth-first: ranges [a, b) of `order` of the current level's internal nodes
-    levels = []
-    if n > 1:
-        a, b, ids = np.array([0]), np.array([n]), np.array([n])
-        next_id, d = n + 1, 0
-        while a.size:
-            levels.append(ids)
-            mid = a + (b - a + 1) // 2
-            kids = []
-            for lo, hi, side in ((a, mid, 0), (mid, b, 1)):
-                leaf = hi - lo == 1
-                cid = np.empty(lo.size, np.int64)
-                cid[leaf] = order[lo[leaf]]
-                cnt = int(np.count_nonzero(~leaf))
-                cid[~leaf] = np.arange(next_id, next_id + cnt)
-                next_id += cnt
-                (left if side == 0 else right)[ids] = cid
-                trail[cid] = trail[ids] | (side << d)
-                depth[cid] = d + 1
-                kids.append((lo[~leaf], hi[~leaf], cid[~leaf]))
-            a = np.concatenate([kids[0][0], kids[1][0]])
-            b = np.concatenate([kids[0][1], kids[1][1]])
-            ids = np.concatenate([kids[0][2], kids[1][2]])
-            d += 1
-        assert next_id == m and d <= 32
-    for ids in reversed(levels):  # children before parents
-        l, r = left[ids], right[ids]
-        B0[ids], B1[ids] = np.minimum(B0[l], B0[r]), np.maximum(B1[l], B1[r])
-        PHI[ids] = PHI[l] + PHI[r]
-        AX[ids], TO[ids] = _cone_union(AX[l], TO[l], AX[r], TO[r])
-        TE[ids] = np.maximum(TE[l], TE[r])
-        TWO[ids] = TWO[l] | TWO[r]
-    nodes["bmin"] = layout.pack_float4(B0, PHI)
-    nodes["bmax"] = layout.pack_float4(B1, np.cos(TO))
-    nodes["axis"] = layout.pack_float4(AX, np.cos(TE))
-    nodes["left"], nodes["right"] = left, right
-    nodes["trail"] = trail
-    nodes["flags"] = depth | np.where(TWO, _C["CLR_LIGHT_BVH_TWO_SIDED"], 0)
-    return nodes
 
+    # Topology, breadth-first: ranges [a, b) of `order`, each split into 4 quarters
+    # (empty quarters are unused lanes); a range of one light is a leaf lane.
+    child = []  # per node: (4,) int64 codes, >= 0 node, < 0: -1 - light, EMPTY unused
+    EMPTY = np.iinfo(np.int64).min
+    level_nodes = []
+    path = np.zeros(L, np.int64)
+    depth = np.zeros(L, np.int64)
+    a, b, npath, nid = np.array([0]), np.array([L]), np.array([0]), 0
+    d = 0
+    while a.size:
+        ids = np.arange(nid, nid + a.size)
+        nid += a.size
+        level_nodes.append(ids)
+        size = b - a
+        cuts = [a + (size * k + 3) // 4 for k in range(5)]  # quarters, sizes differing by <= 1
+        codes = np.full((a.size, 4), EMPTY, np.int64)
+        na, nb, np_ = [], [], []
+        off = nid  # the next level's nodes are numbered lane-major, as concatenated below
+        for k in range(4):
+            lo, hi = cuts[k], cuts[k + 1]
+            n_k = hi - lo
+            lane_path = npath | (k << (2 * d))
+            leaf = n_k == 1
+            li = order[lo[leaf]]
+            codes[leaf, k] = -1 - li
+            path[li] = lane_path[leaf]
+            depth[li] = d + 1
+            inner = n_k >= 2
+            cnt = int(np.count_nonzero(inner))
+            codes[inner, k] = off + np.arange(cnt)
+            off += cnt
+            na.append(lo[inner])
+            nb.append(hi[inner])
+            np_.append(lane_path[inner])
+        child.append(codes)
+        nxt_a, nxt_b, nxt_p = np.concatenate(na), np.concatenate(nb), np.concatenate(np_)
+        a, b, npath = nxt_a, nxt_b, nxt_p
+        d += 1
+    if d > 15:
+        raise ValueError(f"{L} lights: light BVH deeper than 15 levels")
+    codes = np.concatenate(child)  # (N, 4)
+    N = codes.shape[0]
 
-def light_bvh_root(count: int) -> int:
-    """Root node index of a light BVH over ``count`` lights (the device's rule)."""
-    return count if count > 1 else 0
+    # Bounds bottom-up: item i < L is light i, item L + j is node j.
+    items = L + N
+    B0, B1 = np.zeros((items, 3)), np.zeros((items, 3))
+    PHI, AX, TO, TE = np.zeros(items), np.zeros((items, 3)), np.zeros(items), np.zeros(items)
+    TWO = np.zeros(items, bool)
+    B0[:L], B1[:L], PHI[:L], AX[:L], TO[:L], TE[:L], TWO[:L] = bmin, bmax, phi / total, axis, theta_o, theta_e, two
+    item = np.where(codes == EMPTY, -1, np.where(codes < 0, -1 - codes, L + codes))
+    for ids in reversed(level_nodes):
+        it = item[ids]
+        dst = L + ids
+        first = it[:, 0]  # lane 0 is never empty (quarters of >= 2 lights: the first has one)
+        B0[dst], B1[dst], PHI[dst], AX[dst], TO[dst] = B0[first], B1[first], PHI[first], AX[first], TO[first]
+        TE[dst], TWO[dst] = TE[first], TWO[first]
+        for k in range(1, 4):
+            m = it[:, k] >= 0
+            s, t = dst[m], it[m, k]
+            B0[s], B1[s] = np.minimum(B0[s], B0[t]), np.maximum(B1[s], B1[t])
+            PHI[s] += PHI[t]
+            AX[s], TO[s] = _cone_union(AX[s], TO[s], AX[t], TO[t])
+            TE[s] = np.maximum(TE[s], TE[t])
+            TWO[s] |= TWO[t]
+
+    nodes = layout.LIGHT_BVH_NODE.zeros(N)
+    used = item >= 0
+    src = np.where(used, item, 0)
+    centre = 0.5 * (B0[src] + B1[src])  # (N, 4, 3)
+    r = 0.5 * np.linalg.norm(B1[src] - B0[src], axis=2)
+    # float32 storage: the radius rounded up past the rounding of the centre, so the
+    # stored sphere still contains every light below
+    c32 = centre.astype(np.float32)
+    slack = np.linalg.norm(c32.astype(np.float64) - centre, axis=2)
+    r32 = np.nextafter((r + slack).astype(np.float32), np.float32(np.inf))
+    nodes["cx"], nodes["cy"], nodes["cz"] = c32[..., 0], c32[..., 1], c32[..., 2]
+    nodes["radius"] = np.where(used, r32, 0)
+    nodes["phi"] = np.where(used, PHI[src], 0)
+    ax = AX[src]
+    nodes["ax"], nodes["ay"], nodes["az"] = ax[..., 0], ax[..., 1], ax[..., 2]
+    nodes["cos_o"] = np.where(used, np.cos(TO[src]), 1)
+    nodes["sin_o"] = np.where(used, np.sin(TO[src]), 0)
+    nodes["cos_e"] = np.where(used, np.cos(TE[src]), 1)
+    nodes["child"] = np.where(codes == EMPTY, -1, codes)  # unused lanes have phi 0: never taken
+    nodes["flags"] = np.where(used & TWO[src], _C["CLR_LIGHT_BVH_TWO_SIDED"], 0)
+    paths = (path | (1 << (2 * depth))).astype(np.uint32)
+    return nodes, paths
 
 
 def light_bvh_importance(nodes: np.ndarray, x, n, use_normal: bool = True) -> np.ndarray:
-    """Importance (float64) of every node at shading point x with geometric normal n
-    (unit, the side light arrives from): the numpy oracle of the device's
-    light_bvh_importance (kernels/scene/light_bvh.h), with the same margins.
-
-        I = phi * cos(theta_p)' * cos(theta_i)' / max(d^2, r^2),
-    d the distance from x to the box centre, r the box's bounding-sphere radius,
-    theta_b the half-angle of that sphere seen from x (pi when x is inside it),
-    theta_p = max(0, theta_w - theta_o - theta_b) the least angle between the cone and a
-    direction from the box to x (theta_w: from the axis, mirrored when two-sided),
-    theta_i = max(0, angle(n, centre - x) - theta_b) the least angle between n and a
-    direction to the box. Zero when theta_p exceeds theta_e or theta_i exceeds pi/2 by
-    more than the margin (no light below emits towards x, or all are below x's
-    horizon, where the DI integrand is 0); otherwise each cosine factor is
-    max(cos, 0) + margin, so a light that might reach x keeps a positive pmf.
-    ``use_normal = False`` drops the theta_i factor (a negative control for tests).
-    """
+    """Importance (float64, (N, 4)) of every lane of every node at shading point x
+    with geometric normal n (unit, the side light arrives from): the numpy oracle of
+    the device's light_bvh_importance4 (kernels/scene/light_bvh.h), same formulas and
+    margins. ``use_normal = False`` drops the receiver's factor (a negative control for
+    tests). See the device function for the definition."""
     x = np.asarray(x, np.float64)
     nn = np.asarray(n, np.float64)
-    b0 = nodes["bmin"][:, :3].astype(np.float64)
-    b1 = nodes["bmax"][:, :3].astype(np.float64)
-    phi = nodes["bmin"][:, 3].astype(np.float64)
-    cos_o = nodes["bmax"][:, 3].astype(np.float64)
-    axis = nodes["axis"][:, :3].astype(np.float64)
-    cos_e = nodes["axis"][:, 3].astype(np.float64)
+    f = {k: nodes[k].astype(np.float64) for k in ("cx", "cy", "cz", "radius", "phi", "ax", "ay", "az", "cos_o",
+                                                   "sin_o", "cos_e")}
     two = (nodes["flags"] & _C["CLR_LIGHT_BVH_TWO_SIDED"]) != 0
     eps = LIGHT_BVH_COS_MARGIN
-    pc = 0.5 * (b0 + b1)
-    r2 = 0.25 * np.sum((b1 - b0) ** 2, axis=1)
-    d = x - pc
-    d2 = np.sum(d * d, axis=1)
+    dx, dy, dz = x[0] - f["cx"], x[1] - f["cy"], x[2] - f["cz"]
+    d2 = dx * dx + dy * dy + dz * dz
+    r = f["radius"]
+    r2 = r * r
     inside = d2 <= r2
-    wi = d / np.sqrt(np.maximum(d2, 1e-300))[:, None]
-    cos_b = np.where(inside, -1.0, np.sqrt(np.maximum(0.0, 1.0 - r2 / np.maximum(d2, 1e-300))))
-    sin_b = np.sqrt(np.maximum(0.0, 1.0 - cos_b**2))
-    cos_w = np.sum(axis * wi, axis=1)
+    inv = 1.0 / np.sqrt(np.maximum(d2, 1e-300))
+    sin_b = np.minimum(r * inv, 1.0)
+    cos_b = np.where(inside, -1.0, np.sqrt(np.maximum(0.0, 1.0 - sin_b * sin_b)))
+    sin_b = np.where(inside, 0.0, sin_b)
+    cos_w = (f["ax"] * dx + f["ay"] * dy + f["az"] * dz) * inv
     cos_w = np.where(two, np.abs(cos_w), cos_w)
     sin_w = np.sqrt(np.maximum(0.0, 1.0 - cos_w**2))
-    sin_o = np.sqrt(np.maximum(0.0, 1.0 - cos_o**2))
-    cos_x = np.where(cos_w >= cos_o, 1.0, cos_w * cos_o + sin_w * sin_o)
-    sin_x = np.where(cos_w >= cos_o, 0.0, sin_w * cos_o - cos_w * sin_o)
+    cos_o, sin_o = f["cos_o"], f["sin_o"]
+    in_cone = cos_w >= cos_o
+    cos_x = np.where(in_cone, 1.0, cos_w * cos_o + sin_w * sin_o)
+    sin_x = np.where(in_cone, 0.0, sin_w * cos_o - cos_w * sin_o)
     cos_p = np.where(cos_x >= cos_b, 1.0, cos_x * cos_b + sin_x * sin_b)
-    cos_i = -np.sum(nn * wi, axis=1)
+    cos_i = -(nn[0] * dx + nn[1] * dy + nn[2] * dz) * inv
     sin_i = np.sqrt(np.maximum(0.0, 1.0 - cos_i**2))
     cos_ip = np.where(cos_i >= cos_b, 1.0, cos_i * cos_b + sin_i * sin_b)
     if not use_normal:
         cos_ip = np.ones_like(cos_ip)
-    imp = phi * (np.maximum(cos_p, 0.0) + eps) * (np.maximum(cos_ip, 0.0) + eps) / np.maximum(
+    imp = f["phi"] * (np.maximum(cos_p, 0.0) + eps) * (np.maximum(cos_ip, 0.0) + eps) / np.maximum(
         np.maximum(d2, r2), 1e-12)
-    return np.where((cos_p < cos_e - eps) | (cos_ip < -eps), 0.0, imp)
+    culled = (cos_p < f["cos_e"] - eps) | (cos_ip < -eps) | ~(imp > 0)
+    return np.where(culled, 0.0, imp)
 
 
 def light_bvh_pmf(nodes: np.ndarray, count: int, x, n, use_normal: bool = True) -> np.ndarray:
-    """pmf (float64) of every light at (x, n) under the BVH sampler: the product of
-    the child probabilities along its path, I_child / (I_left + I_right), or
-    phi_child / (phi_left + phi_right) at a node whose children both have importance 0
-    (no light below reaches x: its samples are wasted either way, and this keeps the
-    pmf a distribution over all lights, summing to 1)."""
+    """pmf (float64) of every light at (x, n) under the BVH sampler: the product along
+    its path of the lane probabilities I_k / sum_j I_j, or phi_k / sum_j phi_j at a node
+    whose lanes all have importance 0 (no light below reaches x: its samples are wasted
+    either way, and this keeps the pmf a distribution over all lights, summing to 1)."""
     if count == 0:
         return np.zeros(0)
     imp = light_bvh_importance(nodes, x, n, use_normal)
-    phi = nodes["bmin"][:, 3].astype(np.float64)
-    prob = np.zeros(nodes.size)
-    root = light_bvh_root(count)
-    prob[root] = 1.0
-    front = np.array([root])
-    while front.size:
-        front = front[nodes["left"][front] >= 0]
-        l, r = nodes["left"][front], nodes["right"][front]
-        s = imp[l] + imp[r]
-        p0 = np.where(s > 0, imp[l] / np.where(s > 0, s, 1.0), phi[l] / (phi[l] + phi[r]))
-        prob[l] = prob[front] * p0
-        prob[r] = prob[front] * (1.0 - p0)
-        front = np.concatenate([l, r])
-    return prob[:count]
+    phi = nodes["phi"].astype(np.float64)
+    s = imp.sum(axis=1, keepdims=True)
+    prob = np.where(s > 0, imp / np.where(s > 0, s, 1.0), phi / phi.sum(axis=1, keepdims=True))
+    node_p = np.zeros(nodes.size)
+    node_p[0] = 1.0
+    out = np.zeros(count)
+    child = nodes["child"]
+    for i in range(nodes.size):  # breadth-first: parents before children
+        for k in range(4):
+            c = child[i, k]
+            if nodes["phi"][i, k] == 0:
+                continue
+            if c >= 0:
+                node_p[c] = node_p[i] * prob[i, k]
+            else:
+                out[-1 - c] = node_p[i] * prob[i, k]
+    return out

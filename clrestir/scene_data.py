@@ -140,13 +140,14 @@ class SceneData:
         self.shading = up(shading)
         self.materials = up(mats)
         self.lights = up(lights if len(lights) else layout.LIGHT.zeros(1))
-        self.alias = up(alias if len(alias) else layout.ALIAS_ENTRY.zeros(1))
-        # The light-bounds BVH of light_sampler bvh (kernels/scene/light_bvh.h): built for
-        # every scene (numpy, ~0.2 s per 100 k lights), read only when the knob asks.
+        # The light-bounds BVH of light_sampler bvh (kernels/scene/light_bvh.h), each
+        # light's path in it kept in its AliasEntry: built for every scene (numpy, ~0.6 s
+        # per 100 k lights), read only when the knob asks.
         t0 = time.perf_counter()
-        self.light_tree_host = build_light_bvh(lights)
+        self.light_tree_host, alias["bvh_path"] = build_light_bvh(lights)
         self.light_bvh_build_s = time.perf_counter() - t0
         self.light_tree = up(self.light_tree_host)
+        self.alias = up(alias if len(alias) else layout.ALIAS_ENTRY.zeros(1))
         self.light_nodes = up(light_nodes)
         self.light_blocks = up(light_blocks)
         self.light_tri_light = up(light_tri_light)

@@ -134,6 +134,7 @@ class Toy:
         mats = [Material(emission=r) for r in RADIANCE]
         t32 = TRIS.astype(np.float32)
         self.lights, self.alias, _ = build_lights(t32[:, 0], t32[:, 1], t32[:, 2], np.arange(3), mats, [])
+        self.light_tree, self.alias["bvh_path"] = build_light_bvh(self.lights)  # light_sampler bvh
         assert len(self.lights) == 3
         np.testing.assert_allclose(self.lights["area"], AREAS, rtol=1e-5)
         b8 = collapse8(build_bvh(t32[:, 0], t32[:, 1], t32[:, 2]))
@@ -141,7 +142,7 @@ class Toy:
         # the passes' tree: BVH8 nodes and Triangle4 leaf blocks
         self.scene = {"nodes": upload(device, b8.nodes), "blocks": upload(device, leaf_blocks(b8, t32[:, 0], t32[:, 1], t32[:, 2])),
                       "lights": upload(device, self.lights), "alias": upload(device, self.alias),
-                      "light_tree": upload(device, build_light_bvh(self.lights))}
+                      "light_tree": upload(device, self.light_tree)}
         # Built like the pipeline, but with the Lambert-only BSDF (the CLR_BSDF_KINDS default).
         self.mutate = DeclaredPass(device, passes.MUTATE, {"CLR_LIGHT_KINDS": 1})
         self.errors = cl.Buffer(ctx, MF.READ_WRITE, 4 * C["CLR_ERR_COUNT"])

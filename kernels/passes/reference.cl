@@ -90,7 +90,7 @@ CLR_PASS_KERNEL void reference(__global const Bvh8Node* nodes, __global const Tr
                     float3 fb = target_rgb(sp, lights, lb);
                     /* p_l(y_b): the light strategy's pdf of the hit at sp (0 if it cannot
                      * produce it; the balance weights still sum to 1 at y_b) */
-                    float denb = light_sampler_pdf(ls, light_tree, lights, params->light_count, lb, sp.p, sp.ng) +
+                    float denb = light_sampler_pdf(ls, light_tree, lights, alias, params->light_count, lb, sp.p, sp.ng) +
                                  bsdf_pdf_area(sp, lb);
                     if (denb > 0.0f)
                         L += fb / denb; /* the hit itself is the visibility test */

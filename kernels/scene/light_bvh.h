@@ -7,16 +7,19 @@
  * pmf(light | x, n) (punctual, counting measure), and the same pdf for a given light
  * point (light_bvh_pdf), as every MIS weight and source pdf needs.
  *
- * pmf. At an internal node the traversal takes child c with probability
- *     P(c) = I_c(x, n) / (I_left + I_right)
- * (light_bvh_importance; phi_c / (phi_left + phi_right) when both importances are 0,
- * so that the pmf sums to 1 over all lights); a light's pmf is the product of P over
- * its path from the root. light_bvh_pdf walks the same path top-down (the leaf's
- * `trail` bits) and multiplies the same floats in the same order, so the pmf it
- * reports for a sampled light is bit-identical to the sampler's.
+ * The tree is 4-wide (LightBvhNode: the four children's bounds in float4 lanes, so one
+ * vector evaluation bounds them all; depth ceil(log4 L)).
+ *
+ * pmf. At a node the traversal takes lane k with probability
+ *     P(k) = I_k(x, n) / sum_j I_j(x, n)
+ * (light_bvh_importance4; phi_k / sum_j phi_j when every importance is 0, so that the
+ * pmf sums to 1 over all lights); a light's pmf is the product of P over its path
+ * from the root. light_bvh_pmf walks the same path top-down (AliasEntry.bvh_path) and
+ * multiplies the same floats in the same order, so the pmf it reports for a sampled
+ * light is bit-identical to the sampler's.
  *
  * Zero pmf and MIS. A light gets pmf 0 only when a node on its path has importance
- * 0 while its sibling's is positive, i.e. (with the conservative bounds and margins
+ * 0 while a sibling's is positive, i.e. (with the conservative bounds and margins
  * of the importance) when no point of that subtree emits towards x or all of it is
  * below x's horizon, where the DI integrand is 0. The light strategy then cannot
  * produce such a light point, and its pdf there is honestly 0: the balance /
@@ -37,69 +40,102 @@
  * bound misses by more than this (rounding of the stored float32 bounds and of the
  * arithmetic below is ~1e-6), and each cosine factor is max(cos, 0) + margin. */
 #define CLR_LIGHT_BVH_COS_MARGIN 1e-3f
+/* Largest importance of one lane: four of them add up without overflow. */
+#define CLR_LIGHT_BVH_MAX_IMPORTANCE 0x1p125f
 
-/* Importance of a node at (x, n): an estimate of the irradiance its lights send to x,
+/* float4 forms of the math the lane evaluation needs: common/builtins.h maps sqrt,
+ * fmax, fmin, fabs and isnan to scalar clang builtins (see there why), which take no
+ * vectors. Each is the IEEE operation per lane (max/min: of two non-NaN values). */
+inline float4 clr_sqrt4(float4 v)
+{
+    return (float4)(__builtin_sqrtf(v.x), __builtin_sqrtf(v.y), __builtin_sqrtf(v.z), __builtin_sqrtf(v.w));
+}
+inline float4 clr_max4(float4 a, float4 b)
+{
+    return select(a, b, b > a);
+}
+inline float4 clr_min4(float4 a, float4 b)
+{
+    return select(a, b, b < a);
+}
+inline float4 clr_abs4(float4 v)
+{
+    return as_float4(as_uint4(v) & (uint4)(0x7fffffffu));
+}
+
+/* Importance of the four children of `nd` at (x, n), one lane each: an estimate of the
+ * irradiance the lights below send to x,
  *     I = phi (max(cos theta_p, 0) + m) (max(cos theta_i, 0) + m) / max(d^2, r^2),
- * with d the distance from x to the box centre c, r the box's bounding-sphere radius,
- * theta_b the half-angle of that sphere seen from x (pi, i.e. no direction bound,
- * when x is inside it), theta_p = max(0, theta_w - theta_o - theta_b) the least angle
- * between the normal cone and a direction from the box to x (theta_w from the axis to
- * x - c; |cos| for two-sided cones), theta_i = max(0, angle(n, c - x) - theta_b) the
- * least angle between n and a direction to the box, m the margin. 0 when theta_p >
- * theta_e or theta_i > pi/2 by more than the margin: no light below can reach x.
- * The numpy oracle is clrestir.lights.light_bvh_importance. */
-inline float light_bvh_importance(__global const LightBvhNode* node, float3 x, float3 n)
+ * with d the distance from x to the child's bounding-sphere centre c, r its radius,
+ * theta_b = asin(r / d) the half-angle of the sphere seen from x (pi, no direction
+ * bound, when x is inside it), theta_p = max(0, theta_w - theta_o - theta_b) the least
+ * angle between the normal cone (axis, theta_o) and a direction from the sphere to x
+ * (theta_w: from the axis to x - c; |cos| for two-sided cones), theta_i =
+ * max(0, angle(n, c - x) - theta_b) the least angle between n and a direction to the
+ * sphere, m the margin. 0 when theta_p > theta_e or theta_i > pi/2 by more than the
+ * margin (no light below emits towards x, or all of it is below x's horizon, where the
+ * DI integrand is 0), and in unused lanes (phi 0). Each lane is a bound of its own, so
+ * any positive values would keep the estimators unbiased: only the zeros must be
+ * conservative. The numpy oracle is clrestir.lights.light_bvh_importance. */
+inline float4 light_bvh_importance4(__global const LightBvhNode* nd, float3 x, float3 n)
 {
-    float4 b0 = node->bmin, b1 = node->bmax, ax = node->axis;
-    float phi = b0.w, cos_o = b1.w, cos_e = ax.w;
-    float3 c = 0.5f * (b0.xyz + b1.xyz);
-    float3 diag = b1.xyz - b0.xyz;
-    float r2 = 0.25f * dot(diag, diag);
-    float3 d = x - c;
-    float d2 = dot(d, d);
-    bool inside = d2 <= r2;
-    float3 wi = d * rsqrt(fmax(d2, FLT_MIN)); /* from the box to x */
-    float cos_b = inside ? -1.0f : sqrt(fmax(0.0f, 1.0f - r2 / d2));
-    float sin_b = sqrt(fmax(0.0f, 1.0f - cos_b * cos_b));
-    float cos_w = dot(ax.xyz, wi);
-    if (node->flags & CLR_LIGHT_BVH_TWO_SIDED)
-        cos_w = fabs(cos_w);
-    float sin_w = sqrt(fmax(0.0f, 1.0f - cos_w * cos_w));
-    float sin_o = sqrt(fmax(0.0f, 1.0f - cos_o * cos_o));
+    /* no fused multiply-adds: the sampler and light_bvh_pmf inline this at different
+     * places and must compute the same bits */
+#pragma OPENCL FP_CONTRACT OFF
+    float4 dx = x.x - nd->cx, dy = x.y - nd->cy, dz = x.z - nd->cz;
+    float4 d2 = dx * dx + dy * dy + dz * dz;
+    float4 r = nd->radius;
+    float4 r2 = r * r;
+    int4 inside = d2 <= r2;
+    /* 1 / d; (dx, dy, dz) * inv is the unit direction from c to x */
+    float4 inv = 1.0f / clr_sqrt4(clr_max4(d2, (float4)(FLT_MIN)));
+    float4 sin_b = select(clr_min4(r * inv, (float4)(1.0f)), (float4)(0.0f), inside);
+    float4 cos_b = select(clr_sqrt4(clr_max4((float4)(0.0f), 1.0f - sin_b * sin_b)), (float4)(-1.0f), inside);
+    float4 cos_w = (nd->ax * dx + nd->ay * dy + nd->az * dz) * inv;
+    cos_w = select(cos_w, clr_abs4(cos_w), (nd->flags & CLR_LIGHT_BVH_TWO_SIDED) != (uint4)(0u));
+    float4 sin_w = clr_sqrt4(clr_max4((float4)(0.0f), 1.0f - cos_w * cos_w));
+    float4 cos_o = nd->cos_o, sin_o = nd->sin_o;
     /* theta_x = max(0, theta_w - theta_o), then theta_p = max(0, theta_x - theta_b) */
-    float cos_x = cos_w >= cos_o ? 1.0f : cos_w * cos_o + sin_w * sin_o;
-    float sin_x = cos_w >= cos_o ? 0.0f : sin_w * cos_o - cos_w * sin_o;
-    float cos_p = cos_x >= cos_b ? 1.0f : cos_x * cos_b + sin_x * sin_b;
-    /* receiver: theta_i' = max(0, theta_i - theta_b), theta_i from n to c - x = -wi */
-    float cos_i = -dot(n, wi);
-    float sin_i = sqrt(fmax(0.0f, 1.0f - cos_i * cos_i));
-    float cos_ip = cos_i >= cos_b ? 1.0f : cos_i * cos_b + sin_i * sin_b;
+    int4 in_cone = cos_w >= cos_o;
+    float4 cos_x = select(cos_w * cos_o + sin_w * sin_o, (float4)(1.0f), in_cone);
+    float4 sin_x = select(sin_w * cos_o - cos_w * sin_o, (float4)(0.0f), in_cone);
+    float4 cos_p = select(cos_x * cos_b + sin_x * sin_b, (float4)(1.0f), cos_x >= cos_b);
+    /* receiver: theta_i' = max(0, theta_i - theta_b), theta_i from n to c - x */
+    float4 cos_i = -(n.x * dx + n.y * dy + n.z * dz) * inv;
+    float4 sin_i = clr_sqrt4(clr_max4((float4)(0.0f), 1.0f - cos_i * cos_i));
+    float4 cos_ip = select(cos_i * cos_b + sin_i * sin_b, (float4)(1.0f), cos_i >= cos_b);
     float m = CLR_LIGHT_BVH_COS_MARGIN;
-    float imp = phi * (fmax(cos_p, 0.0f) + m) * (fmax(cos_ip, 0.0f) + m) / fmax(fmax(d2, r2), CLR_MIN_DIST2);
-    bool culled = cos_p < cos_e - m || cos_ip < -m;
-    return (culled || !(imp > 0.0f)) ? 0.0f : fmin(imp, FLT_MAX); /* NaN -> 0, +Inf -> FLT_MAX */
+    float4 imp = nd->phi * (clr_max4(cos_p, (float4)(0.0f)) + m) * (clr_max4(cos_ip, (float4)(0.0f)) + m) /
+                 clr_max4(clr_max4(d2, r2), (float4)(CLR_MIN_DIST2));
+    int4 culled = (cos_p < nd->cos_e - m) | (cos_ip < -m) | (imp != imp) | (imp <= 0.0f);
+    return select(clr_min4(imp, (float4)(CLR_LIGHT_BVH_MAX_IMPORTANCE)), (float4)(0.0f), culled);
 }
 
-/* Probability of taking the left child of internal node `node` at (x, n). */
-inline float light_bvh_left_prob(__global const LightBvhNode* tree, int node, float3 x, float3 n)
+/* The lane probabilities of node `nd` at (x, n): I_k / sum_j I_j, or phi_k / sum_j
+ * phi_j when every lane's importance is 0 (see the header). */
+inline float4 light_bvh_lane_probs(__global const LightBvhNode* nd, float3 x, float3 n)
 {
-    __global const LightBvhNode* l = tree + tree[node].left;
-    __global const LightBvhNode* r = tree + tree[node].right;
-    float il = light_bvh_importance(l, x, n), ir = light_bvh_importance(r, x, n);
-    /* halved before the sum so that two importances near FLT_MAX do not overflow */
-    float hl = 0.5f * il, hs = hl + 0.5f * ir;
-    if (hs > 0.0f)
-        return fmin(hl / hs, 1.0f);
-    return l->bmin.w / (l->bmin.w + r->bmin.w); /* both 0: by phi, see the header */
+    float4 w = light_bvh_importance4(nd, x, n);
+    float s = (w.x + w.y) + (w.z + w.w);
+    if (!(s > 0.0f)) {
+        w = nd->phi;
+        s = (w.x + w.y) + (w.z + w.w);
+    }
+    return w / s;
 }
 
-inline int light_bvh_root(uint count)
+inline float clr_lane(float4 v, uint k)
 {
-    return count > 1u ? (int)count : 0;
+    return k == 0u ? v.x : k == 1u ? v.y : k == 2u ? v.z : v.w;
 }
 
-/* The light point of `light` at (u, v) with the BVH sampler's pdf at (x, n) in its
- * measure, given the pmf. */
+inline int clr_lane_int(int4 v, uint k)
+{
+    return k == 0u ? v.x : k == 1u ? v.y : k == 2u ? v.z : v.w;
+}
+
+/* The light point of `light` at (u, v) with the BVH sampler's pdf in its measure,
+ * given the pmf. */
 CLR_ALWAYS_INLINE inline LightPoint light_bvh_point(__global const Light* lights, __global const AliasEntry* alias,
                                                     int light, float u, float v, float pmf)
 {
@@ -112,7 +148,7 @@ CLR_ALWAYS_INLINE inline LightPoint light_bvh_point(__global const Light* lights
 }
 
 /* Sample a light point at (x, n): u.x drives the traversal (rescaled at each level
- * to a fresh uniform on the branch taken), (u.y, u.z) are the warp coordinates. */
+ * to a fresh uniform on the lane taken), (u.y, u.z) are the warp coordinates. */
 CLR_ALWAYS_INLINE inline LightPoint light_bvh_sample(__global const LightBvhNode* tree,
                                                      __global const Light* lights,
                                                      __global const AliasEntry* alias, uint count, float3 x,
@@ -120,56 +156,64 @@ CLR_ALWAYS_INLINE inline LightPoint light_bvh_sample(__global const LightBvhNode
 {
     if (count == 0u)
         return light_point_invalid();
-    int node = light_bvh_root(count);
+    int node = 0, light = -1;
     float pmf = 1.0f, ux = u.x;
-    for (uint depth = 0u; tree[node].left >= 0 && depth < 32u; ++depth) {
-        float pl = light_bvh_left_prob(tree, node, x, n);
-        if (ux < pl) {
-            ux = ux / pl;
-            pmf *= pl;
-            node = tree[node].left;
-        } else {
-            float pr = 1.0f - pl; /* > 0 here, since ux >= pl and ux < 1 */
-            ux = (ux - pl) / pr;
-            pmf *= pr;
-            node = tree[node].right;
+    for (uint depth = 0u; depth < 16u; ++depth) {
+        float4 p = light_bvh_lane_probs(tree + node, x, n);
+        /* the lane whose interval [lo, lo + p_k) of the cumulative sums holds ux; the
+         * last lane with p > 0 takes the rounding remainder (lanes with p = 0 never) */
+        uint last = p.w > 0.0f ? 3u : p.z > 0.0f ? 2u : p.y > 0.0f ? 1u : 0u;
+        uint k = 0u;
+        float lo = 0.0f;
+        for (; k < last; ++k) {
+            float pk = clr_lane(p, k);
+            if (ux < lo + pk)
+                break;
+            lo += pk;
         }
-        ux = clamp(ux, 0.0f, CLR_ONE_MINUS_EPS);
+        float pk = clr_lane(p, k);
+        pmf *= pk;
+        ux = clamp((ux - lo) / pk, 0.0f, CLR_ONE_MINUS_EPS);
+        int c = clr_lane_int(tree[node].child, k);
+        if (c < 0) {
+            light = -1 - c;
+            break;
+        }
+        node = c;
     }
-    if (tree[node].left >= 0 || (uint)node >= count)
+    if (light < 0 || (uint)light >= count)
         return light_point_invalid(); /* a malformed tree: never with build_light_bvh's */
-    return light_bvh_point(lights, alias, node, u.y, u.z, pmf);
+    return light_bvh_point(lights, alias, light, u.y, u.z, pmf);
 }
 
-/* pmf(light | x, n): the product of the same child probabilities, in the same order,
- * along the leaf's trail (bit d: level d takes the right child). */
-inline float light_bvh_pmf(__global const LightBvhNode* tree, uint count, int light, float3 x, float3 n)
+/* pmf(light | x, n): the product of the same lane probabilities, in the same order,
+ * along the light's path (AliasEntry.bvh_path: 2 bits per level under a leading 1). */
+inline float light_bvh_pmf(__global const LightBvhNode* tree, __global const AliasEntry* alias, uint count,
+                           int light, float3 x, float3 n)
 {
     if (light < 0 || (uint)light >= count)
         return 0.0f;
-    uint trail = tree[light].trail, depth = tree[light].flags & CLR_LIGHT_BVH_DEPTH_MASK;
-    int node = light_bvh_root(count);
+    uint path = alias[light].bvh_path;
+    int node = 0;
     float pmf = 1.0f;
-    for (uint d = 0u; d < depth && tree[node].left >= 0; ++d) {
-        float pl = light_bvh_left_prob(tree, node, x, n);
-        if ((trail >> d) & 1u) {
-            pmf *= 1.0f - pl;
-            node = tree[node].right;
-        } else {
-            pmf *= pl;
-            node = tree[node].left;
-        }
+    for (uint depth = 0u; depth < 16u && path > 1u; ++depth, path >>= 2) {
+        uint k = path & 3u;
+        pmf *= clr_lane(light_bvh_lane_probs(tree + node, x, n), k);
+        int c = clr_lane_int(tree[node].child, k);
+        if (c < 0)
+            return (path == (4u | k) && -1 - c == light) ? pmf : 0.0f;
+        node = c;
     }
-    return node == light ? pmf : 0.0f;
+    return 0.0f; /* the path did not end at the light: a malformed table */
 }
 
 /* The pdf light_bvh_sample would report for light point lp at (x, n). */
-inline float light_bvh_pdf(__global const LightBvhNode* tree, __global const Light* lights, uint count, LightPoint lp,
-                           float3 x, float3 n)
+inline float light_bvh_pdf(__global const LightBvhNode* tree, __global const Light* lights,
+                           __global const AliasEntry* alias, uint count, LightPoint lp, float3 x, float3 n)
 {
     if (lp.light < 0 || !(lp.pdf > 0.0f))
         return 0.0f;
-    float pmf = light_bvh_pmf(tree, count, lp.light, x, n);
+    float pmf = light_bvh_pmf(tree, alias, count, lp.light, x, n);
     return lp.delta ? pmf : pmf / lights[lp.light].area;
 }
 
@@ -201,10 +245,10 @@ CLR_ALWAYS_INLINE inline LightPoint light_sampler_sample(uint sampler, __global 
 /* The pdf of light point lp (from light_at or light_sampler_sample) under the
  * sampler at (x, n), in lp's measure (area: triangles; counting: punctual). */
 inline float light_sampler_pdf(uint sampler, __global const LightBvhNode* tree, __global const Light* lights,
-                               uint count, LightPoint lp, float3 x, float3 n)
+                               __global const AliasEntry* alias, uint count, LightPoint lp, float3 x, float3 n)
 {
     if (sampler == CLR_LIGHT_SAMPLER_BVH)
-        return light_bvh_pdf(tree, lights, count, lp, x, n);
+        return light_bvh_pdf(tree, lights, alias, count, lp, x, n);
     return lp.pdf;
 }
 

@@ -44,10 +44,15 @@ def many_lights(n_tri=3000, seed=5):
     return lights, alias
 
 
+def with_tree(lights, alias):
+    """(lights, alias with the BVH paths, tree), as clrestir.scene_data uploads them."""
+    tree, alias["bvh_path"] = build_light_bvh(lights)
+    return lights, alias, tree
+
+
 @pytest.fixture(scope="module")
 def scene():
-    lights, alias = many_lights()
-    return lights, alias, build_light_bvh(lights)
+    return with_tree(*many_lights())
 
 
 @pytest.fixture(scope="module")
@@ -55,10 +60,12 @@ def prog(device):
     return program.build(device, [KERNEL], {"CLR_LIGHT_KINDS": 7})
 
 
-def device_pmf(device, prog, tree, count, x, n):
+def device_pmf(device, prog, tree, alias, x, n):
+    count = alias.size
     out = np.empty(count, np.float32)
     ob = cl.Buffer(device.context, MF.WRITE_ONLY, out.nbytes)
-    prog.kernel("test_bvh_pmf")(device.queue, (count,), None, upload(device, tree), np.uint32(count),
+    prog.kernel("test_bvh_pmf")(device.queue, (count,), None, upload(device, tree), upload(device, alias),
+                                 np.uint32(count),
                                  upload(device, f4(np.array([x, n], np.float32))), ob)
     cl.enqueue_copy(device.queue, out, ob)
     return out.astype(np.float64)
@@ -84,36 +91,46 @@ def random_points(rng, k, lo=-2.0, hi=12.0):
 
 
 def test_tree_structure(scene):
-    lights, _, tree = scene
+    """Every light is the leaf of exactly one lane, its stored path leads there, the
+    depth is ceil(log4 L), and every lane's sphere contains every light below it."""
+    lights, alias, tree = scene
     L = lights.size
-    assert tree.size == 2 * L - 1
-    assert np.all(tree["left"][:L] == -1) and np.all(tree["left"][L:] >= 0)
-    # every node except the root is the child of exactly one internal node
-    kids = np.concatenate([tree["left"][L:], tree["right"][L:]])
-    assert np.array_equal(np.sort(kids), np.delete(np.arange(tree.size), L))
-    depth = tree["flags"][:L] & layout.CONSTANTS["CLR_LIGHT_BVH_DEPTH_MASK"]
-    assert depth.max() == int(np.ceil(np.log2(L)))
-    # parents' boxes contain their children's and phi adds up (root 1)
-    for side in ("left", "right"):
-        c = tree[side][L:]
-        assert np.all(tree["bmin"][L:, :3] <= tree["bmin"][c, :3]) and np.all(tree["bmax"][L:, :3] >= tree["bmax"][c, :3])
-    np.testing.assert_allclose(tree["bmin"][L, 3], 1.0, rtol=1e-5)
+    child = tree["child"]
+    used = tree["phi"] > 0
+    leaves = np.sort(-1 - child[used & (child < 0)])
+    assert np.array_equal(leaves, np.arange(L))
+    inner = np.sort(child[used & (child >= 0)])
+    assert np.array_equal(inner, np.arange(1, tree.size))  # every node but the root has one parent
+    depth = np.floor(np.log2(alias["bvh_path"].astype(np.float64)) / 2).astype(int)
+    assert depth.max() == int(np.ceil(np.log(L) / np.log(4)))
+    tri = lights["kind"] == layout.CONSTANTS["CLR_LIGHT_TRIANGLE"]
+    verts = [lights[f][:, :3].astype(np.float64) for f in ("p0", "p1", "p2")]
+    for i in range(L):
+        path, node = int(alias["bvh_path"][i]), 0
+        while path > 1:
+            k = path & 3
+            c = np.array([tree["cx"][node, k], tree["cy"][node, k], tree["cz"][node, k]], np.float64)
+            for v in (verts if tri[i] else verts[:1]):
+                assert np.linalg.norm(v[i] - c) <= tree["radius"][node, k]
+            node, path = child[node, k], path >> 2
+        assert node == -1 - i
+    np.testing.assert_allclose(tree["phi"][0].sum(), 1.0, rtol=1e-5)
 
 
 def test_pmf_sums_to_one_and_matches_oracle(device, prog, scene):
-    lights, _, tree = scene
+    lights, alias, tree = scene
     rng = np.random.default_rng(31)
     xs, ns = random_points(rng, 32)
     for x, n in zip(xs, ns):
-        p = device_pmf(device, prog, tree, lights.size, x, n)
+        p = device_pmf(device, prog, tree, alias, x, n)
         assert np.all(np.isfinite(p)) and np.all(p >= 0)
-        # float32 products of <= 12 factors: 1e-5 is ~100 ulps of the sum
+        # float32 products of <= 6 factors: 1e-5 is ~100 ulps of the sum
         assert abs(p.sum() - 1.0) < 1e-5, p.sum()
         q = light_bvh_pmf(tree, lights.size, x, n)
         # float32 device vs float64 oracle: total variation far below any sampling effect
         assert 0.5 * np.abs(p - q).sum() < 1e-3
         # device importance = oracle importance on every node (rtol of float32 arithmetic)
-        imp = np.empty(tree.size, np.float32)
+        imp = np.empty((tree.size, 4), np.float32)
         ib = cl.Buffer(device.context, MF.WRITE_ONLY, imp.nbytes)
         prog.kernel("test_bvh_importance")(device.queue, (tree.size,), None, upload(device, tree),
                                             upload(device, f4(np.array([x, n], np.float32))), ib)
@@ -121,9 +138,8 @@ def test_pmf_sums_to_one_and_matches_oracle(device, prog, scene):
         ref = light_bvh_importance(tree, x.astype(np.float32), n.astype(np.float32))
         # float32 cosines are good to ~1e-6 absolute: an error of 1e-5 in each cosine
         # factor of I = phi (c_p + m)(c_i + m) / d^2, plus 1e-4 relative
-        c = 0.5 * (tree["bmin"][:, :3] + tree["bmax"][:, :3]).astype(np.float64)
-        r2 = 0.25 * np.sum((tree["bmax"][:, :3] - tree["bmin"][:, :3]).astype(np.float64) ** 2, 1)
-        scale = tree["bmin"][:, 3] / np.maximum(np.maximum(np.sum((x - c) ** 2, 1), r2), 1e-12)
+        d2 = sum((x[i] - tree[f].astype(np.float64)) ** 2 for i, f in enumerate(("cx", "cy", "cz")))
+        scale = tree["phi"] / np.maximum(np.maximum(d2, tree["radius"].astype(np.float64) ** 2), 1e-12)
         bad = np.abs(imp - ref) > 1e-4 * ref + 2e-5 * scale
         assert not bad.any(), (np.flatnonzero(bad)[:5], imp[bad][:5], ref[bad][:5])
 
@@ -159,11 +175,11 @@ def _lit_by(lights, x, n):
 def test_no_lit_light_has_pmf_zero(device, prog, scene):
     """Conservative culling: every light that reaches (x, n) keeps pmf > 0 (the light
     strategy alone, N_B = 0, stays unbiased); and some are culled (the bounds work)."""
-    lights, _, tree = scene
+    lights, alias, tree = scene
     rng = np.random.default_rng(32)
     culled = 0
     for x, n in zip(*random_points(rng, 12)):
-        p = device_pmf(device, prog, tree, lights.size, x, n)
+        p = device_pmf(device, prog, tree, alias, x, n)
         lit = _lit_by(lights, x, n)
         assert np.all(p[lit] > 0), np.flatnonzero(lit & (p == 0))[:5]
         culled += int(np.count_nonzero(~lit & (p == 0)))
@@ -198,7 +214,7 @@ def test_pick_frequencies_chi2(device, prog, scene, picks):
     for x, n, s in picks:
         obs = np.bincount(s[:, 0].astype(int), minlength=lights.size)
         m = obs.sum()
-        p = device_pmf(device, prog, tree, lights.size, x, n)
+        p = device_pmf(device, prog, tree, alias, x, n)
         res = chi2_gof(obs, p / p.sum() * m)
         assert res.p_value > ALPHA, res
         # negative control 1: the oracle's pmf without the receiver's normal (x's
@@ -215,29 +231,26 @@ def test_extremes(device, prog):
     """One light; lights coplanar with x (edge-on, and x on an emitter); 100 k lights."""
     mats = [Material(emission=(1.0, 1.0, 1.0))]
     one = np.array([[0.0, 0, 0]]), np.array([[1.0, 0, 0]]), np.array([[0.0, 1, 0]])
-    lights, _, _ = build_lights(*one, [0], mats)
-    tree = build_light_bvh(lights)
+    lights, alias, tree = with_tree(*build_lights(*one, [0], mats)[:2])
     assert tree.size == 1
-    p = device_pmf(device, prog, tree, 1, (0.2, 0.2, 1.0), (0.0, 0.0, -1.0))
+    p = device_pmf(device, prog, tree, alias, (0.2, 0.2, 1.0), (0.0, 0.0, -1.0))
     assert p.tolist() == [1.0]
     # 64 triangles in the plane z = 0 facing +z, x in that plane, normal +z: every light
     # is edge-on (the DI integrand is 0); the pmf is still a distribution
     rng = np.random.default_rng(34)
     c = np.c_[rng.random((64, 2)) * 4, np.zeros(64)]
     v1, v2 = c + [0.1, 0, 0], c + [0, 0.1, 0]
-    lights, _, _ = build_lights(c, v1, v2, np.zeros(64, int), mats)
-    tree = build_light_bvh(lights)
+    lights, alias, tree = with_tree(*build_lights(c, v1, v2, np.zeros(64, int), mats)[:2])
     for x in [(2.0, 2.0, 0.0), tuple(c[5] + [0.02, 0.02, 0.0])]:  # beside the lights, and on one
         for n in [(0.0, 0.0, 1.0), (1.0, 0.0, 0.0)]:
-            p = device_pmf(device, prog, tree, 64, x, n)
+            p = device_pmf(device, prog, tree, alias, x, n)
             assert np.all(np.isfinite(p)) and abs(p.sum() - 1.0) < 1e-5
-    # 100 k lights: build, pmf over all of them, samples (depth 17)
+    # 100 k lights: build, pmf over all of them, samples (depth 9)
     c = rng.random((100_000, 3)) * 100
-    lights, alias, _ = build_lights(c, c + rng.normal(size=c.shape) * 0.1, c + rng.normal(size=c.shape) * 0.1,
-                                    np.zeros(100_000, int), mats)
-    tree = build_light_bvh(lights)
+    lights, alias, tree = with_tree(*build_lights(c, c + rng.normal(size=c.shape) * 0.1,
+                                                  c + rng.normal(size=c.shape) * 0.1, np.zeros(100_000, int), mats)[:2])
     x, n = np.array([50.0, 50.0, 50.0]), np.array([0.0, 0.0, 1.0])
-    p = device_pmf(device, prog, tree, lights.size, x, n)
+    p = device_pmf(device, prog, tree, alias, x, n)
     assert np.all(np.isfinite(p)) and abs(p.sum() - 1.0) < 1e-4
     s = device_sample(device, prog, tree, lights, alias, x, n, rng.random((20_000, 3), dtype=np.float32))
     assert s[:, 0].min() >= 0 and np.all(s[:, 1] > 0) and np.array_equal(s[:, 1], s[:, 2])

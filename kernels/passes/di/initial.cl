@@ -78,7 +78,7 @@ CLR_PASS_KERNEL void initial_candidates(__global const Bvh8Node* nodes, __global
         float t = target_of(sp, lights, lp);
         /* the light strategy's pdf of this point at sp: 0 where it cannot produce it
          * (bvh: a culled subtree), and then the BSDF strategy's weight is 1 */
-        float pl = light_sampler_pdf(ls, light_tree, lights, params->light_count, lp, sp.p, sp.ng);
+        float pl = light_sampler_pdf(ls, light_tree, lights, alias, params->light_count, lp, sp.p, sp.ng);
         float p_mix = ((float)nl * pl + (float)nb * bsdf_pdf_area(sp, lp)) / m;
         float w = (t > 0.0f && p_mix > 0.0f) ? t / (m * p_mix) : 0.0f;
         reservoir_stream(&r, w, lp.light, lp.u, lp.v, t, rnd);

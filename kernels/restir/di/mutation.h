@@ -346,7 +346,8 @@ inline void mutation_chain(Reservoir* r, ShadingPoint sp, ShadingPoint sp2, uint
             ty = target_of(sp, lights, y);
             /* p_src(x): the same sampler's pdf of the current state at sp (x may come
              * from a walk or a hop, whose light_at pdf is the power one) */
-            float px = light_sampler_pdf(cfg.light_sampler, cfg.light_tree, lights, cfg.light_count, x, sp.p, sp.ng);
+            float px = light_sampler_pdf(cfg.light_sampler, cfg.light_tree, lights, alias, cfg.light_count, x, sp.p,
+                                         sp.ng);
             /* a = p-hat(y) T(y->x) / (p-hat(x) T(x->y)) with T(x->y) = p_src(y):
              * p-hat/p_src is a density ratio in the shared measure (area/counting). */
             ratio = (cfg.test_flags & CLR_TEST_NO_HASTINGS) ? ty / tx : (ty * px) / (tx * y.pdf);
