@@ -150,3 +150,37 @@ def test_pt_and_path_reference_refuse_bvh(setup, device):
     pr = PathReference(many_light_scene(), base.replace(light_sampler="bvh"), device)
     with pytest.raises(ClrestirError, match="light-sampler"):
         pr.reference(4)
+
+
+def test_bvh_extremes_render(device):
+    """Emitters coplanar with the floor (every floor point sees them edge-on: direct
+    light 0, the pmf must still be finite) and a scene of one emitter: no device
+    errors, finite images; the coplanar image is exactly the seen emission with both
+    samplers."""
+    rng = np.random.default_rng(41)
+    mats = [Material("floor", (0.6, 0.6, 0.6)), Material("lamp", (0, 0, 0), emission=(5.0, 4.0, 3.0))]
+    parts = [(*shapes.quad((-2, 0, 2), (4, 0, 0), (0, 0, -4)), 0)]
+    for _ in range(200):  # small quads in the plane y = 0 facing +y, coplanar with the floor
+        c = (rng.uniform(-1.9, 1.8), 0.0, rng.uniform(-1.8, 1.9))
+        parts.append((*shapes.quad(c, (0.1, 0, 0), (0, 0, -0.1)), 1))
+    cam = Camera((0.0, 4.0, 3.0), (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), 50.0)
+    flat = toy_scenes.build(parts, mats, cam, "coplanar_lights")
+    one = toy_scenes.build([parts[0], (*shapes.quad((-0.2, 1.5, -0.2), (0.4, 0, 0), (0, 0, 0.4)), 1)], mats, cam,
+                           "one_light")
+    base = RenderSettings(resolution=(16, 16), frames=3, mutations=2, mutation_independent_prob=0.5)
+    images = {}
+    for scene in (flat, one):
+        r = Renderer(scene, base, device)
+        for ls in ("power", "bvh"):
+            r.set_settings(base.replace(light_sampler=ls))
+            res = r.render()
+            assert not any(res.errors.values()), (scene.source, ls, res.errors)
+            assert np.all(np.isfinite(res.image))
+            before = dict(r.error_totals)
+            m, _ = r.reference(16, seed=3)
+            assert np.all(np.isfinite(m)) and r.error_totals == before, r.error_totals
+            images[scene.source, ls] = res.image
+    seen = Renderer(flat, base, device).aovs(2)["emission"]
+    np.testing.assert_array_equal(images["coplanar_lights", "bvh"], images["coplanar_lights", "power"])
+    np.testing.assert_allclose(images["coplanar_lights", "bvh"], seen, rtol=1e-6)
+    assert images["one_light", "bvh"].mean() > 0
