@@ -273,10 +273,12 @@ def light_kinds_mask(lights: np.ndarray) -> int:
 #
 # The tree is 4-wide, its nodes structure-of-arrays (layout.LIGHT_BVH_NODE): one float4
 # evaluation bounds all four children, and the depth is ceil(log4 L) (<= 15: a light's
-# path fits AliasEntry.bvh_path). Lights are sorted along a Morton curve of their box
-# centres (orientation as the last key bits) and each range is split into quarters. A
-# simplification of pbrt's SAOH build (a cost of area and orientation per split),
-# which groups by orientation earlier: it costs quality, never correctness.
+# path fits AliasEntry.bvh_path). Each range of lights is halved twice at the median
+# of its box centres along its longest axis (a kd-tree order). A simplification of
+# pbrt's SAOH build (a cost of area and orientation per split); it costs quality, never
+# correctness. Measured against a Morton order cut in quarters (independent
+# estimator, 16 spp, 128^2, relMSE): lamp-hall 2.24 -> 0.76, city-lights 0.263 ->
+# 0.209, cornell-many-lights equal; orientation as extra split axes did not help.
 
 #: Conservative margin of the cosine tests of ``light_bvh_importance`` (device and
 #: oracle): a subtree is culled only when the bound misses by more than this in
@@ -355,17 +357,24 @@ def light_leaf_bounds(lights: np.ndarray):
     return bmin, bmax, phi, axis, theta_o, theta_e, two_sided
 
 
-def _morton_keys(centre, axis):
-    """64-bit sort keys: a 10-bit-per-axis Morton code of the centre in the lights'
-    bounding box, then 3 bits of the axis' octant (orientation breaks ties last)."""
-    lo, hi = centre.min(axis=0), centre.max(axis=0)
-    q = np.clip(((centre - lo) / np.where(hi > lo, hi - lo, 1.0) * 1023.0).astype(np.int64), 0, 1023)
-    code = np.zeros(centre.shape[0], np.int64)
-    for bit in range(9, -1, -1):
-        for a in range(3):
-            code = (code << 1) | ((q[:, a] >> bit) & 1)
-    octant = ((axis[:, 0] > 0).astype(np.int64) << 2) | ((axis[:, 1] > 0).astype(np.int64) << 1) | (axis[:, 2] > 0)
-    return (code << 3) | octant
+def _median_halve(order, centre, a, b):
+    """Halve the ranges [a, b) of ``order`` (in place): each range's lights sorted
+    along the longest axis of their centres' box, vectorised over the ranges; returns
+    the cuts a + ceil((b - a) / 2)."""
+    n = b - a
+    mid = a + (n + 1) // 2
+    big = np.flatnonzero(n >= 2)
+    if big.size == 0:
+        return mid
+    lens = n[big]
+    seg = np.repeat(np.arange(big.size), lens)
+    starts = np.concatenate([[0], np.cumsum(lens)[:-1]])
+    pos = a[big][seg] + (np.arange(seg.size) - starts[seg])
+    c = centre[order[pos]]
+    ext = np.maximum.reduceat(c, starts, axis=0) - np.minimum.reduceat(c, starts, axis=0)
+    key = c[np.arange(seg.size), np.argmax(ext, axis=1)[seg]]
+    order[pos] = order[pos[np.lexsort((key, seg))]]
+    return mid
 
 
 def build_light_bvh(lights: np.ndarray):
@@ -382,10 +391,12 @@ def build_light_bvh(lights: np.ndarray):
     total = phi.sum()
     if not (np.isfinite(total) and total > 0):
         raise ValueError("light powers must be finite with a positive sum")
-    order = np.argsort(_morton_keys(0.5 * (bmin + bmax), axis), kind="stable")
+    centre = 0.5 * (bmin + bmax)
+    order = np.arange(L)
 
-    # Topology, breadth-first: ranges [a, b) of `order`, each split into 4 quarters
-    # (empty quarters are unused lanes); a range of one light is a leaf lane.
+    # Topology, breadth-first: ranges [a, b) of `order`, each split into 4 quarters by
+    # two median halvings (empty quarters are unused lanes); a range of one light is a
+    # leaf lane.
     child = []  # per node: (4,) int64 codes, >= 0 node, < 0: -1 - light, EMPTY unused
     EMPTY = np.iinfo(np.int64).min
     level_nodes = []
@@ -398,7 +409,8 @@ def build_light_bvh(lights: np.ndarray):
         nid += a.size
         level_nodes.append(ids)
         size = b - a
-        cuts = [a + (size * k + 3) // 4 for k in range(5)]  # quarters, sizes differing by <= 1
+        c2 = _median_halve(order, centre, a, b)
+        cuts = [a, _median_halve(order, centre, a, c2), c2, _median_halve(order, centre, c2, b), b]
         codes = np.full((a.size, 4), EMPTY, np.int64)
         na, nb, np_ = [], [], []
         off = nid  # the next level's nodes are numbered lane-major, as concatenated below
@@ -490,7 +502,8 @@ def light_bvh_importance(nodes: np.ndarray, x, n, use_normal: bool = True) -> np
     r = f["radius"]
     r2 = r * r
     inside = d2 <= r2
-    inv = 1.0 / np.sqrt(np.maximum(d2, 1e-300))
+    inv2 = 1.0 / np.maximum(np.maximum(d2, r2), 1e-12)
+    inv = np.sqrt(inv2)  # 1 / d outside the sphere; inside, unused (cos_b = -1)
     sin_b = np.minimum(r * inv, 1.0)
     cos_b = np.where(inside, -1.0, np.sqrt(np.maximum(0.0, 1.0 - sin_b * sin_b)))
     sin_b = np.where(inside, 0.0, sin_b)
@@ -507,8 +520,7 @@ def light_bvh_importance(nodes: np.ndarray, x, n, use_normal: bool = True) -> np
     cos_ip = np.where(cos_i >= cos_b, 1.0, cos_i * cos_b + sin_i * sin_b)
     if not use_normal:
         cos_ip = np.ones_like(cos_ip)
-    imp = f["phi"] * (np.maximum(cos_p, 0.0) + eps) * (np.maximum(cos_ip, 0.0) + eps) / np.maximum(
-        np.maximum(d2, r2), 1e-12)
+    imp = f["phi"] * (np.maximum(cos_p, 0.0) + eps) * (np.maximum(cos_ip, 0.0) + eps) * inv2
     culled = (cos_p < f["cos_e"] - eps) | (cos_ip < -eps) | ~(imp > 0)
     return np.where(culled, 0.0, imp)
 

@@ -27,8 +27,12 @@
  * (where p_light(y) = 0 the BSDF strategy's weight is 1), as long as the pdf that
  * enters the weight is the sampler's own, which light_bvh_pdf guarantees.
  *
+ * Punctual lights are leaves too: a sphere of radius 0 (rounded up), the cone of all
+ * directions for a point light, the outer cone for a spot.
+ *
  * Precision. The traversal reuses one uniform, rescaled at each level (as pbrt-v4
- * does): a light's pick probability is its pmf to within ~2^-24 absolute. */
+ * does): a light's pick probability is its pmf to within about depth x 2^-24
+ * absolute (the float grid of u.x). */
 #ifndef CLR_LIGHT_BVH_H
 #define CLR_LIGHT_BVH_H
 
@@ -45,18 +49,19 @@
 
 /* float4 forms of the math the lane evaluation needs: common/builtins.h maps sqrt,
  * fmax, fmin, fabs and isnan to scalar clang builtins (see there why), which take no
- * vectors. Each is the IEEE operation per lane (max/min: of two non-NaN values). */
+ * vectors. Each is the IEEE operation per lane (max/min: of two non-NaN values).
+ */
 inline float4 clr_sqrt4(float4 v)
 {
     return (float4)(__builtin_sqrtf(v.x), __builtin_sqrtf(v.y), __builtin_sqrtf(v.z), __builtin_sqrtf(v.w));
 }
 inline float4 clr_max4(float4 a, float4 b)
 {
-    return select(a, b, b > a);
+    return b > a ? b : a;
 }
 inline float4 clr_min4(float4 a, float4 b)
 {
-    return select(a, b, b < a);
+    return b < a ? b : a;
 }
 inline float4 clr_abs4(float4 v)
 {
@@ -87,28 +92,31 @@ inline float4 light_bvh_importance4(__global const LightBvhNode* nd, float3 x, f
     float4 r = nd->radius;
     float4 r2 = r * r;
     int4 inside = d2 <= r2;
-    /* 1 / d; (dx, dy, dz) * inv is the unit direction from c to x */
-    float4 inv = 1.0f / clr_sqrt4(clr_max4(d2, (float4)(FLT_MIN)));
-    float4 sin_b = select(clr_min4(r * inv, (float4)(1.0f)), (float4)(0.0f), inside);
-    float4 cos_b = select(clr_sqrt4(clr_max4((float4)(0.0f), 1.0f - sin_b * sin_b)), (float4)(-1.0f), inside);
+    /* inv2 = 1 / max(d^2, r^2); outside the sphere inv = 1 / d and (dx, dy, dz) * inv
+     * is the unit direction from c to x. Inside, inv = 1 / r <= 1 / d keeps every
+     * cosine below in [-1, 1] and finite, and cos_b = -1 makes both angle tests pass
+     * whatever they are. */
+    float4 inv2 = 1.0f / clr_max4(clr_max4(d2, r2), (float4)(CLR_MIN_DIST2));
+    float4 inv = clr_sqrt4(inv2);
+    float4 sin_b = ((inside) ? (float4)(0.0f) : clr_min4(r * inv, (float4)(1.0f)));
+    float4 cos_b = ((inside) ? (float4)(-1.0f) : clr_sqrt4(clr_max4((float4)(0.0f), 1.0f - sin_b * sin_b)));
     float4 cos_w = (nd->ax * dx + nd->ay * dy + nd->az * dz) * inv;
-    cos_w = select(cos_w, clr_abs4(cos_w), (nd->flags & CLR_LIGHT_BVH_TWO_SIDED) != (uint4)(0u));
+    cos_w = (((nd->flags & CLR_LIGHT_BVH_TWO_SIDED) != (uint4)(0u)) ? clr_abs4(cos_w) : cos_w);
     float4 sin_w = clr_sqrt4(clr_max4((float4)(0.0f), 1.0f - cos_w * cos_w));
     float4 cos_o = nd->cos_o, sin_o = nd->sin_o;
     /* theta_x = max(0, theta_w - theta_o), then theta_p = max(0, theta_x - theta_b) */
     int4 in_cone = cos_w >= cos_o;
-    float4 cos_x = select(cos_w * cos_o + sin_w * sin_o, (float4)(1.0f), in_cone);
-    float4 sin_x = select(sin_w * cos_o - cos_w * sin_o, (float4)(0.0f), in_cone);
-    float4 cos_p = select(cos_x * cos_b + sin_x * sin_b, (float4)(1.0f), cos_x >= cos_b);
+    float4 cos_x = ((in_cone) ? (float4)(1.0f) : cos_w * cos_o + sin_w * sin_o);
+    float4 sin_x = ((in_cone) ? (float4)(0.0f) : sin_w * cos_o - cos_w * sin_o);
+    float4 cos_p = ((cos_x >= cos_b) ? (float4)(1.0f) : cos_x * cos_b + sin_x * sin_b);
     /* receiver: theta_i' = max(0, theta_i - theta_b), theta_i from n to c - x */
     float4 cos_i = -(n.x * dx + n.y * dy + n.z * dz) * inv;
     float4 sin_i = clr_sqrt4(clr_max4((float4)(0.0f), 1.0f - cos_i * cos_i));
-    float4 cos_ip = select(cos_i * cos_b + sin_i * sin_b, (float4)(1.0f), cos_i >= cos_b);
+    float4 cos_ip = ((cos_i >= cos_b) ? (float4)(1.0f) : cos_i * cos_b + sin_i * sin_b);
     float m = CLR_LIGHT_BVH_COS_MARGIN;
-    float4 imp = nd->phi * (clr_max4(cos_p, (float4)(0.0f)) + m) * (clr_max4(cos_ip, (float4)(0.0f)) + m) /
-                 clr_max4(clr_max4(d2, r2), (float4)(CLR_MIN_DIST2));
+    float4 imp = nd->phi * (clr_max4(cos_p, (float4)(0.0f)) + m) * (clr_max4(cos_ip, (float4)(0.0f)) + m) * inv2;
     int4 culled = (cos_p < nd->cos_e - m) | (cos_ip < -m) | (imp != imp) | (imp <= 0.0f);
-    return select(clr_min4(imp, (float4)(CLR_LIGHT_BVH_MAX_IMPORTANCE)), (float4)(0.0f), culled);
+    return ((culled) ? (float4)(0.0f) : clr_min4(imp, (float4)(CLR_LIGHT_BVH_MAX_IMPORTANCE)));
 }
 
 /* The lane probabilities of node `nd` at (x, n): I_k / sum_j I_j, or phi_k / sum_j
@@ -147,6 +155,34 @@ CLR_ALWAYS_INLINE inline LightPoint light_bvh_point(__global const Light* lights
     return lp;
 }
 
+/* One level of the traversal: at `*node`, take the lane whose interval [lo, lo + p_k)
+ * of the cumulative lane probabilities holds *ux (the last lane with p > 0 takes the
+ * rounding remainder; lanes with p = 0 never), multiply its probability into *pmf,
+ * rescale *ux to a fresh uniform on it, and move to its child: *light >= 0 once that is
+ * a leaf. */
+CLR_ALWAYS_INLINE inline void light_bvh_step(__global const LightBvhNode* tree, float3 x, float3 n, int* node,
+                                             int* light, float* pmf, float* ux)
+{
+    float4 p = light_bvh_lane_probs(tree + *node, x, n);
+    uint last = p.w > 0.0f ? 3u : p.z > 0.0f ? 2u : p.y > 0.0f ? 1u : 0u;
+    uint k = 0u;
+    float lo = 0.0f;
+    for (; k < last; ++k) {
+        float pk = clr_lane(p, k);
+        if (*ux < lo + pk)
+            break;
+        lo += pk;
+    }
+    float pk = clr_lane(p, k);
+    *pmf *= pk;
+    *ux = clamp((*ux - lo) / pk, 0.0f, CLR_ONE_MINUS_EPS);
+    int c = clr_lane_int(tree[*node].child, k);
+    if (c < 0)
+        *light = -1 - c;
+    else
+        *node = c;
+}
+
 /* Sample a light point at (x, n): u.x drives the traversal (rescaled at each level
  * to a fresh uniform on the lane taken), (u.y, u.z) are the warp coordinates. */
 CLR_ALWAYS_INLINE inline LightPoint light_bvh_sample(__global const LightBvhNode* tree,
@@ -158,29 +194,8 @@ CLR_ALWAYS_INLINE inline LightPoint light_bvh_sample(__global const LightBvhNode
         return light_point_invalid();
     int node = 0, light = -1;
     float pmf = 1.0f, ux = u.x;
-    for (uint depth = 0u; depth < 16u; ++depth) {
-        float4 p = light_bvh_lane_probs(tree + node, x, n);
-        /* the lane whose interval [lo, lo + p_k) of the cumulative sums holds ux; the
-         * last lane with p > 0 takes the rounding remainder (lanes with p = 0 never) */
-        uint last = p.w > 0.0f ? 3u : p.z > 0.0f ? 2u : p.y > 0.0f ? 1u : 0u;
-        uint k = 0u;
-        float lo = 0.0f;
-        for (; k < last; ++k) {
-            float pk = clr_lane(p, k);
-            if (ux < lo + pk)
-                break;
-            lo += pk;
-        }
-        float pk = clr_lane(p, k);
-        pmf *= pk;
-        ux = clamp((ux - lo) / pk, 0.0f, CLR_ONE_MINUS_EPS);
-        int c = clr_lane_int(tree[node].child, k);
-        if (c < 0) {
-            light = -1 - c;
-            break;
-        }
-        node = c;
-    }
+    for (uint depth = 0u; depth < 16u && light < 0; ++depth)
+        light_bvh_step(tree, x, n, &node, &light, &pmf, &ux);
     if (light < 0 || (uint)light >= count)
         return light_point_invalid(); /* a malformed tree: never with build_light_bvh's */
     return light_bvh_point(lights, alias, light, u.y, u.z, pmf);

@@ -35,7 +35,9 @@ typedef struct {
     float3 position; /* point on the emitter (triangle) or the light's position (punctual), world space */
     float3 normal;   /* unit geometric emitter normal normalize(cross(p1-p0, p2-p0)); 0 for punctual */
     float3 emission; /* radiance W/(m^2 sr) (triangle) or intensity W/sr (punctual), before facing/cone */
-    float pdf;       /* triangles: pmf/area (area measure, 1/m^2); punctual: pmf (counting measure); 0 = invalid */
+    float pdf;       /* triangles: pmf/area (area measure, 1/m^2); punctual: pmf (counting measure); 0 = invalid.
+                      * light_at and light_sample: the power pmf; light_bvh_sample: the BVH's at its
+                      * shading point (light_sampler_pdf gives the chosen sampler's for any point) */
     int light;       /* index into the Light buffer; -1 when invalid */
     float u;         /* reservoir coordinate in [0,1): square-root warp (triangles; carried unused for punctual) */
     float v;         /* second reservoir coordinate in [0,1) */
