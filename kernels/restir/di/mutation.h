@@ -10,8 +10,12 @@
  *
  * Moves, chosen with fixed (state-independent) probabilities, each of which
  * satisfies detailed balance on its own, so their mixture leaves p-hat invariant:
- *   independence (prob independent_prob): y ~ light_sample, T(x -> y) = p_src(y);
- *       a = min(1, p-hat(y) p_src(x) / (p-hat(x) p_src(y)))      (Hastings ratio).
+ *   independence (prob independent_prob): y ~ the light sampler at sp (light_sampler:
+ *       the power alias table, or the light BVH's pmf at (sp.p, sp.ng), fixed while the
+ *       chain runs at sp, so still independent of x), T(x -> y) = p_src(y);
+ *       a = min(1, p-hat(y) p_src(x) / (p-hat(x) p_src(y)))      (Hastings ratio),
+ *       p_src(x) evaluated by the same sampler (light_sampler_pdf; negative control
+ *       CLR_TEST_BVH_POWER_PDF: light_at's power pdf for x with BVH proposals).
  *   triangle hop (prob hop_prob): same (u, v) on a triangle light j chosen uniformly
  *       among the T triangle lights. T(x -> y) = 1/T in the (index, u, v) measure,
  *       symmetric, so the ratio takes p-hat per unit (u, v): p-hat_uv = p-hat_A * A
