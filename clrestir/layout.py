@@ -174,11 +174,33 @@ LIGHT = _s(
 
 ALIAS_ENTRY = _s(
     "AliasEntry",
-    "Walker/Vose alias table over lights, proportional to emitted power.",
+    "Per-light sampling tables: the Walker/Vose alias table over lights, proportional to emitted "
+    "power (column i: threshold, alias), light i's power pmf and its path in the light BVH.",
     ("threshold", "float", "keep this entry if u < threshold, else take alias"),
     ("alias", "uint", "alternative light index"),
     ("pmf", "float", "probability of picking this light (counting measure)"),
-    ("pad", "uint", "padding"),
+    ("bvh_path", "uint", "light_sampler bvh: this light's lanes from the light BVH's root, 2 bits per level from bit 0, under a leading 1 bit that marks the end"),
+)
+
+LIGHT_BVH_NODE = _s(
+    "LightBvhNode",
+    "An internal node of the 4-wide light-bounds BVH (light_sampler bvh; "
+    "clrestir.lights.build_light_bvh, kernels/scene/light_bvh.h), its four children's "
+    "bounds in lanes x, y, z, w (structure of arrays: one float4 operation bounds all "
+    "four). The root is node 0. An unused lane has phi 0.",
+    ("cx", "float4", "children's bounding-sphere centres, x"),
+    ("cy", "float4", "children's bounding-sphere centres, y"),
+    ("cz", "float4", "children's bounding-sphere centres, z"),
+    ("radius", "float4", "children's bounding-sphere radii (rounded up)"),
+    ("phi", "float4", "children's importance scale: summed luminance intensity (W/sr), normalised to 1 at the root"),
+    ("ax", "float4", "children's normal-cone axes (unit), x"),
+    ("ay", "float4", "children's normal-cone axes, y"),
+    ("az", "float4", "children's normal-cone axes, z"),
+    ("cos_o", "float4", "cos(theta_o), the normal cones' half-angles"),
+    ("sin_o", "float4", "sin(theta_o)"),
+    ("cos_e", "float4", "cos(theta_e), the emission spread beyond the cone"),
+    ("child", "int4", ">= 0: internal node index; < 0: the leaf of light -1 - child"),
+    ("flags", "uint4", "CLR_LIGHT_BVH_TWO_SIDED: the cone is mirrored too (a double-sided emitter below)"),
 )
 
 MUTATION_STATS = _s(
@@ -293,6 +315,10 @@ FRAME_PARAMS = _s(
     ("pixel_filter", "uint", "CLR_PIXEL_FILTER_BOX (jittered primary rays) or CLR_PIXEL_FILTER_CENTRE"),
     ("jitter", "float2", "box filter: this frame's Halton point in [0,1)^2, rotated per pixel into its ray's offset (scene/camera.h)"),
     ("prev_jitter", "float2", "box filter: the previous frame's Halton point (its G-buffer's offsets)"),
+    ("light_sampler", "uint", "CLR_LIGHT_SAMPLER_POWER (alias table) or CLR_LIGHT_SAMPLER_BVH (light-bounds BVH)"),
+    ("pad0", "uint", "padding"),
+    ("pad1", "uint", "padding"),
+    ("pad2", "uint", "padding"),
 )
 
 # Per-stage structs (RTXDI's ReSTIRDIParameters.h has one per stage): each pass kernel
@@ -396,6 +422,7 @@ STRUCTS: tuple[Struct, ...] = (
     MATERIAL,
     LIGHT,
     ALIAS_ENTRY,
+    LIGHT_BVH_NODE,
     MUTATION_STATS,
     SURFACE,
     RESERVOIR,
@@ -435,6 +462,10 @@ CONSTANTS = {
     "CLR_LIGHT_POINT": 1,
     "CLR_LIGHT_SPOT": 2,
     "CLR_LIGHT_DOUBLE_SIDED": 1,
+    # light_sampler knob (FrameParams.light_sampler) and LightBvhNode.flags
+    "CLR_LIGHT_SAMPLER_POWER": 0,
+    "CLR_LIGHT_SAMPLER_BVH": 1,
+    "CLR_LIGHT_BVH_TWO_SIDED": 256,
     "CLR_MATERIAL_DOUBLE_SIDED": 1,
     # BSDF kinds (Material.bsdf). The kernels are built with CLR_BSDF_KINDS, the bit
     # mask sum(1 << kind) of the kinds the scene's materials use.
@@ -459,7 +490,9 @@ CONSTANTS = {
     "CLR_TEST_ADAPTIVE_AT_STATE": 64,  # adaptive walk scale from the current point, without the Hastings ratio
     "CLR_TEST_PATH_NO_MIS": 1 << 12,  # path reference: light and BSDF strategies both weighted 1 (direct light counted twice)
     "CLR_TEST_PATH_EXTRA_NEE": 1 << 13,  # path reference: NEE also at the last vertex (paths of max_depth + 1 segments)
-    "CLR_TEST_VIS_TARGET_ONLY": 128,  # visibility-aware GRIS: V in the receiver's target, not in the MIS weights
+    "CLR_TEST_VIS_TARGET_ONLY": 128,
+    "CLR_TEST_BVH_POWER_PDF": 1 << 10,  # light_sampler bvh: light_sampler_pdf reports light_at's power pdf (MIS and Hastings ratios wrong)
+    "CLR_LIGHT_SAMPLER_BVH_POWER_PDF": 2,  # the sampler code of that negative control (kernels/scene/light_bvh.h)  # visibility-aware GRIS: V in the receiver's target, not in the MIS weights
     "CLR_RES_VISIBLE": 1,  # Reservoir.flags bit: `target` is p-hat * V at the owner (V = 1 was traced)
     "CLR_READ_TARGET_NEIGHBOR": 0,
     "CLR_READ_TARGET_RECEIVER": 1,

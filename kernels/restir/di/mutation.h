@@ -10,8 +10,12 @@
  *
  * Moves, chosen with fixed (state-independent) probabilities, each of which
  * satisfies detailed balance on its own, so their mixture leaves p-hat invariant:
- *   independence (prob independent_prob): y ~ light_sample, T(x -> y) = p_src(y);
- *       a = min(1, p-hat(y) p_src(x) / (p-hat(x) p_src(y)))      (Hastings ratio).
+ *   independence (prob independent_prob): y ~ the light sampler at sp (light_sampler:
+ *       the power alias table, or the light BVH's pmf at (sp.p, sp.ng), fixed while the
+ *       chain runs at sp, so still independent of x), T(x -> y) = p_src(y);
+ *       a = min(1, p-hat(y) p_src(x) / (p-hat(x) p_src(y)))      (Hastings ratio),
+ *       p_src(x) evaluated by the same sampler (light_sampler_pdf; negative control
+ *       CLR_TEST_BVH_POWER_PDF: light_at's power pdf for x with BVH proposals).
  *   triangle hop (prob hop_prob): same (u, v) on a triangle light j chosen uniformly
  *       among the T triangle lights. T(x -> y) = 1/T in the (index, u, v) measure,
  *       symmetric, so the ratio takes p-hat per unit (u, v): p-hat_uv = p-hat_A * A
@@ -160,6 +164,7 @@
 #include "common/rng.h"
 #include "scene/bvh8.h"
 #include "scene/lights.h"
+#include "scene/light_bvh.h"
 #include "restir/di/reservoir.h"
 #include "restir/di/target.h"
 
@@ -180,6 +185,10 @@ typedef struct {
     uint visibility;        /* 1: target includes visibility */
     uint test_flags;        /* CLR_TEST_* negative controls */
     uint light_count;       /* entries in the Light buffer */
+    uint light_sampler;     /* FrameParams.light_sampler: the independence move's source */
+    /* the light BVH (light_sampler bvh): set by the kernel that owns the buffer
+     * (passes/di/mutate.cl, spatial.cl); 0 where no chain samples from it */
+    __global const LightBvhNode* light_tree;
 } MutationConfig;
 
 inline MutationConfig mutation_config(__global const FrameParams* p, __global const MutationParams* mut)
@@ -195,6 +204,8 @@ inline MutationConfig mutation_config(__global const FrameParams* p, __global co
     c.visibility = mut->visibility;
     c.test_flags = p->test_flags;
     c.light_count = p->light_count;
+    c.light_sampler = light_sampler_mode(p);
+    c.light_tree = 0;
     return c;
 }
 
@@ -334,13 +345,18 @@ inline void mutation_chain(Reservoir* r, ShadingPoint sp, ShadingPoint sp2, uint
         LightPoint y;
         float ty, ratio;
         if (c.x < cfg.independent_prob) {
-            y = light_sample(lights, alias, cfg.light_count, q);
+            y = light_sampler_sample(cfg.light_sampler, cfg.light_tree, lights, alias, cfg.light_count, sp.p, sp.ng,
+                                     q);
             if (!(y.pdf > 0.0f))
                 continue;
             ty = target_of(sp, lights, y);
+            /* p_src(x): the same sampler's pdf of the current state at sp (x may come
+             * from a walk or a hop, whose light_at pdf is the power one) */
+            float px = light_sampler_pdf(cfg.light_sampler, cfg.light_tree, lights, alias, cfg.light_count, x, sp.p,
+                                         sp.ng);
             /* a = p-hat(y) T(y->x) / (p-hat(x) T(x->y)) with T(x->y) = p_src(y):
              * p-hat/p_src is a density ratio in the shared measure (area/counting). */
-            ratio = (cfg.test_flags & CLR_TEST_NO_HASTINGS) ? ty / tx : (ty * x.pdf) / (tx * y.pdf);
+            ratio = (cfg.test_flags & CLR_TEST_NO_HASTINGS) ? ty / tx : (ty * px) / (tx * y.pdf);
         } else if (c.x < cfg.independent_prob + cfg.hop_prob) {
             if (x.delta || ntri == 0u)
                 continue;
@@ -428,6 +444,7 @@ inline ReadMutation read_mutation_off(void)
     m.canonical = 0u;
     m.seed = m.pixel = m.frame = m.sample = 0u;
     m.cfg.steps = 0u;
+    m.cfg.light_tree = 0;
     return m;
 }
 
