@@ -438,7 +438,7 @@ def sweep(scene, grid, seeds, reference_spp, corr_radius, out_dir, scheduler, wo
     if not kw.get("resolution"):
         kw["resolution"] = "{}x{}".format(*DEFAULT_RESOLUTION)
     path, sc, base = load_scene_and_settings(scene, kw)
-    check_integrator_knobs(base.integrator, [k for k in KNOBS if kw.get(k) is not None], where="--")
+    check_integrator_knobs(base.integrator, [k for k in KNOBS if kw.get(k) is not None], where="--", settings=base)
     if out_dir is None:
         stem = path.parent.name if path.name == "scene.toml" else path.stem
         out_dir = str(Path("out") / f"sweep-{stem}")
@@ -482,7 +482,8 @@ def covariance(scene, seeds, mutation_list, reference_spp, out_dir, no_denoise, 
 
     resolution = kw.pop("resolution", None)
     path, sc, settings = load_scene_and_settings(scene, kw)
-    check_integrator_knobs(settings.integrator, [k for k in KNOBS if kw.get(k) is not None], where="--")
+    check_integrator_knobs(settings.integrator, [k for k in KNOBS if kw.get(k) is not None], where="--",
+                           settings=settings)
     if mutation_list is None:
         mutation_list = "0,1,4"
     try:

@@ -472,6 +472,7 @@ CONSTANTS = {
     "CLR_PT_TEST_MUT_NO_HASTINGS": 8,  # path mutation: independence move accepted with p-hat(y)/p-hat(x) alone
     "CLR_PT_TEST_MUT_NO_JACOBIAN": 16,  # path mutation: small step's ratio in path space (PSS Jacobian dropped)
     "CLR_PT_TEST_MUT_STALE_RECORD": 32,  # path mutation: the accepted path keeps the old path's cached integrand
+    "CLR_PT_TEST_READ_MIXED_TARGET": 1 << 10,  # on-read path chain: accept with p-hat_i, update W with the receiver's p-hat_c
     # Work-group size of every pass kernel (reqd_work_group_size): fixed, because PoCL
     # compiles a kernel once per local size and specialises its work-item loops to it.
     "CLR_LOCAL_SIZE": 64,

@@ -162,10 +162,17 @@ PT_SPATIAL = Pass("spatial", "passes/pt/spatial.cl", "pt_spatial",
 PT_MUTATE = Pass("mutation", "passes/pt/mutate.cl", "pt_mutate",
                  (*PT_SCENE, "surfaces", "reservoirs", "stats", "mutation", "pt_params", *COMMON),
                  writes=frozenset({"reservoirs", "stats", "errors"}), optional=frozenset(TEXTURES))
+# Spatial reuse with on-read mutation of every borrowed path (mutation_placement on-read,
+# on-read-all; kernels/restir/pt/reuse.h): the same file, a second kernel, so that
+# PT_SPATIAL stays the same code.
+PT_SPATIAL_MUTATE = Pass("spatial", "passes/pt/spatial.cl", "pt_spatial_mutate",
+                         (*PT_SCENE, "surfaces", "reservoirs", "out", "stats", "spatial", "mutation", "pt_params",
+                          *COMMON),
+                         writes=frozenset({"out", "stats", "errors"}), optional=frozenset(TEXTURES))
 PT_SHADE = Pass("shade", "passes/pt/shade.cl", "pt_shade",
                 ("surfaces", "reservoirs", "image", "pt_params", *COMMON),
                 writes=frozenset({"image", "errors"}))
-PT_PASSES = (PT_INITIAL, PT_TEMPORAL, PT_MUTATE, PT_SPATIAL, PT_SHADE)
+PT_PASSES = (PT_INITIAL, PT_TEMPORAL, PT_MUTATE, PT_SPATIAL, PT_SPATIAL_MUTATE, PT_SHADE)
 
 # The path reference (kernels/passes/path/): traces every sample's camera ray itself.
 PATH_REFERENCE = Pass("path_reference", "passes/path/reference.cl", "path_reference",

@@ -43,14 +43,16 @@ NOT_IN_GRID = {
 }
 #: The knobs ReSTIR PT reads (clrestir/integrators/pt.py ``_pt_values`` and the host's
 #: G-buffer pass); every other knob is ReSTIR DI's alone (candidate counts, visibility
-#: reuse, spatial rounds, the mutation pass, which PT does not have yet), and a sweep or
-#: covariance run of pt that names one is refused rather than silently ignoring it.
+#: reuse, spatial rounds, the triangle hop, the adaptive step, mutation visibility), and a
+#: sweep or covariance run of pt that names one is refused rather than silently ignoring
+#: it. Of mutation_placement's values PT runs integrators/pt_mutation.PT_PLACEMENTS and
+#: refuses the others (pt_mutation.check, also for a --grid value here).
 #: tests/pt/test_pt_sweep.py checks that each knob outside this set leaves a PT frame
 #: bit-identical.
 PT_KNOBS = frozenset({"integrator", "resolution", "frames", "seed", "temporal", "temporal_cap", "spatial_neighbors",
                       "spatial_radius", "mis", "normal_threshold", "depth_threshold", "pixel_filter", "max_depth",
                       "indirect_only", "device", "mutations", "mutation_step", "mutation_kernel",
-                      "mutation_independent_prob"})
+                      "mutation_independent_prob", "mutation_placement"})
 #: The knobs only path integrators read (DI ignores them).
 PATH_ONLY_KNOBS = ("max_depth", "indirect_only")
 PT_MIS = ("pairwise", "constant")  # integrators/pt.py refuses the others
@@ -117,16 +119,21 @@ def _check_name(name: str, shown: str | None = None):
         raise ClrestirError(f"--grid {shown}: unknown knob; choose from {', '.join(k for k in KNOBS if k not in NOT_IN_GRID)}")
 
 
-def check_integrator_knobs(integrator: str, names, where: str = "--grid ") -> None:
+def check_integrator_knobs(integrator: str, names, where: str = "--grid ", settings=None) -> None:
     """Raise ClrestirError (one line) for the first knob of ``names`` that ``integrator``
     does not read: a DI-only knob with ``pt`` (``PT_KNOBS``), ``max_depth`` or
-    ``indirect_only`` with ``di``."""
+    ``indirect_only`` with ``di``; with ``settings`` (the values of ``names``), also a
+    ``mutation_placement`` that ``pt`` does not run (pt_mutation.PT_PLACEMENTS)."""
     for name in names:
         opt = where + name.replace("_", "-")
         if integrator == "pt" and name not in PT_KNOBS:
-            why = ("ReSTIR PT mutates after temporal reuse only" if name == "mutation_placement"
-                   else "a ReSTIR DI knob")
-            raise ClrestirError(f"{opt}: does not apply to --integrator pt ({why})")
+            raise ClrestirError(f"{opt}: does not apply to --integrator pt (a ReSTIR DI knob)")
+        if integrator == "pt" and name == "mutation_placement" and settings is not None:
+            from .integrators.pt_mutation import PT_PLACEMENTS
+
+            if settings.mutation_placement not in PT_PLACEMENTS:
+                raise ClrestirError(f"{opt} {settings.mutation_placement}: not supported with --integrator pt "
+                                    f"({', '.join(PT_PLACEMENTS)} are)")
         if integrator == "di" and name in PATH_ONLY_KNOBS:
             raise ClrestirError(f"{opt}: only with --integrator pt (ReSTIR DI renders direct light)")
 
@@ -167,6 +174,13 @@ def validate_grid(grid: dict, base: RenderSettings) -> list[dict]:
         bad = [v for v in clean.get("mis", [base.mis]) if v not in PT_MIS]
         if bad:
             raise ClrestirError(f"mis={bad[0]}: the pt integrator supports {' and '.join(PT_MIS)} (constant is biased)")
+        from .integrators.pt_mutation import PT_PLACEMENTS
+
+        if any(v > 0 for v in clean.get("mutations", [base.mutations])):
+            bad = [v for v in clean.get("mutation_placement", [base.mutation_placement]) if v not in PT_PLACEMENTS]
+            if bad:
+                raise ClrestirError(f"mutation-placement={bad[0]}: not supported for pt "
+                                    f"({', '.join(PT_PLACEMENTS)} are)")
     if base.integrator == "di" and any(v > 0 for v in clean.get("mutations", [base.mutations])):
         from . import program
         from .passes import MUTATE

@@ -8,6 +8,12 @@ Pass order per frame (kernels/passes/pt/; docs/restir-pt.md):
     gbuffer -> pt_initial -> pt_temporal (if temporal, from frame 1) -> pt_mutate (if
     mutations > 0) -> pt_spatial (if spatial_neighbors > 0) -> pt_shade
 
+With ``mutation_placement`` on-read (or on-read-all) there is no pt_mutate pass: spatial
+reuse runs as ``pt_spatial_mutate``, where every receiver mutates its own copy of each
+path it borrows, in the neighbour's domain, before shifting it (and, on-read-all, its
+own canonical path too): kernels/restir/pt/reuse.h, "On-read mutation". Without spatial
+reuse nothing is borrowed, so nothing is mutated.
+
 Reservoir ring: ``work`` holds the initial paths and is updated in place by temporal
 reuse; spatial reuse reads it at neighbours and writes this frame's ``final`` buffer
 (without spatial reuse ``work`` is copied there), which the next frame's temporal reuse
@@ -17,7 +23,8 @@ Each frame's estimate is unbiased for the pixel's radiance carried by paths of
 ``max_depth`` vertices or fewer after the camera (Mitsuba's convention), without
 lengths 1 and 2 when ``indirect_only``: from initial samples alone it is a path tracer
 with NEE and MIS (kernels/restir/pt/path.h); temporal reuse (generalised balance
-heuristic) and spatial reuse (pairwise MIS) keep it unbiased (kernels/restir/pt/reuse.h).
+heuristic) and spatial reuse (pairwise MIS) keep it unbiased (kernels/restir/pt/reuse.h),
+and so do the mutations, in either placement (kernels/restir/pt/mutation.h, reuse.h).
 """
 
 from __future__ import annotations
@@ -64,6 +71,7 @@ class ReSTIRPT:
         self.test_flags = 0
         self.rc_roughness = RC_ROUGHNESS
         self.rc_min_distance = RC_MIN_DISTANCE
+        self._read_stats = None  # the on-read chains' MutationStats (allocated on first use)
         self.alloc()
 
     def alloc(self) -> None:
@@ -107,18 +115,39 @@ class ReSTIRPT:
             ev["temporal"] = h._run(passes.PT_TEMPORAL, h.pixels, surfaces=h.surfaces[cur],
                                     prev_surfaces=h.surfaces[prev], prev_reservoirs=self.final[prev],
                                     reservoirs=self.work)
-        if s.mutations > 0:
+        pt_mutation.check(s)
+        on_read = s.mutations > 0 and s.mutation_placement.startswith("on-read")
+        if s.mutations > 0 and not on_read:
             ev["mutation"] = pt_mutation.mutate(self, h.surfaces[cur], self.work)
         out = self.final[cur]
-        if s.spatial_neighbors > 0:
+        acc = pt_mutation.acceptance_rate(self, ev)
+        if s.spatial_neighbors > 0 and on_read:
+            # every borrowed path mutated by the receiver's own chain (kernels/restir/pt/reuse.h)
+            stats = self._read_stats_buffer()
+            ev["spatial"] = h._run(passes.PT_SPATIAL_MUTATE, h.pixels, surfaces=h.surfaces[cur], reservoirs=self.work,
+                                   out=out, stats=stats)
+            st = layout.MUTATION_STATS.zeros(1)
+            cl.enqueue_copy(q, st, stats)
+            props, accs = layout.mutation_counts(st)
+            acc = accs / props if props else None
+        elif s.spatial_neighbors > 0:
             ev["spatial"] = h._run(passes.PT_SPATIAL, h.pixels, surfaces=h.surfaces[cur], reservoirs=self.work,
                                    out=out)
-        else:
+        else:  # (on-read without spatial reuse reads nothing: no chain runs)
             cl.enqueue_copy(q, out, self.work)
         self._last = out
         ev["shade"] = h._run(passes.PT_SHADE, h.pixels, surfaces=h.surfaces[cur], reservoirs=out, image=self.image)
         self.frame += 1
-        return h._finish_frame(self.image, ev, f, t0, pt_mutation.acceptance_rate(self, ev))
+        return h._finish_frame(self.image, ev, f, t0, acc)
+
+    def _read_stats_buffer(self) -> cl.Buffer:
+        """The on-read chains' MutationStats, zeroed for this frame."""
+        h = self.host
+        n = layout.MUTATION_STATS.dtype.itemsize
+        if self._read_stats is None:
+            self._read_stats = cl.Buffer(h.device.context, MF.READ_WRITE, n)
+        cl.enqueue_fill_buffer(h.device.queue, self._read_stats, np.uint32(0), 0, n)
+        return self._read_stats
 
     def reservoirs(self, final: bool = True) -> np.ndarray:
         """The last frame's path reservoirs (H, W) of layout.PATH_RESERVOIR (final: after

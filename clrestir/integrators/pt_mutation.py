@@ -3,8 +3,9 @@ k = ``mutations`` Metropolis-Hastings steps per path reservoir between temporal 
 spatial reuse (``mutation_placement = "after-temporal"``), with the DI knobs
 ``mutation_step``, ``mutation_kernel`` and ``mutation_independent_prob`` (one name in the
 CLI, the API and the scene file). The target of a path sample already contains its
-visibility, so ``mutation_visibility`` does not apply; placements other than
-after-temporal, the triangle hop and the adaptive scale are DI-only.
+visibility, so ``mutation_visibility`` does not apply; the placements before-temporal,
+after-spatial and on-read-receiver, the triangle hop and the adaptive scale are DI-only
+(on-read and on-read-all: integrators/pt.py, kernels/restir/pt/reuse.h).
 """
 
 from __future__ import annotations
@@ -16,6 +17,9 @@ from .. import layout, passes
 from ..errors import ClrestirError
 
 MF = cl.mem_flags
+#: The placements ReSTIR PT runs: this pass (after-temporal), or chains inside spatial
+#: reuse on every borrowed path (on-read; on-read-all: the canonical too), kernels/restir/pt/reuse.h.
+PT_PLACEMENTS = ("after-temporal", "on-read", "on-read-all")
 
 
 def check(settings) -> None:
@@ -23,8 +27,9 @@ def check(settings) -> None:
     s = settings
     if s.mutations == 0:
         return
-    if s.mutation_placement != "after-temporal":
-        raise ClrestirError(f"mutation-placement: {s.mutation_placement} is not supported for pt (after-temporal is)")
+    if s.mutation_placement not in PT_PLACEMENTS:
+        raise ClrestirError(f"mutation-placement: {s.mutation_placement} is not supported for pt "
+                            f"({', '.join(PT_PLACEMENTS)} are)")
     if s.mutation_hop_prob > 0.0:
         raise ClrestirError("mutation-hop-prob: the triangle hop is not supported for pt (set it to 0)")
     if s.mutation_step_mode != "fixed":

@@ -308,7 +308,7 @@ def test_zero_mutations_bit_identical(device):
     assert not np.array_equal(imgs[-1], moved[-1])  # the pass does change frames when on
 
 
-@pytest.mark.parametrize("knobs", [dict(mutation_placement="on-read"), dict(mutation_hop_prob=0.5),
+@pytest.mark.parametrize("knobs", [dict(mutation_placement="before-temporal"), dict(mutation_hop_prob=0.5),
                                    dict(mutation_step_mode="adaptive")])
 def test_unsupported_knobs_fail_clearly(device, knobs):
     r, base = _renderer(device, 1.0)

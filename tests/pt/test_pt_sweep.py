@@ -129,7 +129,9 @@ def test_pt_sweep_refuses_knobs_pt_does_not_read(monkeypatch, tmp_path):
 
     monkeypatch.setattr(sweep, "get_renderer", no_work)
     monkeypatch.setattr(sweep, "_compute_reference", no_work)
-    for grid, words in [({"mutation_placement": ["on-read"]}, ("mutation-placement", "--integrator pt")),
+    for grid, words in [({"mutation_placement": ["on-read", "before-temporal"]}, ("mutation-placement=before-temporal",
+                                                                                  "not supported for pt")),
+                        ({"mutation_placement": ["on-read-receiver"]}, ("mutation-placement=on-read-receiver", "pt")),
                         ({"mutation_visibility": [False]}, ("mutation-visibility", "ReSTIR DI")),
                         ({"initial_light_candidates": [4, 8]}, ("initial-light-candidates", "ReSTIR DI")),
                         ({"spatial_rounds": [1, 2]}, ("spatial-rounds", "--integrator pt")),
@@ -145,20 +147,21 @@ def test_pt_sweep_refuses_knobs_pt_does_not_read(monkeypatch, tmp_path):
 
 
 def test_pt_sweep_and_covariance_cli_errors(tmp_path):
-    """The CLI refuses DI-only options with --integrator pt (mutation placements other
-    than PT's), path-only options with DI, one line each, before writing anything."""
+    """The CLI refuses DI-only options with --integrator pt (and the mutation placements
+    PT does not run), path-only options with DI, one line each, before writing anything."""
     from cli.main import cli
 
     out = str(tmp_path / "x")
     run = CliRunner().invoke
-    _one_line_error(run(cli, ["sweep", "cornell-box", "--integrator", "pt", "--mutation-placement", "on-read",
-                              "-o", out]), "--mutation-placement", "--integrator pt")
+    _one_line_error(run(cli, ["sweep", "cornell-box", "--integrator", "pt", "--mutation-placement", "after-spatial",
+                              "-o", out]), "--mutation-placement after-spatial", "--integrator pt")
     _one_line_error(run(cli, ["sweep", "cornell-box", "--integrator", "pt", "--grid", "mutation-hop-prob=0,0.1",
                               "-o", out]), "mutation-hop-prob", "--integrator pt")
     _one_line_error(run(cli, ["sweep", "cornell-box", "--max-depth", "4", "-o", out]), "--max-depth",
                     "only with --integrator pt")
-    _one_line_error(run(cli, ["covariance", "cornell-box", "--integrator", "pt", "--mutation-placement", "on-read",
-                              "-o", out]), "--mutation-placement", "--integrator pt")
+    _one_line_error(run(cli, ["covariance", "cornell-box", "--integrator", "pt", "--mutation-placement",
+                              "on-read-receiver", "-o", out]), "--mutation-placement on-read-receiver",
+                    "--integrator pt")
     _one_line_error(run(cli, ["covariance", "cornell-box", "--integrator", "pt", "--initial-light-candidates", "4",
                               "-o", out]), "--initial-light-candidates")
     _one_line_error(run(cli, ["covariance", "cornell-box", "--indirect-only", "-o", out]), "--indirect-only")
@@ -205,7 +208,7 @@ def _alternatives(k: knobs.Knob) -> list:
 
 
 #: Knobs a PT renderer refuses at other values than their defaults (one-line errors).
-PT_REFUSES = {"samples_per_pixel", "mutation_placement", "mutation_hop_prob", "mutation_step_mode"}
+PT_REFUSES = {"samples_per_pixel", "mutation_hop_prob", "mutation_step_mode"}
 
 
 def test_knobs_outside_pt_knobs_leave_a_pt_frame_unchanged(device):
@@ -240,11 +243,14 @@ def test_knobs_outside_pt_knobs_leave_a_pt_frame_unchanged(device):
     assert refused == PT_REFUSES, refused
     assert checked == {k.name for k in knobs.KNOBS} - sweep.PT_KNOBS - PT_REFUSES
     for name in ("temporal", "temporal_cap", "spatial_neighbors", "spatial_radius", "mis", "normal_threshold",
-                 "depth_threshold", "max_depth", "indirect_only", "pixel_filter", "seed", "mutations", "mutation_step"):
+                 "depth_threshold", "max_depth", "indirect_only", "pixel_filter", "seed", "mutations", "mutation_step",
+                 "mutation_placement"):
         k = knobs.BY_NAME[name]
         alts = _alternatives(k) if name != "seed" else [1]
         if name == "mis":
             alts = ["constant"]
+        if name == "mutation_placement":  # the others are refused (tests/pt/test_pt_on_read.py)
+            alts = ["on-read", "on-read-all"]
         assert any(not np.array_equal(frame(**{name: v}), ref) for v in alts), f"control: {name} changed nothing"
 
 
@@ -266,8 +272,8 @@ def test_pt_covariance_writes_its_columns(tmp_path):
     mean, _ = PathReference(scene, settings).reference(16, seed=7, frame=1)
     assert np.array_equal(np.stack([ch[c] for c in "RGB"], -1), mean.astype(np.float32))
     with pytest.raises(ClrestirError, match="not supported for pt"):
-        run_covariance(scene, settings.replace(mutation_placement="on-read"), seeds=2, frames=2, mutations=[0, 1],
-                       reference_spp=4, out_dir=tmp_path / "x", progress=False)
+        run_covariance(scene, settings.replace(mutation_placement="before-temporal"), seeds=2, frames=2,
+                       mutations=[0, 1], reference_spp=4, out_dir=tmp_path / "x", progress=False)
 
 
 def test_path_shared_fraction_sees_spatial_reuse(device):

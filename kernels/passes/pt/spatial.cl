@@ -3,17 +3,22 @@
  * (restir/pt/reuse.h). Neighbour offsets: a Vogel spiral with a per-pixel random
  * rotation, as in DI (passes/di/spatial.cl); neighbours whose normal or depth differs
  * are skipped (a G-buffer decision, independent of their samples). Reads `reservoirs`
- * at other pixels, writes `out`: a separate enqueue. */
+ * at other pixels, writes `out`: a separate enqueue. With on-read mutation
+ * (pt_spatial_mutate) every borrowed path is first mutated by this pixel's own chain,
+ * in the neighbour's domain (restir/pt/reuse.h, "On-read mutation"). */
 #include "clr_layout.h"
 #include "common/math.h"
 #include "common/rng.h"
 #include "restir/pt/reuse.h"
 #include "restir/neighbors.h"
 
-CLR_PASS_KERNEL void pt_spatial(PT_SCENE_PARAMS, __global const Surface* surfaces,
-                                __global const PathReservoir* reservoirs, __global PathReservoir* out,
-                                __global const SpatialParams* spatial, __global const PtParams* pt_params,
-                                __global uint* errors, __global const FrameParams* params)
+/* One pixel. mutation = 0: plain GRIS; else on-read mutation of every borrowed path
+ * with mutation->steps steps, proposals / accepts counted into *proposals, *accepts. */
+inline void pt_spatial_item(PT_SCENE_PARAMS, __global const Surface* surfaces,
+                            __global const PathReservoir* reservoirs, __global PathReservoir* out,
+                            __global const SpatialParams* spatial, __global const MutationParams* mutation,
+                            __global const PtParams* pt_params, __global uint* errors,
+                            __global const FrameParams* params, uint* proposals, uint* accepts)
 {
     uint pixel = get_global_id(0);
     uint w = params->width, h = params->height;
@@ -39,7 +44,34 @@ CLR_PASS_KERNEL void pt_spatial(PT_SCENE_PARAMS, __global const Surface* surface
             continue;
         nq[n++] = q;
     }
+    PtReadMutation rm = mutation ? pt_read_mutation(params, pt_params, mutation, pixel) : pt_read_mutation_off();
     /* the neighbours' confidences uncapped: the next frame's temporal cap bounds the sum */
-    out[pixel] = pt_combine(PT_SCENE, r0, x1, surfaces, reservoirs, nq, n, params->cam_origin.xyz, INFINITY,
-                            spatial->mis, params, pt_params, &rng, errors);
+    out[pixel] = pt_combine_mutated(PT_SCENE, r0, x1, surfaces, reservoirs, nq, n, params->cam_origin.xyz, INFINITY,
+                                    spatial->mis, params, pt_params, &rng, rm, proposals, accepts, errors);
+}
+
+CLR_PASS_KERNEL void pt_spatial(PT_SCENE_PARAMS, __global const Surface* surfaces,
+                                __global const PathReservoir* reservoirs, __global PathReservoir* out,
+                                __global const SpatialParams* spatial, __global const PtParams* pt_params,
+                                __global uint* errors, __global const FrameParams* params)
+{
+    uint proposals = 0u, accepts = 0u;
+    pt_spatial_item(PT_SCENE, surfaces, reservoirs, out, spatial, 0, pt_params, errors, params, &proposals, &accepts);
+}
+
+/* Spatial reuse with on-read mutation (mutation_placement on-read / on-read-all): a
+ * separate kernel, so that the plain pass above stays the same code. Adds the chains'
+ * proposals and accepts to *stats once per work-group. */
+CLR_PASS_KERNEL void pt_spatial_mutate(PT_SCENE_PARAMS, __global const Surface* surfaces,
+                                       __global const PathReservoir* reservoirs, __global PathReservoir* out,
+                                       __global MutationStats* stats, __global const SpatialParams* spatial,
+                                       __global const MutationParams* mutation, __global const PtParams* pt_params,
+                                       __global uint* errors, __global const FrameParams* params)
+{
+    uint proposals = 0u, accepts = 0u;
+    pt_spatial_item(PT_SCENE, surfaces, reservoirs, out, spatial, mutation, pt_params, errors, params, &proposals,
+                    &accepts);
+    /* every item reaches the barrier in mutation_stats_group_add (pt_spatial_item returns, never exits) */
+    __local uint wg_props[CLR_LOCAL_SIZE], wg_accs[CLR_LOCAL_SIZE];
+    mutation_stats_group_add(wg_props, wg_accs, proposals, accepts, stats);
 }
