@@ -11,13 +11,19 @@ independence probability as RenderSettings has them), for k = 0, 1, 4 path mutat
 frame, against the path reference of the same depth (1024 spp). One more run per scene
 raises ``mutation_independent_prob`` to 0.5 (k = 0, 1): paths that reconnect at x_2 (k =
 2, most diffuse paths) move only by independence moves (docs/restir-pt.md, Limitations).
+Then the on-read placements (kernels/restir/pt/reuse.h, "On-read mutation": no mutation
+pass, every path a receiver borrows in spatial reuse gets the receiver's own chain):
+``on-read`` (k = 0, 1, 4), ``on-read`` with independence probability 0.5 and
+``on-read-all`` (the canonical path too), k = 0, 1.
 
 Per run it tabulates (k vs k = 0 on the same seeds): near-neighbour correlation (0 < |d|
 <= 2 px) ratio with its paired delete-one-seed jackknife error
 (``corr_near_delta_se / corr_near(k=0)``, as benchmarks/covariance_table.py does for DI),
 the ratios of per-pixel variance, MSE, OIDN-denoised MSE, FLIP and OIDN FLIP, the
 acceptance rate, and the mutation pass's share of the frame time (median over frames of
-``stage_ms["mutation"] / wall_ms`` at this resolution; bench_frame.py gives it at 512^2).
+``stage_ms["mutation"] / wall_ms`` at this resolution; bench_frame.py gives it at 512^2;
+on-read: the spatial pass's median time with the chains minus without, over the median
+frame time with them).
 
 Writes the table between the PT-DECOR markers of docs/covariance.md, the numbers to
 docs/data/pt-decor.csv, and the image grid (ReSTIR PT vs ReSTIR PT + 1 mutation vs the
@@ -47,6 +53,8 @@ BEGIN, END = "<!-- PT-DECOR:BEGIN (benchmarks/pt_decor_report.py) -->", "<!-- PT
 SCENES = {"cornell-box": (96, 96), "cornell-box-glossy": (96, 96), "door-ajar": (128, 96)}
 DEPTH = 3
 IP_RAISED = 0.5
+#: the mutation placements of the runs (--configs picks some)
+PLACEMENTS = ("after-temporal", "on-read", "on-read-all")
 #: the ratios of the table: (CSV column, header)
 RATIOS = (("mean_variance", "variance"), ("mse", "MSE"), ("denoise_mse", "OIDN MSE"), ("flip", "FLIP"),
           ("denoise_flip", "OIDN FLIP"))
@@ -111,15 +119,24 @@ def mutation_share(scene, settings, ks, frames: int = 8) -> dict:
     share of the frame's wall time."""
     from clrestir.pipeline import Renderer
 
-    out = {}
-    for k in ks:
-        if k == 0:
-            continue
+    def run(k):
         r = Renderer(scene, settings.replace(mutations=k, seed=0).validate())
         for _ in range(2):
             r.render_frame()
-        res = [r.render_frame() for _ in range(frames)]
-        out[k] = statistics.median(x.stage_ms.get("mutation", 0.0) / x.wall_ms for x in res)
+        return [r.render_frame() for _ in range(frames)]
+
+    out = {}
+    on_read = settings.mutation_placement.startswith("on-read")
+    plain = statistics.median(x.stage_ms["spatial"] for x in run(0)) if on_read and any(ks) else None
+    for k in ks:
+        if k == 0:
+            continue
+        res = run(k)
+        if on_read:  # the chains run inside spatial reuse: its extra time
+            out[k] = (statistics.median(x.stage_ms["spatial"] for x in res) - plain) / statistics.median(
+                x.wall_ms for x in res)
+        else:
+            out[k] = statistics.median(x.stage_ms.get("mutation", 0.0) / x.wall_ms for x in res)
     return out
 
 
@@ -173,6 +190,8 @@ def main():
     ap.add_argument("--figure-scene", default="cornell-box-glossy")
     ap.add_argument("--out", default=str(ROOT / "out" / "pt-decor"))
     ap.add_argument("--no-docs", action="store_true", help="write only into OUT (not docs/)")
+    ap.add_argument("--configs", default="", help="comma-separated placements to run (after-temporal, on-read, "
+                    "on-read-all) [default: all]")
     a = ap.parse_args()
 
     from clrestir.atomic import write_text
@@ -180,6 +199,10 @@ def main():
     from clrestir.covariance import run_covariance
     from clrestir.integrators.path import PathReference
 
+    placements = [p for p in a.configs.split(",") if p] or list(PLACEMENTS)
+    bad = [p for p in placements if p not in PLACEMENTS]
+    if bad:
+        raise SystemExit(f"--configs: {bad[0]} is not one of {', '.join(PLACEMENTS)}")
     t_all = time.perf_counter()
     out = Path(a.out)
     records, corr0 = [], {}
@@ -192,10 +215,18 @@ def main():
         reference = PathReference(sc, settings.replace(mutations=0)).reference(
             a.reference_spp, seed=1_000_003, frame=a.frames - 1)
         ip = settings.mutation_independent_prob
+        raised = settings.replace(mutation_independent_prob=IP_RAISED)
         for config, s, ks in ((f"indep. {ip:g}", settings, [0, 1, 4]),
-                              (f"indep. {IP_RAISED:g}", settings.replace(mutation_independent_prob=IP_RAISED), [0, 1])):
+                              (f"indep. {IP_RAISED:g}", raised, [0, 1]),
+                              (f"on-read, indep. {ip:g}", settings.replace(mutation_placement="on-read"), [0, 1, 4]),
+                              (f"on-read, indep. {IP_RAISED:g}", raised.replace(mutation_placement="on-read"), [0, 1]),
+                              (f"on-read-all, indep. {ip:g}", settings.replace(mutation_placement="on-read-all"),
+                               [0, 1])):
+            if s.mutation_placement not in placements:
+                continue
+            place = "" if s.mutation_placement == "after-temporal" else f"-{s.mutation_placement}"
             rows = run_covariance(sc, s, seeds=a.seeds, frames=a.frames, mutations=ks, reference_spp=a.reference_spp,
-                                  out_dir=out / f"{name}-ip{s.mutation_independent_prob:g}", name=name,
+                                  out_dir=out / f"{name}-ip{s.mutation_independent_prob:g}{place}", name=name,
                                   flip_seeds=a.flip_seeds, reference=reference, progress=False)
             corr0[(name, config)] = rows[0]["corr_near"]
             records += ratio_rows(name, config, rows, mutation_share(sc, s, ks))
@@ -211,7 +242,8 @@ def main():
                     for k in CSV_COLUMNS})
     write_text(out / CSV.name, buf.getvalue())
     cmd = (f"python benchmarks/pt_decor_report.py --seeds {a.seeds} --frames {a.frames} --reference-spp "
-           f"{a.reference_spp} --flip-seeds {a.flip_seeds} --scenes {a.scenes} --figure-scene {a.figure_scene}")
+           f"{a.reference_spp} --flip-seeds {a.flip_seeds} --scenes {a.scenes} --figure-scene {a.figure_scene}"
+           + (f" --configs {a.configs}" if a.configs else ""))
     table = markdown(records, corr0)
     sizes = ", ".join(f"{n} {SCENES.get(n, (96, 96))[0]}x{SCENES.get(n, (96, 96))[1]}" for n in a.scenes.split(","))
     block = "\n".join([BEGIN, f"Generated by `{cmd}` in {time.perf_counter() - t_all:.0f} s "

@@ -473,6 +473,7 @@ CONSTANTS = {
     "CLR_PT_TEST_MUT_NO_JACOBIAN": 16,  # path mutation: small step's ratio in path space (PSS Jacobian dropped)
     "CLR_PT_TEST_MUT_STALE_RECORD": 32,  # path mutation: the accepted path keeps the old path's cached integrand
     "CLR_PT_TEST_READ_MIXED_TARGET": 1 << 10,  # on-read path chain: accept with p-hat_i, update W with the receiver's p-hat_c
+    "CLR_PT_TEST_READ_SHARED_CHAIN": 1 << 11,  # on-read path chains keyed by the neighbour: one chain for all its receivers
     # Work-group size of every pass kernel (reqd_work_group_size): fixed, because PoCL
     # compiles a kernel once per local size and specialises its work-item loops to it.
     "CLR_LOCAL_SIZE": 64,

@@ -77,7 +77,11 @@
  * W is updated with the receiver's value of the same paths, W' = W p-hat_c(T X) /
  * p-hat_c(T Y) (the product of per-step ratios telescopes to the end points, so it is
  * applied once after the chain): E[f(Y) W'] then integrates against p-hat_c∘T, which K
- * does not leave invariant: biased (tests/pt/test_pt_on_read.py rejects it). */
+ * does not leave invariant: biased (tests/pt/test_pt_on_read.py rejects it).
+ * Negative control CLR_PT_TEST_READ_SHARED_CHAIN (unbiased, but not what on-read is
+ * for): the chain's stream keyed by the neighbour pixel instead of the receiver, so all
+ * receivers of one neighbour's path run the same chain and hold bit-identical mutated
+ * copies, the after-temporal pass's sharing (the test sees the copies). */
 #ifndef CLR_PT_REUSE_H
 #define CLR_PT_REUSE_H
 
@@ -135,10 +139,10 @@ inline Rng pt_read_rng(PtReadMutation rm, uint slot)
     return rng_init_sub(rm.seed, rm.pixel, rm.frame, CLR_PASS_PT_MUTATION, 1u + slot);
 }
 
-/* Mutate receiver c's private copy *ri of input `slot`, whose pixel's primary hit is
- * yi (the chain runs in i's domain: module comment (a)); x1c is c's primary hit (read
- * by the negative control only). On return ri->target = p-hat_i(Y), ri->ucw = W'. */
-inline void pt_mutate_on_read(PT_SCENE_PARAMS, PathReservoir* ri, PtVertex yi, PtVertex x1c, uint slot,
+/* Mutate receiver c's private copy *ri of input `slot`, the path of pixel q, whose
+ * primary hit is yi (the chain runs in i's domain: module comment (a)); x1c is c's
+ * primary hit (q and x1c are read by the negative controls only). On return ri->target = p-hat_i(Y), ri->ucw = W'. */
+inline void pt_mutate_on_read(PT_SCENE_PARAMS, PathReservoir* ri, PtVertex yi, PtVertex x1c, uint slot, uint q,
                               PtReadMutation rm, __global const FrameParams* params,
                               __global const PtParams* pt_params, uint* proposals, uint* accepts,
                               __global uint* errors)
@@ -146,6 +150,10 @@ inline void pt_mutate_on_read(PT_SCENE_PARAMS, PathReservoir* ri, PtVertex yi, P
     if (!rm.on || !pt_has_sample(*ri) || !(ri->ucw > 0.0f))
         return;
     Rng rng = pt_read_rng(rm, slot);
+    if (rm.cfg.test_flags & CLR_PT_TEST_READ_SHARED_CHAIN) { /* negative control only: keyed by the neighbour q */
+        rm.pixel = q;
+        rng = pt_read_rng(rm, 0u);
+    }
     PathReservoir x = *ri;
     pt_mutation_chain(PT_SCENE, ri, yi, params, pt_params, rm.cfg, &rng, proposals, accepts, errors);
     if ((rm.cfg.test_flags & CLR_PT_TEST_READ_MIXED_TARGET) && ri->ucw != x.ucw) {
@@ -206,7 +214,7 @@ inline PathReservoir pt_combine_mutated(PT_SCENE_PARAMS, PathReservoir r0, PtVer
             continue;
         /* on-read: c's own chain on its copy of input i, in i's domain; everything below
          * (the shift, m_i, w_i) then reads the mutated sample Y_i (module comment (b)) */
-        pt_mutate_on_read(PT_SCENE, &ri, yi, x1c, (uint)i, rm, params, pt_params, proposals, accepts, errors);
+        pt_mutate_on_read(PT_SCENE, &ri, yi, x1c, (uint)i, nq[i], rm, params, pt_params, proposals, accepts, errors);
         PtShift t = pt_shift(PT_SCENE, ri, x1c, params, pt_params, errors);
         if (!t.ok)
             continue;
