@@ -1,7 +1,8 @@
 """Frame-time benchmark: per-stage milliseconds of the default ReSTIR DI configuration
 (one mutation per pixel) and of ReSTIR PT (``--integrator pt``, default reuse knobs) at
-max depth 3 and 5, start-up cold and warm, memory; with an anchor measured in the same
-run.
+max depth 3 and 5, with the share of its mutation pass and, in a second run, the cost of
+on-read mutation (the spatial pass's extra time), start-up cold and warm, memory; with
+an anchor measured in the same run.
 
 Anchor: Embree (through ``embreex``, two Python threads) tracing the rays one of our
 frames traces — for DI one primary ray, N_B BSDF rays and one shadow ray per pixel; for
@@ -236,19 +237,20 @@ def pt_rays(scene, renderer: Renderer, rng) -> tuple[list, dict]:
     return jobs, counts
 
 
-def bench_pt_scene(name: str, path, resolution, frames: int, depth: int, repeats: int = 3) -> dict:
-    """ReSTIR PT at the default reuse knobs and max depth ``depth``: median wall and stage
-    ms of ``frames`` frames after warm-up, and Embree's time for the rays ``pt_rays``
-    counts (None without Embree)."""
+def bench_pt_scene(name: str, path, resolution, frames: int, depth: int, repeats: int = 3, anchor: bool = True,
+                   **knobs) -> dict:
+    """ReSTIR PT at the default reuse knobs (changed by ``knobs``) and max depth
+    ``depth``: median wall and stage ms of ``frames`` frames after warm-up, and Embree's
+    time for the rays ``pt_rays`` counts (None without Embree or ``anchor``)."""
     scene = load_scene(path)
-    r = Renderer(scene, RenderSettings(resolution=resolution, integrator="pt", max_depth=depth))
+    r = Renderer(scene, RenderSettings(resolution=resolution, integrator="pt", max_depth=depth, **knobs))
     for _ in range(2):  # warm-up: PoCL compiles each kernel at its first launch
         r.render_frame()
     results = [r.render_frame() for _ in range(frames)]
     stages = {k: statistics.median(res.stage_ms.get(k, 0.0) for res in results) for k in results[0].stage_ms}
     wall = statistics.median(res.wall_ms for res in results)
     emb, counts = None, None
-    if optional.probe_embree().ok:
+    if anchor and optional.probe_embree().ok:
         jobs, counts = pt_rays(scene, r, np.random.default_rng(1))
         emb = _embree_time_ms(_embree_scene(scene), jobs, repeats)
     return {"scene": name, "depth": depth, "wall_ms": wall, "stages": stages, "embree_ms": emb, "rays": counts,
@@ -380,6 +382,16 @@ def pt_rows(a, res, paths) -> None:
                   + (f"; {b['anomalies']} device anomalies" if b["anomalies"] else ""))
             for k, v in st.items():
                 print(f"  {k:10s} {v:8.1f} ms")
+            mut = st.get("mutation", 0.0)
+            print(f"  {s.mutations} mutation ({s.mutation_placement}): {100 * mut / max(b['wall_ms'], 1e-9):.1f} % "
+                  "of the frame")
+            # on-read: no mutation pass; the chains run inside spatial reuse, whose extra time is their cost
+            o = bench_pt_scene(name, paths[name], res, a.frames, depth, anchor=False, mutation_placement="on-read")
+            extra = o["stages"]["spatial"] - st["spatial"]
+            print(f"  {s.mutations} mutation on-read: {o['wall_ms']:.1f} ms/frame, spatial "
+                  f"{o['stages']['spatial']:.1f} ms (+{extra:.1f} ms = {100 * extra / max(o['wall_ms'], 1e-9):.1f} % "
+                  "of the frame)"
+                  + (f"; {o['anomalies']} device anomalies" if o["anomalies"] else ""))
             if b["embree_ms"] is None:
                 print(f"  anchor: {optional.probe_embree().reason} — no ratio")
                 continue
