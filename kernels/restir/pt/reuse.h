@@ -63,8 +63,9 @@
  *   canonical term: c's own sample X_0 shifted into i, p-hat_i(T_(c->i) X_0) J'_i: it
  *   involves no sample of i, so the chain does not change it.
  * The confidences are the chain's input's (a mutation draws no candidates).
- * The canonical sample. on-read leaves it as temporal reuse gave it (it is this pixel's
- * own, not a copy; the chains decorrelate the copies of the neighbours' samples).
+ * The canonical sample. on-read leaves it as temporal reuse gave it: it is not borrowed
+ * in this pass (but with temporal reuse it may descend from a path that an earlier
+ * frame's spatial reuse copied into several pixels, which on-read-all addresses).
  * on-read-all (MutationParams.read_target & CLR_READ_CANONICAL) gives it a chain too,
  * at c with target p-hat_c (the mutation pass's argument, domain supp p-hat_c
  * unchanged), on sub-stream 1 + CLR_MAX_NEIGHBORS, before anything reads it: then m_0
