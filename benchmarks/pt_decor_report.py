@@ -28,7 +28,8 @@ frame time with them).
 Writes the table between the PT-DECOR markers of docs/covariance.md, the numbers to
 docs/data/pt-decor.csv, and the image grid (ReSTIR PT vs ReSTIR PT + 1 mutation vs the
 reference, seed 0, raw and OIDN, full frame and a crop, MSE / FLIP under each tile) to
-docs/img/pt_mutation_grid.png. About 6-10 min on 2 CPU cores (PoCL).
+docs/img/pt_mutation_grid.png. About 16 min on 2 shared CPU cores (PoCL; 6-10 min with the
+after-temporal runs alone, ``--configs after-temporal``).
 """
 
 from __future__ import annotations
@@ -119,23 +120,27 @@ def mutation_share(scene, settings, ks, frames: int = 8) -> dict:
     share of the frame's wall time."""
     from clrestir.pipeline import Renderer
 
-    def run(k):
+    def renderer(k):
         r = Renderer(scene, settings.replace(mutations=k, seed=0).validate())
         for _ in range(2):
             r.render_frame()
-        return [r.render_frame() for _ in range(frames)]
+        return r
 
     out = {}
     on_read = settings.mutation_placement.startswith("on-read")
-    plain = statistics.median(x.stage_ms["spatial"] for x in run(0)) if on_read and any(ks) else None
+    plain = renderer(0) if on_read and any(ks) else None
     for k in ks:
         if k == 0:
             continue
-        res = run(k)
-        if on_read:  # the chains run inside spatial reuse: its extra time
-            out[k] = (statistics.median(x.stage_ms["spatial"] for x in res) - plain) / statistics.median(
-                x.wall_ms for x in res)
+        r = renderer(k)
+        if on_read:
+            # the chains run inside spatial reuse: its extra time over the plain pass, the
+            # two renderers' frames interleaved so that both see the same machine load
+            pairs = [(plain.render_frame(), r.render_frame()) for _ in range(frames)]
+            out[k] = statistics.median(b.stage_ms["spatial"] - a.stage_ms["spatial"] for a, b in pairs) / (
+                statistics.median(b.wall_ms for _, b in pairs))
         else:
+            res = [r.render_frame() for _ in range(frames)]
             out[k] = statistics.median(x.stage_ms.get("mutation", 0.0) / x.wall_ms for x in res)
     return out
 

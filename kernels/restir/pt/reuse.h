@@ -43,9 +43,11 @@
  * p-hat_i in i's PSS. The chain is the mutation pass's, run at pixel i: its kernel K
  * leaves p-hat_i invariant and W' = W p-hat_i(X) / p-hat_i(Y) (S(1)), so by the proof in
  * restir/pt/mutation.h E[h(Y_i) W'_i] = int_(D_i) h for h supported in D_i: the same
- * domain, the same measure (i's PSS). States where the chain does not run (W = 0,
- * p-hat_i(X) = 0) keep (X, W); "idle" is a function of X alone, so the two cases add up
- * as in restir/di/mutation.h (a). The chain's record is rebuilt at pixel i (pt_walk /
+ * domain, the same measure (i's PSS). States where the chain does not run (W = 0, or
+ * p-hat_i(X) = 0: a set of no mass) keep (X, W) and add nothing to E[h(Y) W'] either
+ * way. (Running the chain only on some X, e.g. those whose shift into c succeeds, would
+ * be biased: the kernel 1[run] K + 1[idle] delta leaves p-hat_i invariant only if K
+ * never leaves the run set.) The chain's record is rebuilt at pixel i (pt_walk /
  * pt_shift from y_1): `target` = p-hat_i(Y_i), the reconnection factors (pdf_prev, geo,
  * pdf_rc) Y's, which is what the shift into c reads.
  * (b) GRIS stays unbiased with the same pairwise weights, evaluated at the mutated
