@@ -72,6 +72,20 @@
  * at c with target p-hat_c (the mutation pass's argument, domain supp p-hat_c
  * unchanged), on sub-stream 1 + CLR_MAX_NEIGHBORS, before anything reads it: then m_0
  * reads p-hat_c(Y_0) from `target` and the shifts into the neighbours start from Y_0.
+ * What on-read can decorrelate for paths (notation of restir/di/mutation.h's "which
+ * target decorrelates"). The luminance of c's estimate is sum w (W = sum w / p-hat_c(Y)
+ * and p-hat_c = luminance F_c), and by S(1) W'_i = W_i p-hat_i(X_i) / p-hat_i(Y_i), so
+ *   w_i = [p-hat_i(X_i) W_i] g_i(r_i(Y_i)),  r_i(y) = p-hat_c(T y) J_i(y) / p-hat_i(y),
+ *   g_i(r) = (1/k) r / (1 + (c_0 / (k c_i)) r)   (pairwise: m_i depends on y through r_i only).
+ * The first factor is the source's own luminance estimate, which no chain in i's domain
+ * changes: two receivers borrowing copies of one (X_i, W_i) share it whatever their
+ * chains do, and their chains move only g(r(Y)). For near neighbours r is close to 1 for
+ * most paths (diffuse: the same BSDF value and nearly the same reconnection geometry),
+ * so g(r(Y)) barely varies: the luminance correlation that spatial copies cause stays.
+ * (In DI p-hat omits visibility, and p-hat(X) W estimates the unshadowed integral from
+ * many candidates, a small-variance factor; the chain randomises f/p-hat, the visibility.)
+ * What the chains do decorrelate here is chroma (F / p-hat) and the variation of r
+ * between receivers: benchmarks/pt_decor_report.py measures 0.95-1.0x in luminance.
  * No on-read-receiver for paths: the receiver's target lives in c's PSS, another space
  * than X_i's; as a target on i's space it is p-hat_c(T_(i->c) x) J_i(x), one shift per
  * proposal, and by restir/di/mutation.h's covariance argument it could not remove the
