@@ -466,14 +466,14 @@ CONSTANTS = {
     "CLR_PT_MAX_DEPTH": 15,  # path length fits the 4 bits of PathReservoir.flags
     "CLR_PT_NEE": 256,
     "CLR_PT_DELTA_LIGHT": 512,
+    "CLR_PT_TEST_READ_MIXED_TARGET": 1 << 10,  # on-read path chain: accept with p-hat_i, update W with the receiver's p-hat_c
+    "CLR_PT_TEST_READ_SHARED_CHAIN": 1 << 11,  # on-read path chains keyed by the neighbour: one chain for all its receivers
     "CLR_PT_TEST_NO_JACOBIAN": 1,  # reconnection weights without |J| (biased)
     "CLR_PT_TEST_RC_NO_ROUGH": 2,  # the shift reconnects at a near-specular y_(k-1) the sampler would not (biased)
     "CLR_PT_TEST_NO_NEE_MIS": 4,  # path sampler: NEE and BSDF hits both with weight 1 (counts direct light twice)
     "CLR_PT_TEST_MUT_NO_HASTINGS": 8,  # path mutation: independence move accepted with p-hat(y)/p-hat(x) alone
     "CLR_PT_TEST_MUT_NO_JACOBIAN": 16,  # path mutation: small step's ratio in path space (PSS Jacobian dropped)
     "CLR_PT_TEST_MUT_STALE_RECORD": 32,  # path mutation: the accepted path keeps the old path's cached integrand
-    "CLR_PT_TEST_READ_MIXED_TARGET": 1 << 10,  # on-read path chain: accept with p-hat_i, update W with the receiver's p-hat_c
-    "CLR_PT_TEST_READ_SHARED_CHAIN": 1 << 11,  # on-read path chains keyed by the neighbour: one chain for all its receivers
     # Work-group size of every pass kernel (reqd_work_group_size): fixed, because PoCL
     # compiles a kernel once per local size and specialises its work-item loops to it.
     "CLR_LOCAL_SIZE": 64,
