@@ -502,6 +502,8 @@ CONSTANTS = {
     "CLR_PT_MAX_DEPTH": 15,  # path length fits the 4 bits of PathReservoir.flags
     "CLR_PT_NEE": 256,
     "CLR_PT_DELTA_LIGHT": 512,
+    "CLR_PT_TEST_READ_MIXED_TARGET": 1 << 10,  # on-read path chain: accept with p-hat_i, update W with the receiver's p-hat_c
+    "CLR_PT_TEST_READ_SHARED_CHAIN": 1 << 11,  # on-read path chains keyed by the neighbour: one chain for all its receivers
     "CLR_PT_TEST_NO_JACOBIAN": 1,  # reconnection weights without |J| (biased)
     "CLR_PT_TEST_RC_NO_ROUGH": 2,  # the shift reconnects at a near-specular y_(k-1) the sampler would not (biased)
     "CLR_PT_TEST_NO_NEE_MIS": 4,  # path sampler: NEE and BSDF hits both with weight 1 (counts direct light twice)
