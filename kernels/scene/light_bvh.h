@@ -50,10 +50,12 @@
 /* float4 forms of the math the lane evaluation needs: common/builtins.h maps sqrt,
  * fmax, fmin, fabs and isnan to scalar clang builtins (see there why), which take no
  * vectors. Each is the IEEE operation per lane (max/min: of two non-NaN values).
+ * sqrt, not __builtin_sqrtf: the same llvm.sqrt.f32 on PoCL (builtins.h), and
+ * OpenCL's sqrt under Oclgrind, which has no llvm.sqrt intrinsic (.ci/oclgrind.sh).
  */
 inline float4 clr_sqrt4(float4 v)
 {
-    return (float4)(__builtin_sqrtf(v.x), __builtin_sqrtf(v.y), __builtin_sqrtf(v.z), __builtin_sqrtf(v.w));
+    return (float4)(sqrt(v.x), sqrt(v.y), sqrt(v.z), sqrt(v.w));
 }
 inline float4 clr_max4(float4 a, float4 b)
 {
