@@ -127,13 +127,16 @@ def _chains(r, flags):
     return res, rate
 
 
-def _probe(r, seeds, pss, want):
-    """pt_target_probe (module docstring) at each (seed, pss): (out, nums) as float64."""
+def run_probe(r, prog, kernel, seeds, pss, want):
+    """Launch probe ``kernel`` of ``prog`` (a pt_*_probe of tests/kernels: the scene
+    buffers, the primary hits, (seed, pss) per item, two float4 outputs, ``want``) at
+    each (seed, pss) with renderer ``r``'s frame-0 parameters; its two outputs as
+    float64, after checking the device error counters. Shared by the probe tests of
+    test_pt_mutation_rc.py."""
     dev = r.device
-    prog = program.build(dev, [PROBE], r.data.features)
     m = len(seeds)
-    out, nums = np.zeros((m, 4), np.float32), np.zeros((m, 4), np.float32)
-    bufs = [cl.Buffer(dev.context, MF.WRITE_ONLY, a.nbytes) for a in (out, nums)]
+    outs = [np.zeros((m, 4), np.float32) for _ in range(2)]
+    bufs = [cl.Buffer(dev.context, MF.WRITE_ONLY, a.nbytes) for a in outs]
     ins = [cl.Buffer(dev.context, MF.READ_ONLY | MF.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(a))
            for a in (seeds.astype(np.uint32), pss.astype(np.float32))]
     scene = r.data.buffers
@@ -141,13 +144,17 @@ def _probe(r, seeds, pss, want):
              "lights", "alias"]
     r._write_params(0, r.integrator._pt_values(0))
     r._clear_errors()
-    prog.kernel("pt_target_probe")(dev.queue, (m,), None, *[scene[k] for k in names], r.surfaces[0], *ins, *bufs,
-                                   np.uint32(want), np.uint32(m), r._errors, r._params["pt_params"],
-                                   r._params["params"])
-    for a, b in zip((out, nums), bufs):
+    prog.kernel(kernel)(dev.queue, (m,), None, *[scene[k] for k in names], r.surfaces[0], *ins, *bufs,
+                        np.uint32(want), np.uint32(m), r._errors, r._params["pt_params"], r._params["params"])
+    for a, b in zip(outs, bufs):
         cl.enqueue_copy(dev.queue, a, b)
     assert not any(r._read_errors().values())
-    return out.astype(np.float64), nums.astype(np.float64)
+    return outs[0].astype(np.float64), outs[1].astype(np.float64)
+
+
+def _probe(r, seeds, pss, want):
+    """pt_target_probe (module docstring) at each (seed, pss): (out, nums) as float64."""
+    return run_probe(r, program.build(r.device, [PROBE], r.data.features), "pt_target_probe", seeds, pss, want)
 
 
 def _cell(u):

@@ -52,7 +52,7 @@ import pytest
 import toy_scenes
 from conftest import TEST_KERNELS
 from stat_tools import chi2_gof, sidak
-from test_pt_mutation import WEIGHTS
+from test_pt_mutation import WEIGHTS, run_probe
 from test_restir_pt_reuse import _paired_rejects
 from clrestir import layout, program
 from clrestir.integrators import pt_mutation
@@ -122,24 +122,7 @@ def _program(r):
 
 def _walks(r, seeds, pss, want):
     """pt_rc_target_probe (module docstring): (out, pos) as float64."""
-    dev = r.device
-    m = len(seeds)
-    out, pos = np.zeros((m, 4), np.float32), np.zeros((m, 4), np.float32)
-    bufs = [cl.Buffer(dev.context, MF.WRITE_ONLY, a.nbytes) for a in (out, pos)]
-    ins = [cl.Buffer(dev.context, MF.READ_ONLY | MF.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(a))
-           for a in (seeds.astype(np.uint32), pss.astype(np.float32))]
-    scene = r.data.buffers
-    names = ["nodes", "blocks", "tris", "shading", "materials", *(["texels", "tex_info"] if "texels" in scene else []),
-             "lights", "alias"]
-    r._write_params(0, r.integrator._pt_values(0))
-    r._clear_errors()
-    _program(r).kernel("pt_rc_target_probe")(dev.queue, (m,), None, *[scene[k] for k in names], r.surfaces[0], *ins,
-                                             *bufs, np.uint32(want), np.uint32(m), r._errors, r._params["pt_params"],
-                                             r._params["params"])
-    for a, b in zip((out, pos), bufs):
-        cl.enqueue_copy(dev.queue, a, b)
-    assert not any(r._read_errors().values())
-    return out.astype(np.float64), pos.astype(np.float64)
+    return run_probe(r, _program(r), "pt_rc_target_probe", seeds, pss, want)
 
 
 def _positions(r, res):

@@ -16,18 +16,9 @@ import numpy as np
 import pytest
 
 from test_restir_pt_vs_reference import Case, _assert_accepts, _assert_rejects
+from test_restir_pt_vs_reference import diffuse_all, diffuse_indirect  # noqa: F401  (the same module fixtures)
 
 ON_READ = dict(mutations=1, mutation_placement="on-read")
-
-
-@pytest.fixture(scope="module")
-def diffuse_all(device):
-    return Case(device, 1.0, 3, False)
-
-
-@pytest.fixture(scope="module")
-def diffuse_indirect(device):
-    return Case(device, 1.0, 3, True)
 
 
 def test_on_read_indirect_matches_the_reference(diffuse_indirect):
