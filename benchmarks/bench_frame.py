@@ -5,8 +5,10 @@ on-read mutation (the spatial pass's extra time), start-up cold and warm, memory
 an anchor measured in the same run.
 
 Anchor: Embree (through ``embreex``, two Python threads) tracing the rays one of our
-frames traces — for DI one primary ray, N_B BSDF rays and one shadow ray per pixel; for
-PT the rays ``pt_rays`` counts (a primary ray, the initial path's NEE and BSDF rays, the
+frames traces — for DI the rays its kernels count in an untimed run of the same settings
+(``counted_rays``: every primary, BSDF-candidate, shadow and visibility ray of every
+pass, exactly; before 2026-12-17 the anchor was one primary, N_B BSDF and one shadow ray
+per pixel, which left out the visibility-aware reuse's rays); for PT the rays ``pt_rays`` counts (a primary ray, the initial path's NEE and BSDF rays, the
 shifts' replay and visibility rays) — so ``frame / embree`` says how far the whole frame
 is from pure traversal on a state-of-the-art CPU tracer. Machines here are noisy
 (±30 %); only the ratios, measured side by side, mean much. Issue 15's PT targets: at
@@ -68,34 +70,85 @@ def _embree_time_ms(es, jobs, repeats: int) -> float:
     return statistics.median(times)
 
 
-def embree_frame_ms(scene, renderer: Renderer, repeats: int = 3) -> float | None:
-    """Median ms for Embree to trace a frame's rays (primary + N_B bounce + shadow)."""
+def counted_rays(scene, settings: RenderSettings, frames: int) -> dict:
+    """The traversal queries of one frame, per pixel, counted exactly by the kernels
+    (``Renderer(count_rays=True)``: scene/bvh.h's CLR_COUNT_RAYS build, a separate,
+    untimed renderer with the same settings, run through the same warm-up and
+    ``frames`` frames as the timed one; the median of each counter over those frames):
+    ``primary`` (the G-buffer's one per pixel), ``closest`` (the other closest-hit rays
+    against the scene: PT's path and replay bounces), ``emitter`` (closest-hit rays
+    against the emitter-only tree: DI's BSDF candidates), ``occluded`` (shadow and
+    visibility rays of every pass)."""
+    r = Renderer(scene, settings, count_rays=True)
+    for _ in range(2):
+        r.render_frame()
+    rays = [r.render_frame().rays for _ in range(frames)]
+    med = {k: statistics.median(x[k] for x in rays) / r.pixels for k in rays[0]}
+    return {"primary": 1.0, "closest": med["CLOSEST"] - med["EMITTER"] - 1.0, "emitter": med["EMITTER"],
+            "occluded": med["OCCLUDED"]}
+
+
+def embree_counted_ms(scene, renderer: Renderer, counts: dict, repeats: int = 3) -> float | None:
+    """Median ms for Embree to trace the rays ``counts`` (``counted_rays``, per pixel)
+    gives for one frame of ``renderer``: one primary ray per pixel from the camera; the
+    other closest-hit rays as cosine bounces from random primary hits; the emitter rays
+    the same against an Embree scene of the emitting triangles only (DI's BSDF
+    candidates trace the emitter tree, not the scene); the shadow rays as segments from
+    random primary hits to random emitter vertices. The counts are exact; where the rays
+    go is a stand-in of the same kinds (a frame's visibility rays also end at
+    reconnection vertices and neighbours' light samples)."""
     if not optional.probe_embree().ok:  # probed in a child: a broken Embree cannot crash this run
         return None
     es = _embree_scene(scene)
     g = renderer.gbuffer(0)
-    hit = g["triangle"].reshape(-1) >= 0
-    p = g["position"].reshape(-1, 4)[hit, :3].astype(np.float32)
-    n = g["geo_normal"].reshape(-1, 4)[hit, :3].astype(np.float32)
+    n_px = g.size
+    gh = g.reshape(-1)
+    hit = gh["triangle"] >= 0
+    p = gh["position"][hit, :3].astype(np.float64)
     cam = renderer.scene.camera_at(0)
-    org = np.broadcast_to(np.asarray(cam.origin, np.float32), (len(p), 3)).copy()
-    prim_dir = (p - org) / np.linalg.norm(p - org, axis=1, keepdims=True)
+    org = np.asarray(cam.origin, np.float64) + renderer.world_origin
+    d = gh["position"][:, :3].astype(np.float64) - org  # misses too: every pixel traces its primary ray
+    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-30)
+    jobs = [(np.broadcast_to(org, d.shape).astype(np.float32), d.astype(np.float32), None, "INTERSECT")]
+    n = gh["geo_normal"][hit, :3].astype(np.float64)
+    to_eye = org - p
+    n = np.where(((n * to_eye).sum(1) < 0)[:, None], -n, n)  # facing the eye (two-sided surfaces)
     rng = np.random.default_rng(1)
-    # bounce rays: cosine-ish directions around the normal; shadow rays: towards a light point
-    d = rng.normal(size=p.shape).astype(np.float32)
-    d = n + d / np.linalg.norm(d, axis=1, keepdims=True)
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    if not len(p):
+        return _embree_time_ms(es, jobs, repeats)
+
+    def bounces(count):
+        idx = rng.integers(0, len(p), count)
+        return _offset(p[idx], n[idx]), _cosine_dirs(n[idx], rng)
+
+    n_closest, n_emit, n_occ = (int(round(counts[k] * n_px)) for k in ("closest", "emitter", "occluded"))
+    if n_closest > 0:
+        jobs.append((*bounces(n_closest), None, "INTERSECT"))
+    emit_jobs = []
     lights = renderer.data.lights_host
-    lp = lights["p0"][rng.integers(0, max(len(lights), 1), len(p)), :3] if len(lights) else p + n
-    sdir = lp - p
-    sdist = np.linalg.norm(sdir, axis=1)
-    sdir = (sdir / sdist[:, None]).astype(np.float32)
-    off = p + 1e-3 * n
-    nb = renderer.settings.initial_bsdf_candidates
-    jobs = [(org, prim_dir, None, "INTERSECT")]
-    jobs += [(off, d, None, "INTERSECT")] * nb
-    jobs += [(off, sdir, (sdist * 0.999).astype(np.float32), "OCCLUDED")]
-    return _embree_time_ms(es, jobs, repeats)
+    if n_emit > 0 and (lights["kind"] == layout.CONSTANTS["CLR_LIGHT_TRIANGLE"]).any():
+        from embreex import rtcore_scene as rtcs
+        from embreex.mesh_construction import TriangleMesh
+
+        tris = lights[lights["kind"] == layout.CONSTANTS["CLR_LIGHT_TRIANGLE"]]
+        tri = (np.stack([tris[f"p{i}"][:, :3] for i in range(3)], 1) + renderer.world_origin).astype(np.float32)
+        ees = rtcs.EmbreeScene()
+        TriangleMesh(ees, tri)
+        emit_jobs = [(*bounces(n_emit), None, "INTERSECT")]
+    if n_occ > 0:
+        idx = rng.integers(0, len(p), n_occ)
+        lp = (lights["p0"][rng.integers(0, len(lights), n_occ), :3].astype(np.float64) + renderer.world_origin
+              if len(lights) else p[idx] + n[idx])
+        o = _offset(p[idx], n[idx]).astype(np.float64)
+        e = lp - o
+        dist = np.linalg.norm(e, axis=1)
+        ok = dist > 1e-3
+        jobs.append((o[ok].astype(np.float32), (e[ok] / dist[ok, None]).astype(np.float32),
+                     (dist[ok] * 0.999).astype(np.float32), "OCCLUDED"))
+    ms = _embree_time_ms(es, jobs, repeats)
+    if emit_jobs:
+        ms += _embree_time_ms(ees, emit_jobs, repeats)
+    return ms
 
 
 def _cosine_dirs(n, rng):
@@ -265,14 +318,15 @@ def bench_scene(name: str, path, resolution, frames: int, quality_spp: int = 0) 
     results = [r.render_frame() for _ in range(frames)]
     stages = {k: statistics.median(res.stage_ms.get(k, 0.0) for res in results) for k in results[0].stage_ms}
     wall = statistics.median(res.wall_ms for res in results)
-    emb = embree_frame_ms(scene, r)
+    counts = counted_rays(scene, r.settings, frames)
+    emb = embree_counted_ms(scene, r, counts)
     quality = None
     if quality_spp:
         # the last frame against the reference estimator for its camera (not timed)
         ref, ref_se = r.reference(quality_spp, frame=results[-1].frame)
         quality = {"relmse": metrics.relmse(results[-1].image, ref),
                    **metrics.black_pixel_report(results[-1].image, ref, ref_se)}
-    return {"scene": name, "wall_ms": wall, "stages": stages, "embree_ms": emb,
+    return {"scene": name, "wall_ms": wall, "stages": stages, "embree_ms": emb, "rays": counts,
             "acceptance": results[-1].acceptance_rate, "quality": quality}
 
 
@@ -335,6 +389,10 @@ def main():
               f"acceptance {b['acceptance']:.2f}")
         for k, v in st.items():
             print(f"  {k:10s} {v:8.1f} ms")
+        c = b["rays"]
+        print(f"  rays per pixel (counted): {c['primary']:.2f} primary + {c['emitter']:.2f} emitter (BSDF "
+              f"candidates) + {c['closest']:.2f} other closest-hit + {c['occluded']:.2f} shadow/visibility = "
+              f"{sum(c.values()):.2f}")
         if b["embree_ms"] is not None:
             print(f"  anchor: Embree traces the frame's rays in {b['embree_ms']:.1f} ms -> "
                   f"frame / embree = {b['wall_ms'] / b['embree_ms']:.2f}x")

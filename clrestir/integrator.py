@@ -21,8 +21,9 @@ import numpy as np
 @dataclass
 class FrameResult:
     """One rendered frame: linear RGB (H, W, 3), per-stage ms from profiling events,
-    host wall-clock ms, the device anomaly counts, and the mutation acceptance rate
-    (None without mutations)."""
+    host wall-clock ms, the device anomaly counts, the mutation acceptance rate
+    (None without mutations) and, from a renderer built with ``count_rays``, the
+    frame's traversal queries by kind (``layout.RAY_COUNTERS``; None otherwise)."""
 
     image: np.ndarray
     frame: int
@@ -30,6 +31,7 @@ class FrameResult:
     wall_ms: float = 0.0
     errors: dict = field(default_factory=dict)
     acceptance_rate: float | None = None
+    rays: dict | None = None
 
 
 @runtime_checkable

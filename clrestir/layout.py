@@ -413,6 +413,15 @@ ERRORS = (
     "BAD_LIGHT",  # a light index outside the light table was read
 )
 
+# Ray counters, after the anomaly counters in the same buffer: written only by programs
+# built with -D CLR_COUNT_RAYS (``PassHost(count_rays=True)``, an instrument for the
+# benchmarks' Embree anchors), one atomic increment per traversal query.
+RAY_COUNTERS = (
+    "CLOSEST",  # closest-hit queries (P_intersect), every tree: the scene's and the emitters'
+    "OCCLUDED",  # any-hit queries (P_occluded, P_visible): shadow and visibility rays
+    "EMITTER",  # the closest-hit queries of CLOSEST made against the emitter-only tree
+)
+
 STRUCTS: tuple[Struct, ...] = (
     TRIANGLE,
     TRIANGLE_SHADING,
@@ -516,6 +525,8 @@ CONSTANTS = {
     "CLR_LOCAL_SIZE": 64,
     **{f"CLR_ERR_{name}": i for i, name in enumerate(ERRORS)},
     "CLR_ERR_COUNT": len(ERRORS),
+    **{f"CLR_RAYS_{name}": len(ERRORS) + i for i, name in enumerate(RAY_COUNTERS)},
+    "CLR_ERR_SLOTS": len(ERRORS) + len(RAY_COUNTERS),  # the error buffer's length in uints
 }
 
 # Material.bsdf names (clrestir.scene.model, the scene files) -> CLR_BSDF_* values.

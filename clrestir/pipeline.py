@@ -148,7 +148,7 @@ class PassHost:
     """
 
     def __init__(self, scene: Scene, settings: RenderSettings | None = None, device: Device | None = None,
-                 data: SceneData | None = None, recentre: bool = True):
+                 data: SceneData | None = None, recentre: bool = True, count_rays: bool = False):
         self.settings = (settings or RenderSettings()).validate()
         self.device = device or get_device(self.settings.device)
         # Render space: a scene far from the world origin relative to its size (a city
@@ -172,8 +172,13 @@ class PassHost:
         # one buffer per parameter struct, bound by its kernel argument name (layout.PARAMS)
         self._params = {name: cl.Buffer(self.device.context, MF.READ_ONLY, st.dtype.itemsize)
                         for name, st in layout.PARAMS.items()}
-        self._errors = cl.Buffer(self.device.context, MF.READ_WRITE, 4 * layout.CONSTANTS["CLR_ERR_COUNT"])
+        self._errors = cl.Buffer(self.device.context, MF.READ_WRITE, 4 * layout.CONSTANTS["CLR_ERR_SLOTS"])
         self.error_totals = {name: 0 for name in layout.ERRORS}
+        # count_rays: the program is built with CLR_COUNT_RAYS (scene/bvh.h), and every
+        # FrameResult.rays holds the frame's traversal queries (layout.RAY_COUNTERS). An
+        # instrument: the counting atomics cost time, so never time a counting renderer.
+        self.count_rays = count_rays
+        self._rays = None
         # CLR_TEST_* bits: deliberately wrong kernel variants, for negative-control tests only.
         self.test_flags = 0
         self._set_size()
@@ -188,7 +193,8 @@ class PassHost:
         if want == self._passes:
             return
         t0 = time.perf_counter()
-        self.program = program.build(self.device, list(dict.fromkeys(p.file for p in want)), self.data.features)
+        defines = {**self.data.features, **({"CLR_COUNT_RAYS": 1} if self.count_rays else {})}
+        self.program = program.build(self.device, list(dict.fromkeys(p.file for p in want)), defines)
         # every pass's declared arguments checked against its kernel's
         self._signatures = {p: p.signature(self.program.kernel(p.kernel)) for p in want}
         self._passes = want
@@ -241,13 +247,16 @@ class PassHost:
 
     def _clear_errors(self):
         cl.enqueue_fill_buffer(
-            self.device.queue, self._errors, np.uint32(0), 0, 4 * layout.CONSTANTS["CLR_ERR_COUNT"]
+            self.device.queue, self._errors, np.uint32(0), 0, 4 * layout.CONSTANTS["CLR_ERR_SLOTS"]
         )
 
     def _read_errors(self) -> dict:
-        e = np.zeros(layout.CONSTANTS["CLR_ERR_COUNT"], np.uint32)
+        e = np.zeros(layout.CONSTANTS["CLR_ERR_SLOTS"], np.uint32)
         cl.enqueue_copy(self.device.queue, e, self._errors)
         out = {name: int(e[i]) for i, name in enumerate(layout.ERRORS)}
+        n = len(layout.ERRORS)
+        self._rays = ({name: int(e[n + i]) for i, name in enumerate(layout.RAY_COUNTERS)}
+                      if self.count_rays else None)
         for k, v in out.items():
             self.error_totals[k] += v
         return out
@@ -268,11 +277,11 @@ class Renderer(PassHost):
     """
 
     def __init__(self, scene: Scene, settings: RenderSettings | None = None, device: Device | None = None,
-                 recentre: bool = True):
+                 recentre: bool = True, count_rays: bool = False):
         settings = (settings or RenderSettings()).validate()
         device = device or get_device(settings.device)
         check_memory(settings, device)  # before the scene's upload
-        super().__init__(scene, settings, device, recentre=recentre)
+        super().__init__(scene, settings, device, recentre=recentre, count_rays=count_rays)
         self._build(INTEGRATORS[self.settings.integrator])
         self._alloc_surfaces()
         self.integrator = INTEGRATORS[self.settings.integrator](self)
@@ -349,6 +358,7 @@ class Renderer(PassHost):
             wall_ms=(time.perf_counter() - t0) * 1e3,
             errors=errors,
             acceptance_rate=acceptance_rate,
+            rays=self._rays,
         )
 
     # ----------------------------------------------------------------- passes

@@ -24,7 +24,12 @@
  * unit). Both widths use the same watertight test (triangle.h), so they hit the same
  * triangles at the same t; only the visiting order differs, so of two triangles hit at
  * exactly the same t either may be reported. The renderer's passes use bvh8; the
- * BVH2 serves clrestir.accel.device.trace, benchmarks and the tests' cross-checks. */
+ * BVH2 serves clrestir.accel.device.trace, benchmarks and the tests' cross-checks.
+ *
+ * Built with -D CLR_COUNT_RAYS (an instrument, never the timed build), P_intersect and
+ * P_occluded also count their queries in errors[CLR_RAYS_CLOSEST / CLR_RAYS_OCCLUDED]
+ * (clrestir.layout.RAY_COUNTERS), so a benchmark can give its anchor exactly the rays a
+ * frame traced. */
 #ifndef CLR_BVH_H
 #define CLR_BVH_H
 
@@ -35,6 +40,12 @@
  * CLR_BVH_STACK_SIZE (clrestir/accel/build.py MAX_SAH_DEPTH); tests override this define to
  * force overflows. On overflow the farther child is dropped: the ray may then miss
  * geometry in that subtree (a hit it returns is still a real hit, maybe not the closest). */
+#ifdef CLR_COUNT_RAYS
+#define CLR_COUNT_RAY(errors, slot) atomic_inc(&(errors)[slot])
+#else
+#define CLR_COUNT_RAY(errors, slot) ((void)0)
+#endif
+
 #ifndef CLR_BVH_TRAVERSAL_STACK
 #define CLR_BVH_TRAVERSAL_STACK CLR_BVH_STACK_SIZE
 #endif
@@ -95,12 +106,14 @@ inline int bvh_pop(const int* stack, const float* stack_t, int* sp, float best)
     inline bool P##_intersect(__global const NODE* nodes, __global const TRI* tris, float3 origin, float3 dir,         \
                               float tmax, Hit* hit, __global uint* errors)                                             \
     {                                                                                                                  \
+        CLR_COUNT_RAY(errors, CLR_RAYS_CLOSEST);                                                                       \
         return P##_traverse(nodes, tris, origin, dir, tmax, false, hit, errors);                                       \
     }                                                                                                                  \
     inline bool P##_occluded(__global const NODE* nodes, __global const TRI* tris, float3 origin, float3 dir,          \
                              float tmax, __global uint* errors)                                                        \
     {                                                                                                                  \
         Hit h;                                                                                                         \
+        CLR_COUNT_RAY(errors, CLR_RAYS_OCCLUDED);                                                                      \
         return P##_traverse(nodes, tris, origin, dir, tmax, true, &h, errors);                                         \
     }                                                                                                                  \
     inline bool P##_visible(__global const NODE* nodes, __global const TRI* tris, float3 p, float3 np, float op,       \

@@ -319,3 +319,32 @@ def test_out_of_range_light_index_is_dropped_and_counted(device):
     r.render(2)
     assert r.error_totals["BAD_LIGHT"] == valid  # later frames are clean
     assert layout.CONSTANTS["CLR_ERR_BAD_LIGHT"] == layout.ERRORS.index("BAD_LIGHT")
+
+
+def test_ray_counters_count_every_query_and_change_nothing(device):
+    """Renderer(count_rays=True) (scene/bvh.h CLR_COUNT_RAYS) counts the frame's
+    traversal queries exactly, and its images are the timed build's bit for bit.
+
+    Derivation, for a Lambert wall filling the view (centre filter: every pixel's
+    primary ray hits it) under an emitter behind the camera, with no reuse and no
+    mutations: the G-buffer traces one closest-hit ray per pixel; each of the N_B BSDF
+    candidates of a pixel traces one ray against the emitter tree (a cosine-sampled
+    direction about the wall's flat normal always has pdf > 0 and lies above it); the
+    shade pass traces at most one shadow ray per pixel. So CLOSEST = pixels + EMITTER,
+    EMITTER = N_B x pixels, 0 < OCCLUDED <= pixels. A missed call site, a second count
+    per query or a counter in the wrong slot breaks one of the equalities."""
+    mats = [Material("wall", (0.5, 0.5, 0.5)), Material("lamp", (0, 0, 0), emission=(4.0, 4.0, 4.0))]
+    wall = shapes.quad((-3, -3, -2.0), (6, 0, 0), (0, 6, 0))
+    lamp = shapes.quad((-1, -1, 1.0), (0, 2, 0), (2, 0, 0))  # faces -z, towards the wall
+    sc = toy_scenes.build([(*wall, 0), (*lamp, 1)], mats, Camera((0, 0, 0), (0, 0, -1), (0, 1, 0), 60.0))
+    w, h, nb = 12, 10, 2
+    s = RenderSettings(resolution=(w, h), temporal=False, spatial_neighbors=0, mutations=0,
+                       initial_bsdf_candidates=nb, pixel_filter="centre")
+    plain = Renderer(sc, s, device).render(2)
+    counted = Renderer(sc, s, device, count_rays=True).render(2)
+    assert plain.rays is None
+    assert np.array_equal(plain.image, counted.image)
+    rays = counted.rays
+    assert rays["EMITTER"] == nb * w * h
+    assert rays["CLOSEST"] == w * h + rays["EMITTER"]
+    assert 0 < rays["OCCLUDED"] <= w * h

@@ -68,6 +68,7 @@ CLR_PASS_KERNEL void initial_candidates(__global const Bvh8Node* nodes, __global
         if (!(pdf_w > 0.0f) || dot(wi, sp.ng) <= 0.0f)
             continue;
         Hit hit;
+        CLR_COUNT_RAY(errors, CLR_RAYS_EMITTER); /* the emitter tree's ray, also in CLOSEST */
         if (!bvh8_intersect(light_nodes, light_blocks, ray_offset(sp.p, sp.ng, sp.offset), wi, INFINITY, &hit, errors))
             continue;
         int light = light_tri_light[hit.triangle];
