@@ -236,8 +236,19 @@ def _metal_plates(scene):
     return scene
 
 
+def _lambert_dielectrics(scene):
+    """Every metallic-roughness material below metallic 1 made Lambert with its base
+    colour (lamp-hall's floor, city-lights' asphalt and glass): principled's diffuse is
+    Disney's and it mixes in a dielectric Fresnel, so only Lambert (and metallic 1) map
+    exactly (module docstring)."""
+    for m in scene.materials:
+        if m.bsdf == "metallic-roughness" and m.metallic < 1.0:
+            m.bsdf, m.metallic, m.roughness = "lambert", 0.0, 1.0
+    return scene
+
+
 #: Scenes whose materials do not map exactly to Mitsuba, and the variant compared instead.
-EXACT_VARIANTS = {"veach-mis": _metal_plates}
+EXACT_VARIANTS = {"veach-mis": _metal_plates, "lamp-hall": _lambert_dielectrics, "city-lights": _lambert_dielectrics}
 BLOCK = 4
 
 
@@ -321,11 +332,17 @@ def bench_scene(name: str, resolution=(128, 128), spps=(1, 2, 4, 8, 16), converg
     from clrestir.pipeline import Renderer
 
     variant = set_variant()  # before any work: a missing Mitsuba fails in a second, not after the ReSTIR runs
-    scene = prune_unused_materials(sweep.load_sweep_scene(name))
-    scene.camera = scene.camera_at(0)  # static camera: both renderers see frame 0
-    scene.camera_path = None
+    # static camera (both renderers see frame 0), and the exact-material variant where the
+    # shipped materials do not map (EXACT_VARIANTS), so that the agreement line tests the
+    # renderer and not the mapping
+    scene = peer_scene(name)
+    # the knobs a user of `clrestir render NAME` gets: the scene file's [render] table
+    # (lamp-hall and city-lights: light_sampler bvh) over the defaults
+    if settings is None:
+        knobs = {k: v for k, v in (scene.render_settings or {}).items() if k not in ("resolution", "frames")}
+        settings = RenderSettings().replace(**knobs)
     # box with box: the Mitsuba film below uses the box rfilter
-    settings = (settings or RenderSettings()).replace(resolution=tuple(resolution), pixel_filter="box")
+    settings = settings.replace(resolution=tuple(resolution), pixel_filter="box")
     r = Renderer(scene, settings)
     r.render(2)  # warm-up: lazy kernel compilation
     ref, _ = r.reference(ref_spp, seed=sweep.REFERENCE_SEED)
@@ -358,8 +375,9 @@ def bench_scene(name: str, resolution=(128, 128), spps=(1, 2, 4, 8, 16), converg
             rows.append({"spp": spp, "mitsuba_ms": t, "mitsuba_relmse": mi_err, "restir_frames": k,
                          "restir_ms": k * ms_frame, "restir_relmse": frames_err[k - 1],
                          "ratio": mi_err / frames_err[k - 1]})
-    out(f"\n## {name} {resolution[0]}x{resolution[1]} (Mitsuba {variant}, converged {converged_spp} spp in "
-        f"{conv_ms / 1e3:.1f} s; clrestir reference {ref_spp} spp; ReSTIR {ms_frame:.1f} ms/frame)")
+    out(f"\n## {name}{' (exact variant)' if name in EXACT_VARIANTS else ''} {resolution[0]}x{resolution[1]} (Mitsuba {variant}, converged {converged_spp} spp in "
+        f"{conv_ms / 1e3:.1f} s; clrestir reference {ref_spp} spp; ReSTIR {ms_frame:.1f} ms/frame, "
+        f"light sampler {settings.light_sampler})")
     out(f"agreement (Mitsuba converged vs clrestir reference, {agree['pixels']} interior pixels): "
         f"mean |rel diff| {agree['mean_abs_rel'] * 100:.2f} %, signed {agree['signed_rel'] * 100:+.2f} %, "
         f"per-pixel {agree['mean_pixel_rel'] * 100:.2f} %")
