@@ -247,8 +247,18 @@ def _lambert_dielectrics(scene):
     return scene
 
 
+def _metal_floor(scene):
+    """door-ajar with its glossy dielectric floor made metallic 1 (base colour and
+    roughness 0.25 kept): still a glossy GGX lobe, now one that maps exactly."""
+    for m in scene.materials:
+        if m.bsdf == "metallic-roughness" and m.metallic < 1.0:
+            m.metallic = 1.0
+    return scene
+
+
 #: Scenes whose materials do not map exactly to Mitsuba, and the variant compared instead.
-EXACT_VARIANTS = {"veach-mis": _metal_plates, "lamp-hall": _lambert_dielectrics, "city-lights": _lambert_dielectrics}
+EXACT_VARIANTS = {"veach-mis": _metal_plates, "lamp-hall": _lambert_dielectrics, "city-lights": _lambert_dielectrics,
+                  "door-ajar": _metal_floor}
 BLOCK = 4
 
 
@@ -326,8 +336,14 @@ def path_peer(name: str, max_depth: int, resolution=(32, 32), our_spp: int = 102
 
 
 def bench_scene(name: str, resolution=(128, 128), spps=(1, 2, 4, 8, 16), converged_spp=1024,
-                ref_spp=1024, settings: RenderSettings | None = None, repeats: int = 3, out=print) -> dict:
-    """Run the comparison on one scene; returns the measured rows and the agreement."""
+                ref_spp=1024, settings: RenderSettings | None = None, repeats: int = 3, out=print,
+                max_depth: int | None = None) -> dict:
+    """Run the comparison on one scene; returns the measured rows and the agreement.
+
+    ``max_depth`` None: ReSTIR DI against Mitsuba's ``direct``, scored against our DI
+    reference. An integer D: ReSTIR PT (``--integrator pt --max-depth D``) against
+    Mitsuba's ``path`` at the same depth (``path_integrator``), scored against our path
+    reference (``PathReference``, ``ref_spp``) — issue 15's equal time against Mitsuba."""
     from clrestir import sweep
     from clrestir.pipeline import Renderer
 
@@ -343,9 +359,16 @@ def bench_scene(name: str, resolution=(128, 128), spps=(1, 2, 4, 8, 16), converg
         settings = RenderSettings().replace(**knobs)
     # box with box: the Mitsuba film below uses the box rfilter
     settings = settings.replace(resolution=tuple(resolution), pixel_filter="box")
+    if max_depth is not None:
+        settings = settings.replace(integrator="pt", max_depth=max_depth, light_sampler="power")
     r = Renderer(scene, settings)
     r.render(2)  # warm-up: lazy kernel compilation
-    ref, _ = r.reference(ref_spp, seed=sweep.REFERENCE_SEED)
+    if max_depth is None:
+        ref, _ = r.reference(ref_spp, seed=sweep.REFERENCE_SEED)
+    else:
+        from clrestir.integrators.path import PathReference
+
+        ref, _ = PathReference(scene, settings, r.device, data=r.data).reference(ref_spp, seed=sweep.REFERENCE_SEED)
     aovs = centre_aovs(r)
     mask = interior_mask(aovs)
 
@@ -360,7 +383,8 @@ def bench_scene(name: str, resolution=(128, 128), spps=(1, 2, 4, 8, 16), converg
     ms_frame = float(np.median(frame_ms[1:]))
 
     with tempfile.TemporaryDirectory() as tmp:
-        d = mitsuba_scene_dict(scene, resolution, converged_spp, Path(tmp))
+        d = mitsuba_scene_dict(scene, resolution, converged_spp, Path(tmp),
+                               integrator=None if max_depth is None else path_integrator(max_depth))
         conv, conv_ms = mitsuba_render(d, converged_spp, seed=12345)
         # Both images box-filter the pixel, so directly seen emitters (even ones smaller
         # than a pixel) are compared too, not only reflected light.
@@ -377,7 +401,8 @@ def bench_scene(name: str, resolution=(128, 128), spps=(1, 2, 4, 8, 16), converg
                          "ratio": mi_err / frames_err[k - 1]})
     out(f"\n## {name}{' (exact variant)' if name in EXACT_VARIANTS else ''} {resolution[0]}x{resolution[1]} (Mitsuba {variant}, converged {converged_spp} spp in "
         f"{conv_ms / 1e3:.1f} s; clrestir reference {ref_spp} spp; ReSTIR {ms_frame:.1f} ms/frame, "
-        f"light sampler {settings.light_sampler})")
+        f"light sampler {settings.light_sampler}"
+        + (")" if max_depth is None else f"; ReSTIR PT against Mitsuba path, max depth {max_depth})"))
     out(f"agreement (Mitsuba converged vs clrestir reference, {agree['pixels']} interior pixels): "
         f"mean |rel diff| {agree['mean_abs_rel'] * 100:.2f} %, signed {agree['signed_rel'] * 100:+.2f} %, "
         f"per-pixel {agree['mean_pixel_rel'] * 100:.2f} %")
@@ -395,8 +420,9 @@ def main(argv=None):
     ap.add_argument("--resolution", type=int, default=128)
     ap.add_argument("--spp", default="1,2,4,8,16")
     ap.add_argument("--converged-spp", type=int, default=1024)
-    ap.add_argument("--integrator", choices=("direct", "path"), default="direct",
-                    help="path: the path reference against Mitsuba's path (agreement only, no timings)")
+    ap.add_argument("--integrator", choices=("direct", "path", "pt"), default="direct",
+                    help="path: the path reference against Mitsuba's path (agreement only, no timings); "
+                         "pt: ReSTIR PT against Mitsuba's path at equal time, same --max-depth")
     ap.add_argument("--max-depth", type=int, default=4)
     ap.add_argument("--our-spp", type=int, default=1024, help="path: our samples per pixel")
     ap.add_argument("--mitsuba-spp", type=int, default=64, help="path: Mitsuba's spp per independent render")
@@ -422,7 +448,8 @@ def main(argv=None):
         return 0
     for name in args.scenes.split(","):
         bench_scene(name, (args.resolution, args.resolution), tuple(int(s) for s in args.spp.split(",")),
-                    args.converged_spp, args.converged_spp)
+                    args.converged_spp, args.converged_spp,
+                    max_depth=args.max_depth if args.integrator == "pt" else None)
 
 
 if __name__ == "__main__":
