@@ -148,6 +148,13 @@ KNOBS: tuple[Knob, ...] = (
          "variant; BIASED unless temporal, spatial and mutation visibility are on (the default; then their MIS "
          "weights know the dropped samples and the image is the same)",
          param="initial.visibility_reuse"),
+    # Candidate visibility (kernels/passes/di/initial.cl): the initial RIS targets
+    # p-hat V, so the pick is visible whenever any candidate is.
+    Knob("candidate_visibility", False, "one shadow ray per initial candidate (N_L + N_B rays per pixel and "
+         "sample), resampled with target p-hat V: the pick is visible whenever a candidate is; unbiased "
+         "with temporal/spatial/mutation visibility on (the defaults), BIASED with temporal or spatial reuse "
+         "whose visibility is off (their MIS weights ignore the shrunk support, as for visibility_reuse)",
+         param="initial.candidate_visibility"),
     # Visibility-aware unbiased reuse (kernels/restir/di/gris.h): every target a combine
     # evaluates, p-hat_j(x) at the receiver and in the MIS weights, becomes p-hat_j(x) V_j(x).
     Knob("temporal_visibility", True, "re-validate the history's sample with a shadow ray (occluded: target 0) "
@@ -296,7 +303,7 @@ def bias_status(settings) -> str | None:
     else the reason in one line. The rule (kernels/restir/di/gris.h): MIS weights must
     describe each input's support. Without visibility anywhere all supports are
     supp p-hat and the targets need no V. A shadow ray that removes occluded samples
-    (visibility_reuse, temporal_visibility, spatial_visibility) shrinks the support of
+    (visibility_reuse, candidate_visibility, temporal_visibility, spatial_visibility) shrinks the support of
     what it outputs to supp p-hat V, so every combine that later reads such a reservoir
     (the spatial pass, the next frame's temporal pass) must use p-hat V in its
     weights, and a mutation chain must target p-hat V (a chain on p-hat alone moves
@@ -307,12 +314,15 @@ def bias_status(settings) -> str | None:
     if s.mis == "constant" and (s.temporal or s.spatial_neighbors > 0):
         return "constant MIS weights (biased at shadow and geometric edges)"
     spatial = s.spatial_neighbors > 0
-    vis_any = s.visibility_reuse or s.temporal_visibility or s.spatial_visibility
+    # candidate_visibility restricts the initial reservoir to supp p-hat V exactly as
+    # visibility_reuse does (initial.cl), so it obeys the same rule
+    initial_vis = s.visibility_reuse or s.candidate_visibility
+    vis_any = initial_vis or s.temporal_visibility or s.spatial_visibility
     if not vis_any:
         return None
-    if s.temporal and not s.temporal_visibility and (spatial and s.spatial_visibility or s.visibility_reuse):
+    if s.temporal and not s.temporal_visibility and (spatial and s.spatial_visibility or initial_vis):
         return "temporal reuse without temporal_visibility reads visibility-restricted reservoirs"
-    if spatial and not s.spatial_visibility and (s.temporal and s.temporal_visibility or s.visibility_reuse):
+    if spatial and not s.spatial_visibility and (s.temporal and s.temporal_visibility or initial_vis):
         return "spatial reuse without spatial_visibility reads visibility-restricted reservoirs"
     if s.mutations > 0 and not s.mutation_visibility:
         return "mutations without mutation_visibility move samples out of a visibility-restricted support"

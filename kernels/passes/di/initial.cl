@@ -5,6 +5,28 @@
  * Then W = sum(w) / p-hat(Y), confidence 1. Optional visibility reuse traces a
  * shadow ray to the pick and sets W = 0 when it is occluded.
  *
+ * Candidate visibility (InitialParams.candidate_visibility): every candidate with
+ * p-hat(y) > 0 gets a shadow ray, and the stream targets p-hat_V(y) = p-hat(y) V(y):
+ *   w_j = p-hat(y_j) V(y_j) / (M p_mix(y_j)),   W = sum_j w_j / p-hat_V(Y).
+ * RIS with this target estimates, with f(Y) W, the pixel's direct light
+ * int f(y) dA(y) over emitter area (counting measure for punctual lights), because
+ * the sources (p_mix, from the light sampler and the BSDF) are positive wherever
+ * p-hat_V > 0, and f (the unshadowed contribution, whose luminance is p-hat, times
+ * V) vanishes outside supp p-hat_V:
+ * E[f(Y) W] = int_{supp p-hat_V} f dA = int f dA. The target's support shrinks to
+ * the visible set, so the output is a UCW for supp p-hat_V only; a combine that
+ * reuses it must evaluate the same p-hat_V in its MIS weights (temporal_visibility,
+ * spatial_visibility: restir/di/gris.h), and a mutation must target p-hat V
+ * (mutation_visibility); clrestir.knobs.bias_status says which combinations those
+ * are. Every visible candidate can be picked, so the reservoir is empty only when no
+ * candidate is visible, and its pick carries CLR_RES_VISIBLE (the ray shade.cl and
+ * the combines would trace from this pixel to this point was traced here: V = 1).
+ * BSDF candidates are found in the emitter BVH alone (below), so their hit does not
+ * imply V = 1 in the full scene: they get the same shadow ray as light candidates.
+ * Negative control CLR_TEST_CANDVIS_SUM_WITHOUT_V: occluded candidates still add
+ * p-hat / (M p_mix) to sum(w) but cannot be picked, i.e. W's numerator uses p-hat,
+ * not p-hat V: W is too large by the occluded weight (biased bright in penumbrae).
+ *
  * BSDF candidates are traced against the emitters alone (a BVH over emissive
  * triangles), ignoring other occluders. That makes the BSDF strategy a sampler of
  * emitter points with density p_bsdf(y) = p_omega * |cos theta_y| / d^2 wherever y
@@ -21,6 +43,15 @@
 #include "scene/light_bvh.h"
 #include "restir/di/reservoir.h"
 #include "restir/di/target.h"
+
+/* V(y) from shading point sp: the same ray, with the same offsets, that shade.cl
+ * and restir/di/gris.h trace to this light point, so CLR_RES_VISIBLE set from it
+ * means what they would find. */
+inline bool candidate_visible(__global const Bvh8Node* nodes, __global const Triangle4* blocks, ShadingPoint sp,
+                              LightPoint lp, __global uint* errors)
+{
+    return bvh8_visible(nodes, blocks, sp.p, sp.ng, sp.offset, lp.position, lp.normal, lp.offset, lp.slope, errors);
+}
 
 CLR_PASS_KERNEL void initial_candidates(__global const Bvh8Node* nodes, __global const Triangle4* blocks,
                                  __global const Bvh8Node* light_nodes, __global const Triangle4* light_blocks,
@@ -45,6 +76,8 @@ CLR_PASS_KERNEL void initial_candidates(__global const Bvh8Node* nodes, __global
     uint nl = initial->light_candidates, nb = initial->bsdf_candidates;
     float m = (float)(nl + nb);
     uint ls = light_sampler_mode(params);
+    uint cv = initial->candidate_visibility;
+    int sum_without_v = cv && (params->test_flags & CLR_TEST_CANDVIS_SUM_WITHOUT_V);
 
     for (uint i = 0; i < nl; ++i) {
         float4 u = rng_next4(&rng); /* xyz: the light point, w: the resampling decision */
@@ -57,6 +90,11 @@ CLR_PASS_KERNEL void initial_candidates(__global const Bvh8Node* nodes, __global
             continue; /* w = 0: nothing to stream, and no pdf to evaluate */
         float p_mix = ((float)nl * lp.pdf + (float)nb * bsdf_pdf_area(sp, lp)) / m;
         float w = p_mix > 0.0f ? t / (m * p_mix) : 0.0f;
+        if (cv && w > 0.0f && !candidate_visible(nodes, blocks, sp, lp, errors)) {
+            if (sum_without_v && clr_finite(w))
+                r.weight_sum += w; /* negative control: p-hat instead of p-hat V in sum(w) */
+            continue;                /* p-hat_V(y) = 0: w = 0 */
+        }
         reservoir_stream(&r, w, lp.light, lp.u, lp.v, t, rnd);
     }
 #if CLR_LIGHT_KINDS & 1
@@ -81,11 +119,20 @@ CLR_PASS_KERNEL void initial_candidates(__global const Bvh8Node* nodes, __global
         float pl = light_sampler_pdf(ls, light_tree, lights, alias, params->light_count, lp, sp.p, sp.ng);
         float p_mix = ((float)nl * pl + (float)nb * bsdf_pdf_area(sp, lp)) / m;
         float w = (t > 0.0f && p_mix > 0.0f) ? t / (m * p_mix) : 0.0f;
+        if (cv && w > 0.0f && !candidate_visible(nodes, blocks, sp, lp, errors)) {
+            if (sum_without_v && clr_finite(w))
+                r.weight_sum += w; /* negative control, as above */
+            continue;
+        }
         reservoir_stream(&r, w, lp.light, lp.u, lp.v, t, rnd);
     }
 #endif
     reservoir_finalize(&r);
-    if (initial->visibility_reuse && r.light >= 0) {
+    if (cv) {
+        /* every streamed candidate had V = 1: `target` is p-hat_V(Y), and the
+         * visibility_reuse ray below would find the same V = 1 */
+        r.flags = r.light >= 0 ? CLR_RES_VISIBLE : 0u;
+    } else if (initial->visibility_reuse && r.light >= 0) {
         LightPoint lp = light_at(lights, alias, r.light, r.u, r.v);
         if (!bvh8_visible(nodes, blocks, sp.p, sp.ng, sp.offset, lp.position, lp.normal, lp.offset, lp.slope,
                           errors)) {
