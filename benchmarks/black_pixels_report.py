@@ -16,6 +16,8 @@ ratios are measured side by side (absolute times on a shared machine are noise).
 Usage: python benchmarks/black_pixels_report.py [--scenes a,b] [--configs a,b]
        [--reference-spp 64] [--frames N] [--scale S] [--no-doc] [--reuse-results]
        python benchmarks/black_pixels_report.py --filter-check cornell-many-lights
+       python benchmarks/black_pixels_report.py --candidate-visibility [SCENES] [--scale 0.5]
+           [--reference-spp 256]   (candidate_visibility off vs on, fixed references)
 (``--scale 0.5`` halves each side, for a quick look; the doc table is only written at
 scale 1 with the scenes' own frame counts.)
 """
@@ -161,6 +163,109 @@ def filter_check(names: list[str], spp: int, out: Path) -> str:
     return "\n".join(lines)
 
 
+CV_BEGIN = "<!-- CANDIDATE-VISIBILITY:BEGIN (benchmarks/black_pixels_report.py --candidate-visibility) -->"
+CV_END = "<!-- CANDIDATE-VISIBILITY:END -->"
+CV_SCENES = "city-lights,lamp-hall,city-block,cornell-many-lights,cornell-box,veach-mis"
+#: (label, knobs over the scene's own settings: every other knob as its scene.toml sets it)
+CV_CONFIGS = (("off", dict(candidate_visibility=False)), ("on", dict(candidate_visibility=True)))
+
+
+def cv_reference(r: Renderer, name: str, spp: int, out: Path, frame: int):
+    """The fixed reference of the candidate-visibility table: ``spp`` of the DI
+    reference estimator (independent light + BSDF MIS, the scene's own light_sampler)
+    at the last frame's camera, seed sweep.REFERENCE_SEED, cached by scene, size,
+    frame, sampler and spp."""
+    from clrestir import sweep
+
+    w, h = r.settings.resolution
+    f = out / f"cv-{name}-{w}x{h}-frame{frame}-{r.settings.light_sampler}-{spp}spp.npz"
+    if f.exists():
+        d = np.load(f)
+        return d["mean"], d["se"]
+    mean, se = r.reference(spp, seed=sweep.REFERENCE_SEED, frame=frame)
+    out.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(f, mean=mean, se=se)
+    return mean, se
+
+
+def candidate_visibility_check(names: list[str], scale: float, spp: int, out: Path, frames_override=None,
+                               seeds: int = 1):
+    """Each scene's own settings with candidate_visibility off and on, at ``scale``
+    times its resolution and its frame count, seed 0: the two sequences interleaved
+    frame by frame in one process (frame times side by side), the last frame against
+    the fixed reference (``cv_reference``). Equal time (sweep's column): the
+    independent estimator (the reference estimator, same light sampler) at the spp of
+    the same wall ms per frame, relMSE_indep(n) * n / spp_eq divided by ReSTIR's."""
+    from cli.main import load_scene_and_settings
+    from clrestir import sweep
+
+    rows = []
+    for name in names:
+        t_scene = time.perf_counter()
+        _, sc, settings = load_scene_and_settings(name, {})
+        w, h = settings.resolution
+        res = (max(1, int(round(w * scale))), max(1, int(round(h * scale))))
+        frames = frames_override or settings.frames
+        base = settings.replace(resolution=res, frames=frames, seed=0)
+        rs = {label: Renderer(sc, base.replace(**kn).validate()) for label, kn in CV_CONFIGS}
+        ref_r = rs[CV_CONFIGS[0][0]]
+        ref, ref_se = cv_reference(ref_r, name, spp, out, frames - 1)
+        ms_spp = sweep.measure_ms_per_spp(ref_r)
+        labels = [label for label, _ in CV_CONFIGS]
+        acc = {c: dict(ms=[], black=[], blotch=[], largest=[], relmse=[], indep=[]) for c in labels}
+        for seed in range(seeds):
+            times = {c: [] for c in labels}
+            last = {}
+            for c, (_, kn) in zip(labels, CV_CONFIGS):
+                rs[c].set_settings(base.replace(seed=seed, **kn))
+                rs[c].reset()
+            for f in range(frames):
+                for c in labels[f % 2:] + labels[:f % 2]:
+                    last[c] = rs[c].render_frame()
+                    assert not any(last[c].errors.values()), (name, c, last[c].errors)
+                    times[c].append(last[c].wall_ms)
+            for c in labels:
+                a = acc[c]
+                rep = metrics.black_pixel_report(last[c].image, ref, ref_se)
+                a["ms"] += times[c][1:] if frames > 1 else times[c]
+                a["black"].append(rep["black_fraction"])
+                a["blotch"].append(rep["blotch_fraction"])
+                a["largest"].append(int(rep["largest_blotch"]))
+                a["relmse"].append(metrics.relmse(last[c].image, ref))
+        for c in labels:
+            a = acc[c]
+            ms = float(np.median(a["ms"]))
+            spp_eq = ms / ms_spp
+            n = max(1, int(round(spp_eq)))
+            for seed in range(seeds):  # relMSE_indep(n) * n / spp_eq: the independent estimator at equal time
+                ind, _ = ref_r.reference(n, seed=sweep.INDEPENDENT_SEED + seed, frame=frames - 1)
+                a["indep"].append(metrics.relmse(ind, ref) * n / spp_eq)
+            rel = float(np.mean(a["relmse"]))
+            rows.append({"scene": name, "res": res, "frames": frames, "config": c, "ref_spp": spp,
+                         "sampler": base.light_sampler, "black": float(np.mean(a["black"])),
+                         "blotch": float(np.mean(a["blotch"])), "largest": max(a["largest"]), "relmse": rel,
+                         "relmse_se": float(np.std(a["relmse"], ddof=1) / np.sqrt(seeds)) if seeds > 1 else None,
+                         "ms": ms, "x_indep": float(np.mean(a["indep"])) / rel, "spp_eq": spp_eq,
+                         "bias": knobs.bias_status(rs[c].settings)})
+            x = rows[-1]
+            print(f"{name:20s} {c:22s} black {100 * x['black']:6.2f} %  blotch {100 * x['blotch']:6.2f} %  "
+                  f"relMSE {rel:.4g}  {ms:7.1f} ms  x indep {x['x_indep']:.2f}", flush=True)
+        print(f"{name}: {time.perf_counter() - t_scene:.0f} s", flush=True)
+    lines = ["| scene (resolution, frames) | reference | candidate_visibility | black % | blotch % | largest blotch [px] | "
+             "relMSE (± s.e. over seeds) | ms/frame | frame time / off | x vs indep. (equal time) | unbiased? |",
+             "|" + "---|" * 11]
+    t0 = {}
+    for x in rows:
+        t0.setdefault(x["scene"], x["ms"])
+        se = "" if x["relmse_se"] is None else f" ± {x['relmse_se']:.2g}"
+        lines.append(f"| {x['scene']} ({x['res'][0]}x{x['res'][1]}, {x['frames']}) | {x['ref_spp']} spp, "
+                     f"{x['sampler']} | {x['config']} | {100 * x['black']:.2f} | {100 * x['blotch']:.2f} | "
+                     f"{x['largest']} | {x['relmse']:.4g}{se} | "
+                     f"{x['ms']:.0f} | {x['ms'] / t0[x['scene']]:.2f} | "
+                     f"{x['x_indep']:.2f} | {'yes' if x['bias'] is None else 'no: ' + x['bias']} |")
+    return "\n".join(lines), rows
+
+
 def main(argv=None):
     from clrestir.scene.catalog import shipped_scenes
 
@@ -178,7 +283,38 @@ def main(argv=None):
                     help="take a scene's rows measured by an earlier run of the same code from --out")
     ap.add_argument("--filter-check", default=None, metavar="SCENES",
                     help="instead: the defaults with box and centre pixel filters on these scenes")
+    ap.add_argument("--candidate-visibility", default=None, metavar="SCENES", const=CV_SCENES, nargs="?",
+                    help="instead: each scene's settings with candidate_visibility off and on, at --scale "
+                         "(default here 0.5), against a fixed --reference-spp reference (default here 256)")
+    ap.add_argument("--seeds", type=int, default=1, help="--candidate-visibility: seeds per configuration")
     args = ap.parse_args(argv)
+    if args.candidate_visibility:
+        import os
+        import platform
+
+        scale = args.scale if args.scale != 1.0 else 0.5
+        spp = args.reference_spp if args.reference_spp != 64 else 256
+        t_start = time.perf_counter()
+        load0 = os.getloadavg()[0]
+        md, _ = candidate_visibility_check(args.candidate_visibility.split(","), scale, spp, Path(args.out),
+                                           args.frames, args.seeds)
+        load1 = os.getloadavg()[0]
+        print(md)
+        if not args.no_doc and args.frames is None:
+            cpu = next((ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines()
+                        if ln.startswith("model name")), platform.machine()) if Path("/proc/cpuinfo").exists() \
+                else platform.machine()
+            write_doc(f"Generated by `python benchmarks/black_pixels_report.py --candidate-visibility "
+                      f"{args.candidate_visibility} --scale {scale:g} --reference-spp {spp} --seeds {args.seeds}` in "
+                      f"{time.perf_counter() - t_start:.0f} s on {os.cpu_count()} cores ({cpu}; load average "
+                      f"{load0:.1f} at the start, {load1:.1f} at the end, shared with other jobs: ms/frame are "
+                      f"side by side within a scene, the two configurations' frames interleaved). Reference: "
+                      f"the DI reference estimator at the stated spp with the scene's light sampler, last "
+                      f"frame's camera; black % and blotch % are counted against it. Last frame, seeds 0 .. "
+                      f"{args.seeds - 1} (means over seeds); "
+                      f"equal time: the independent estimator at the spp of the same ms/frame.\n\n{md}\n",
+                      CV_BEGIN, CV_END)
+        return
     if args.filter_check:
         md = filter_check(args.filter_check.split(","), args.reference_spp, Path(args.out))
         if not args.no_doc:
