@@ -195,7 +195,10 @@ def candidate_visibility_check(names: list[str], scale: float, spp: int, out: Pa
     frame by frame in one process (frame times side by side), the last frame against
     the fixed reference (``cv_reference``). Equal time (sweep's column): the
     independent estimator (the reference estimator, same light sampler) at the spp of
-    the same wall ms per frame, relMSE_indep(n) * n / spp_eq divided by ReSTIR's."""
+    the same wall ms per frame, relMSE_indep(n) * n / spp_eq divided by ReSTIR's; its
+    ms per spp is measured just before and just after every seed's frames (the median
+    of those), so that a change of machine load between the two measurements moves
+    the ratio less."""
     from cli.main import load_scene_and_settings
     from clrestir import sweep
 
@@ -210,12 +213,13 @@ def candidate_visibility_check(names: list[str], scale: float, spp: int, out: Pa
         rs = {label: Renderer(sc, base.replace(**kn).validate()) for label, kn in CV_CONFIGS}
         ref_r = rs[CV_CONFIGS[0][0]]
         ref, ref_se = cv_reference(ref_r, name, spp, out, frames - 1)
-        ms_spp = sweep.measure_ms_per_spp(ref_r)
+        ms_spp = []  # the independent estimator's ms per spp, measured around every seed's frames
         labels = [label for label, _ in CV_CONFIGS]
         acc = {c: dict(ms=[], black=[], blotch=[], largest=[], relmse=[], indep=[]) for c in labels}
         for seed in range(seeds):
             times = {c: [] for c in labels}
             last = {}
+            ms_spp.append(sweep.measure_ms_per_spp(ref_r, repeats=2))
             for c, (_, kn) in zip(labels, CV_CONFIGS):
                 rs[c].set_settings(base.replace(seed=seed, **kn))
                 rs[c].reset()
@@ -224,6 +228,7 @@ def candidate_visibility_check(names: list[str], scale: float, spp: int, out: Pa
                     last[c] = rs[c].render_frame()
                     assert not any(last[c].errors.values()), (name, c, last[c].errors)
                     times[c].append(last[c].wall_ms)
+            ms_spp.append(sweep.measure_ms_per_spp(ref_r, repeats=2))
             for c in labels:
                 a = acc[c]
                 rep = metrics.black_pixel_report(last[c].image, ref, ref_se)
@@ -232,10 +237,11 @@ def candidate_visibility_check(names: list[str], scale: float, spp: int, out: Pa
                 a["blotch"].append(rep["blotch_fraction"])
                 a["largest"].append(int(rep["largest_blotch"]))
                 a["relmse"].append(metrics.relmse(last[c].image, ref))
+        ms_per_spp = float(np.median(ms_spp))
         for c in labels:
             a = acc[c]
             ms = float(np.median(a["ms"]))
-            spp_eq = ms / ms_spp
+            spp_eq = ms / ms_per_spp
             n = max(1, int(round(spp_eq)))
             for seed in range(seeds):  # relMSE_indep(n) * n / spp_eq: the independent estimator at equal time
                 ind, _ = ref_r.reference(n, seed=sweep.INDEPENDENT_SEED + seed, frame=frames - 1)
