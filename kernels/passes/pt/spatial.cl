@@ -34,12 +34,24 @@ inline void pt_spatial_item(PT_SCENE_PARAMS, __global const Surface* surfaces,
     Rng rng = rng_init_sub(params->seed, pixel, params->frame, CLR_PASS_PT_RESAMPLE, 1u);
     NeighborSpiral nb = neighbor_spiral(pixel, w, h, spatial->neighbors, spatial->radius,
                                         rng_next(&rng));
+    /* The neighbours' pixels first, each one's Surface and PathReservoir lines
+     * prefetched, then the similarity test on them in the same order: the neighbours
+     * are up to `radius` rows away, so each read is a cache miss, and issued together
+     * the misses overlap instead of following one another (as passes/di/spatial.cl;
+     * same values, same order). */
     uint nq[CLR_MAX_NEIGHBORS];
-    int n = 0;
+    int nc = 0;
     for (uint i = 0; i < nb.k; ++i) {
         uint q;
         if (!neighbor_next(&nb, i, &q))
             continue;
+        CLR_PREFETCH_LINES(surfaces + q, sizeof(Surface));
+        CLR_PREFETCH_LINES(reservoirs + q, sizeof(PathReservoir));
+        nq[nc++] = q;
+    }
+    int n = 0;
+    for (int i = 0; i < nc; ++i) {
+        uint q = nq[i];
         if (!pt_similar(g, surfaces[q], spatial->normal_threshold, spatial->depth_threshold))
             continue;
         nq[n++] = q;
