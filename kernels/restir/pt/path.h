@@ -404,6 +404,11 @@ inline PathReservoir pt_walk(PT_SCENE_PARAMS, PtVertex x1, uint seed, const floa
                     *path_pdf = ppdf * lpdf;
             }
         }
+        /* a walk restricted to NEE at length n is done: the bounce below could only
+         * give the emitter hit of length n (not wanted) and longer paths (beyond
+         * max_depth = n), so its ray would be traced for nothing */
+        if (want != 0u && (want & (uint)CLR_PT_NEE) && n == pt_length(want))
+            break;
         /* BSDF sample at x_i */
         PtVertex nv;
         float3 wi, fcos;
