@@ -30,7 +30,6 @@ inline void pt_spatial_item(PT_SCENE_PARAMS, __global const Surface* surfaces,
         out[pixel] = r0;
         return;
     }
-    PtVertex x1 = pt_vertex(g, params->cam_origin.xyz, pt_params->rc_roughness);
     Rng rng = rng_init_sub(params->seed, pixel, params->frame, CLR_PASS_PT_RESAMPLE, 1u);
     NeighborSpiral nb = neighbor_spiral(pixel, w, h, spatial->neighbors, spatial->radius,
                                         rng_next(&rng));
@@ -49,6 +48,9 @@ inline void pt_spatial_item(PT_SCENE_PARAMS, __global const Surface* surfaces,
         CLR_PREFETCH_LINES(reservoirs + q, sizeof(PathReservoir));
         nq[nc++] = q;
     }
+    /* work that needs no neighbour while their lines arrive */
+    PtVertex x1 = pt_vertex(g, params->cam_origin.xyz, pt_params->rc_roughness);
+    PtReadMutation rm = mutation ? pt_read_mutation(params, pt_params, mutation, pixel) : pt_read_mutation_off();
     int n = 0;
     for (int i = 0; i < nc; ++i) {
         uint q = nq[i];
@@ -56,7 +58,6 @@ inline void pt_spatial_item(PT_SCENE_PARAMS, __global const Surface* surfaces,
             continue;
         nq[n++] = q;
     }
-    PtReadMutation rm = mutation ? pt_read_mutation(params, pt_params, mutation, pixel) : pt_read_mutation_off();
     /* the neighbours' confidences uncapped: the next frame's temporal cap bounds the sum */
     out[pixel] = pt_combine_mutated(PT_SCENE, r0, x1, surfaces, reservoirs, nq, n, params->cam_origin.xyz, INFINITY,
                                     spatial->mis, params, pt_params, &rng, rm, proposals, accepts, errors);
