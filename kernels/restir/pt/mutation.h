@@ -431,7 +431,19 @@ inline void pt_mutation_chain(PT_SCENE_PARAMS, PathReservoir* r, PtVertex x1, __
                 PathReservoir src = *r;
                 src.pss[0] = mutation_wrap(r->pss[0] + d.x);
                 src.pss[1] = mutation_wrap(r->pss[1] + d.y);
-                if (k == 0u) {
+                if (k == 0u && pt_length(r->flags) == 2u && (r->flags & (uint)CLR_PT_NEE)) {
+                    /* NEE at x_1 reads u(1, PT_DIM_LIGHT) only, never the moved numbers
+                     * u(1, PT_DIM_BSDF).xy: Y is X's path, and its replay would trace X's own
+                     * shadow ray again (the same x_1, light point and code that made `target`
+                     * when X entered this pixel, so p-hat(Y) = p-hat(X)). Y = X with the moved
+                     * pss, ratio 1: accepted with W unchanged, as the replay gives it, without
+                     * its ray. (The record is X's: for a shifted-in X its rc_radiance and
+                     * light_pdf are the source's, fields that no k = 0 path reads.) */
+                    y = src;
+                    py = px;
+                    ty = y.target;
+                    ratio = no_jac ? (ty * py) / (tx * px) : ty / tx;
+                } else if (k == 0u) {
                     /* random replay of the whole path in X's sub-space; J = 1 in PSS */
                     y = pt_walk(PT_SCENE, x1, src.seed, src.pss, params, pt_params, r->flags & (15u | (uint)CLR_PT_NEE),
                                 &dummy, &py, errors);
