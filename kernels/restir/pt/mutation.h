@@ -229,6 +229,7 @@ inline bool pt_mutation_trace(PT_SCENE_PARAMS, PtVertex x, float3 w, float rc_ro
 /* A path of the direction move, evaluated: its record, D = |du/dz| (header) and ok. */
 typedef struct {
     PathReservoir rec;
+    float3 w1; /* omega_1 = normalize(x_2 - x_1), as pt_mutation_x2_state finds it */
     float dens;
     int ok;
 } PtX2Eval;
@@ -246,6 +247,7 @@ inline PtX2Eval pt_mutation_x2_eval(PT_SCENE_PARAMS, PathReservoir src, PtVertex
     o.rec = src;
     o.dens = 0.0f;
     o.ok = 0;
+    o.w1 = (float3)(0.0f);
     uint n = pt_length(src.flags);
     bool nee = (src.flags & (uint)CLR_PT_NEE) != 0u;
     bool no_mis = (pt_params->test_flags & CLR_PT_TEST_NO_NEE_MIS) != 0u; /* as pt_walk: one F for both */
@@ -312,6 +314,7 @@ inline PtX2Eval pt_mutation_x2_eval(PT_SCENE_PARAMS, PathReservoir src, PtVertex
     pt_store3(o.rec.integrand, F);
     o.rec.target = clr_luminance(F);
     o.dens = dens;
+    o.w1 = w1;
     o.ok = 1;
     return o;
 }
@@ -324,13 +327,17 @@ inline bool pt_mutation_x2_state(PT_SCENE_PARAMS, PathReservoir r, PtVertex x1, 
 {
     if (r.rc_triangle < 0)
         return false;
-    PtVertex x2 = pt_vertex_on(tris, shading, materials CLR_TEXTURE_PASS, r.rc_triangle, r.rc_b1, r.rc_b2, x1.sp.p,
-                               rc_roughness);
-    *w1 = normalize(x2.sp.p - x1.sp.p);
-    *dens = shading_bsdf_pdf(x1.sp, *w1);
     *end_tri = -1;
     *end_b1 = *end_b2 = 0.0f;
-    if (pt_length(r.flags) == 3u && !(r.flags & (uint)CLR_PT_NEE)) {
+    if (pt_length(r.flags) != 3u || (r.flags & (uint)CLR_PT_NEE)) {
+        /* no end to recover: x_2's position alone (pt_point_on: pt_vertex_on's sp.p) */
+        *w1 = normalize(pt_point_on(tris, r.rc_triangle, r.rc_b1, r.rc_b2) - x1.sp.p);
+        *dens = shading_bsdf_pdf(x1.sp, *w1);
+    } else {
+        PtVertex x2 = pt_vertex_on(tris, shading, materials CLR_TEXTURE_PASS, r.rc_triangle, r.rc_b1, r.rc_b2,
+                                   x1.sp.p, rc_roughness);
+        *w1 = normalize(x2.sp.p - x1.sp.p);
+        *dens = shading_bsdf_pdf(x1.sp, *w1);
         float3 wo = pt_load3(r.rc_wi);
         PtVertex x3;
         if (!pt_mutation_trace(PT_SCENE, x2, wo, rc_roughness, &x3, errors) || !(clr_max3(x3.le) > 0.0f))
@@ -424,7 +431,7 @@ inline void pt_mutation_chain(PT_SCENE_PARAMS, PathReservoir* r, PtVertex x1, __
                 /* symmetric in z = (omega_1, end): a = p-hat(Y) D(Y) / (p-hat(X) D(X)) */
                 ratio = (cfg.test_flags & CLR_PT_TEST_MUT_NO_X2_JACOBIAN) ? ty / tx : (ty * ev.dens) / (tx * dx);
                 x2_moved = 1;
-                w1y = normalize(x2y.sp.p - x1.sp.p); /* omega_1 of Y, as pt_mutation_x2_state would find it */
+                w1y = ev.w1; /* omega_1 of Y, as pt_mutation_x2_state would find it */
                 dy = ev.dens;
             } else {
                 float2 d = mutation_walk_offset(cfg.step_kernel, cfg.step, q); /* symmetric, on the torus */

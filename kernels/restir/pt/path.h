@@ -212,15 +212,23 @@ inline PtVertex pt_vertex(Surface g, float3 eye, float rc_roughness)
     return v;
 }
 
+/* The position of the point on triangle `tri` at barycentrics (b1, b2): the same
+ * value as pt_vertex_on's sp.p (surface_at's, from the same bvh_hit_point), without
+ * the shading that pt_vertex_on adds. */
+inline float3 pt_point_on(__global const Triangle* tris, int tri, float b1, float b2)
+{
+    Triangle T = tris[tri];
+    float3 n;
+    float off;
+    return bvh_hit_point(T.v0.xyz, T.v1.xyz, T.v2.xyz, b1, b2, &n, &off);
+}
+
 /* The vertex on triangle `tri` at barycentrics (b1, b2), seen from `eye`. */
 inline PtVertex pt_vertex_on(__global const Triangle* tris, __global const TriangleShading* shading,
                              __global const Material* materials CLR_TEXTURE_ARGS, int tri, float b1, float b2,
                              float3 eye, float rc_roughness)
 {
-    Triangle T = tris[tri];
-    float3 n;
-    float off;
-    float3 p = bvh_hit_point(T.v0.xyz, T.v1.xyz, T.v2.xyz, b1, b2, &n, &off);
+    float3 p = pt_point_on(tris, tri, b1, b2);
     float3 d = p - eye;
     float t = length(d);
     Surface s = surface_at(tris, shading, materials CLR_TEXTURE_PASS, tri, b1, b2, t, eye, d / fmax(t, 1e-30f));
