@@ -47,6 +47,14 @@ inline float bvh_longest_edge2(float3 e1, float3 e2)
     return fmax(fmax(dot(e1, e1), dot(e2, e2)), dot(e3, e3));
 }
 
+/* The point at barycentrics (b1, b2) of v1, v2 on triangle (v0, v1, v2): bvh_hit_point's
+ * point alone, for callers that need neither its normal nor its offset. */
+inline float3 bvh_hit_position(float3 v0, float3 v1, float3 v2, float b1, float b2)
+{
+    float b0 = 1.0f - b1 - b2;
+    return b0 * v0 + b1 * v1 + b2 * v2;
+}
+
 /* The point at barycentrics (b1, b2) of v1, v2 on triangle (v0, v1, v2), its unit
  * normal normalize(cross(v1 - v0, v2 - v0)) in *n (not flipped), and in *offset the
  * distance off the plane a ray leaving the point must start at (ray_offset).
@@ -60,7 +68,7 @@ inline float bvh_longest_edge2(float3 e1, float3 e2)
 inline float3 bvh_hit_point(float3 v0, float3 v1, float3 v2, float b1, float b2, float3* n, float* offset)
 {
     float b0 = 1.0f - b1 - b2;
-    float3 p = b0 * v0 + b1 * v1 + b2 * v2;
+    float3 p = bvh_hit_position(v0, v1, v2, b1, b2);
     float3 err = CLR_GAMMA(7) * (fabs(b0 * v0) + fabs(b1 * v1) + fabs(b2 * v2));
     float3 e1 = v1 - v0, e2 = v2 - v0;
     float3 c = cross(e1, e2);

@@ -213,14 +213,12 @@ inline PtVertex pt_vertex(Surface g, float3 eye, float rc_roughness)
 }
 
 /* The position of the point on triangle `tri` at barycentrics (b1, b2): the same
- * value as pt_vertex_on's sp.p (surface_at's, from the same bvh_hit_point), without
- * the shading that pt_vertex_on adds. */
+ * value as pt_vertex_on's sp.p (surface_at's bvh_hit_point takes it from
+ * bvh_hit_position), without the normal, offset and shading. */
 inline float3 pt_point_on(__global const Triangle* tris, int tri, float b1, float b2)
 {
     Triangle T = tris[tri];
-    float3 n;
-    float off;
-    return bvh_hit_point(T.v0.xyz, T.v1.xyz, T.v2.xyz, b1, b2, &n, &off);
+    return bvh_hit_position(T.v0.xyz, T.v1.xyz, T.v2.xyz, b1, b2);
 }
 
 /* The vertex on triangle `tri` at barycentrics (b1, b2), seen from `eye`. */
