@@ -172,6 +172,9 @@ def pt_rays(scene, renderer: Renderer, rng) -> tuple[list, dict]:
         pixels, empty ones 0). Replays are traced as cosine bounces from the primary
         hits, visibility rays as segments from the primary hits to the walk's x_2 of
         random pixels (reconnection edges). Upper bounds (failed shifts stop early).
+    The mutation pass's rays (a direction move's trace and NEE, a small step's replay)
+    are not counted: the anchor is the reuse pipeline's rays, and frame / Embree errs
+    high by their cost.
     """
     s = renderer.settings
     g = renderer.gbuffer(0)
