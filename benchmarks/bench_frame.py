@@ -5,12 +5,15 @@ on-read mutation (the spatial pass's extra time), start-up cold and warm, memory
 an anchor measured in the same run.
 
 Anchor: Embree (through ``embreex``, two Python threads) tracing the rays one of our
-frames traces — for DI the rays its kernels count in an untimed run of the same settings
-(``counted_rays``: every primary, BSDF-candidate, shadow and visibility ray of every
-pass, exactly; before 2026-12-17 the anchor was one primary, N_B BSDF and one shadow ray
-per pixel, which left out the visibility-aware reuse's rays); for PT the rays ``pt_rays`` counts (a primary ray, the initial path's NEE and BSDF rays, the
-shifts' replay and visibility rays) — so ``frame / embree`` says how far the whole frame
-is from pure traversal on a state-of-the-art CPU tracer. Machines here are noisy
+frames traces: the rays its kernels count in an untimed run of the same settings
+(``counted_rays``: every primary, BSDF-candidate, path, replay, shadow and visibility
+ray of every pass, the mutation's included, exactly), traced by Embree as rays of the
+same kinds (``embree_counted_ms``) — so ``frame / embree`` says how far the whole frame
+is from pure traversal on a state-of-the-art CPU tracer. Before 2026-12-17 the DI anchor
+was one primary, N_B BSDF and one shadow ray per pixel (it left out the visibility-aware
+reuse's rays, two thirds of the frame's) and the PT anchor an estimate (``pt_rays``:
+11.7 rays per pixel on cornell-box at depth 3 where the kernels counted 13.8 at dd40790, 13.5 on
+door-ajar where they counted 10.7). Machines here are noisy
 (±30 %); only the ratios, measured side by side, mean much. Issue 15's PT targets: at
 512x512 and depth 3, at most 1.5 s per frame and at most 2.5x Embree.
 
@@ -163,141 +166,12 @@ def _offset(p, n):
     return (p + 1e-3 * n).astype(np.float32)
 
 
-def shift_rays(reservoirs) -> tuple[np.ndarray, np.ndarray]:
-    """Per path reservoir (layout.PATH_RESERVOIR), the rays one hybrid shift of its
-    sample traces (kernels/restir/pt/shift.h pt_shift), as (replay, final): a sample of
-    length n with reconnection index k replays k - 2 bounces (one intersection ray each)
-    and traces one visibility ray to x_k; with k = 0 it replays the whole path, n - 2
-    bounces ending in NEE (then one NEE shadow ray) or n - 1 ending in a BSDF hit; an
-    empty reservoir (pt_has_sample false) shifts nothing. A shift that fails early
-    (a non-invertible vertex, a zero BSDF) traces fewer: these are upper bounds."""
-    r = np.asarray(reservoirs).ravel()
-    flags = r["flags"].astype(np.int64)
-    n, k = flags & 15, (flags >> 4) & 15
-    nee = (flags & layout.CONSTANTS["CLR_PT_NEE"]) != 0
-    has = (n >= 2) & (r["ucw"] > 0)
-    last = np.where(k > 0, k - 1, np.where(nee, n - 1, n))
-    replay = np.where(has, np.maximum(last - 1, 0), 0)
-    final = np.where(has, np.where(k > 0, 1, nee.astype(np.int64)), 0)
-    return replay, final
-
-
-def _spatial_acceptance(g, settings, rng, draws: int = 4) -> float:
-    """Fraction of (pixel, neighbour) pairs that spatial reuse would combine: the
-    neighbour a uniform point of the disk of radius spatial_radius px (the kernel's Vogel
-    spiral with a per-pixel random rotation is uniform over it), inside the image, and
-    pt_similar (kernels/restir/pt/reuse.h: both hit, normals within normal_threshold,
-    depths within depth_threshold)."""
-    h, w = g.shape
-    ys, xs = np.mgrid[0:h, 0:w]
-    ok = []
-    for _ in range(draws):
-        rad = settings.spatial_radius * np.sqrt(rng.random((h, w)))
-        ang = 2 * np.pi * rng.random((h, w))
-        qx = np.floor(xs + 0.5 + rad * np.cos(ang)).astype(int)
-        qy = np.floor(ys + 0.5 + rad * np.sin(ang)).astype(int)
-        inside = (qx >= 0) & (qy >= 0) & (qx < w) & (qy < h) & ((qx != xs) | (qy != ys))
-        q = g[np.clip(qy, 0, h - 1), np.clip(qx, 0, w - 1)]
-        na, nb = g["shading_normal"][..., :3], q["shading_normal"][..., :3]
-        sim = ((g["triangle"] >= 0) & (q["triangle"] >= 0) & ((na * nb).sum(-1) >= settings.normal_threshold)
-               & (np.abs(g["depth"] - q["depth"]) <= settings.depth_threshold * g["depth"]))
-        ok.append(inside & sim)
-    return float(np.mean(ok))
-
-
-def pt_rays(scene, renderer: Renderer, rng) -> tuple[list, dict]:
-    """The rays one ReSTIR PT frame traces, per pixel, as Embree jobs ((origins,
-    directions, distances or None, query) each) and the counts per pixel.
-
-    How they are counted (kernels/passes/pt/, kernels/restir/pt/):
-      - primary: one per pixel (the G-buffer pass), as for DI;
-      - initial path (pt_sample_path): at each of the vertices x_1 .. x_(D-1) an NEE
-        shadow ray (when the light point is above the surface) and one BSDF ray, the
-        walk ending when a ray leaves the scene. Embree walks the same structure itself
-        (cosine-sampled bounces from the G-buffer's hits, a shadow ray to a random
-        light's vertex at each), so these rays are both traced and counted by it;
-      - reuse: a combine over k inputs traces two shifts per input (pt_combine: the
-        canonical sample to the input's pixel, the input's sample here), temporal reuse
-        k = 1 where the pixel has a primary hit (the cameras here are static, so the
-        history is the same surface), spatial reuse k = spatial_neighbors times the
-        fraction of neighbours it accepts (``_spatial_acceptance``), each shift costing
-        ``shift_rays`` of the frame's reservoirs after temporal reuse (their mean over
-        pixels, empty ones 0). Replays are traced as cosine bounces from the primary
-        hits, visibility rays as segments from the primary hits to the walk's x_2 of
-        random pixels (reconnection edges). Upper bounds (failed shifts stop early).
-    The mutation pass's rays (a direction move's trace and NEE, a small step's replay)
-    are not counted: the anchor is the reuse pipeline's rays, and frame / Embree errs
-    high by their cost.
-    """
-    s = renderer.settings
-    g = renderer.gbuffer(0)
-    n_px = g.size
-    gh = g.reshape(-1)
-    hit = gh["triangle"] >= 0
-    p = gh["position"][hit, :3].astype(np.float64)
-    cam = renderer.scene.camera_at(0)
-    org = np.broadcast_to(np.asarray(cam.origin, np.float64) + renderer.world_origin, p.shape)
-    prim_dir = (p - org) / np.linalg.norm(p - org, axis=1, keepdims=True)
-    n = gh["geo_normal"][hit, :3].astype(np.float64)
-    n = np.where(((n * prim_dir).sum(1) > 0)[:, None], -n, n)  # facing the eye (two-sided surfaces)
-    jobs = [(org.astype(np.float32), prim_dir.astype(np.float32), None, "INTERSECT")]
-    es = _embree_scene(scene)
-    lights = renderer.data.lights_host
-    lp_all = lights["p0"][:, :3].astype(np.float64) + renderer.world_origin
-    walk = 0
-    x2 = None
-    v_p, v_n, v_in = p, n, prim_dir
-    for i in range(1, s.max_depth):
-        lp = lp_all[rng.integers(0, max(len(lp_all), 1), len(v_p))]
-        sd = lp - v_p
-        dist = np.linalg.norm(sd, axis=1)
-        sd = sd / dist[:, None]
-        up = (sd * v_n).sum(1) > 0  # NEE traces no ray to a light point below the surface
-        jobs.append((_offset(v_p[up], v_n[up]), sd[up].astype(np.float32), (dist[up] * 0.999).astype(np.float32),
-                     "OCCLUDED"))
-        d = _cosine_dirs(v_n, rng)
-        o = _offset(v_p, v_n)
-        jobs.append((o, d, None, "INTERSECT"))
-        walk += int(up.sum()) + len(v_p)
-        out = es.run(o, d, output=1)
-        ok = out["primID"] >= 0
-        v_p = o[ok].astype(np.float64) + out["tfar"][ok, None] * d[ok]
-        ng = out["Ng"][ok].astype(np.float64)
-        ng /= np.maximum(np.linalg.norm(ng, axis=1, keepdims=True), 1e-30)
-        v_n = np.where(((ng * d[ok]).sum(1) > 0)[:, None], -ng, ng)
-        if x2 is None:
-            x2 = v_p
-        if not len(v_p):
-            break
-    replay, final = shift_rays(renderer.reservoirs(final=False))
-    inputs = (1.0 * hit.mean() if s.temporal else 0.0) + s.spatial_neighbors * _spatial_acceptance(
-        g, s, rng)
-    per_px_replay, per_px_final = 2 * inputs * replay.mean(), 2 * inputs * final.mean()
-    n_replay, n_final = int(round(per_px_replay * n_px)), int(round(per_px_final * n_px))
-    src = rng.integers(0, len(p), max(n_replay, n_final, 1))
-    if n_replay:
-        idx = src[:n_replay]
-        jobs.append((_offset(p[idx], n[idx]), _cosine_dirs(n[idx], rng), None, "INTERSECT"))
-    if n_final and x2 is not None and len(x2):
-        a = src[:n_final]
-        b = x2[rng.integers(0, len(x2), n_final)]
-        e = b - p[a]
-        dist = np.linalg.norm(e, axis=1)
-        good = dist > 1e-3
-        a, e, dist = a[good], e[good], dist[good]
-        jobs.append((_offset(p[a], n[a]), (e / dist[:, None]).astype(np.float32), (dist * 0.999).astype(np.float32),
-                     "OCCLUDED"))
-    counts = {"primary": hit.sum() / n_px, "initial": walk / n_px, "reuse_replay": per_px_replay,
-              "reuse_visibility": per_px_final, "reuse_inputs": inputs}
-    counts["total"] = counts["primary"] + counts["initial"] + per_px_replay + per_px_final
-    return jobs, counts
-
-
 def bench_pt_scene(name: str, path, resolution, frames: int, depth: int, repeats: int = 3, anchor: bool = True,
                    **knobs) -> dict:
     """ReSTIR PT at the default reuse knobs (changed by ``knobs``) and max depth
     ``depth``: median wall and stage ms of ``frames`` frames after warm-up, and Embree's
-    time for the rays ``pt_rays`` counts (None without Embree or ``anchor``)."""
+    time for the rays the frame traced (``counted_rays``, ``embree_counted_ms``; None
+    without Embree or ``anchor``)."""
     scene = load_scene(path)
     r = Renderer(scene, RenderSettings(resolution=resolution, integrator="pt", max_depth=depth, **knobs))
     for _ in range(2):  # warm-up: PoCL compiles each kernel at its first launch
@@ -307,8 +181,8 @@ def bench_pt_scene(name: str, path, resolution, frames: int, depth: int, repeats
     wall = statistics.median(res.wall_ms for res in results)
     emb, counts = None, None
     if anchor and optional.probe_embree().ok:
-        jobs, counts = pt_rays(scene, r, np.random.default_rng(1))
-        emb = _embree_time_ms(_embree_scene(scene), jobs, repeats)
+        counts = counted_rays(scene, r.settings, frames)
+        emb = embree_counted_ms(scene, r, counts, repeats)
     return {"scene": name, "depth": depth, "wall_ms": wall, "stages": stages, "embree_ms": emb, "rays": counts,
             "anomalies": sum(sum(res.errors.values()) for res in results)}
 
@@ -458,9 +332,9 @@ def pt_rows(a, res, paths) -> None:
                 continue
             c = b["rays"]
             ratio = b["wall_ms"] / b["embree_ms"]
-            print(f"  rays per pixel: {c['primary']:.2f} primary + {c['initial']:.2f} initial path + "
-                  f"{c['reuse_replay']:.2f} shift replay + {c['reuse_visibility']:.2f} shift visibility "
-                  f"({c['reuse_inputs']:.2f} reuse inputs per pixel) = {c['total']:.2f}")
+            print(f"  rays per pixel (counted): {c['primary']:.2f} primary + {c['closest']:.2f} other closest-hit "
+                  f"(path bounces, replays, direction moves) + {c['occluded']:.2f} shadow/visibility = "
+                  f"{sum(c.values()):.2f}")
             print(f"  anchor: Embree traces them in {b['embree_ms']:.1f} ms -> frame / embree = {ratio:.2f}x")
             if depth == 3 and res == (512, 512):
                 print(f"  issue 15 targets at 512x512, depth 3: frame {b['wall_ms'] / 1e3:.2f} s (<= 1.5 s: "
