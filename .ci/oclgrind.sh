@@ -105,6 +105,8 @@ check restir-many-lights-pairwise "$gate" -- "${cli[@]}" render cornell-many-lig
   --mis pairwise --samples-per-pixel 2 --mutations 1 -o "$tmp/c.exr" || fail=1
 check restir-light-bvh "$gate" -- "${cli[@]}" render cornell-many-lights --resolution 8x8 --frames 2 \
   --light-sampler bvh --mutations 1 --mutation-placement on-read -o "$tmp/e.exr" || fail=1
+check restir-candidate-visibility "$gate" -- "${cli[@]}" render cornell-box-glossy --resolution 8x8 --frames 2 \
+  --candidate-visibility --initial-bsdf-candidates 2 -o "$tmp/g.exr" || fail=1
 check pt-on-read "$gate" -- "${cli[@]}" render cornell-box --integrator pt --resolution 8x8 --frames 2 \
   --max-depth 3 --mutation-placement on-read -o "$tmp/f.exr" || fail=1
 check reference "$gate" -- "${cli[@]}" reference cornell-box-glossy --resolution 8x8 --spp 4 -o "$tmp/d.exr" || fail=1

@@ -29,8 +29,6 @@ per initial candidate, resampled with target p-hat V.
 """
 
 import numpy as np
-import pytest
-from scipy import stats
 
 import toy_scenes
 from stat_tools import block_means, block_se, block_t_test, seed_block_stats, z_test
@@ -40,12 +38,12 @@ from clrestir.pipeline import Renderer
 from clrestir.scene import shapes
 from clrestir.scene.model import Camera, Material
 from clrestir.settings import RenderSettings
+from test_visibility_reuse import setup  # noqa: F401  (the same module fixture: scene, base settings, reference)
 
 ALPHA = 0.01
 SEEDS = 256
 BLOCK = 4
 FRAMES = 4
-RES = 24
 LUM = np.asarray(LUMINANCE_WEIGHTS)
 DEFAULTS = RenderSettings()
 # the shipped defaults' reuse and mutation knobs, with candidate visibility on
@@ -53,17 +51,6 @@ DEFAULT_REUSE = {k: getattr(DEFAULTS, k) for k in ("mis", "visibility_reuse", "t
                                                   "spatial_visibility", "mutations", "mutation_visibility",
                                                   "mutation_placement", "initial_light_candidates")}
 CV = dict(DEFAULT_REUSE, candidate_visibility=True)
-
-
-@pytest.fixture(scope="module")
-def setup(device):
-    scene = toy_scenes.shadow_edge_scene()
-    base = RenderSettings(resolution=(RES, RES), mutations=0, spatial_radius=6.0, spatial_neighbors=4,
-                          temporal_visibility=False, spatial_visibility=False, visibility_reuse=False)
-    r = Renderer(scene, base, device)
-    ref, ref_se = r.reference(8192, seed=1234)
-    yield r, base, ref @ LUM, ref_se @ LUM
-    r.test_flags = 0
 
 
 def _rejected(setup, flags=0, **kn):
