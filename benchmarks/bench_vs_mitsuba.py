@@ -48,7 +48,6 @@ Usage: python benchmarks/bench_vs_mitsuba.py [--resolution 128] [--scenes a,b]
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 import tempfile
 import time
@@ -437,8 +436,8 @@ def main(argv=None):
         print(f"bench_vs_mitsuba: using Mitsuba {variant} ({skipped})", file=sys.stderr)
     if args.integrator == "path":
         res = (args.resolution, args.resolution)
-        print(f"| scene | max depth | blocks x channels | max abs z | z crit (alpha 0.01 Sidak) | ours/Mitsuba "
-              f"(luminance) | agree |\n|---|---|---|---|---|---|---|")
+        print("| scene | max depth | blocks x channels | max abs z | z crit (alpha 0.01 Sidak) | ours/Mitsuba "
+              "(luminance) | agree |\n|---|---|---|---|---|---|---|")
         for name in args.scenes.split(","):
             r = path_peer(name, args.max_depth, res, args.our_spp, args.mitsuba_spp, args.mitsuba_runs)
             zmax = float(np.abs(r["z"]).max())
