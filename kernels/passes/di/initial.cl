@@ -44,13 +44,21 @@
 #include "restir/di/reservoir.h"
 #include "restir/di/target.h"
 
-/* V(y) from shading point sp: the same ray, with the same offsets, that shade.cl
- * and restir/di/gris.h trace to this light point, so CLR_RES_VISIBLE set from it
- * means what they would find. */
-inline bool candidate_visible(__global const Bvh8Node* nodes, __global const Triangle4* blocks, ShadingPoint sp,
-                              LightPoint lp, __global uint* errors)
+/* Candidate visibility for one candidate y of RIS weight w > 0: true if y is occluded,
+ * so its weight under p-hat_V is 0 and it is not streamed. V comes from target_visible
+ * (restir/di/target.h): the same ray, with the same offsets, that shade.cl and
+ * restir/di/gris.h trace to this light point, so CLR_RES_VISIBLE set from it means what
+ * they would find. The negative control (sum_without_v) still adds an occluded
+ * candidate's w = p-hat / (M p_mix) to sum(w). */
+inline bool candidate_occluded(Reservoir* r, float w, int sum_without_v, ShadingPoint sp, LightPoint lp,
+                               __global const Bvh8Node* nodes, __global const Triangle4* blocks,
+                               __global uint* errors)
 {
-    return bvh8_visible(nodes, blocks, sp.p, sp.ng, sp.offset, lp.position, lp.normal, lp.offset, lp.slope, errors);
+    if (target_visible(w, sp, lp, nodes, blocks, errors) > 0.0f)
+        return false;
+    if (sum_without_v && clr_finite(w))
+        r->weight_sum += w; /* negative control: p-hat instead of p-hat V in sum(w) */
+    return true;
 }
 
 CLR_PASS_KERNEL void initial_candidates(__global const Bvh8Node* nodes, __global const Triangle4* blocks,
@@ -90,11 +98,8 @@ CLR_PASS_KERNEL void initial_candidates(__global const Bvh8Node* nodes, __global
             continue; /* w = 0: nothing to stream, and no pdf to evaluate */
         float p_mix = ((float)nl * lp.pdf + (float)nb * bsdf_pdf_area(sp, lp)) / m;
         float w = p_mix > 0.0f ? t / (m * p_mix) : 0.0f;
-        if (cv && w > 0.0f && !candidate_visible(nodes, blocks, sp, lp, errors)) {
-            if (sum_without_v && clr_finite(w))
-                r.weight_sum += w; /* negative control: p-hat instead of p-hat V in sum(w) */
-            continue;                /* p-hat_V(y) = 0: w = 0 */
-        }
+        if (cv && w > 0.0f && candidate_occluded(&r, w, sum_without_v, sp, lp, nodes, blocks, errors))
+            continue; /* p-hat_V(y) = 0: w = 0 */
         reservoir_stream(&r, w, lp.light, lp.u, lp.v, t, rnd);
     }
 #if CLR_LIGHT_KINDS & 1
@@ -120,11 +125,8 @@ CLR_PASS_KERNEL void initial_candidates(__global const Bvh8Node* nodes, __global
         float pl = light_sampler_pdf(ls, light_tree, lights, alias, params->light_count, lp, sp.p, sp.ng);
         float p_mix = ((float)nl * pl + (float)nb * bsdf_pdf_area(sp, lp)) / m;
         float w = (t > 0.0f && p_mix > 0.0f) ? t / (m * p_mix) : 0.0f;
-        if (cv && w > 0.0f && !candidate_visible(nodes, blocks, sp, lp, errors)) {
-            if (sum_without_v && clr_finite(w))
-                r.weight_sum += w; /* negative control, as above */
-            continue;
-        }
+        if (cv && w > 0.0f && candidate_occluded(&r, w, sum_without_v, sp, lp, nodes, blocks, errors))
+            continue; /* p-hat_V(y) = 0: w = 0 */
         reservoir_stream(&r, w, lp.light, lp.u, lp.v, t, rnd);
     }
 #endif
