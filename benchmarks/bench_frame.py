@@ -44,11 +44,14 @@ from clrestir.scene.catalog import shipped_scenes
 from clrestir.settings import RenderSettings
 
 
-def _embree_scene(scene):
+def _embree_scene(scene=None, tri=None):
+    """An Embree scene of ``scene``'s triangles, or of the (N, 3, 3) triangles ``tri``."""
     from embreex import rtcore_scene as rtcs
     from embreex.mesh_construction import TriangleMesh
 
-    tri = scene.positions[scene.indices].astype(np.float32)
+    if tri is None:
+        tri = scene.positions[scene.indices]
+    tri = np.ascontiguousarray(tri, np.float32)
     es = rtcs.EmbreeScene()
     TriangleMesh(es, tri)
     return es
@@ -129,14 +132,9 @@ def embree_counted_ms(scene, renderer: Renderer, counts: dict, repeats: int = 3)
         jobs.append((*bounces(n_closest), None, "INTERSECT"))
     emit_jobs = []
     lights = renderer.data.lights_host
-    if n_emit > 0 and (lights["kind"] == layout.CONSTANTS["CLR_LIGHT_TRIANGLE"]).any():
-        from embreex import rtcore_scene as rtcs
-        from embreex.mesh_construction import TriangleMesh
-
-        tris = lights[lights["kind"] == layout.CONSTANTS["CLR_LIGHT_TRIANGLE"]]
-        tri = (np.stack([tris[f"p{i}"][:, :3] for i in range(3)], 1) + renderer.world_origin).astype(np.float32)
-        ees = rtcs.EmbreeScene()
-        TriangleMesh(ees, tri)
+    tris = lights[lights["kind"] == layout.CONSTANTS["CLR_LIGHT_TRIANGLE"]]
+    if n_emit > 0 and len(tris):
+        ees = _embree_scene(tri=np.stack([tris[f"p{i}"][:, :3] for i in range(3)], 1) + renderer.world_origin)
         emit_jobs = [(*bounces(n_emit), None, "INTERSECT")]
     if n_occ > 0:
         idx = rng.integers(0, len(p), n_occ)

@@ -58,7 +58,7 @@ def relmse_by_frame(name: str, resolution: int, seeds: int, checkpoints, ref_spp
         for f in range(1, max(checkpoints) + 1):
             img = r.render_frame().image
             if f in errs:
-                d = ((img - ref) ** 2 / (ref**2 + 1e-2)).mean(-1).ravel()  # metrics.relmse per pixel
+                d = metrics.relmse_map(img, ref).ravel()
                 errs[f].append(metrics.relmse(img, ref))
                 tops[f].append(np.sort(d)[-10:].sum() / max(d.sum(), 1e-30))
     return {c: (float(np.median(errs[c])), float(np.median(tops[c]))) for c in checkpoints}

@@ -46,6 +46,14 @@ def mse(img, ref) -> float:
     return float(np.mean((a - b) ** 2))
 
 
+def relmse_map(img, ref, eps: float = 1e-2) -> np.ndarray:
+    """Per-pixel relative squared error, (H, W): ``relmse``'s terms averaged over the
+    channels, so that a few pixels' share of it can be read (its mean equals ``relmse``
+    up to rounding)."""
+    a, b = _pair(img, ref, "relmse_map")
+    return ((a - b) ** 2 / (b**2 + eps)).mean(-1)
+
+
 def relmse(img, ref, eps: float = 1e-2) -> float:
     """Relative MSE: mean over pixels and channels of (img - ref)^2 / (ref^2 + eps).
 

@@ -188,3 +188,17 @@ def test_metrics_correlation_vs_distance_bins():
     d, c = metrics.correlation_vs_distance(corr)
     np.testing.assert_array_equal(d, [0.0, 1.0])  # |(1,1)| = 1.41 -> bin 1; NaN skipped
     np.testing.assert_allclose(c, [1.0, (0.4 + 0.4 + 0.2 + 0.2 + 0.1) / 5])
+
+
+def test_relmse_map_is_relmse_per_pixel():
+    """relmse_map's mean is relmse, and an error in one pixel stays in that pixel."""
+    rng = np.random.default_rng(3)
+    ref = rng.random((5, 7, 3)) + 0.1
+    img = ref.copy()
+    img[2, 4] += (1.0, 2.0, 0.5)
+    m = metrics.relmse_map(img, ref)
+    assert m.shape == (5, 7)
+    assert np.count_nonzero(m) == 1 and m[2, 4] > 0
+    assert np.isclose(m.mean(), metrics.relmse(img, ref), rtol=1e-12)
+    img2 = img + rng.normal(0, 0.1, img.shape)
+    assert np.isclose(metrics.relmse_map(img2, ref).mean(), metrics.relmse(img2, ref), rtol=1e-12)
