@@ -448,8 +448,8 @@ inline void pt_mutation_chain(PT_SCENE_PARAMS, PathReservoir* r, PtVertex x1, __
                      * light_pdf are the source's, fields that no k = 0 path reads.) */
                     y = src;
                     py = px;
-                    ty = y.target;
-                    ratio = no_jac ? (ty * py) / (tx * px) : ty / tx;
+                    ty = y.target; /* = tx, finite and > 0 (checked above) */
+                    ratio = 1.0f;  /* ty / tx, and (ty py) / (tx px) of the no-Jacobian control, exactly */
                 } else if (k == 0u) {
                     /* random replay of the whole path in X's sub-space; J = 1 in PSS */
                     y = pt_walk(PT_SCENE, x1, src.seed, src.pss, params, pt_params, r->flags & (15u | (uint)CLR_PT_NEE),
