@@ -4,9 +4,7 @@
  * sub-space `want` (length | CLR_PT_NEE, 0: no walk). out[i] = (p-hat, path-space
  * pdf, k, 0): the PSS target the chain must sample; nums[i] = (u(1, LIGHT).yz,
  * u(1, BSDF).xy): the numbers of bounce 1 the path was made with. */
-#include "clr_layout.h"
-#include "common/math.h"
-#include "restir/pt/path.h"
+#include "pt_probe_walk.h"
 
 __kernel void pt_target_probe(PT_SCENE_PARAMS, __global const Surface* surfaces, __global const uint* seeds,
                               __global const float* pss, __global float4* out, __global float4* nums, uint want,
@@ -22,11 +20,8 @@ __kernel void pt_target_probe(PT_SCENE_PARAMS, __global const Surface* surfaces,
     out[i] = (float4)(0.0f);
     if (want == 0u)
         return;
-    PtVertex x1 = pt_vertex(surfaces[0], params->cam_origin.xyz, pt_params->rc_roughness);
-    x1.b1 = x1.b2 = 0.0f;
-    Rng coin = rng_init(0u, i, 0u, CLR_PASS_TEST);
     float pdf;
-    PathReservoir r = pt_walk(PT_SCENE, x1, seeds[i], u, params, pt_params, want, &coin, &pdf, errors);
+    PathReservoir r = pt_probe_walk(PT_SCENE, surfaces[0], seeds[i], u, want, i, params, pt_params, &pdf, errors);
     if (pt_has_sample(r))
         out[i] = (float4)(r.target, pdf, (float)pt_rc_index(r.flags), 0.0f);
 }

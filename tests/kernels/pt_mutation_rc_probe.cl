@@ -8,9 +8,7 @@
  *
  * pt_rc_position: the point on BVH-order triangle tri[i] at barycentrics
  * (b[2i], b[2i+1]) (w = 1; w = 0 for tri < 0): x_k of a reservoir. */
-#include "clr_layout.h"
-#include "common/math.h"
-#include "restir/pt/path.h"
+#include "pt_probe_walk.h"
 
 __kernel void pt_rc_target_probe(PT_SCENE_PARAMS, __global const Surface* surfaces, __global const uint* seeds,
                                  __global const float* pss, __global float4* out, __global float4* pos, uint want,
@@ -23,20 +21,13 @@ __kernel void pt_rc_target_probe(PT_SCENE_PARAMS, __global const Surface* surfac
     float u[2] = {pss[2u * i], pss[2u * i + 1u]};
     out[i] = (float4)(0.0f);
     pos[i] = (float4)(0.0f);
-    PtVertex x1 = pt_vertex(surfaces[0], params->cam_origin.xyz, pt_params->rc_roughness);
-    x1.b1 = x1.b2 = 0.0f;
-    Rng coin = rng_init(0u, i, 0u, CLR_PASS_TEST);
     float pdf;
-    PathReservoir r = pt_walk(PT_SCENE, x1, seeds[i], u, params, pt_params, want, &coin, &pdf, errors);
+    PathReservoir r = pt_probe_walk(PT_SCENE, surfaces[0], seeds[i], u, want, i, params, pt_params, &pdf, errors);
     if (!pt_has_sample(r))
         return;
     out[i] = (float4)(r.target, (float)pt_rc_index(r.flags), 0.0f, 0.0f);
-    if (r.rc_triangle >= 0 && pt_rc_index(r.flags) > 0u) {
-        Triangle T = tris[r.rc_triangle];
-        float3 n;
-        float off;
-        pos[i] = (float4)(bvh_hit_point(T.v0.xyz, T.v1.xyz, T.v2.xyz, r.rc_b1, r.rc_b2, &n, &off), 1.0f);
-    }
+    if (r.rc_triangle >= 0 && pt_rc_index(r.flags) > 0u)
+        pos[i] = (float4)(pt_point_on(tris, r.rc_triangle, r.rc_b1, r.rc_b2), 1.0f);
 }
 
 __kernel void pt_rc_position(__global const Triangle* tris, __global const int* tri, __global const float* b,
@@ -46,12 +37,8 @@ __kernel void pt_rc_position(__global const Triangle* tris, __global const int* 
     if (i >= count)
         return;
     pos[i] = (float4)(0.0f);
-    if (tri[i] < 0)
-        return;
-    Triangle T = tris[tri[i]];
-    float3 n;
-    float off;
-    pos[i] = (float4)(bvh_hit_point(T.v0.xyz, T.v1.xyz, T.v2.xyz, b[2u * i], b[2u * i + 1u], &n, &off), 1.0f);
+    if (tri[i] >= 0)
+        pos[i] = (float4)(pt_point_on(tris, tri[i], b[2u * i], b[2u * i + 1u]), 1.0f);
 }
 
 /* pt_rc_record: the reservoir of pt_walk's path at surfaces[0] with the numbers
@@ -66,9 +53,6 @@ __kernel void pt_rc_record(PT_SCENE_PARAMS, __global const Surface* surfaces, __
     if (i >= count)
         return;
     float u[2] = {pss[2u * i], pss[2u * i + 1u]};
-    PtVertex x1 = pt_vertex(surfaces[0], params->cam_origin.xyz, pt_params->rc_roughness);
-    x1.b1 = x1.b2 = 0.0f;
-    Rng coin = rng_init(0u, i, 0u, CLR_PASS_TEST);
     float pdf;
-    res[i] = pt_walk(PT_SCENE, x1, seeds[i], u, params, pt_params, wants[i], &coin, &pdf, errors);
+    res[i] = pt_probe_walk(PT_SCENE, surfaces[0], seeds[i], u, wants[i], i, params, pt_params, &pdf, errors);
 }

@@ -282,6 +282,20 @@ def test_renderer_rejects_stale_record(device):
 
 
 # ---------------------------------------------------------------------------------- (c), (d)
+def render_finite(r, frames: int = 3):
+    """Render ``frames`` frames of ``r`` from a reset, each with no device anomaly and a
+    finite image; return the path reservoirs after temporal reuse, checked to have
+    finite, non-negative contribution weights."""
+    r.reset()
+    for _ in range(frames):
+        res = r.render_frame()
+        assert not any(res.errors.values()), res.errors
+        assert np.all(np.isfinite(res.image))
+    rs = r.reservoirs(final=False)
+    assert np.all(np.isfinite(rs["ucw"])) and np.all(rs["ucw"] >= 0)
+    return rs
+
+
 @pytest.mark.parametrize("knobs", [dict(mutation_step=0.0), dict(mutation_step=1.0), dict(mutations=64),
                                    dict(mutation_kernel="exponential", mutation_step=1.0),
                                    dict(mutation_independent_prob=1.0)],
@@ -289,13 +303,7 @@ def test_renderer_rejects_stale_record(device):
 def test_extremes_finite(device, knobs):
     r, base = _renderer(device, 0.1)
     r.set_settings(base.replace(resolution=(16, 16), temporal=True, max_depth=5, **{"mutations": 4, **knobs}))
-    r.reset()
-    for _ in range(3):
-        res = r.render_frame()
-        assert not any(res.errors.values()), res.errors
-        assert np.all(np.isfinite(res.image))
-    rs = r.reservoirs(final=False)
-    assert np.all(np.isfinite(rs["ucw"])) and np.all(rs["ucw"] >= 0)
+    rs = render_finite(r)
     assert np.all((rs["pss"] >= 0) & (rs["pss"] < 1))
 
 

@@ -52,7 +52,7 @@ import pytest
 import toy_scenes
 from conftest import TEST_KERNELS
 from stat_tools import chi2_gof, sidak
-from test_pt_mutation import WEIGHTS, run_probe
+from test_pt_mutation import WEIGHTS, render_finite, run_probe
 from test_restir_pt_reuse import _paired_rejects
 from clrestir import layout, program
 from clrestir.integrators import pt_mutation
@@ -318,12 +318,6 @@ def test_direction_move_extremes_finite(device, case):
     if "scale" in case:  # the same reconnection decisions at every scale
         r.integrator.rc_min_distance *= case["scale"]
     r.set_settings(base.replace(resolution=(16, 16), temporal=True, mutations=8, mutation_independent_prob=0.1))
-    r.reset()
-    for _ in range(3):
-        res = r.render_frame()
-        assert not any(res.errors.values()), res.errors
-        assert np.all(np.isfinite(res.image))
-    rs = r.reservoirs(final=False)
-    assert np.all(np.isfinite(rs["ucw"])) and np.all(rs["ucw"] >= 0)
+    rs = render_finite(r)
     k2 = ((rs["flags"] >> 4) & 15) == 2
     assert k2.any(), "no k = 2 paths: the direction move was not exercised"
