@@ -106,25 +106,33 @@ def toy(device):
     return r, base
 
 
+def mutate_work(r):
+    """The mutation pass on ``r``'s PT work reservoirs over its surfaces[0]: the final
+    states (read back) and the acceptance rate, after checking the device error
+    counters. Shared by the chain tests of test_pt_mutation_rc.py."""
+    from clrestir.integrators import pt_mutation
+
+    pt = r.integrator
+    ev = {"mutation": pt_mutation.mutate(pt, r.surfaces[0], pt.work)}
+    rate = pt_mutation.acceptance_rate(pt, ev)
+    res = layout.PATH_RESERVOIR.zeros(r.pixels)
+    cl.enqueue_copy(r.device.queue, res, pt.work)
+    assert not any(r._read_errors().values())
+    return res, rate
+
+
 def _chains(r, flags):
     """Run pt_initial and the mutation pass on the uniform G-buffer; the final states
     and the acceptance rate."""
-    from clrestir.integrators import pt_mutation
-
     r.integrator.test_flags = flags
     try:
         r._write_params(0, r.integrator._pt_values(0))
         r._clear_errors()
         pt = r.integrator
         r._run(passes.PT_INITIAL, r.pixels, surfaces=r.surfaces[0], reservoirs=pt.work)
-        ev = {"mutation": pt_mutation.mutate(pt, r.surfaces[0], pt.work)}
-        rate = pt_mutation.acceptance_rate(pt, ev)
-        res = layout.PATH_RESERVOIR.zeros(r.pixels)
-        cl.enqueue_copy(r.device.queue, res, pt.work)
-        assert not any(r._read_errors().values())
+        return mutate_work(r)
     finally:
         r.integrator.test_flags = 0
-    return res, rate
 
 
 def run_probe(r, prog, kernel, seeds, pss, want):

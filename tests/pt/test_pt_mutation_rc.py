@@ -52,10 +52,9 @@ import pytest
 import toy_scenes
 from conftest import TEST_KERNELS
 from stat_tools import chi2_gof, sidak
-from test_pt_mutation import WEIGHTS, render_finite, run_probe
+from test_pt_mutation import WEIGHTS, mutate_work, render_finite, run_probe
 from test_restir_pt_reuse import _paired_rejects
 from clrestir import layout, program
-from clrestir.integrators import pt_mutation
 from clrestir.integrators.pt import PathRenderer
 from clrestir.scene import shapes
 from clrestir.scene.model import Camera, Material
@@ -229,15 +228,10 @@ def _chains(r, starts, flags, **knobs):
         r._write_params(0, pt._pt_values(0))
         r._clear_errors()
         cl.enqueue_copy(r.device.queue, pt.work, starts)
-        ev = {"mutation": pt_mutation.mutate(pt, r.surfaces[0], pt.work)}
-        rate = pt_mutation.acceptance_rate(pt, ev)
-        res = layout.PATH_RESERVOIR.zeros(r.pixels)
-        cl.enqueue_copy(r.device.queue, res, pt.work)
-        assert not any(r._read_errors().values())
+        return mutate_work(r)
     finally:
         pt.test_flags = 0
         r.set_settings(base)
-    return res, rate
 
 
 def _histogram(r, toy, res):
