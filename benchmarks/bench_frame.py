@@ -76,16 +76,17 @@ def _embree_time_ms(es, jobs, repeats: int) -> float:
     return statistics.median(times)
 
 
-def counted_rays(scene, settings: RenderSettings, frames: int) -> dict:
-    """The traversal queries of one frame, per pixel, counted exactly by the kernels
-    (``Renderer(count_rays=True)``: scene/bvh.h's CLR_COUNT_RAYS build, a separate,
-    untimed renderer with the same settings, run through the same warm-up and
-    ``frames`` frames as the timed one; the median of each counter over those frames):
+def counted_rays(scene, renderer: Renderer, frames: int) -> dict:
+    """The traversal queries of one frame of ``renderer``, per pixel, counted exactly by
+    the kernels (``Renderer(count_rays=True)``: scene/bvh.h's CLR_COUNT_RAYS build, a
+    separate, untimed renderer with the same settings on the same device scene data,
+    run through the same warm-up and ``frames`` frames as the timed one; the median of
+    each counter over those frames):
     ``primary`` (the G-buffer's one per pixel), ``closest`` (the other closest-hit rays
     against the scene: PT's path and replay bounces), ``emitter`` (closest-hit rays
     against the emitter-only tree: DI's BSDF candidates), ``occluded`` (shadow and
     visibility rays of every pass)."""
-    r = Renderer(scene, settings, count_rays=True)
+    r = Renderer(scene, renderer.settings, renderer.device, count_rays=True, data=renderer.data)
     for _ in range(2):
         r.render_frame()
     rays = [r.render_frame().rays for _ in range(frames)]
@@ -179,7 +180,7 @@ def bench_pt_scene(name: str, path, resolution, frames: int, depth: int, repeats
     wall = statistics.median(res.wall_ms for res in results)
     emb, counts = None, None
     if anchor and optional.probe_embree().ok:
-        counts = counted_rays(scene, r.settings, frames)
+        counts = counted_rays(scene, r, frames)
         emb = embree_counted_ms(scene, r, counts, repeats)
     return {"scene": name, "depth": depth, "wall_ms": wall, "stages": stages, "embree_ms": emb, "rays": counts,
             "anomalies": sum(sum(res.errors.values()) for res in results)}
@@ -193,7 +194,7 @@ def bench_scene(name: str, path, resolution, frames: int, quality_spp: int = 0) 
     results = [r.render_frame() for _ in range(frames)]
     stages = {k: statistics.median(res.stage_ms.get(k, 0.0) for res in results) for k in results[0].stage_ms}
     wall = statistics.median(res.wall_ms for res in results)
-    counts = counted_rays(scene, r.settings, frames)
+    counts = counted_rays(scene, r, frames)
     emb = embree_counted_ms(scene, r, counts)
     quality = None
     if quality_spp:

@@ -277,11 +277,11 @@ class Renderer(PassHost):
     """
 
     def __init__(self, scene: Scene, settings: RenderSettings | None = None, device: Device | None = None,
-                 recentre: bool = True, count_rays: bool = False):
+                 recentre: bool = True, count_rays: bool = False, data: SceneData | None = None):
         settings = (settings or RenderSettings()).validate()
         device = device or get_device(settings.device)
         check_memory(settings, device)  # before the scene's upload
-        super().__init__(scene, settings, device, recentre=recentre, count_rays=count_rays)
+        super().__init__(scene, settings, device, data=data, recentre=recentre, count_rays=count_rays)
         self._build(INTEGRATORS[self.settings.integrator])
         self._alloc_surfaces()
         self.integrator = INTEGRATORS[self.settings.integrator](self)
