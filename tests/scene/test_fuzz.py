@@ -4,7 +4,7 @@ MemoryError.
 
 Sources: the third-party scenes in ../shared/scenes and Debian's assimp-testmodels
 (files under /usr/share/assimp/models; install with ``apt-get install
-assimp-testmodels``, listed in .ci/apt-packages.txt). Each load runs in a forked child
+assimp-testmodels``, listed in .ci/apt-packages.txt). Each load runs in a child process (forkserver)
 with an address-space limit and a wall-clock timeout, so a hang or a runaway
 allocation fails the case instead of hanging CI. Corruptions use fixed seeds.
 Default: ~60 cases; ``pytest -m slow`` runs a few hundred.
@@ -70,7 +70,7 @@ def corrupt(data: bytes, mode: str, seed: int) -> bytes:
     return bytes(b)
 
 
-def _child(path: str, conn):
+def _child(path: str, conn, loader: str | None = None):
     try:
         resource.setrlimit(resource.RLIMIT_AS, (MEM_LIMIT, MEM_LIMIT))
     except (ValueError, OSError):
@@ -79,8 +79,9 @@ def _child(path: str, conn):
     from clrestir.scene import load_scene
     from clrestir.scene.model import Scene
 
+    load = load_scene if loader is None else _CONTROL_LOADERS[loader]
     try:
-        sc = load_scene(path)
+        sc = load(path)
         ok = isinstance(sc, Scene) and sc.triangle_count > 0
         conn.send(("scene" if ok else "bad-scene", f"{type(sc).__name__} with {getattr(sc, 'triangle_count', '?')} tris"))
     except SceneError as err:
@@ -93,12 +94,33 @@ def _child(path: str, conn):
         conn.close()
 
 
-def load_isolated(path: Path, timeout: float = TIMEOUT_S) -> tuple[str, str]:
-    """(kind, detail) of ``load_scene(path)`` in a forked child; kind 'hang' on timeout,
-    'crash' when the child died without an answer."""
-    ctx = mp.get_context("fork")
+# Loaders for the harness's negative controls, by name: the child runs in a fresh
+# forkserver process, so a monkeypatch in the test process would not reach it.
+_CONTROL_LOADERS = {
+    "hang": lambda p: __import__("time").sleep(60),
+    "index-error": lambda p: [][1],
+    "runaway-allocation": lambda p: bytearray(MEM_LIMIT * 2),
+}
+
+
+def _context():
+    """A forkserver context. The children are forked from a clean server process, not
+    from the test worker: under pytest-xdist a worker holds PoCL's thread pool, and a
+    child forked from a multi-threaded process can inherit locks held by other threads
+    (seen as 'SystemError: error return without exception set' in a few PLY cases).
+    The server preloads the scene loaders so that each child starts in milliseconds."""
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload(["clrestir.errors", "clrestir.scene", "clrestir.scene.model", "trimesh"])
+    return ctx
+
+
+def load_isolated(path: Path, timeout: float = TIMEOUT_S, loader: str | None = None) -> tuple[str, str]:
+    """(kind, detail) of ``load_scene(path)`` (or a control loader of
+    ``_CONTROL_LOADERS``) in a child process; kind 'hang' on timeout, 'crash' when the
+    child died without an answer."""
+    ctx = _context()
     recv, send = ctx.Pipe(duplex=False)
-    p = ctx.Process(target=_child, args=(str(path), send))
+    p = ctx.Process(target=_child, args=(str(path), send, loader))
     p.start()
     send.close()
     if not recv.poll(timeout):
@@ -193,20 +215,18 @@ def test_fuzz_assimp_uncorrupted(src):
     check_outcome(src, kind, detail)
 
 
-def test_fuzz_harness_detects_hang_and_other_exceptions(tmp_path, monkeypatch):
-    """Negative controls: the isolation reports a hang and a non-SceneError."""
-    import clrestir.scene as S
-
+def test_fuzz_harness_detects_hang_and_other_exceptions(tmp_path):
+    """Negative controls: the isolation reports a hang, a non-SceneError and a runaway
+    allocation."""
     f = tmp_path / "x.obj"
     f.write_text("v 0 0 0\n")
-    monkeypatch.setattr(S, "load_scene", lambda p: __import__("time").sleep(60))
-    kind, _ = load_isolated(f, timeout=1.0)
+    kind, _ = load_isolated(f, timeout=1.0, loader="hang")
     assert kind == "hang"
-    monkeypatch.setattr(S, "load_scene", lambda p: [][1])
-    kind, detail = load_isolated(f)
+    kind, detail = load_isolated(f, loader="index-error")
     assert kind == "other" and "IndexError" in detail
     with pytest.raises(AssertionError):
         check_outcome(f, kind, detail)
-    monkeypatch.setattr(S, "load_scene", lambda p: bytearray(MEM_LIMIT * 2))
-    kind, detail = load_isolated(f)
+    kind, detail = load_isolated(f, loader="runaway-allocation")
     assert kind == "other" and "MemoryError" in detail
+    kind, detail = load_isolated(f)
+    check_outcome(f, kind, detail)  # the real loader on the same file: no control leaks
