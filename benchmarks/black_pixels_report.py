@@ -188,13 +188,27 @@ def cv_reference(r: Renderer, name: str, spp: int, out: Path, frame: int):
     return mean, se
 
 
+#: the light-sampler table: each scene's settings with either sampler; its reference and
+#: its independent estimator use the bvh sampler (the lower-variance estimator of the
+#: same integral), so both rows are scored against the same images
+LS_BEGIN = "<!-- SAMPLER-BLACK-PIXELS:BEGIN (benchmarks/black_pixels_report.py --light-sampler) -->"
+LS_END = "<!-- SAMPLER-BLACK-PIXELS:END -->"
+LS_SCENES = "city-block"
+LS_CONFIGS = tuple((f"{ls}, N_L {nl}, {sn} neighbours", dict(light_sampler=ls, initial_light_candidates=nl,
+                                                             spatial_neighbors=sn))
+                   for ls, nl, sn in (("power", 8, 4), ("bvh", 8, 4), ("bvh", 4, 16), ("bvh", 8, 16)))
+LS_REFERENCE = LS_CONFIGS[1][0]
+
+
 def candidate_visibility_check(names: list[str], scale: float, spp: int, out: Path, frames_override=None,
-                               seeds: int = 1):
-    """Each scene's own settings with candidate_visibility off and on, at ``scale``
-    times its resolution and its frame count, seed 0: the two sequences interleaved
-    frame by frame in one process (frame times side by side), the last frame against
-    the fixed reference (``cv_reference``). Equal time (sweep's column): the
-    independent estimator (the reference estimator, same light sampler) at the spp of
+                               seeds: int = 1, configs=CV_CONFIGS, ref_config: str = "off",
+                               column: str = "candidate_visibility"):
+    """Each scene's own settings with each of ``configs`` (default: candidate_visibility
+    off and on) at ``scale`` times its resolution and its frame count, seeds 0 ..
+    seeds - 1: the sequences interleaved frame by frame in one process (frame times
+    side by side), the last frame against the fixed reference (``cv_reference``, with
+    the settings of ``ref_config``). Equal time (sweep's column): the independent
+    estimator (the reference estimator, ``ref_config``'s light sampler) at the spp of
     the same wall ms per frame, relMSE_indep(n) * n / spp_eq divided by ReSTIR's; its
     ms per spp is measured just before and just after every seed's frames (the median
     of those), so that a change of machine load between the two measurements moves
@@ -210,21 +224,22 @@ def candidate_visibility_check(names: list[str], scale: float, spp: int, out: Pa
         res = (max(1, int(round(w * scale))), max(1, int(round(h * scale))))
         frames = frames_override or settings.frames
         base = settings.replace(resolution=res, frames=frames, seed=0)
-        rs = {label: Renderer(sc, base.replace(**kn).validate()) for label, kn in CV_CONFIGS}
-        ref_r = rs[CV_CONFIGS[0][0]]
+        rs = {label: Renderer(sc, base.replace(**kn).validate()) for label, kn in configs}
+        ref_r = rs[ref_config]
         ref, ref_se = cv_reference(ref_r, name, spp, out, frames - 1)
         ms_spp = []  # the independent estimator's ms per spp, measured around every seed's frames
-        labels = [label for label, _ in CV_CONFIGS]
+        labels = [label for label, _ in configs]
         acc = {c: dict(ms=[], black=[], blotch=[], largest=[], relmse=[], indep=[]) for c in labels}
         for seed in range(seeds):
             times = {c: [] for c in labels}
             last = {}
             ms_spp.append(sweep.measure_ms_per_spp(ref_r, repeats=2))
-            for c, (_, kn) in zip(labels, CV_CONFIGS):
+            for c, (_, kn) in zip(labels, configs):
                 rs[c].set_settings(base.replace(seed=seed, **kn))
                 rs[c].reset()
             for f in range(frames):
-                for c in labels[f % 2:] + labels[:f % 2]:
+                k = f % len(labels)
+                for c in labels[k:] + labels[:k]:
                     last[c] = rs[c].render_frame()
                     assert not any(last[c].errors.values()), (name, c, last[c].errors)
                     times[c].append(last[c].wall_ms)
@@ -248,7 +263,7 @@ def candidate_visibility_check(names: list[str], scale: float, spp: int, out: Pa
                 a["indep"].append(metrics.relmse(ind, ref) * n / spp_eq)
             rel = float(np.mean(a["relmse"]))
             rows.append({"scene": name, "res": res, "frames": frames, "config": c, "ref_spp": spp,
-                         "sampler": base.light_sampler, "black": float(np.mean(a["black"])),
+                         "sampler": ref_r.settings.light_sampler, "black": float(np.mean(a["black"])),
                          "blotch": float(np.mean(a["blotch"])), "largest": max(a["largest"]), "relmse": rel,
                          "relmse_se": float(np.std(a["relmse"], ddof=1) / np.sqrt(seeds)) if seeds > 1 else None,
                          "ms": ms, "x_indep": float(np.mean(a["indep"])) / rel, "spp_eq": spp_eq,
@@ -257,8 +272,8 @@ def candidate_visibility_check(names: list[str], scale: float, spp: int, out: Pa
             print(f"{name:20s} {c:22s} black {100 * x['black']:6.2f} %  blotch {100 * x['blotch']:6.2f} %  "
                   f"relMSE {rel:.4g}  {ms:7.1f} ms  x indep {x['x_indep']:.2f}", flush=True)
         print(f"{name}: {time.perf_counter() - t_scene:.0f} s", flush=True)
-    lines = ["| scene (resolution, frames) | reference | candidate_visibility | black % | blotch % | largest blotch [px] | "
-             "relMSE (± s.e. over seeds) | ms/frame | frame time / off | x vs indep. (equal time) | unbiased? |",
+    lines = [f"| scene (resolution, frames) | reference | {column} | black % | blotch % | largest blotch [px] | "
+             f"relMSE (± s.e. over seeds) | ms/frame | frame time / {configs[0][0]} | x vs indep. (equal time) | unbiased? |",
              "|" + "---|" * 11]
     t0 = {}
     for x in rows:
@@ -292,9 +307,15 @@ def main(argv=None):
     ap.add_argument("--candidate-visibility", default=None, metavar="SCENES", const=CV_SCENES, nargs="?",
                     help="instead: each scene's settings with candidate_visibility off and on, at --scale "
                          "(default here 0.5), against a fixed --reference-spp reference (default here 256)")
-    ap.add_argument("--seeds", type=int, default=1, help="--candidate-visibility: seeds per configuration")
+    ap.add_argument("--light-sampler", default=None, metavar="SCENES", const=LS_SCENES, nargs="?",
+                    help="instead: each scene's settings with light_sampler power and bvh, at --scale "
+                         "(default here 0.5), against a fixed --reference-spp bvh reference (default here 256)")
+    ap.add_argument("--seeds", type=int, default=1,
+                    help="--candidate-visibility, --light-sampler: seeds per configuration")
     args = ap.parse_args(argv)
-    if args.candidate_visibility:
+    if args.candidate_visibility and args.light_sampler:
+        ap.error("--candidate-visibility and --light-sampler are two runs: give one")
+    if args.candidate_visibility or args.light_sampler:
         import os
         import platform
 
@@ -302,24 +323,30 @@ def main(argv=None):
         spp = args.reference_spp if args.reference_spp != 64 else 256
         t_start = time.perf_counter()
         load0 = os.getloadavg()[0]
-        md, _ = candidate_visibility_check(args.candidate_visibility.split(","), scale, spp, Path(args.out),
-                                           args.frames, args.seeds)
+        if args.light_sampler:
+            flag, names, kw = "--light-sampler", args.light_sampler, dict(configs=LS_CONFIGS, ref_config=LS_REFERENCE,
+                                                                          column="light_sampler")
+            begin, end, ref_text = LS_BEGIN, LS_END, "the bvh light sampler (for every row)"
+        else:
+            flag, names, kw = "--candidate-visibility", args.candidate_visibility, {}
+            begin, end, ref_text = CV_BEGIN, CV_END, "the scene's light sampler"
+        md, _ = candidate_visibility_check(names.split(","), scale, spp, Path(args.out), args.frames, args.seeds, **kw)
         load1 = os.getloadavg()[0]
         print(md)
         if not args.no_doc and args.frames is None:
             cpu = next((ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines()
                         if ln.startswith("model name")), platform.machine()) if Path("/proc/cpuinfo").exists() \
                 else platform.machine()
-            write_doc(f"Generated by `python benchmarks/black_pixels_report.py --candidate-visibility "
-                      f"{args.candidate_visibility} --scale {scale:g} --reference-spp {spp} --seeds {args.seeds}` in "
+            write_doc(f"Generated by `python benchmarks/black_pixels_report.py {flag} "
+                      f"{names} --scale {scale:g} --reference-spp {spp} --seeds {args.seeds}` in "
                       f"{time.perf_counter() - t_start:.0f} s on {os.cpu_count()} cores ({cpu}; load average "
                       f"{load0:.1f} at the start, {load1:.1f} at the end, shared with other jobs: ms/frame are "
-                      f"side by side within a scene, the two configurations' frames interleaved). Reference: "
-                      f"the DI reference estimator at the stated spp with the scene's light sampler, last "
+                      f"side by side within a scene, the configurations' frames interleaved). Reference: "
+                      f"the DI reference estimator at the stated spp with {ref_text}, last "
                       f"frame's camera; black % and blotch % are counted against it. Last frame, seeds 0 .. "
                       f"{args.seeds - 1} (means over seeds); "
-                      f"equal time: the independent estimator at the spp of the same ms/frame.\n\n{md}\n",
-                      CV_BEGIN, CV_END)
+                      f"equal time: the independent estimator (the reference's sampler) at the spp of the same "
+                      f"ms/frame.\n\n{md}\n", begin, end)
         return
     if args.filter_check:
         md = filter_check(args.filter_check.split(","), args.reference_spp, Path(args.out))
