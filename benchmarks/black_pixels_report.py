@@ -199,6 +199,15 @@ LS_CONFIGS = tuple((f"{ls}, N_L {nl}, {sn} neighbours", dict(light_sampler=ls, i
                    for ls, nl, sn in (("power", 8, 4), ("bvh", 8, 4), ("bvh", 4, 16), ("bvh", 8, 16)))
 LS_REFERENCE = LS_CONFIGS[1][0]
 
+#: the spatial-reuse table: each scene's settings (bvh sampler, candidate visibility)
+#: with more spatial neighbours and rounds; reference and independent estimator with
+#: the scene's own sampler
+RS_BEGIN = "<!-- REUSE-BLACK-PIXELS:BEGIN (benchmarks/black_pixels_report.py --spatial-reuse) -->"
+RS_END = "<!-- REUSE-BLACK-PIXELS:END -->"
+RS_SCENES = "city-lights,lamp-hall"
+RS_CONFIGS = tuple((f"{sn} neighbours, {k} round{'s' if k > 1 else ''}", dict(spatial_neighbors=sn, spatial_rounds=k))
+                   for sn, k in ((4, 1), (16, 1), (16, 2)))
+
 
 def candidate_visibility_check(names: list[str], scale: float, spp: int, out: Path, frames_override=None,
                                seeds: int = 1, configs=CV_CONFIGS, ref_config: str = "off",
@@ -310,12 +319,16 @@ def main(argv=None):
     ap.add_argument("--light-sampler", default=None, metavar="SCENES", const=LS_SCENES, nargs="?",
                     help="instead: each scene's settings with light_sampler power and bvh, at --scale "
                          "(default here 0.5), against a fixed --reference-spp bvh reference (default here 256)")
+    ap.add_argument("--spatial-reuse", default=None, metavar="SCENES", const=RS_SCENES, nargs="?",
+                    help="instead: each scene's settings with 4 or 16 spatial neighbours and 1 or 2 rounds, "
+                         "at --scale (default here 0.5), against a fixed --reference-spp reference (default "
+                         "here 256)")
     ap.add_argument("--seeds", type=int, default=1,
-                    help="--candidate-visibility, --light-sampler: seeds per configuration")
+                    help="--candidate-visibility, --light-sampler, --spatial-reuse: seeds per configuration")
     args = ap.parse_args(argv)
-    if args.candidate_visibility and args.light_sampler:
-        ap.error("--candidate-visibility and --light-sampler are two runs: give one")
-    if args.candidate_visibility or args.light_sampler:
+    if sum(bool(x) for x in (args.candidate_visibility, args.light_sampler, args.spatial_reuse)) > 1:
+        ap.error("--candidate-visibility, --light-sampler and --spatial-reuse are separate runs: give one")
+    if args.candidate_visibility or args.light_sampler or args.spatial_reuse:
         import os
         import platform
 
@@ -327,6 +340,11 @@ def main(argv=None):
             flag, names, kw = "--light-sampler", args.light_sampler, dict(configs=LS_CONFIGS, ref_config=LS_REFERENCE,
                                                                           column="light_sampler")
             begin, end, ref_text = LS_BEGIN, LS_END, "the bvh light sampler (for every row)"
+        elif args.spatial_reuse:
+            flag, names, kw = "--spatial-reuse", args.spatial_reuse, dict(configs=RS_CONFIGS,
+                                                                          ref_config=RS_CONFIGS[0][0],
+                                                                          column="spatial reuse")
+            begin, end, ref_text = RS_BEGIN, RS_END, "the scene's light sampler"
         else:
             flag, names, kw = "--candidate-visibility", args.candidate_visibility, {}
             begin, end, ref_text = CV_BEGIN, CV_END, "the scene's light sampler"
