@@ -20,6 +20,9 @@ from typing import Any, Callable
 
 from .layout import CONSTANTS, MIS_MODES, PARAMS, PIXEL_FILTERS
 
+#: ``pixel_jitter`` values (clrestir.pipeline.jitter_frame).
+PIXEL_JITTERS = ("frame", "fixed")
+
 #: k per reservoir sample and frame; 2^20 steps (a frame of hours at 512^2) keeps the
 #: mutation pass's per-work-group sums of 64 items within 32 bits.
 MAX_MUTATIONS = 1 << 20
@@ -211,6 +214,11 @@ KNOBS: tuple[Knob, ...] = (
          choices=LIGHT_SAMPLERS, param="params.light_sampler"),
     Knob("pixel_filter", "box", "box (mean over the pixel's area: jittered primary rays) | centre (one ray "
          "through the pixel centre)", choices=PIXEL_FILTERS, param="params.pixel_filter"),
+    Knob("pixel_jitter", "frame", "box filter's sub-pixel offsets: frame (a new Halton point each frame, rotated "
+         "per pixel: a pixel's frames stratified over its area) | fixed (frame 0's offsets in every frame: one "
+         "uniform offset per pixel and seed, each frame still unbiased for the box integral, and temporal reuse "
+         "of a static camera shifts between identical primary hits); host-side, centre ignores it",
+         choices=PIXEL_JITTERS),
     Knob("max_depth", 3, "path integrators (pt, reference --integrator path): longest path, in segments from the "
          "eye (Mitsuba's max_depth: 1 emitters seen, 2 direct light, 3 one indirect bounce, ...); cost ~ max_depth "
          "rays per sample; pt allows up to " + str(CONSTANTS["CLR_PT_MAX_DEPTH"]) + "; DI ignores it", low=1,

@@ -88,6 +88,26 @@ def halton_point(frame: int) -> tuple[float, float]:
     return _halton(frame + 1, 2), _halton(frame + 1, 3)
 
 
+def jitter_frame(settings, frame: int) -> int:
+    """The frame whose Halton point (``halton_point``) frame ``frame``'s G-buffer uses:
+    ``frame`` itself, or 0 for every frame with ``pixel_jitter = "fixed"``.
+
+    Why "fixed" stays unbiased for the box-filtered pixel integral I: pixel k's offset
+    is then o(k) = frac(H(1) + r_k) - 1/2 in every frame, with r_k uniform per pixel and
+    seed, so o(k) is uniform on the pixel and each frame's estimate, unbiased for L at
+    its primary ray conditional on the offsets, has mean I (the argument of
+    ``halton_point`` with one point). What it gives up: a pixel's frames are no longer
+    stratified over its area, so an average of a static camera's frames converges to L
+    at that one ray instead of I. What it buys (docs/speed-accuracy.md, "Equal time with
+    ReSTIR PT"): for a static camera every temporal shift is between identical primary
+    hits, so no shift fails only because the primary hit moved inside the pixel. A
+    failed history shift gives the new path the whole MIS weight (W = 1 instead of about
+    1 / (1 + temporal_cap)), and the history then carries that firefly for about
+    temporal_cap frames (door-ajar, ReSTIR PT depth 3, 128x128: mean relMSE after 8
+    frames 0.38 fixed against 7.97 frame)."""
+    return 0 if settings.pixel_jitter == "fixed" else frame
+
+
 def render_origin(scene: Scene) -> np.ndarray:
     """The world point the renderer moves to the origin (see ``Renderer.__init__``): the
     bounds' centre rounded to a multiple of G = 2^ceil(log2(diagonal)), in every
@@ -217,8 +237,8 @@ class PassHost:
             "params.test_flags": self.test_flags,
             # the previous frame's G-buffer was traced with its own offsets (frame 0 is its
             # own "previous": no motion for a static camera)
-            "params.jitter": halton_point(cam_frame),
-            "params.prev_jitter": halton_point(max(cam_frame - 1, 0)),
+            "params.jitter": halton_point(jitter_frame(self.settings, cam_frame)),
+            "params.prev_jitter": halton_point(jitter_frame(self.settings, max(cam_frame - 1, 0))),
         })
         return vals
 

@@ -50,7 +50,8 @@ NOT_IN_GRID = {
 #: tests/pt/test_pt_sweep.py checks that each knob outside this set leaves a PT frame
 #: bit-identical.
 PT_KNOBS = frozenset({"integrator", "resolution", "frames", "seed", "temporal", "temporal_cap", "spatial_neighbors",
-                      "spatial_radius", "mis", "normal_threshold", "depth_threshold", "pixel_filter", "max_depth",
+                      "spatial_radius", "mis", "normal_threshold", "depth_threshold", "pixel_filter", "pixel_jitter",
+                      "max_depth",
                       "indirect_only", "device", "mutations", "mutation_step", "mutation_kernel",
                       "mutation_independent_prob", "mutation_placement"})
 #: The knobs only path integrators read (DI ignores them).

@@ -27,6 +27,10 @@ streams); family-wise ALPHA, Sidak over the blocks. The bias of a wrong reuse li
 E[R - I] and is measured there with the paired test's power; a wrong path sampler or
 reference shows in E[I'] - ref.
 
+The same with ``pixel_jitter = "fixed"`` (each pixel's sub-pixel offset of frame 0 in
+every frame: still unbiased for the box integral per frame), with constant MIS as its
+negative control.
+
 Negative controls the same statistic must reject: constant MIS weights (wrong where
 supports differ), the reference of one bounce more (a wrong reference: the statistic
 is not blind to it); and, slow (4x the seeds), the shift's Jacobian dropped
@@ -69,9 +73,10 @@ class Case:
     reference), computed once."""
 
     def __init__(self, device, roughness, depth, indirect_only, checker=False, independent_seeds=INDEPENDENT_SEEDS,
-                 ref_spp=REF_SPP):
+                 ref_spp=REF_SPP, pixel_jitter="frame"):
         self.base = RenderSettings(integrator="pt", resolution=(RES, RES), spatial_neighbors=4, spatial_radius=12.0,
-                                   temporal=True, mutations=0, max_depth=depth, indirect_only=indirect_only)
+                                   temporal=True, mutations=0, max_depth=depth, indirect_only=indirect_only,
+                                   pixel_jitter=pixel_jitter)
         self.r = PathRenderer(floor_scene(roughness, checker), self.base, device)
         self.paired = []
         self.initial(SEEDS)
@@ -137,6 +142,13 @@ def diffuse_indirect(device):
     return Case(device, 1.0, 3, True)
 
 
+@pytest.fixture(scope="module")
+def diffuse_all_fixed_jitter(device):
+    """Every run (paired, independent, reuse) with pixel_jitter fixed: frame 0's
+    sub-pixel offsets in every frame (clrestir.pipeline.jitter_frame)."""
+    return Case(device, 1.0, 3, False, pixel_jitter="fixed")
+
+
 def _assert_accepts(case, **knobs):
     z, crit = case.z(**knobs)
     assert np.abs(z).max() < crit, f"max |z| {np.abs(z).max():.2f} >= {crit:.2f}: {np.round(z, 1)}"
@@ -157,6 +169,18 @@ def test_indirect_only_matches_the_reference(diffuse_indirect):
 
 def test_rejects_constant_mis(diffuse_all):
     _assert_rejects(diffuse_all, "constant MIS", mis="constant")
+
+
+def test_fixed_jitter_matches_the_reference(diffuse_all_fixed_jitter):
+    """Each frame of a sequence whose pixels keep one uniform offset is unbiased for the
+    box integral: the frame average of the statistic (4 frames at one offset per seed)
+    against the box-filtered reference."""
+    _assert_accepts(diffuse_all_fixed_jitter)
+
+
+def test_fixed_jitter_rejects_constant_mis(diffuse_all_fixed_jitter):
+    """The same statistic keeps its power under the fixed jitter (its negative control)."""
+    _assert_rejects(diffuse_all_fixed_jitter, "constant MIS", mis="constant")
 
 
 def test_rejects_a_reference_one_bounce_longer(diffuse_indirect):
