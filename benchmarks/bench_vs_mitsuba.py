@@ -43,6 +43,8 @@ alpha = 0.01 Sidak over all blocks and channels (``path_peer``).
 
 Usage: python benchmarks/bench_vs_mitsuba.py [--resolution 128] [--scenes a,b]
        python benchmarks/bench_vs_mitsuba.py --integrator path --max-depth 4 --scenes cornell-box,veach-mis
+       python benchmarks/bench_vs_mitsuba.py --integrator pt --max-depth 3 --scenes door-ajar --resolution 128 \
+           --spp 1,2,4,8,16,32,64 --restir-seeds 4
 """
 
 from __future__ import annotations
@@ -62,6 +64,10 @@ if str(ROOT) not in sys.path:
 from clrestir import metrics, optional  # noqa: E402
 from clrestir.errors import ClrestirError  # noqa: E402
 from clrestir.settings import RenderSettings  # noqa: E402
+
+
+#: ReSTIR frames scored in the per-frame convention (bench_scene).
+PER_FRAME_AT = (8, 16, 32, 64)
 
 
 def set_variant() -> str:
@@ -336,13 +342,19 @@ def path_peer(name: str, max_depth: int, resolution=(32, 32), our_spp: int = 102
 
 def bench_scene(name: str, resolution=(128, 128), spps=(1, 2, 4, 8, 16), converged_spp=1024,
                 ref_spp=1024, settings: RenderSettings | None = None, repeats: int = 3, out=print,
-                max_depth: int | None = None) -> dict:
+                max_depth: int | None = None, restir_seeds: int = 1) -> dict:
     """Run the comparison on one scene; returns the measured rows and the agreement.
 
     ``max_depth`` None: ReSTIR DI against Mitsuba's ``direct``, scored against our DI
     reference. An integer D: ReSTIR PT (``--integrator pt --max-depth D``) against
     Mitsuba's ``path`` at the same depth (``path_integrator``), scored against our path
-    reference (``PathReference``, ``ref_spp``) — issue 15's equal time against Mitsuba."""
+    reference (``PathReference``, ``ref_spp``) — issue 15's equal time against Mitsuba.
+
+    Two conventions, both printed. Equal *total* time (the first table): for Mitsuba
+    at each spp, the ReSTIR sequence of the same wall time, scored on its last frame.
+    Equal time *per frame* (the second, issue 15's wording): Mitsuba at the spp one
+    ReSTIR frame's time buys, against ReSTIR's frame F (PER_FRAME_AT) of a sequence,
+    i.e. after its history has built up, as a real-time renderer shows it."""
     from clrestir import sweep
     from clrestir.pipeline import Renderer
 
@@ -367,19 +379,26 @@ def bench_scene(name: str, resolution=(128, 128), spps=(1, 2, 4, 8, 16), converg
     else:
         from clrestir.integrators.path import PathReference
 
-        ref, _ = PathReference(scene, settings, r.device, data=r.data).reference(ref_spp, seed=sweep.REFERENCE_SEED)
+        path_ref = PathReference(scene, settings, r.device, data=r.data)
+        ref, _ = path_ref.reference(ref_spp, seed=sweep.REFERENCE_SEED)
     aovs = centre_aovs(r)
     mask = interior_mask(aovs)
 
-    # ReSTIR: error of frame k of a sequence started at t = 0, and the frame time.
+    # ReSTIR: error of frame k of a sequence started at t = 0 (the mean over
+    # `restir_seeds` sequences: a firefly-dominated relMSE is heavy-tailed), and the
+    # frame time.
     n_max = 64
-    frames_err, frame_ms = [], []
-    r.reset()
-    for k in range(n_max):
-        fr = r.render_frame()
-        frames_err.append(metrics.relmse(fr.image, ref))
-        frame_ms.append(fr.wall_ms)
-    ms_frame = float(np.median(frame_ms[1:]))
+    errs, frame_ms = [], []
+    for seed in range(restir_seeds):
+        r.set_settings(settings.replace(seed=seed))
+        r.reset()
+        errs.append([])
+        for k in range(n_max):
+            fr = r.render_frame()
+            errs[-1].append(metrics.relmse(fr.image, ref))
+            frame_ms.append(fr.wall_ms)
+    frames_err = list(np.mean(errs, axis=0))
+    ms_frame = float(np.median([ms for i, ms in enumerate(frame_ms) if i % n_max]))
 
     with tempfile.TemporaryDirectory() as tmp:
         d = mitsuba_scene_dict(scene, resolution, converged_spp, Path(tmp),
@@ -398,6 +417,22 @@ def bench_scene(name: str, resolution=(128, 128), spps=(1, 2, 4, 8, 16), converg
             rows.append({"spp": spp, "mitsuba_ms": t, "mitsuba_relmse": mi_err, "restir_frames": k,
                          "restir_ms": k * ms_frame, "restir_relmse": frames_err[k - 1],
                          "ratio": mi_err / frames_err[k - 1]})
+        # Per frame (issue 15's "equal wall time per frame"): Mitsuba at the spp that one
+        # ReSTIR frame's time buys (from its ms per spp at the largest spp above),
+        # against ReSTIR's frame F of a sequence, once its history has built up.
+        ms_spp = rows[-1]["mitsuba_ms"] / rows[-1]["spp"] if rows else float("nan")
+        spp_pf = max(1, int(round(ms_frame / ms_spp)))
+        mitsuba_render(d, spp_pf, seed=0)
+        runs = [mitsuba_render(d, spp_pf, seed=1 + i) for i in range(repeats)]
+        pf_ms = float(np.median([ms for _, ms in runs]))
+        pf_err = float(np.mean([metrics.relmse(img, conv) for img, _ in runs]))
+        ours_ms_spp = float("nan")
+        if max_depth is not None:  # our path tracer's ms per spp in the same run, for the speed comparison
+            t0 = time.perf_counter()
+            path_ref.reference(4 * spp_pf, seed=7)
+            ours_ms_spp = (time.perf_counter() - t0) * 1e3 / (4 * spp_pf)
+        per_frame = [{"frame": f, "restir_relmse": frames_err[f - 1], "ratio": pf_err / frames_err[f - 1]}
+                     for f in PER_FRAME_AT if f <= n_max]
     out(f"\n## {name}{' (exact variant)' if name in EXACT_VARIANTS else ''} {resolution[0]}x{resolution[1]} (Mitsuba {variant}, converged {converged_spp} spp in "
         f"{conv_ms / 1e3:.1f} s; clrestir reference {ref_spp} spp; ReSTIR {ms_frame:.1f} ms/frame, "
         f"light sampler {settings.light_sampler}"
@@ -410,7 +445,17 @@ def bench_scene(name: str, resolution=(128, 128), spps=(1, 2, 4, 8, 16), converg
     for row in rows:
         out(f"| {row['spp']} | {row['mitsuba_ms']:.1f} | {row['mitsuba_relmse']:.4g} | {row['restir_frames']} | "
             f"{row['restir_ms']:.1f} | {row['restir_relmse']:.4g} | {row['ratio']:.2f} |")
-    return {"rows": rows, "agreement": agree, "ms_per_frame": ms_frame, "variant": variant}
+    out(f"\nper frame: Mitsuba at {spp_pf} spp ({pf_ms:.1f} ms, the time of one ReSTIR frame, {ms_frame:.1f} ms), "
+        f"relMSE {pf_err:.4g}, against ReSTIR's frame F of a sequence ({restir_seeds} sequences)"
+        + (f"; Mitsuba {ms_spp:.1f} ms/spp, our path reference {ours_ms_spp:.1f} ms/spp" if max_depth is not None
+           else ""))
+    out("| ReSTIR frame F | ReSTIR relMSE | ratio (Mitsuba/ReSTIR) |")
+    out("|---|---|---|")
+    for row in per_frame:
+        out(f"| {row['frame']} | {row['restir_relmse']:.4g} | {row['ratio']:.2f} |")
+    return {"rows": rows, "per_frame": per_frame, "per_frame_spp": spp_pf, "per_frame_ms": pf_ms,
+            "mitsuba_ms_per_spp": ms_spp, "ours_ms_per_spp": ours_ms_spp,
+            "per_frame_mitsuba_relmse": pf_err, "agreement": agree, "ms_per_frame": ms_frame, "variant": variant}
 
 
 def main(argv=None):
@@ -423,6 +468,8 @@ def main(argv=None):
                     help="path: the path reference against Mitsuba's path (agreement only, no timings); "
                          "pt: ReSTIR PT against Mitsuba's path at equal time, same --max-depth")
     ap.add_argument("--max-depth", type=int, default=4)
+    ap.add_argument("--restir-seeds", type=int, default=1,
+                    help="ReSTIR sequences per scene; each frame's relMSE is the mean over them")
     ap.add_argument("--our-spp", type=int, default=1024, help="path: our samples per pixel")
     ap.add_argument("--mitsuba-spp", type=int, default=64, help="path: Mitsuba's spp per independent render")
     ap.add_argument("--mitsuba-runs", type=int, default=16, help="path: independent Mitsuba renders")
@@ -448,7 +495,7 @@ def main(argv=None):
     for name in args.scenes.split(","):
         bench_scene(name, (args.resolution, args.resolution), tuple(int(s) for s in args.spp.split(",")),
                     args.converged_spp, args.converged_spp,
-                    max_depth=args.max_depth if args.integrator == "pt" else None)
+                    max_depth=args.max_depth if args.integrator == "pt" else None, restir_seeds=args.restir_seeds)
 
 
 if __name__ == "__main__":

@@ -17,11 +17,13 @@ Usage: python benchmarks/sweep_report.py [--resolution 128] [--frames 8] [--seed
        [--no-large] [--scenes SCENE ...]   (a subset: printed, the doc is left alone)
        [--equal-time-only]   only the EQUAL-TIME block (scenes with a target, MANY_GRID)
        [--pt-only] [--pt-depth 3] [--pt-reference-spp 4096] [--pt-frames 8,32]
-                             only the PT-EQUAL-TIME block: ReSTIR PT (``--integrator pt``)
-                             on PT_SCENES with PT_GRID against the path reference at the same
-                             depth, and its equal-time ratio against the issue-15 target, for
-                             sequences of each --pt-frames length (the last frame is scored;
-                             temporal reuse reaches its confidence cap of 20 only after 20)
+       [--pt-filters box,centre]
+                             only the PT-EQUAL-TIME block: ReSTIR PT (``--integrator pt``, the
+                             scene file's other knobs) on PT_SCENES with PT_GRID against the
+                             path reference at the same depth and pixel filter, and its
+                             equal-time ratio against the issue-15 target, for sequences of
+                             each --pt-frames length (the last frame is scored; temporal reuse
+                             reaches its confidence cap of 20 only after 20), per filter
 """
 
 from __future__ import annotations
@@ -326,19 +328,22 @@ def pt_markdown(per_scene: list[tuple[str, int, list[dict]]], args) -> str:
     length, its ratio, the best one against PT_TARGET, and the CLI command that gives
     the same rows."""
     grid_args = " ".join(f"--grid {k}={','.join(str(v).lower() for v in vals)}" for k, vals in PT_GRID.items())
-    lines = [f"ReSTIR PT (`--integrator pt --max-depth {args.pt_depth}`) against the path reference at the same "
-             f"depth: {args.resolution}x{args.resolution}, {args.seeds} seeds, reference {args.pt_reference_spp} "
+    lines = [f"ReSTIR PT (`--integrator pt --max-depth {args.pt_depth}`, the other knobs the scene file's) "
+             "against the path reference at the same depth and pixel filter: "
+             f"{args.resolution}x{args.resolution}, {args.seeds} seeds, reference {args.pt_reference_spp} "
              "spp, the last frame of sequences of F frames scored; the equal-time baseline is the path "
              "reference's own estimator at the spp that fits ReSTIR PT's ms per frame, its ms per spp timed right "
              "after each configuration's frames (median over seeds). All ratios from this one run (shared "
-             "machine: compare ratios, not milliseconds, across runs). The same rows:", "",
+             "machine: compare ratios, not milliseconds, across runs). The box filter averages the pixel's "
+             "area (one jittered primary ray per frame), the centre filter takes its centre (the lighting "
+             "estimator alone). The same rows:", "",
              f"    clrestir sweep SCENE --integrator pt --max-depth {args.pt_depth} --resolution "
              f"{args.resolution}x{args.resolution} --frames F --seeds {args.seeds} --reference-spp "
-             f"{args.pt_reference_spp} {grid_args}", ""]
-    for name, frames, rows in per_scene:
+             f"{args.pt_reference_spp} --pixel-filter FILTER {grid_args}", ""]
+    for name, frames, filt, rows in per_scene:
         best = best_config(rows)
         verdict = f"{PT_TARGET:g}x: " + ("met" if best["error_ratio"] >= PT_TARGET else "**not met**")
-        lines += [f"{name}, F = {frames} frames:", "",
+        lines += [f"{name}, {filt} filter, F = {frames} frames:", "",
                   "| config | temporal | neighbours | ms/frame | relMSE | relMSE (OIDN) | path ref. ms/spp | "
                   "equal-time spp | path ref. relMSE at equal time | x lower error |", "|" + "---|" * 10]
         for r in rows:
@@ -354,15 +359,21 @@ def pt_main(args, argv) -> None:
     t0 = time.perf_counter()
     per_scene = []
     for name in PT_SCENES:
-        for frames in (int(f) for f in args.pt_frames.split(",")):
-            out = Path(args.out) / f"{name}-pt-depth{args.pt_depth}-{frames}f"
-            rows = sweep.run_sweep(name, PT_GRID, frames=frames, seeds=args.seeds,
-                                   resolution=(args.resolution, args.resolution), out_dir=out,
-                                   base=RenderSettings(integrator="pt", max_depth=args.pt_depth),
-                                   reference_spp=args.pt_reference_spp, workers=args.workers)
-            print(f"\n### {name} (ReSTIR PT, max depth {args.pt_depth}, {frames} frames)\n")
-            print((out / "results.md").read_text())
-            per_scene.append((name, frames, rows))
+        # the knobs a user of `clrestir render NAME --integrator pt` gets (the scene file's
+        # [render] table, e.g. door-ajar's spatial radius), the depth given here
+        scene = sweep.load_sweep_scene(name)
+        knobs = {k: v for k, v in (scene.render_settings or {}).items() if k not in ("resolution", "frames")}
+        for filt in args.pt_filters.split(","):
+            for frames in (int(f) for f in args.pt_frames.split(",")):
+                out = Path(args.out) / f"{name}-pt-depth{args.pt_depth}-{filt}-{frames}f"
+                base = RenderSettings().replace(**{**knobs, "integrator": "pt", "max_depth": args.pt_depth,
+                                                    "pixel_filter": filt})
+                rows = sweep.run_sweep(name, PT_GRID, frames=frames, seeds=args.seeds,
+                                       resolution=(args.resolution, args.resolution), out_dir=out, base=base,
+                                       reference_spp=args.pt_reference_spp, workers=args.workers)
+                print(f"\n### {name} (ReSTIR PT, max depth {args.pt_depth}, {filt} filter, {frames} frames)\n")
+                print((out / "results.md").read_text())
+                per_scene.append((name, frames, filt, rows))
     seconds = time.perf_counter() - t0
     cmd = "python benchmarks/sweep_report.py " + " ".join(argv if argv is not None else sys.argv[1:])
     from clrestir.atomic import write_text
@@ -396,6 +407,7 @@ def main(argv=None):
     ap.add_argument("--pt-depth", type=int, default=3, help="--pt-only: max depth (Mitsuba's convention)")
     ap.add_argument("--pt-reference-spp", type=int, default=4096, help="--pt-only: spp of the path reference")
     ap.add_argument("--pt-frames", default="8,32", help="--pt-only: sequence lengths, comma-separated")
+    ap.add_argument("--pt-filters", default="box,centre", help="--pt-only: pixel filters, comma-separated")
     args = ap.parse_args(argv)
     if args.pt_only:
         return pt_main(args, argv)

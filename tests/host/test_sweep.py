@@ -269,4 +269,9 @@ def test_bench_vs_mitsuba_equal_time_rows(mitsuba):
     for r in rows:
         assert r["restir_frames"] >= 1 and np.isclose(r["ratio"], r["mitsuba_relmse"] / r["restir_relmse"])
     assert rows[1]["mitsuba_relmse"] < rows[0]["mitsuba_relmse"]  # 8x the samples: lower error
-    assert sum(line.startswith("| ") for line in lines) == 1 + len(rows)  # header + rows
+    # per frame: Mitsuba at the spp one ReSTIR frame's time buys, against frames 8, 16, 32, 64
+    pf = out["per_frame"]
+    assert [r["frame"] for r in pf] == list(bench.PER_FRAME_AT) and out["per_frame_spp"] >= 1
+    for r in pf:
+        assert np.isclose(r["ratio"], out["per_frame_mitsuba_relmse"] / r["restir_relmse"])
+    assert sum(line.startswith("| ") for line in lines) == 1 + len(rows) + 1 + len(pf)  # headers + rows
