@@ -1,17 +1,21 @@
 """relMSE of a sequence's last frame against the frame count, box against centre filter.
 
-Each frame of a sequence traces one primary ray per pixel, and with the ``box`` filter
-every pixel's ray is jittered by the same Halton point of that frame
-(clrestir.pipeline.halton_point). The last frame's relMSE against a box-filtered
-reference then depends on where that one point puts the rays of the pixels that straddle
-an edge (an emitter against a dark ceiling, a hard shadow): a handful of pixels carry
-most of it, and it jumps from frame to frame, while an independent estimator at N spp
-averages N jitters. The ``centre`` filter (one ray through the pixel centre, against a
-centre reference) leaves the lighting estimator alone. This script shows the two side
-by side, so that an equal-time comparison that cuts sequences at different frame counts
-can be read (docs/speed-accuracy.md).
+Each frame of a sequence traces one primary ray per pixel. With the ``box`` filter and
+``pixel_jitter = "frame"`` every pixel's ray moves to a new sub-pixel point each frame
+(the frame's Halton point rotated per pixel, clrestir.pipeline.halton_point), so
+temporal reuse of a static camera shifts between two different primary hits; where
+such shifts fail (a reconnection edge occluded from the moved hit) the new path keeps
+its whole MIS weight and the history carries that firefly for about temporal_cap
+frames: a handful of pixels carry most of the relMSE and it jumps from frame to frame
+(docs/speed-accuracy.md, "Where the error came from"). ``pixel_jitter = "fixed"`` keeps
+each pixel's offset (--pixel-jitter). The ``centre`` filter (one ray through the pixel
+centre, against a centre reference) leaves the lighting estimator alone. This script
+shows the two filters side by side, so that an equal-time comparison that cuts
+sequences at different frame counts can be read (benchmarks/pt_error_sources.py has
+the finer split for ReSTIR PT).
 
     python benchmarks/relmse_by_frame.py cornell-box-glossy --integrator pt --max-depth 3
+    python benchmarks/relmse_by_frame.py door-ajar --integrator pt --pixel-jitter frame
     python benchmarks/relmse_by_frame.py lamp-hall --resolution 96 --seeds 4
 
 Prints, per filter, the median over seeds of the relMSE after each checkpoint frame
@@ -73,9 +77,13 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, default=6)
     ap.add_argument("--frames", default="1,2,4,8,16,32", help="checkpoint frame counts")
     ap.add_argument("--reference-spp", type=int, default=4096)
+    ap.add_argument("--pixel-jitter", choices=("frame", "fixed"), default=None,
+                    help="default: the scene file's, else frame")
     a = ap.parse_args(argv)
     checkpoints = tuple(int(x) for x in a.frames.split(","))
     knobs = {"integrator": a.integrator}
+    if a.pixel_jitter is not None:
+        knobs["pixel_jitter"] = a.pixel_jitter
     if a.integrator == "pt":
         knobs["max_depth"] = a.max_depth
     print(f"{a.scene}, {a.integrator}{f' depth {a.max_depth}' if a.integrator == 'pt' else ''}, "
