@@ -61,6 +61,72 @@ inline bool candidate_occluded(Reservoir* r, float w, int sum_without_v, Shading
     return true;
 }
 
+/* The N_L light and N_B BSDF candidates of one (pixel, sample) streamed into *r.
+ * `cv` (candidate visibility) is a constant at both calls in initial_candidates:
+ * inlined twice, the cv = 0 copy drops what only a shadow ray reads (light_at's
+ * ray-end offset and slope: an error bound with a square root and a division, per
+ * candidate), which the compiler cannot do while cv is a run-time value. Same
+ * operations on the same values in both copies: the same bits as one loop. */
+CLR_ALWAYS_INLINE inline void initial_stream(Reservoir* r, const uint cv, ShadingPoint sp, Rng* rng,
+                                             __global const Bvh8Node* nodes, __global const Triangle4* blocks,
+                                             __global const Bvh8Node* light_nodes,
+                                             __global const Triangle4* light_blocks,
+                                             __global const int* light_tri_light, __global const Light* lights,
+                                             __global const AliasEntry* alias,
+                                             __global const LightBvhNode* light_tree,
+                                             __global const InitialParams* initial, __global uint* errors,
+                                             __global const FrameParams* params)
+{
+    uint nl = initial->light_candidates, nb = initial->bsdf_candidates;
+    float m = (float)(nl + nb);
+    uint ls = light_sampler_mode(params);
+    int sum_without_v = cv && (params->test_flags & CLR_TEST_CANDVIS_SUM_WITHOUT_V);
+
+    for (uint i = 0; i < nl; ++i) {
+        float4 u = rng_next4(rng); /* xyz: the light point, w: the resampling decision */
+        /* light_sampler: power (alias table) or bvh (pmf at this shading point); lp.pdf is its pdf */
+        LightPoint lp = light_sampler_sample(ls, light_tree, lights, alias, params->light_count,
+                                             sp.p, sp.ng, u.xyz);
+        float t = target_of(sp, lights, lp);
+        float rnd = u.w;
+        if (!(t > 0.0f))
+            continue; /* w = 0: nothing to stream, and no pdf to evaluate */
+        float p_mix = ((float)nl * lp.pdf + (float)nb * bsdf_pdf_area(sp, lp)) / m;
+        float w = p_mix > 0.0f ? t / (m * p_mix) : 0.0f;
+        if (cv && w > 0.0f && candidate_occluded(r, w, sum_without_v, sp, lp, nodes, blocks, errors))
+            continue; /* p-hat_V(y) = 0: w = 0 */
+        reservoir_stream(r, w, lp.light, lp.u, lp.v, t, rnd);
+    }
+#if CLR_LIGHT_KINDS & 1
+    for (uint i = 0; i < nb; ++i) {
+        float pdf_w;
+        float4 u = rng_next4(rng); /* xyz: the direction and lobe, w: the resampling decision */
+        float3 wi = bsdf_sample(sp.m, sp.ns, sp.wo, u.xyz, &pdf_w);
+        float rnd = u.w;
+        if (!(pdf_w > 0.0f) || dot(wi, sp.ng) <= 0.0f)
+            continue;
+        Hit hit;
+        CLR_COUNT_RAY(errors, CLR_RAYS_EMITTER); /* the emitter tree's ray, also in CLOSEST */
+        if (!bvh8_intersect(light_nodes, light_blocks, ray_offset(sp.p, sp.ng, sp.offset), wi, INFINITY, &hit, errors))
+            continue;
+        int light = light_tri_light[hit.triangle];
+        if (light < 0)
+            continue;
+        float2 uv = triangle_unwarp(hit.b1, hit.b2);
+        LightPoint lp = light_at(lights, alias, light, uv.x, uv.y);
+        float t = target_of(sp, lights, lp);
+        /* the light strategy's pdf of this point at sp: 0 where it cannot produce it
+         * (bvh: a culled subtree), and then the BSDF strategy's weight is 1 */
+        float pl = light_sampler_pdf(ls, light_tree, lights, alias, params->light_count, lp, sp.p, sp.ng);
+        float p_mix = ((float)nl * pl + (float)nb * bsdf_pdf_area(sp, lp)) / m;
+        float w = (t > 0.0f && p_mix > 0.0f) ? t / (m * p_mix) : 0.0f;
+        if (cv && w > 0.0f && candidate_occluded(r, w, sum_without_v, sp, lp, nodes, blocks, errors))
+            continue; /* p-hat_V(y) = 0: w = 0 */
+        reservoir_stream(r, w, lp.light, lp.u, lp.v, t, rnd);
+    }
+#endif
+}
+
 CLR_PASS_KERNEL void initial_candidates(__global const Bvh8Node* nodes, __global const Triangle4* blocks,
                                  __global const Bvh8Node* light_nodes, __global const Triangle4* light_blocks,
                                  __global const int* light_tri_light, __global const Light* lights,
@@ -81,55 +147,13 @@ CLR_PASS_KERNEL void initial_candidates(__global const Bvh8Node* nodes, __global
         return;
     }
     Rng rng = rng_init_sub(params->seed, pixel, params->frame, CLR_PASS_INITIAL, sample);
-    uint nl = initial->light_candidates, nb = initial->bsdf_candidates;
-    float m = (float)(nl + nb);
-    uint ls = light_sampler_mode(params);
     uint cv = initial->candidate_visibility;
-    int sum_without_v = cv && (params->test_flags & CLR_TEST_CANDVIS_SUM_WITHOUT_V);
-
-    for (uint i = 0; i < nl; ++i) {
-        float4 u = rng_next4(&rng); /* xyz: the light point, w: the resampling decision */
-        /* light_sampler: power (alias table) or bvh (pmf at this shading point); lp.pdf is its pdf */
-        LightPoint lp = light_sampler_sample(ls, light_tree, lights, alias, params->light_count,
-                                             sp.p, sp.ng, u.xyz);
-        float t = target_of(sp, lights, lp);
-        float rnd = u.w;
-        if (!(t > 0.0f))
-            continue; /* w = 0: nothing to stream, and no pdf to evaluate */
-        float p_mix = ((float)nl * lp.pdf + (float)nb * bsdf_pdf_area(sp, lp)) / m;
-        float w = p_mix > 0.0f ? t / (m * p_mix) : 0.0f;
-        if (cv && w > 0.0f && candidate_occluded(&r, w, sum_without_v, sp, lp, nodes, blocks, errors))
-            continue; /* p-hat_V(y) = 0: w = 0 */
-        reservoir_stream(&r, w, lp.light, lp.u, lp.v, t, rnd);
-    }
-#if CLR_LIGHT_KINDS & 1
-    for (uint i = 0; i < nb; ++i) {
-        float pdf_w;
-        float4 u = rng_next4(&rng); /* xyz: the direction and lobe, w: the resampling decision */
-        float3 wi = bsdf_sample(sp.m, sp.ns, sp.wo, u.xyz, &pdf_w);
-        float rnd = u.w;
-        if (!(pdf_w > 0.0f) || dot(wi, sp.ng) <= 0.0f)
-            continue;
-        Hit hit;
-        CLR_COUNT_RAY(errors, CLR_RAYS_EMITTER); /* the emitter tree's ray, also in CLOSEST */
-        if (!bvh8_intersect(light_nodes, light_blocks, ray_offset(sp.p, sp.ng, sp.offset), wi, INFINITY, &hit, errors))
-            continue;
-        int light = light_tri_light[hit.triangle];
-        if (light < 0)
-            continue;
-        float2 uv = triangle_unwarp(hit.b1, hit.b2);
-        LightPoint lp = light_at(lights, alias, light, uv.x, uv.y);
-        float t = target_of(sp, lights, lp);
-        /* the light strategy's pdf of this point at sp: 0 where it cannot produce it
-         * (bvh: a culled subtree), and then the BSDF strategy's weight is 1 */
-        float pl = light_sampler_pdf(ls, light_tree, lights, alias, params->light_count, lp, sp.p, sp.ng);
-        float p_mix = ((float)nl * pl + (float)nb * bsdf_pdf_area(sp, lp)) / m;
-        float w = (t > 0.0f && p_mix > 0.0f) ? t / (m * p_mix) : 0.0f;
-        if (cv && w > 0.0f && candidate_occluded(&r, w, sum_without_v, sp, lp, nodes, blocks, errors))
-            continue; /* p-hat_V(y) = 0: w = 0 */
-        reservoir_stream(&r, w, lp.light, lp.u, lp.v, t, rnd);
-    }
-#endif
+    if (cv)
+        initial_stream(&r, 1u, sp, &rng, nodes, blocks, light_nodes, light_blocks, light_tri_light, lights, alias,
+                       light_tree, initial, errors, params);
+    else
+        initial_stream(&r, 0u, sp, &rng, nodes, blocks, light_nodes, light_blocks, light_tri_light, lights, alias,
+                       light_tree, initial, errors, params);
     reservoir_finalize(&r);
     if (cv) {
         /* every streamed candidate had V = 1: `target` is p-hat_V(Y), and the

@@ -38,6 +38,22 @@ inline void spatial_item(__global const Bvh8Node* nodes, __global const Triangle
     Rng rng = rng_init_sub(params->seed, pixel, params->frame, CLR_PASS_SPATIAL,
                            sample + spatial->round * params->samples_per_pixel);
     NeighborSpiral nb = neighbor_spiral(pixel, w, h, spatial->neighbors, spatial->radius, rng_next(&rng));
+    /* The next pixel's neighbours prefetched a work item ahead (PoCL runs a work-group's
+     * items in order on one core): its own prefetches below come too late to hide
+     * the misses, whose wait on the first neighbour's Surface was a fifth of this
+     * pass's samples outside traversal. Hints only: no value changes. */
+    if (pixel + 1u < pixels) {
+        Rng nrng = rng_init_sub(params->seed, pixel + 1u, params->frame, CLR_PASS_SPATIAL,
+                                sample + spatial->round * params->samples_per_pixel);
+        NeighborSpiral nn = neighbor_spiral(pixel + 1u, w, h, spatial->neighbors, spatial->radius, rng_next(&nrng));
+        for (uint i = 0; i < nn.k; ++i) {
+            uint q;
+            if (!neighbor_next(&nn, i, &q))
+                continue;
+            CLR_PREFETCH_LINES(surfaces + q, sizeof(Surface));
+            CLR_PREFETCH_LINES(reservoirs + sample * pixels + q, sizeof(Reservoir));
+        }
+    }
     uint nsurf[CLR_MAX_NEIGHBORS], nres[CLR_MAX_NEIGHBORS];
     /* The neighbours' pixels first, each one's Surface and Reservoir prefetched, then
      * the similarity test on them in the same order: the neighbours are up to

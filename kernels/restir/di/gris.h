@@ -95,7 +95,7 @@ inline LightPoint gris_light_point(__global const Light* lights, __global const 
  * mutation": the MIS weights below are unchanged and read p-hat_i(Y) from `target`).
  * nodes/tris are read only for a mutation target with visibility and with vis = 1
  * (visibility-aware reuse, see the header). */
-inline Reservoir gris_combine_mutated(Reservoir r0, ShadingPoint sp0, __global const Surface* nsurf,
+CLR_ALWAYS_INLINE inline Reservoir gris_combine_mutated(Reservoir r0, ShadingPoint sp0, __global const Surface* nsurf,
                                       __global const Reservoir* nres, const uint* nsurf_idx, const uint* nres_idx,
                                       int k, float3 neye, float cap, uint mode, __global const Light* lights,
                                       __global const AliasEntry* alias, uint light_count, Rng* rng,
