@@ -22,6 +22,21 @@ typedef struct {
 } NeighborSpiral;
 
 /* u: the pixel's uniform for the spiral's rotation. */
+/* The spiral of `pixel` without its rotation (cs = 1, sn = 0). */
+inline NeighborSpiral neighbor_spiral_at(uint pixel, uint w, uint h, uint k, float radius)
+{
+    NeighborSpiral s;
+    s.cs = 1.0f;
+    s.sn = 0.0f;
+    s.radius = radius;
+    s.k = min(k, (uint)CLR_MAX_NEIGHBORS);
+    s.x = (int)(pixel % w);
+    s.y = (int)(pixel / w);
+    s.w = w;
+    s.h = h;
+    return s;
+}
+
 inline NeighborSpiral neighbor_spiral(uint pixel, uint w, uint h, uint k, float radius, float u)
 {
     NeighborSpiral s;
