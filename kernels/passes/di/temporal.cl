@@ -24,6 +24,15 @@ inline void temporal_item(__global const Bvh8Node* nodes, __global const Triangl
     if (!sample_item(params, &it))
         return;
     uint item = it.item, pixel = it.pixel, sample = it.sample, pixels = it.pixels;
+    /* The next pixel's history prefetched a work item ahead (PoCL runs a work-group's
+     * items in order on one core): the previous frame's Surface and Reservoir left the
+     * caches a frame ago, and the wait on them was a fifth of this pass's samples
+     * outside traversal. Hints only: no value changes. */
+    uint next_prev;
+    if (pixel + 1u < pixels && history_pixel(params, pixel + 1u, surfaces[pixel + 1u].motion, &next_prev)) {
+        CLR_PREFETCH_LINES(prev_surfaces + next_prev, sizeof(Surface));
+        CLR_PREFETCH_LINES(prev_reservoirs + sample * pixels + next_prev, sizeof(Reservoir));
+    }
     ShadingPoint sp = shading_point(&surfaces[pixel], params->cam_origin.xyz);
     uint prev_pixel;
     if (!sp.valid || !history_pixel(params, pixel, surfaces[pixel].motion, &prev_pixel))
