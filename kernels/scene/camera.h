@@ -22,6 +22,14 @@
  * r_k) - 1/2. For every frame and pixel o_f(k) is uniform on the pixel, pixels are
  * independent of each other, and a pixel's frames are stratified by the Halton
  * points. */
+/* pixel_offset from the x and y lanes (kx, ky) of its pcg4d hash (below): for callers
+ * that hash several pixels at once (gbuffer.cl's history search). */
+inline float2 pixel_offset_hashed(uint kx, uint ky, float2 halton)
+{
+    float2 u = halton + (float2)((float)(kx >> 8), (float)(ky >> 8)) * (1.0f / 16777216.0f);
+    return (float2)(u.x - floor(u.x), u.y - floor(u.y)) - 0.5f;
+}
+
 inline float2 pixel_offset(uint seed, uint pixel, float2 halton)
 {
     /* r_k: 2 x 24 bits of pcg4d of (pixel, 0, CLR_PASS_PIXEL sub-stream 1, seed), i.e.
@@ -30,8 +38,7 @@ inline float2 pixel_offset(uint seed, uint pixel, float2 halton)
      * take about 31 ms at 256^2 on cornell-box against 18 ms with one (4.9 ms centre;
      * min of 15, loaded 2-core machine). */
     uint4 k = clr_pcg4d((uint4)(pixel, 0u, CLR_PASS_PIXEL | (1u << 4), seed));
-    float2 u = halton + (float2)((float)(k.x >> 8), (float)(k.y >> 8)) * (1.0f / 16777216.0f);
-    return (float2)(u.x - floor(u.x), u.y - floor(u.y)) - 0.5f;
+    return pixel_offset_hashed(k.x, k.y, halton);
 }
 
 inline float3 camera_ray(float3 fwd, float3 right, float3 up, float px, float py, uint w, uint h)
