@@ -35,13 +35,18 @@ import textwrap
 import time
 from concurrent.futures import ThreadPoolExecutor
 
-import numpy as np
+# numpy's OpenBLAS threads spin for a while after any BLAS call and on two cores steal
+# time from the kernels and from Embree (perf: blas_thread_server, 0.5-1.4 % of a DI
+# frame's samples); nothing timed here needs a threaded BLAS (as bench_traversal.py).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from clrestir import layout, metrics, optional
-from clrestir.pipeline import Renderer, frame_bytes
-from clrestir.scene import load_scene
-from clrestir.scene.catalog import shipped_scenes
-from clrestir.settings import RenderSettings
+import numpy as np  # noqa: E402
+
+from clrestir import layout, metrics, optional  # noqa: E402
+from clrestir.pipeline import Renderer, frame_bytes  # noqa: E402
+from clrestir.scene import load_scene  # noqa: E402
+from clrestir.scene.catalog import shipped_scenes  # noqa: E402
+from clrestir.settings import RenderSettings  # noqa: E402
 
 
 def _embree_scene(scene=None, tri=None):

@@ -82,7 +82,36 @@ CLR_ALWAYS_INLINE inline void initial_stream(Reservoir* r, const uint cv, Shadin
     uint ls = light_sampler_mode(params);
     int sum_without_v = cv && (params->test_flags & CLR_TEST_CANDVIS_SUM_WITHOUT_V);
 
-    for (uint i = 0; i < nl; ++i) {
+    /* Without candidate visibility the light candidates go in two phases, eight at a
+     * time: their weights first, then the streaming. The weights of different
+     * candidates do not depend on each other, so the core overlaps their long chains
+     * of loads, divisions and square roots, which the streaming's data-dependent
+     * branches (the pick is a coin flip) otherwise cut short. A candidate with
+     * t = 0 streams w = 0, which reservoir_stream ignores, as the loop below skips it:
+     * the same picks and sums, bit for bit. */
+    uint nl_split = cv ? 0u : nl;
+    for (uint i0 = 0; i0 < nl_split; i0 += 8u) {
+        uint n = min(nl_split - i0, 8u);
+        float cw[8], ct[8], cu[8], cvv[8], crnd[8];
+        int cl[8];
+        for (uint j = 0; j < n; ++j) {
+            float4 u = rng_next4(rng); /* xyz: the light point, w: the resampling decision */
+            LightPoint lp = light_sampler_sample(ls, light_tree, lights, alias, params->light_count,
+                                                 sp.p, sp.ng, u.xyz);
+            float t = target_of(sp, lights, lp);
+            float p_mix = ((float)nl * lp.pdf + (float)nb * bsdf_pdf_area(sp, lp)) / m;
+            float w = p_mix > 0.0f ? t / (m * p_mix) : 0.0f;
+            cw[j] = t > 0.0f ? w : 0.0f;
+            ct[j] = t;
+            cl[j] = lp.light;
+            cu[j] = lp.u;
+            cvv[j] = lp.v;
+            crnd[j] = u.w;
+        }
+        for (uint j = 0; j < n; ++j)
+            reservoir_stream(r, cw[j], cl[j], cu[j], cvv[j], ct[j], crnd[j]);
+    }
+    for (uint i = 0; i < (cv ? nl : 0u); ++i) {
         float4 u = rng_next4(rng); /* xyz: the light point, w: the resampling decision */
         /* light_sampler: power (alias table) or bvh (pmf at this shading point); lp.pdf is its pdf */
         LightPoint lp = light_sampler_sample(ls, light_tree, lights, alias, params->light_count,
