@@ -61,6 +61,103 @@ inline bool candidate_occluded(Reservoir* r, float w, int sum_without_v, Shading
     return true;
 }
 
+#if CLR_LIGHT_KINDS == CLR_LIGHT_KIND_TRIANGLES && !CLR_BSDF_HAS(CLR_BSDF_METALLIC_ROUGHNESS)
+#define CLR_INITIAL_LANES 1
+/* dot(a, b) of float3s as PoCL computes it, (a.x b.x + a.y b.y) + a.z b.z with no fused
+ * multiply-add (separate statements: nothing to contract), on scalars. */
+inline float lane_dot(float ax, float ay, float az, float bx, float by, float bz)
+{
+    float x = ax * bx;
+    float y = ay * by;
+    float z = az * bz;
+    return (x + y) + z;
+}
+
+/* The weights of eight light candidates at once (power sampler, triangle lights,
+ * Lambert BSDF: the only code these scenes compile), in structure-of-arrays form so
+ * that the compiler can run the eight as vector lanes: the loads (alias column, Light
+ * record) in a first loop, then straight-line arithmetic over the arrays. Every lane
+ * computes what light_sample, target_of, bsdf_pdf_area and the mixture weight compute
+ * for its candidate, operation for operation (the dots as PoCL's dot: lane_dot); an
+ * invalid light point (pick outside the table, zero area) gets w = 0 there as it gets
+ * p-hat = 0 in light_at. Draws: eight consecutive rng_next4, of which the caller keeps
+ * n (it advances the stream by n). */
+inline void initial_light_lanes(ShadingPoint sp, Rng rng, uint count, __global const Light* lights,
+                                __global const AliasEntry* alias, float nlf, float nbf, float m, float* cw,
+                                float* ct, int* cl, float* cu, float* cvv, float* crnd)
+{
+    float ax[8], ay[8], az[8], e1x[8], e1y[8], e1z[8], e2x[8], e2y[8], e2z[8], nx[8], ny[8], nz[8];
+    float er[8], eg[8], eb[8], pdf[8], uu[8];
+    int ok[8], two_sided[8];
+    for (int j = 0; j < 8; ++j) {
+        float4 u = rng_next4(&rng);
+        uint col = min((uint)(u.x * (float)count), count - 1u);
+        AliasEntry e = alias[col];
+        bool stay = u.y < e.threshold;
+        uint pick = stay ? col : e.alias;
+        float uy = (stay ? u.y : u.y - e.threshold) / (stay ? e.threshold : 1.0f - e.threshold);
+        uy = clamp(uy, 0.0f, CLR_ONE_MINUS_EPS);
+        uint li = pick < count ? pick : 0u;
+        Light L = lights[li];
+        ok[j] = pick < count && L.kind == CLR_LIGHT_TRIANGLE && L.area > 0.0f;
+        pdf[j] = alias[li].pmf / L.area;
+        ax[j] = L.p0.x; ay[j] = L.p0.y; az[j] = L.p0.z;
+        e1x[j] = L.p1.x - L.p0.x; e1y[j] = L.p1.y - L.p0.y; e1z[j] = L.p1.z - L.p0.z;
+        e2x[j] = L.p2.x - L.p0.x; e2y[j] = L.p2.y - L.p0.y; e2z[j] = L.p2.z - L.p0.z;
+        nx[j] = L.p0.w; ny[j] = L.p1.w; nz[j] = L.p2.w;
+        er[j] = L.emission.x; eg[j] = L.emission.y; eb[j] = L.emission.z;
+        two_sided[j] = (L.flags & CLR_LIGHT_DOUBLE_SIDED) != 0u;
+        uu[j] = uy;
+        cl[j] = (int)pick;
+        cu[j] = uy;
+        cvv[j] = u.z;
+        crnd[j] = u.w;
+    }
+    float bcr = sp.m.base_color.x, bcg = sp.m.base_color.y, bcb = sp.m.base_color.z;
+    bool sp_ok = sp.valid && sp.lo.z > 0.0f;
+    for (int j = 0; j < 8; ++j) {
+        /* triangle_warp: p0 + b1 (p1 - p0) + b2 (p2 - p0) */
+        float sq = sqrt(uu[j]);
+        float b1 = cvv[j] * sq;
+        float b2 = sq - b1;
+        float px = ax[j] + b1 * e1x[j] + b2 * e2x[j];
+        float py = ay[j] + b1 * e1y[j] + b2 * e2y[j];
+        float pz = az[j] + b1 * e1z[j] + b2 * e2z[j];
+        /* target_rgb */
+        float dx = px - sp.p.x, dy = py - sp.p.y, dz = pz - sp.p.z;
+        float d2 = fmax(lane_dot(dx, dy, dz, dx, dy, dz), CLR_MIN_DIST2);
+        float rs = rsqrt(d2);
+        float wx = dx * rs, wy = dy * rs, wz = dz * rs;
+        float c = lane_dot(nx[j], ny[j], nz[j], sp.p.x - px, sp.p.y - py, sp.p.z - pz);
+        bool faces = two_sided[j] ? c != 0.0f : c > 0.0f; /* light_emission_towards */
+        bool valid = ok[j] && pdf[j] > 0.0f;
+        float ler = valid && faces ? er[j] : 0.0f;
+        float leg = valid && faces ? eg[j] : 0.0f;
+        float leb = valid && faces ? eb[j] : 0.0f;
+        float cosl = fabs(lane_dot(nx[j], ny[j], nz[j], wx, wy, wz));
+        float g = cosl / d2;
+        float liz = lane_dot(wx, wy, wz, sp.ns.x, sp.ns.y, sp.ns.z);
+        float fr = bcr * (CLR_INV_PI * liz) * ler * g;
+        float fg = bcg * (CLR_INV_PI * liz) * leg * g;
+        float fb = bcb * (CLR_INV_PI * liz) * leb * g;
+        bool lit = sp_ok && valid && lane_dot(wx, wy, wz, sp.ng.x, sp.ng.y, sp.ng.z) > 0.0f && liz > 0.0f &&
+                   clr_finite(fr) && clr_finite(fg) && clr_finite(fb);
+        fr = lit ? fr : 0.0f;
+        fg = lit ? fg : 0.0f;
+        fb = lit ? fb : 0.0f;
+        float t = 0.2126f * fr + 0.7152f * fg + 0.0722f * fb; /* clr_luminance */
+        /* bsdf_pdf_area: the cosine-sampling pdf li.z / pi, 0 below either hemisphere */
+        float pb = (sp.lo.z > 0.0f && liz > 0.0f) ? liz * CLR_INV_PI : 0.0f;
+        float pa = pb * cosl / d2;
+        float lpdf = valid ? pdf[j] : 0.0f;
+        float p_mix = (nlf * lpdf + nbf * pa) / m;
+        float w = p_mix > 0.0f ? t / (m * p_mix) : 0.0f;
+        cw[j] = t > 0.0f ? w : 0.0f;
+        ct[j] = t;
+    }
+}
+#endif
+
 /* The N_L light and N_B BSDF candidates of one (pixel, sample) streamed into *r.
  * `cv` (candidate visibility) is a constant at both calls in initial_candidates:
  * inlined twice, the cv = 0 copy drops what only a shadow ray reads (light_at's
@@ -94,6 +191,13 @@ CLR_ALWAYS_INLINE inline void initial_stream(Reservoir* r, const uint cv, Shadin
         uint n = min(nl_split - i0, 8u);
         float cw[8], ct[8], cu[8], cvv[8], crnd[8];
         int cl[8];
+#ifdef CLR_INITIAL_LANES
+        if (ls == CLR_LIGHT_SAMPLER_POWER) {
+            initial_light_lanes(sp, *rng, params->light_count, lights, alias, (float)nl, (float)nb, m, cw, ct, cl,
+                                cu, cvv, crnd);
+            rng->key.w += n; /* the n draws of rng_next4 the lanes used */
+        } else
+#endif
         for (uint j = 0; j < n; ++j) {
             float4 u = rng_next4(rng); /* xyz: the light point, w: the resampling decision */
             LightPoint lp = light_sampler_sample(ls, light_tree, lights, alias, params->light_count,
