@@ -89,13 +89,29 @@ inline void initial_light_lanes(ShadingPoint sp, Rng rng, uint count, __global c
     float ax[8], ay[8], az[8], e1x[8], e1y[8], e1z[8], e2x[8], e2y[8], e2z[8], nx[8], ny[8], nz[8];
     float er[8], eg[8], eb[8], pdf[8], uu[8];
     int ok[8], two_sided[8];
+    /* the eight rng_next4 draws: clr_pcg4d of the keys (x, y, z, w + 1 + j), as eight
+     * lanes of one structure-of-arrays hash (integer operations: the same bits) */
+    uint8 hx = (uint8)(rng.key.x) * 1664525u + 1013904223u;
+    uint8 hy = (uint8)(rng.key.y) * 1664525u + 1013904223u;
+    uint8 hz = (uint8)(rng.key.z) * 1664525u + 1013904223u;
+    uint8 hw = ((uint8)(rng.key.w) + (uint8)(1u, 2u, 3u, 4u, 5u, 6u, 7u, 8u)) * 1664525u + 1013904223u;
+    hx += hy * hw; hy += hz * hx; hz += hx * hy; hw += hy * hz;
+    hx ^= hx >> 16u; hy ^= hy >> 16u; hz ^= hz >> 16u; hw ^= hw >> 16u;
+    hx += hy * hw; hy += hz * hx; hz += hx * hy; hw += hy * hz;
+    float ux8[8], uy8[8], uz8[8], uw8[8];
+    vstore8(convert_float8(hx >> 8u) * (1.0f / 16777216.0f), 0, ux8);
+    vstore8(convert_float8(hy >> 8u) * (1.0f / 16777216.0f), 0, uy8);
+    vstore8(convert_float8(hz >> 8u) * (1.0f / 16777216.0f), 0, uz8);
+    vstore8(convert_float8(hw >> 8u) * (1.0f / 16777216.0f), 0, uw8);
     for (int j = 0; j < 8; ++j) {
-        float4 u = rng_next4(&rng);
+        float4 u = (float4)(ux8[j], uy8[j], uz8[j], uw8[j]);
         uint col = min((uint)(u.x * (float)count), count - 1u);
-        AliasEntry e = alias[col];
-        bool stay = u.y < e.threshold;
-        uint pick = stay ? col : e.alias;
-        float uy = (stay ? u.y : u.y - e.threshold) / (stay ? e.threshold : 1.0f - e.threshold);
+        float thr = alias[col].threshold;
+        uint other = alias[col].alias;
+        bool stay = u.y < thr;
+        /* the column or its alias without a branch (the coin is unpredictable) */
+        uint pick = col ^ ((col ^ other) & (stay ? 0u : ~0u));
+        float uy = (stay ? u.y : u.y - thr) / (stay ? thr : 1.0f - thr);
         uy = clamp(uy, 0.0f, CLR_ONE_MINUS_EPS);
         uint li = pick < count ? pick : 0u;
         Light L = lights[li];
