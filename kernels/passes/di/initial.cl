@@ -61,7 +61,10 @@ inline bool candidate_occluded(Reservoir* r, float w, int sum_without_v, Shading
     return true;
 }
 
-#if CLR_LIGHT_KINDS == CLR_LIGHT_KIND_TRIANGLES && !CLR_BSDF_HAS(CLR_BSDF_METALLIC_ROUGHNESS)
+/* CLR_INITIAL_SCALAR (tests/di/test_initial_lanes.py only): the scalar loop everywhere,
+ * the reference the lanes are compared with bit for bit. */
+#if CLR_LIGHT_KINDS == CLR_LIGHT_KIND_TRIANGLES && !CLR_BSDF_HAS(CLR_BSDF_METALLIC_ROUGHNESS) &&                   \
+    !defined(CLR_INITIAL_SCALAR)
 #define CLR_INITIAL_LANES 1
 /* dot(a, b) of float3s as PoCL computes it, (a.x b.x + a.y b.y) + a.z b.z with no fused
  * multiply-add (separate statements: nothing to contract), on scalars. */
