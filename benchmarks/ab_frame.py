@@ -1,0 +1,74 @@
+"""Same-process A/B of two kernel trees on the default ReSTIR DI frame: per-stage ratios.
+
+Two ``Renderer``s on one scene, A built from the kernels in OLD_KERNELS (e.g. a copy of
+an older commit's ``kernels/``: ``git archive e9ed962 kernels | tar -x -C /tmp/old``),
+B from this tree's; their frames alternate (which one goes first alternates too), and
+the medians of the per-frame ratios B / A of every stage's event time are printed, with
+whether every frame's images were equal bit for bit. On a shared machine this is the
+only timing that means much: a slow spell hits both renderers. Host code is this
+tree's for both, so only kernel changes can be compared.
+
+    python benchmarks/ab_frame.py /tmp/old/kernels cornell-box --frames 16
+    python benchmarks/ab_frame.py /tmp/old/kernels cornell-many-lights --knob mis=\\"balance\\"
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import os
+import statistics
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as bench_frame.py
+
+import numpy as np  # noqa: E402
+
+from clrestir import program  # noqa: E402
+from clrestir.pipeline import Renderer  # noqa: E402
+from clrestir.scene import load_scene  # noqa: E402
+from clrestir.scene.catalog import shipped_scenes  # noqa: E402
+from clrestir.settings import RenderSettings  # noqa: E402
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("old_kernels", type=Path, help="the kernels/ folder of the A build")
+    ap.add_argument("scene", help="a shipped scene's name")
+    ap.add_argument("--frames", type=int, default=16)
+    ap.add_argument("--resolution", default="512x512")
+    ap.add_argument("--knob", action="append", default=[], help="NAME=VALUE (a Python literal), repeatable")
+    a = ap.parse_args()
+    if not (a.old_kernels / "passes" / "gbuffer.cl").is_file():
+        ap.error(f"{a.old_kernels}: not a kernels/ folder (no passes/gbuffer.cl)")
+    knobs = {k: ast.literal_eval(v) for k, v in (kv.split("=", 1) for kv in a.knob)}
+    paths = {s.name: s.path for s in shipped_scenes()}
+    if a.scene not in paths:
+        ap.error(f"unknown scene {a.scene!r} (one of {', '.join(sorted(paths))})")
+    scene = load_scene(paths[a.scene])
+    settings = RenderSettings(resolution=tuple(int(x) for x in a.resolution.split("x")), **knobs)
+    new_dir = program.KERNEL_DIR
+    rs = {}
+    try:
+        for tag, d in (("A", a.old_kernels.resolve()), ("B", new_dir)):
+            program.KERNEL_DIR = d  # read when the renderer builds its program
+            rs[tag] = Renderer(scene, settings)
+            for _ in range(2):  # warm-up: PoCL compiles each kernel at its first launch
+                rs[tag].render_frame()
+    finally:
+        program.KERNEL_DIR = new_dir
+    ratios, same = {}, True
+    for i in range(a.frames):
+        order = ("B", "A") if i % 2 else ("A", "B")
+        res = {tag: rs[tag].render_frame() for tag in order}
+        same &= bool(np.array_equal(res["A"].image, res["B"].image))
+        for k, v in res["A"].stage_ms.items():
+            ratios.setdefault(k, []).append(res["B"].stage_ms[k] / v)
+        ratios.setdefault("sum", []).append(sum(res["B"].stage_ms.values()) / sum(res["A"].stage_ms.values()))
+    print(f"{a.scene}: images {'bit-identical' if same else 'DIFFERENT'} in all {a.frames} frames")
+    print("B / A, median of per-frame ratios: " + ", ".join(f"{k} {statistics.median(v):.3f}"
+                                                           for k, v in ratios.items()))
+
+
+if __name__ == "__main__":
+    main()
