@@ -61,6 +61,224 @@ inline bool candidate_occluded(Reservoir* r, float w, int sum_without_v, Shading
     return true;
 }
 
+/* CLR_INITIAL_SCALAR (tests/di/test_initial_lanes.py only): the scalar loop everywhere,
+ * the reference the lanes are compared with bit for bit. */
+#if CLR_LIGHT_KINDS == CLR_LIGHT_KIND_TRIANGLES && !CLR_BSDF_HAS(CLR_BSDF_METALLIC_ROUGHNESS) &&                   \
+    !defined(CLR_INITIAL_SCALAR)
+#define CLR_INITIAL_LANES 1
+/* dot(a, b) of float3s as PoCL computes it, (a.x b.x + a.y b.y) + a.z b.z with no fused
+ * multiply-add (separate statements: nothing to contract), on scalars. */
+inline float lane_dot(float ax, float ay, float az, float bx, float by, float bz)
+{
+    float x = ax * bx;
+    float y = ay * by;
+    float z = az * bz;
+    return (x + y) + z;
+}
+
+/* The weights of eight light candidates at once (power sampler, triangle lights,
+ * Lambert BSDF: the only code these scenes compile), in structure-of-arrays form so
+ * that the compiler can run the eight as vector lanes: the loads (alias column, Light
+ * record) in a first loop, then straight-line arithmetic over the arrays. Every lane
+ * computes what light_sample, target_of, bsdf_pdf_area and the mixture weight compute
+ * for its candidate, operation for operation (the dots as PoCL's dot: lane_dot); an
+ * invalid light point (pick outside the table, zero area) gets w = 0 there as it gets
+ * p-hat = 0 in light_at. Draws: eight consecutive rng_next4, of which the caller keeps
+ * n (it advances the stream by n). */
+inline void initial_light_lanes(ShadingPoint sp, Rng rng, uint count, __global const Light* lights,
+                                __global const AliasEntry* alias, float nlf, float nbf, float m, float* cw,
+                                float* ct, int* cl, float* cu, float* cvv, float* crnd)
+{
+    float ax[8], ay[8], az[8], e1x[8], e1y[8], e1z[8], e2x[8], e2y[8], e2z[8], nx[8], ny[8], nz[8];
+    float er[8], eg[8], eb[8], pdf[8], uu[8];
+    int ok[8], two_sided[8];
+    /* the eight rng_next4 draws: clr_pcg4d of the keys (x, y, z, w + 1 + j), as eight
+     * lanes of one structure-of-arrays hash (integer operations: the same bits) */
+    uint8 hx = (uint8)(rng.key.x) * 1664525u + 1013904223u;
+    uint8 hy = (uint8)(rng.key.y) * 1664525u + 1013904223u;
+    uint8 hz = (uint8)(rng.key.z) * 1664525u + 1013904223u;
+    uint8 hw = ((uint8)(rng.key.w) + (uint8)(1u, 2u, 3u, 4u, 5u, 6u, 7u, 8u)) * 1664525u + 1013904223u;
+    hx += hy * hw; hy += hz * hx; hz += hx * hy; hw += hy * hz;
+    hx ^= hx >> 16u; hy ^= hy >> 16u; hz ^= hz >> 16u; hw ^= hw >> 16u;
+    hx += hy * hw; hy += hz * hx; hz += hx * hy; hw += hy * hz;
+    float ux8[8], uy8[8], uz8[8], uw8[8];
+    vstore8(convert_float8(hx >> 8u) * (1.0f / 16777216.0f), 0, ux8);
+    vstore8(convert_float8(hy >> 8u) * (1.0f / 16777216.0f), 0, uy8);
+    vstore8(convert_float8(hz >> 8u) * (1.0f / 16777216.0f), 0, uz8);
+    vstore8(convert_float8(hw >> 8u) * (1.0f / 16777216.0f), 0, uw8);
+    for (int j = 0; j < 8; ++j) {
+        float4 u = (float4)(ux8[j], uy8[j], uz8[j], uw8[j]);
+        uint col = min((uint)(u.x * (float)count), count - 1u);
+        float thr = alias[col].threshold;
+        uint other = alias[col].alias;
+        bool stay = u.y < thr;
+        /* the column or its alias without a branch (the coin is unpredictable) */
+        uint pick = col ^ ((col ^ other) & (stay ? 0u : ~0u));
+        float uy = (stay ? u.y : u.y - thr) / (stay ? thr : 1.0f - thr);
+        uy = clamp(uy, 0.0f, CLR_ONE_MINUS_EPS);
+        uint li = pick < count ? pick : 0u;
+        Light L = lights[li];
+        ok[j] = pick < count && L.kind == CLR_LIGHT_TRIANGLE && L.area > 0.0f;
+        pdf[j] = alias[li].pmf / L.area;
+        ax[j] = L.p0.x; ay[j] = L.p0.y; az[j] = L.p0.z;
+        e1x[j] = L.p1.x - L.p0.x; e1y[j] = L.p1.y - L.p0.y; e1z[j] = L.p1.z - L.p0.z;
+        e2x[j] = L.p2.x - L.p0.x; e2y[j] = L.p2.y - L.p0.y; e2z[j] = L.p2.z - L.p0.z;
+        nx[j] = L.p0.w; ny[j] = L.p1.w; nz[j] = L.p2.w;
+        er[j] = L.emission.x; eg[j] = L.emission.y; eb[j] = L.emission.z;
+        two_sided[j] = (L.flags & CLR_LIGHT_DOUBLE_SIDED) != 0u;
+        uu[j] = uy;
+        cl[j] = (int)pick;
+        cu[j] = uy;
+        cvv[j] = u.z;
+        crnd[j] = u.w;
+    }
+    float bcr = sp.m.base_color.x, bcg = sp.m.base_color.y, bcb = sp.m.base_color.z;
+    bool sp_ok = sp.valid && sp.lo.z > 0.0f;
+    for (int j = 0; j < 8; ++j) {
+        /* triangle_warp: p0 + b1 (p1 - p0) + b2 (p2 - p0) */
+        float sq = sqrt(uu[j]);
+        float b1 = cvv[j] * sq;
+        float b2 = sq - b1;
+        float px = ax[j] + b1 * e1x[j] + b2 * e2x[j];
+        float py = ay[j] + b1 * e1y[j] + b2 * e2y[j];
+        float pz = az[j] + b1 * e1z[j] + b2 * e2z[j];
+        /* target_rgb */
+        float dx = px - sp.p.x, dy = py - sp.p.y, dz = pz - sp.p.z;
+        float d2 = fmax(lane_dot(dx, dy, dz, dx, dy, dz), CLR_MIN_DIST2);
+        float rs = rsqrt(d2);
+        float wx = dx * rs, wy = dy * rs, wz = dz * rs;
+        float c = lane_dot(nx[j], ny[j], nz[j], sp.p.x - px, sp.p.y - py, sp.p.z - pz);
+        bool faces = two_sided[j] ? c != 0.0f : c > 0.0f; /* light_emission_towards */
+        bool valid = ok[j] && pdf[j] > 0.0f;
+        float ler = valid && faces ? er[j] : 0.0f;
+        float leg = valid && faces ? eg[j] : 0.0f;
+        float leb = valid && faces ? eb[j] : 0.0f;
+        float cosl = fabs(lane_dot(nx[j], ny[j], nz[j], wx, wy, wz));
+        float g = cosl / d2;
+        float liz = lane_dot(wx, wy, wz, sp.ns.x, sp.ns.y, sp.ns.z);
+        float fr = bcr * (CLR_INV_PI * liz) * ler * g;
+        float fg = bcg * (CLR_INV_PI * liz) * leg * g;
+        float fb = bcb * (CLR_INV_PI * liz) * leb * g;
+        bool lit = sp_ok && valid && lane_dot(wx, wy, wz, sp.ng.x, sp.ng.y, sp.ng.z) > 0.0f && liz > 0.0f &&
+                   clr_finite(fr) && clr_finite(fg) && clr_finite(fb);
+        fr = lit ? fr : 0.0f;
+        fg = lit ? fg : 0.0f;
+        fb = lit ? fb : 0.0f;
+        float t = 0.2126f * fr + 0.7152f * fg + 0.0722f * fb; /* clr_luminance */
+        /* bsdf_pdf_area: the cosine-sampling pdf li.z / pi, 0 below either hemisphere */
+        float pb = (sp.lo.z > 0.0f && liz > 0.0f) ? liz * CLR_INV_PI : 0.0f;
+        float pa = pb * cosl / d2;
+        float lpdf = valid ? pdf[j] : 0.0f;
+        float p_mix = (nlf * lpdf + nbf * pa) / m;
+        float w = p_mix > 0.0f ? t / (m * p_mix) : 0.0f;
+        cw[j] = t > 0.0f ? w : 0.0f;
+        ct[j] = t;
+    }
+}
+#endif
+
+/* The N_L light and N_B BSDF candidates of one (pixel, sample) streamed into *r.
+ * `cv` (candidate visibility) is a constant at both calls in initial_candidates:
+ * inlined twice, the cv = 0 copy drops what only a shadow ray reads (light_at's
+ * ray-end offset and slope: an error bound with a square root and a division, per
+ * candidate), which the compiler cannot do while cv is a run-time value. Same
+ * operations on the same values in both copies: the same bits as one loop. */
+CLR_ALWAYS_INLINE inline void initial_stream(Reservoir* r, const uint cv, ShadingPoint sp, Rng* rng,
+                                             __global const Bvh8Node* nodes, __global const Triangle4* blocks,
+                                             __global const Bvh8Node* light_nodes,
+                                             __global const Triangle4* light_blocks,
+                                             __global const int* light_tri_light, __global const Light* lights,
+                                             __global const AliasEntry* alias,
+                                             __global const LightBvhNode* light_tree,
+                                             __global const InitialParams* initial, __global uint* errors,
+                                             __global const FrameParams* params)
+{
+    uint nl = initial->light_candidates, nb = initial->bsdf_candidates;
+    float m = (float)(nl + nb);
+    uint ls = light_sampler_mode(params);
+    int sum_without_v = cv && (params->test_flags & CLR_TEST_CANDVIS_SUM_WITHOUT_V);
+
+    /* Without candidate visibility the light candidates go in two phases, eight at a
+     * time: their weights first, then the streaming. The weights of different
+     * candidates do not depend on each other, so the core overlaps their long chains
+     * of loads, divisions and square roots, which the streaming's data-dependent
+     * branches (the pick is a coin flip) otherwise cut short. A candidate with
+     * t = 0 streams w = 0, which reservoir_stream ignores, as the loop below skips it:
+     * the same picks and sums, bit for bit. */
+    uint nl_split = cv ? 0u : nl;
+    for (uint i0 = 0; i0 < nl_split; i0 += 8u) {
+        uint n = min(nl_split - i0, 8u);
+        float cw[8], ct[8], cu[8], cvv[8], crnd[8];
+        int cl[8];
+#ifdef CLR_INITIAL_LANES
+        if (ls == CLR_LIGHT_SAMPLER_POWER) {
+            initial_light_lanes(sp, *rng, params->light_count, lights, alias, (float)nl, (float)nb, m, cw, ct, cl,
+                                cu, cvv, crnd);
+            rng->key.w += n; /* the n draws of rng_next4 the lanes used */
+        } else
+#endif
+        for (uint j = 0; j < n; ++j) {
+            float4 u = rng_next4(rng); /* xyz: the light point, w: the resampling decision */
+            LightPoint lp = light_sampler_sample(ls, light_tree, lights, alias, params->light_count,
+                                                 sp.p, sp.ng, u.xyz);
+            float t = target_of(sp, lights, lp);
+            float p_mix = ((float)nl * lp.pdf + (float)nb * bsdf_pdf_area(sp, lp)) / m;
+            float w = p_mix > 0.0f ? t / (m * p_mix) : 0.0f;
+            cw[j] = t > 0.0f ? w : 0.0f;
+            ct[j] = t;
+            cl[j] = lp.light;
+            cu[j] = lp.u;
+            cvv[j] = lp.v;
+            crnd[j] = u.w;
+        }
+        for (uint j = 0; j < n; ++j)
+            reservoir_stream(r, cw[j], cl[j], cu[j], cvv[j], ct[j], crnd[j]);
+    }
+    for (uint i = 0; i < (cv ? nl : 0u); ++i) {
+        float4 u = rng_next4(rng); /* xyz: the light point, w: the resampling decision */
+        /* light_sampler: power (alias table) or bvh (pmf at this shading point); lp.pdf is its pdf */
+        LightPoint lp = light_sampler_sample(ls, light_tree, lights, alias, params->light_count,
+                                             sp.p, sp.ng, u.xyz);
+        float t = target_of(sp, lights, lp);
+        float rnd = u.w;
+        if (!(t > 0.0f))
+            continue; /* w = 0: nothing to stream, and no pdf to evaluate */
+        float p_mix = ((float)nl * lp.pdf + (float)nb * bsdf_pdf_area(sp, lp)) / m;
+        float w = p_mix > 0.0f ? t / (m * p_mix) : 0.0f;
+        if (cv && w > 0.0f && candidate_occluded(r, w, sum_without_v, sp, lp, nodes, blocks, errors))
+            continue; /* p-hat_V(y) = 0: w = 0 */
+        reservoir_stream(r, w, lp.light, lp.u, lp.v, t, rnd);
+    }
+#if CLR_LIGHT_KINDS & 1
+    for (uint i = 0; i < nb; ++i) {
+        float pdf_w;
+        float4 u = rng_next4(rng); /* xyz: the direction and lobe, w: the resampling decision */
+        float3 wi = bsdf_sample(sp.m, sp.ns, sp.wo, u.xyz, &pdf_w);
+        float rnd = u.w;
+        if (!(pdf_w > 0.0f) || dot(wi, sp.ng) <= 0.0f)
+            continue;
+        Hit hit;
+        CLR_COUNT_RAY(errors, CLR_RAYS_EMITTER); /* the emitter tree's ray, also in CLOSEST */
+        if (!bvh8_intersect(light_nodes, light_blocks, ray_offset(sp.p, sp.ng, sp.offset), wi, INFINITY, &hit, errors))
+            continue;
+        int light = light_tri_light[hit.triangle];
+        if (light < 0)
+            continue;
+        float2 uv = triangle_unwarp(hit.b1, hit.b2);
+        LightPoint lp = light_at(lights, alias, light, uv.x, uv.y);
+        float t = target_of(sp, lights, lp);
+        /* the light strategy's pdf of this point at sp: 0 where it cannot produce it
+         * (bvh: a culled subtree), and then the BSDF strategy's weight is 1 */
+        float pl = light_sampler_pdf(ls, light_tree, lights, alias, params->light_count, lp, sp.p, sp.ng);
+        float p_mix = ((float)nl * pl + (float)nb * bsdf_pdf_area(sp, lp)) / m;
+        float w = (t > 0.0f && p_mix > 0.0f) ? t / (m * p_mix) : 0.0f;
+        if (cv && w > 0.0f && candidate_occluded(r, w, sum_without_v, sp, lp, nodes, blocks, errors))
+            continue; /* p-hat_V(y) = 0: w = 0 */
+        reservoir_stream(r, w, lp.light, lp.u, lp.v, t, rnd);
+    }
+#endif
+}
+
 CLR_PASS_KERNEL void initial_candidates(__global const Bvh8Node* nodes, __global const Triangle4* blocks,
                                  __global const Bvh8Node* light_nodes, __global const Triangle4* light_blocks,
                                  __global const int* light_tri_light, __global const Light* lights,
@@ -81,55 +299,13 @@ CLR_PASS_KERNEL void initial_candidates(__global const Bvh8Node* nodes, __global
         return;
     }
     Rng rng = rng_init_sub(params->seed, pixel, params->frame, CLR_PASS_INITIAL, sample);
-    uint nl = initial->light_candidates, nb = initial->bsdf_candidates;
-    float m = (float)(nl + nb);
-    uint ls = light_sampler_mode(params);
     uint cv = initial->candidate_visibility;
-    int sum_without_v = cv && (params->test_flags & CLR_TEST_CANDVIS_SUM_WITHOUT_V);
-
-    for (uint i = 0; i < nl; ++i) {
-        float4 u = rng_next4(&rng); /* xyz: the light point, w: the resampling decision */
-        /* light_sampler: power (alias table) or bvh (pmf at this shading point); lp.pdf is its pdf */
-        LightPoint lp = light_sampler_sample(ls, light_tree, lights, alias, params->light_count,
-                                             sp.p, sp.ng, u.xyz);
-        float t = target_of(sp, lights, lp);
-        float rnd = u.w;
-        if (!(t > 0.0f))
-            continue; /* w = 0: nothing to stream, and no pdf to evaluate */
-        float p_mix = ((float)nl * lp.pdf + (float)nb * bsdf_pdf_area(sp, lp)) / m;
-        float w = p_mix > 0.0f ? t / (m * p_mix) : 0.0f;
-        if (cv && w > 0.0f && candidate_occluded(&r, w, sum_without_v, sp, lp, nodes, blocks, errors))
-            continue; /* p-hat_V(y) = 0: w = 0 */
-        reservoir_stream(&r, w, lp.light, lp.u, lp.v, t, rnd);
-    }
-#if CLR_LIGHT_KINDS & 1
-    for (uint i = 0; i < nb; ++i) {
-        float pdf_w;
-        float4 u = rng_next4(&rng); /* xyz: the direction and lobe, w: the resampling decision */
-        float3 wi = bsdf_sample(sp.m, sp.ns, sp.wo, u.xyz, &pdf_w);
-        float rnd = u.w;
-        if (!(pdf_w > 0.0f) || dot(wi, sp.ng) <= 0.0f)
-            continue;
-        Hit hit;
-        CLR_COUNT_RAY(errors, CLR_RAYS_EMITTER); /* the emitter tree's ray, also in CLOSEST */
-        if (!bvh8_intersect(light_nodes, light_blocks, ray_offset(sp.p, sp.ng, sp.offset), wi, INFINITY, &hit, errors))
-            continue;
-        int light = light_tri_light[hit.triangle];
-        if (light < 0)
-            continue;
-        float2 uv = triangle_unwarp(hit.b1, hit.b2);
-        LightPoint lp = light_at(lights, alias, light, uv.x, uv.y);
-        float t = target_of(sp, lights, lp);
-        /* the light strategy's pdf of this point at sp: 0 where it cannot produce it
-         * (bvh: a culled subtree), and then the BSDF strategy's weight is 1 */
-        float pl = light_sampler_pdf(ls, light_tree, lights, alias, params->light_count, lp, sp.p, sp.ng);
-        float p_mix = ((float)nl * pl + (float)nb * bsdf_pdf_area(sp, lp)) / m;
-        float w = (t > 0.0f && p_mix > 0.0f) ? t / (m * p_mix) : 0.0f;
-        if (cv && w > 0.0f && candidate_occluded(&r, w, sum_without_v, sp, lp, nodes, blocks, errors))
-            continue; /* p-hat_V(y) = 0: w = 0 */
-        reservoir_stream(&r, w, lp.light, lp.u, lp.v, t, rnd);
-    }
-#endif
+    if (cv)
+        initial_stream(&r, 1u, sp, &rng, nodes, blocks, light_nodes, light_blocks, light_tri_light, lights, alias,
+                       light_tree, initial, errors, params);
+    else
+        initial_stream(&r, 0u, sp, &rng, nodes, blocks, light_nodes, light_blocks, light_tri_light, lights, alias,
+                       light_tree, initial, errors, params);
     reservoir_finalize(&r);
     if (cv) {
         /* every streamed candidate had V = 1: `target` is p-hat_V(Y), and the

@@ -12,6 +12,22 @@
 #include "restir/di/gris.h"
 #include "restir/neighbors.h"
 
+/* neighbor_spiral with the rotation's cos and sin from Taylor polynomials (errors
+ * below 5e-4, 0.01 px at radius 20): for prefetch addresses only, where PoCL's
+ * sincos (its slow argument reduction) cost as much as the prefetch gained. */
+inline NeighborSpiral neighbor_spiral_approx(uint pixel, uint w, uint h, uint k, float radius, float u)
+{
+    NeighborSpiral s = neighbor_spiral_at(pixel, w, h, k, radius);
+    float x = CLR_TWO_PI * u - CLR_PI, x2 = x * x; /* sin(x + pi) = -sin x, cos(x + pi) = -cos x */
+    float sn = x * (1.0f + x2 * (-1.0f / 6 + x2 * (1.0f / 120 + x2 * (-1.0f / 5040 + x2 * (1.0f / 362880 +
+               x2 * (-1.0f / 39916800 + x2 * (1.0f / 6227020800.0f)))))));
+    float cs = 1.0f + x2 * (-0.5f + x2 * (1.0f / 24 + x2 * (-1.0f / 720 + x2 * (1.0f / 40320 + x2 * (
+               -1.0f / 3628800 + x2 * (1.0f / 479001600.0f + x2 * (-1.0f / 87178291200.0f)))))));
+    s.sn = -sn;
+    s.cs = -cs;
+    return s;
+}
+
 /* One (pixel, sample) item. on_read = 0: plain GRIS; 1: on-read mutation of every
  * borrowed copy (restir/di/mutation.h), proposals / accepts counted into *proposals,
  * *accepts. nodes/tris are read only by on-read chains with visibility. */
@@ -38,6 +54,23 @@ inline void spatial_item(__global const Bvh8Node* nodes, __global const Triangle
     Rng rng = rng_init_sub(params->seed, pixel, params->frame, CLR_PASS_SPATIAL,
                            sample + spatial->round * params->samples_per_pixel);
     NeighborSpiral nb = neighbor_spiral(pixel, w, h, spatial->neighbors, spatial->radius, rng_next(&rng));
+    /* The next pixel's neighbours prefetched a work item ahead (PoCL runs a work-group's
+     * items in order on one core): its own prefetches below come too late to hide
+     * the misses, whose wait on the first neighbour's Surface was a fifth of this
+     * pass's samples outside traversal. Hints only: no value changes. */
+    if (pixel + 1u < pixels) {
+        Rng nrng = rng_init_sub(params->seed, pixel + 1u, params->frame, CLR_PASS_SPATIAL,
+                                sample + spatial->round * params->samples_per_pixel);
+        NeighborSpiral nn = neighbor_spiral_approx(pixel + 1u, w, h, spatial->neighbors, spatial->radius,
+                                                   rng_next(&nrng));
+        for (uint i = 0; i < nn.k; ++i) {
+            uint q;
+            if (!neighbor_next(&nn, i, &q))
+                continue;
+            CLR_PREFETCH_LINES(surfaces + q, sizeof(Surface));
+            CLR_PREFETCH_LINES(reservoirs + sample * pixels + q, sizeof(Reservoir));
+        }
+    }
     uint nsurf[CLR_MAX_NEIGHBORS], nres[CLR_MAX_NEIGHBORS];
     /* The neighbours' pixels first, each one's Surface and Reservoir prefetched, then
      * the similarity test on them in the same order: the neighbours are up to
