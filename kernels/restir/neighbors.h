@@ -21,7 +21,6 @@ typedef struct {
     uint w, h;    /* image size */
 } NeighborSpiral;
 
-/* u: the pixel's uniform for the spiral's rotation. */
 /* The spiral of `pixel` without its rotation (cs = 1, sn = 0). */
 inline NeighborSpiral neighbor_spiral_at(uint pixel, uint w, uint h, uint k, float radius)
 {
@@ -37,16 +36,11 @@ inline NeighborSpiral neighbor_spiral_at(uint pixel, uint w, uint h, uint k, flo
     return s;
 }
 
+/* u: the pixel's uniform for the spiral's rotation. */
 inline NeighborSpiral neighbor_spiral(uint pixel, uint w, uint h, uint k, float radius, float u)
 {
-    NeighborSpiral s;
+    NeighborSpiral s = neighbor_spiral_at(pixel, w, h, k, radius);
     s.sn = sincos(CLR_TWO_PI * u, &s.cs);
-    s.radius = radius;
-    s.k = min(k, (uint)CLR_MAX_NEIGHBORS);
-    s.x = (int)(pixel % w);
-    s.y = (int)(pixel / w);
-    s.w = w;
-    s.h = h;
     return s;
 }
 
