@@ -204,7 +204,7 @@ LS_REFERENCE = LS_CONFIGS[1][0]
 #: the scene's own sampler
 RS_BEGIN = "<!-- REUSE-BLACK-PIXELS:BEGIN (benchmarks/black_pixels_report.py --spatial-reuse) -->"
 RS_END = "<!-- REUSE-BLACK-PIXELS:END -->"
-RS_SCENES = "city-lights,lamp-hall"
+RS_SCENES = "city-lights,lamp-hall,city-block"
 RS_CONFIGS = tuple((f"{sn} neighbours, {k} round{'s' if k > 1 else ''}", dict(spatial_neighbors=sn, spatial_rounds=k))
                    for sn, k in ((4, 1), (16, 1), (16, 2)))
 
