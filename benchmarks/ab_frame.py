@@ -1,4 +1,4 @@
-"""Same-process A/B of two kernel trees on the default ReSTIR DI frame: per-stage ratios.
+"""Same-process A/B of two kernel trees on a ReSTIR DI or PT frame: per-stage ratios.
 
 Two ``Renderer``s on one scene, A built from the kernels in OLD_KERNELS (e.g. a copy of
 an older commit's ``kernels/``: ``git archive e9ed962 kernels | tar -x -C /tmp/old``),
@@ -10,6 +10,14 @@ tree's for both, so only kernel changes can be compared.
 
     python benchmarks/ab_frame.py /tmp/old/kernels cornell-box --frames 16
     python benchmarks/ab_frame.py /tmp/old/kernels cornell-many-lights --knob mis=\\"balance\\"
+    python benchmarks/ab_frame.py /tmp/old/kernels door-ajar --integrator pt --max-depth 3
+    python benchmarks/ab_frame.py /tmp/old/kernels door-ajar --integrator pt --max-depth 5 \\
+        --orbit 1 --knob mutation_placement=\\"on-read\\" --frames 4 --resolution 128x128
+
+``--integrator pt --max-depth D`` times ReSTIR PT (default reuse knobs, as
+bench_frame.py's PT rows); ``--orbit DEG`` moves the camera (an orbit of DEG degrees per
+frame about its target, so temporal reuse meets reprojected history); the default is
+the scene file's camera path.
 """
 
 from __future__ import annotations
@@ -26,7 +34,7 @@ import numpy as np  # noqa: E402
 
 from clrestir import program  # noqa: E402
 from clrestir.pipeline import Renderer  # noqa: E402
-from clrestir.scene import load_scene  # noqa: E402
+from clrestir.scene import CameraPath, load_scene  # noqa: E402
 from clrestir.scene.catalog import shipped_scenes  # noqa: E402
 from clrestir.settings import RenderSettings  # noqa: E402
 
@@ -37,6 +45,10 @@ def main():
     ap.add_argument("scene", help="a shipped scene's name")
     ap.add_argument("--frames", type=int, default=16)
     ap.add_argument("--resolution", default="512x512")
+    ap.add_argument("--integrator", choices=("di", "pt"), default="di")
+    ap.add_argument("--max-depth", type=int, default=None, help="PT only (Mitsuba's convention)")
+    ap.add_argument("--orbit", type=float, default=None, metavar="DEG",
+                    help="orbit the camera DEG degrees per frame about its target")
     ap.add_argument("--knob", action="append", default=[], help="NAME=VALUE (a Python literal), repeatable")
     a = ap.parse_args()
     if not (a.old_kernels / "passes" / "gbuffer.cl").is_file():
@@ -45,8 +57,15 @@ def main():
     paths = {s.name: s.path for s in shipped_scenes()}
     if a.scene not in paths:
         ap.error(f"unknown scene {a.scene!r} (one of {', '.join(sorted(paths))})")
+    if a.max_depth is not None:
+        if a.integrator != "pt":
+            ap.error("--max-depth needs --integrator pt")
+        knobs["max_depth"] = a.max_depth
     scene = load_scene(paths[a.scene])
-    settings = RenderSettings(resolution=tuple(int(x) for x in a.resolution.split("x")), **knobs)
+    if a.orbit is not None:
+        scene.camera_path = CameraPath("orbit", scene.camera, degrees_per_frame=a.orbit)
+    settings = RenderSettings(resolution=tuple(int(x) for x in a.resolution.split("x")), integrator=a.integrator,
+                              **knobs)
     new_dir = program.KERNEL_DIR
     rs = {}
     try:
@@ -65,7 +84,9 @@ def main():
         for k, v in res["A"].stage_ms.items():
             ratios.setdefault(k, []).append(res["B"].stage_ms[k] / v)
         ratios.setdefault("sum", []).append(sum(res["B"].stage_ms.values()) / sum(res["A"].stage_ms.values()))
-    print(f"{a.scene}: images {'bit-identical' if same else 'DIFFERENT'} in all {a.frames} frames")
+    what = f"{a.scene} {a.integrator}" + (f" depth {a.max_depth}" if a.max_depth is not None else "")
+    what += (f" orbit {a.orbit}" if a.orbit is not None else "") + "".join(f" {kv}" for kv in a.knob)
+    print(f"{what}: images {'bit-identical' if same else 'DIFFERENT'} in all {a.frames} frames")
     print("B / A, median of per-frame ratios: " + ", ".join(f"{k} {statistics.median(v):.3f}"
                                                            for k, v in ratios.items()))
 
