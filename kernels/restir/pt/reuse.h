@@ -192,8 +192,11 @@ inline void pt_mutate_on_read(PT_SCENE_PARAMS, PathReservoir* ri, PtVertex yi, P
  * heuristic of the two inputs: m_1 = c_1 p_1 / (c_1 p_1 + c_0 p_0) and m_0 = c_0 p_0 /
  * (c_0 p_0 + c_1 p_1), each with its shift's Jacobian as above. rm: on-read mutation of
  * the inputs (and, on-read-all, of r0) before they are read; pt_read_mutation_off() for
- * none. Proposals and accepts of its chains are added to *proposals, *accepts. */
-inline PathReservoir pt_combine_mutated(PT_SCENE_PARAMS, PathReservoir r0, PtVertex x1c,
+ * none. Proposals and accepts of its chains are added to *proposals, *accepts.
+ * Always inlined (as restir/di/gris.h's gris_combine_mutated): out of line it keeps rm,
+ * k and mis as run-time values, so plain temporal and spatial reuse would carry the
+ * on-read chains and copy their structs through the stack. */
+CLR_ALWAYS_INLINE inline PathReservoir pt_combine_mutated(PT_SCENE_PARAMS, PathReservoir r0, PtVertex x1c,
                                         __global const Surface* surfaces, __global const PathReservoir* res,
                                         const uint* nq, int k, float3 eye, float cap, uint mis,
                                         __global const FrameParams* params, __global const PtParams* pt_params,
