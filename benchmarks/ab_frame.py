@@ -45,14 +45,17 @@ def main():
     ap.add_argument("scene", help="a shipped scene's name")
     ap.add_argument("--frames", type=int, default=16)
     ap.add_argument("--resolution", default="512x512")
+    ap.add_argument("--new-kernels", type=Path, default=None,
+                    help="the kernels/ folder of the B build (default: this tree's)")
     ap.add_argument("--integrator", choices=("di", "pt"), default="di")
     ap.add_argument("--max-depth", type=int, default=None, help="PT only (Mitsuba's convention)")
     ap.add_argument("--orbit", type=float, default=None, metavar="DEG",
                     help="orbit the camera DEG degrees per frame about its target")
     ap.add_argument("--knob", action="append", default=[], help="NAME=VALUE (a Python literal), repeatable")
     a = ap.parse_args()
-    if not (a.old_kernels / "passes" / "gbuffer.cl").is_file():
-        ap.error(f"{a.old_kernels}: not a kernels/ folder (no passes/gbuffer.cl)")
+    for d in (a.old_kernels, a.new_kernels):
+        if d is not None and not (d / "passes" / "gbuffer.cl").is_file():
+            ap.error(f"{d}: not a kernels/ folder (no passes/gbuffer.cl)")
     knobs = {k: ast.literal_eval(v) for k, v in (kv.split("=", 1) for kv in a.knob)}
     paths = {s.name: s.path for s in shipped_scenes()}
     if a.scene not in paths:
@@ -69,7 +72,7 @@ def main():
     new_dir = program.KERNEL_DIR
     rs = {}
     try:
-        for tag, d in (("A", a.old_kernels.resolve()), ("B", new_dir)):
+        for tag, d in (("A", a.old_kernels.resolve()), ("B", (a.new_kernels or new_dir).resolve())):
             program.KERNEL_DIR = d  # read when the renderer builds its program
             rs[tag] = Renderer(scene, settings)
             for _ in range(2):  # warm-up: PoCL compiles each kernel at its first launch

@@ -33,6 +33,22 @@ inline void pt_spatial_item(PT_SCENE_PARAMS, __global const Surface* surfaces,
     Rng rng = rng_init_sub(params->seed, pixel, params->frame, CLR_PASS_PT_RESAMPLE, 1u);
     NeighborSpiral nb = neighbor_spiral(pixel, w, h, spatial->neighbors, spatial->radius,
                                         rng_next(&rng));
+    /* The next pixel's neighbours prefetched a work item ahead (PoCL runs a work-group's
+     * items in order on one core), as passes/di/spatial.cl: this item's own prefetches
+     * below come too late to hide its misses. Its spiral's rotation is the next item's
+     * first draw of the same stream. Hints only: no value changes. */
+    if (pixel + 1u < w * h) {
+        Rng nrng = rng_init_sub(params->seed, pixel + 1u, params->frame, CLR_PASS_PT_RESAMPLE, 1u);
+        NeighborSpiral nn = neighbor_spiral_lookahead(pixel + 1u, w, h, spatial->neighbors, spatial->radius,
+                                                      rng_next(&nrng));
+        for (uint i = 0; i < nn.k; ++i) {
+            uint q;
+            if (!neighbor_next(&nn, i, &q))
+                continue;
+            CLR_PREFETCH_LINES(surfaces + q, sizeof(Surface));
+            CLR_PREFETCH_LINES(reservoirs + q, sizeof(PathReservoir));
+        }
+    }
     /* The neighbours' pixels first, each one's Surface and PathReservoir lines
      * prefetched, then the similarity test on them in the same order: the neighbours
      * are up to `radius` rows away, so each read is a cache miss, and issued together
