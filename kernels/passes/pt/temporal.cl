@@ -19,8 +19,17 @@ CLR_PASS_KERNEL void pt_temporal(PT_SCENE_PARAMS, __global const Surface* surfac
                                  __global uint* errors, __global const FrameParams* params)
 {
     uint pixel = get_global_id(0);
-    if (pixel >= params->width * params->height)
+    uint pixels = params->width * params->height;
+    if (pixel >= pixels)
         return;
+    /* The next pixel's history prefetched a work item ahead (PoCL runs a work-group's
+     * items in order on one core), as passes/di/temporal.cl: the previous frame's
+     * Surface and PathReservoir left the caches a frame ago. Hints only: no value changes. */
+    uint next_prev;
+    if (pixel + 1u < pixels && history_pixel(params, pixel + 1u, surfaces[pixel + 1u].motion, &next_prev)) {
+        CLR_PREFETCH_LINES(prev_surfaces + next_prev, sizeof(Surface));
+        CLR_PREFETCH_LINES(prev_reservoirs + next_prev, sizeof(PathReservoir));
+    }
     Surface g = surfaces[pixel];
     uint prev;
     if (g.triangle < 0 || !history_pixel(params, pixel, g.motion, &prev))
