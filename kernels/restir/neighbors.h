@@ -46,8 +46,8 @@ inline NeighborSpiral neighbor_spiral(uint pixel, uint w, uint h, uint k, float 
 
 /* neighbor_spiral with the rotation's cos and sin from Taylor polynomials (errors
  * below 5e-4, 0.01 px at radius 20): for look-ahead prefetch addresses only, where
- * PoCL's sincos (its slow argument reduction) cost as much as the prefetch gained.
- * (The same polynomial as passes/di/spatial.cl's neighbor_spiral_approx.) */
+ * PoCL's sincos (its slow argument reduction) cost as much as the prefetch gained
+ * (DI and PT spatial passes). */
 inline NeighborSpiral neighbor_spiral_lookahead(uint pixel, uint w, uint h, uint k, float radius, float u)
 {
     NeighborSpiral s = neighbor_spiral_at(pixel, w, h, k, radius);

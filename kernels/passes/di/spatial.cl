@@ -12,22 +12,6 @@
 #include "restir/di/gris.h"
 #include "restir/neighbors.h"
 
-/* neighbor_spiral with the rotation's cos and sin from Taylor polynomials (errors
- * below 5e-4, 0.01 px at radius 20): for prefetch addresses only, where PoCL's
- * sincos (its slow argument reduction) cost as much as the prefetch gained. */
-inline NeighborSpiral neighbor_spiral_approx(uint pixel, uint w, uint h, uint k, float radius, float u)
-{
-    NeighborSpiral s = neighbor_spiral_at(pixel, w, h, k, radius);
-    float x = CLR_TWO_PI * u - CLR_PI, x2 = x * x; /* sin(x + pi) = -sin x, cos(x + pi) = -cos x */
-    float sn = x * (1.0f + x2 * (-1.0f / 6 + x2 * (1.0f / 120 + x2 * (-1.0f / 5040 + x2 * (1.0f / 362880 +
-               x2 * (-1.0f / 39916800 + x2 * (1.0f / 6227020800.0f)))))));
-    float cs = 1.0f + x2 * (-0.5f + x2 * (1.0f / 24 + x2 * (-1.0f / 720 + x2 * (1.0f / 40320 + x2 * (
-               -1.0f / 3628800 + x2 * (1.0f / 479001600.0f + x2 * (-1.0f / 87178291200.0f)))))));
-    s.sn = -sn;
-    s.cs = -cs;
-    return s;
-}
-
 /* One (pixel, sample) item. on_read = 0: plain GRIS; 1: on-read mutation of every
  * borrowed copy (restir/di/mutation.h), proposals / accepts counted into *proposals,
  * *accepts. nodes/tris are read only by on-read chains with visibility. */
@@ -61,7 +45,7 @@ inline void spatial_item(__global const Bvh8Node* nodes, __global const Triangle
     if (pixel + 1u < pixels) {
         Rng nrng = rng_init_sub(params->seed, pixel + 1u, params->frame, CLR_PASS_SPATIAL,
                                 sample + spatial->round * params->samples_per_pixel);
-        NeighborSpiral nn = neighbor_spiral_approx(pixel + 1u, w, h, spatial->neighbors, spatial->radius,
+        NeighborSpiral nn = neighbor_spiral_lookahead(pixel + 1u, w, h, spatial->neighbors, spatial->radius,
                                                    rng_next(&nrng));
         for (uint i = 0; i < nn.k; ++i) {
             uint q;
