@@ -37,7 +37,11 @@ KERNEL_DIR = Path(str(resources.files("clrestir.kernels")))
 LAYOUT_NAME = "clr_layout.h"
 
 _INCLUDE = re.compile(r'^\s*#\s*include\s+"([^"]+)"\s*$')
-_FORBIDDEN = ("-cl-fast-relaxed-math", "-cl-finite-math-only", "-cl-unsafe-math-optimizations")
+#: Options that let the compiler drop isnan/isinf checks, signed zeros or rounding
+#: (the device error buffer counts NaN/Inf, and the estimators' tests compare bits):
+#: the set pyopencl.characterize.get_fast_inaccurate_build_options offers, and more.
+_FORBIDDEN = ("-cl-fast-relaxed-math", "-cl-finite-math-only", "-cl-unsafe-math-optimizations",
+              "-cl-mad-enable", "-cl-no-signed-zeros")
 
 
 def _resolve(name: str, including: Path | None, search: list[Path]) -> Path:

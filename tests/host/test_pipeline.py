@@ -266,9 +266,11 @@ def test_build_error_names_file_and_line(device, tmp_path):
     assert "undefined_name" in err.value.log
 
 
-def test_fast_math_options_are_refused():
-    with pytest.raises(ValueError):
-        program.options_for({"CLR_X": "1 -cl-fast-relaxed-math"})
+@pytest.mark.parametrize("option", program._FORBIDDEN)
+def test_fast_math_options_are_refused(option):
+    with pytest.raises(ValueError, match="forbidden build option"):
+        program.options_for({"CLR_X": f"1 {option}"})
+    assert "-DCLR_X=1" in program.options_for({"CLR_X": "1"})  # control: a plain define passes
 
 
 def test_knob_changes_do_not_rebuild(device):
