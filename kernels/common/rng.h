@@ -21,6 +21,23 @@ inline uint4 clr_pcg4d(uint4 v)
     return v;
 }
 
+/* clr_pcg4d of eight keys (x_j, y_j, z_j, w_j), j = 0..7, in structure-of-arrays form:
+ * the same integer operations, so the same bits, eight hashes per vector instruction
+ * (clr_pcg4d on one uint4 mixes across its lanes and runs one hash at a time). In
+ * place; a caller that reads only some components lets the compiler drop the rest. */
+inline void clr_pcg4d8(uint8* x, uint8* y, uint8* z, uint8* w)
+{
+    uint8 a = *x * 1664525u + 1013904223u, b = *y * 1664525u + 1013904223u;
+    uint8 c = *z * 1664525u + 1013904223u, d = *w * 1664525u + 1013904223u;
+    a += b * d; b += c * a; c += a * b; d += b * c;
+    a ^= a >> 16u; b ^= b >> 16u; c ^= c >> 16u; d ^= d >> 16u;
+    a += b * d; b += c * a; c += a * b; d += b * c;
+    *x = a;
+    *y = b;
+    *z = c;
+    *w = d;
+}
+
 /* pixel: linear pixel index (or any per-item index); pass: CLR_PASS_* (may be
  * combined with a sub-index, e.g. the sample index, via rng_init_sub). */
 inline Rng rng_init(uint seed, uint pixel, uint frame, uint pass)

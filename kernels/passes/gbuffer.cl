@@ -18,36 +18,19 @@
  * its 3x3 neighbours (branch-free over the nine). (Centre filter: the nearest sample is
  * the pixel containing `prev`, reached by the continuous prev - centre.) No neighbour
  * inside the image: prev - centre, which temporal.cl rejects. */
-/* clr_pcg4d's x and y lanes for the eight keys (k_j, 0, c, seed), j = 0..7, in
- * structure-of-arrays form: the same integer operations, eight hashes per vector
- * instruction (clr_pcg4d on one uint4 mixes across its lanes, so it runs one hash at a
- * time). The last rounds of z and w are not needed for x and y and are left out. */
-inline void pcg4d_xy8(uint8 k, uint c, uint seed, uint8* hx, uint8* hy)
-{
-    uint8 x = k * 1664525u + 1013904223u;
-    uint8 y = (uint8)(0u * 1664525u + 1013904223u);
-    uint8 z = (uint8)(c * 1664525u + 1013904223u);
-    uint8 w = (uint8)(seed * 1664525u + 1013904223u);
-    x += y * w; y += z * x; z += x * y; w += y * z;
-    x ^= x >> 16u; y ^= y >> 16u; z ^= z >> 16u; w ^= w >> 16u;
-    x += y * w; y += z * x;
-    *hx = x;
-    *hy = y;
-}
-
 inline float2 history_motion(__global const FrameParams* params, float2 prev, uint w, uint h, float cx, float cy)
 {
     int bx = (int)floor(prev.x), by = (int)floor(prev.y);
     uint seed = params->seed, shared = params->test_flags & CLR_TEST_SHARED_JITTER;
     float2 halton = params->prev_jitter;
-    /* the nine pixels' pixel_offset hashes first, eight of them in one pcg4d_xy8 (the
+    /* the nine pixels' pixel_offset hashes first, eight of them in one clr_pcg4d8 (the
      * nine one at a time were half of this pass's time); a key outside the image is
      * hashed too and not used */
     uint key[9], hx[9], hy[9];
     for (int j = 0; j < 9; ++j)
         key[j] = shared ? 0u : (uint)(by + j / 3 - 1) * w + (uint)(bx + j % 3 - 1);
-    uint8 vx, vy;
-    pcg4d_xy8(vload8(0, key), CLR_PASS_PIXEL | (1u << 4), seed, &vx, &vy);
+    uint8 vx = vload8(0, key), vy = (uint8)(0u), vz = (uint8)(CLR_PASS_PIXEL | (1u << 4)), vw = (uint8)(seed);
+    clr_pcg4d8(&vx, &vy, &vz, &vw); /* pixel_offset's keys; only x and y are read */
     vstore8(vx, 0, hx);
     vstore8(vy, 0, hy);
     uint4 k8 = clr_pcg4d((uint4)(key[8], 0u, CLR_PASS_PIXEL | (1u << 4), seed));

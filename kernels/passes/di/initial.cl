@@ -94,13 +94,9 @@ inline void initial_light_lanes(ShadingPoint sp, Rng rng, uint count, __global c
     int ok[8], two_sided[8];
     /* the eight rng_next4 draws: clr_pcg4d of the keys (x, y, z, w + 1 + j), as eight
      * lanes of one structure-of-arrays hash (integer operations: the same bits) */
-    uint8 hx = (uint8)(rng.key.x) * 1664525u + 1013904223u;
-    uint8 hy = (uint8)(rng.key.y) * 1664525u + 1013904223u;
-    uint8 hz = (uint8)(rng.key.z) * 1664525u + 1013904223u;
-    uint8 hw = ((uint8)(rng.key.w) + (uint8)(1u, 2u, 3u, 4u, 5u, 6u, 7u, 8u)) * 1664525u + 1013904223u;
-    hx += hy * hw; hy += hz * hx; hz += hx * hy; hw += hy * hz;
-    hx ^= hx >> 16u; hy ^= hy >> 16u; hz ^= hz >> 16u; hw ^= hw >> 16u;
-    hx += hy * hw; hy += hz * hx; hz += hx * hy; hw += hy * hz;
+    uint8 hx = (uint8)(rng.key.x), hy = (uint8)(rng.key.y), hz = (uint8)(rng.key.z);
+    uint8 hw = (uint8)(rng.key.w) + (uint8)(1u, 2u, 3u, 4u, 5u, 6u, 7u, 8u);
+    clr_pcg4d8(&hx, &hy, &hz, &hw);
     float ux8[8], uy8[8], uz8[8], uw8[8];
     vstore8(convert_float8(hx >> 8u) * (1.0f / 16777216.0f), 0, ux8);
     vstore8(convert_float8(hy >> 8u) * (1.0f / 16777216.0f), 0, uy8);
