@@ -77,6 +77,24 @@ inline int neighbor_next(NeighborSpiral* s, uint i, uint* q)
     return 1;
 }
 
+/* Prefetch hints for every neighbour of spiral S (walked on a copy): its Surface
+ * SURFACES[q] and its record RECORDS[q] (a Reservoir or PathReservoir array). The DI
+ * and PT spatial passes issue them a work item ahead, for the next pixel's spiral:
+ * PoCL runs a work-group's items in order on one core, so an item's own prefetches
+ * come too late to hide its misses. Hints only: no value changes. Needs
+ * CLR_PREFETCH_LINES (restir/di/reservoir.h) where it is used. */
+#define CLR_PREFETCH_NEIGHBORS(S, SURFACES, RECORDS)                                                                \
+    {                                                                                                              \
+        NeighborSpiral pn_ = (S);                                                                                  \
+        for (uint i_ = 0; i_ < pn_.k; ++i_) {                                                                      \
+            uint q_;                                                                                               \
+            if (!neighbor_next(&pn_, i_, &q_))                                                                     \
+                continue;                                                                                          \
+            CLR_PREFETCH_LINES((SURFACES) + q_, sizeof(*(SURFACES)));                                              \
+            CLR_PREFETCH_LINES((RECORDS) + q_, sizeof(*(RECORDS)));                                                \
+        }                                                                                                          \
+    }
+
 /* The previous frame's pixel *prev that holds pixel `pixel`'s history: the one whose
  * square contains the pixel centre moved by the G-buffer's motion vector
  * (Surface.motion); false if the motion is not finite or leads off the image. A

@@ -47,13 +47,7 @@ inline void spatial_item(__global const Bvh8Node* nodes, __global const Triangle
                                 sample + spatial->round * params->samples_per_pixel);
         NeighborSpiral nn = neighbor_spiral_lookahead(pixel + 1u, w, h, spatial->neighbors, spatial->radius,
                                                    rng_next(&nrng));
-        for (uint i = 0; i < nn.k; ++i) {
-            uint q;
-            if (!neighbor_next(&nn, i, &q))
-                continue;
-            CLR_PREFETCH_LINES(surfaces + q, sizeof(Surface));
-            CLR_PREFETCH_LINES(reservoirs + sample * pixels + q, sizeof(Reservoir));
-        }
+        CLR_PREFETCH_NEIGHBORS(nn, surfaces, reservoirs + sample * pixels);
     }
     uint nsurf[CLR_MAX_NEIGHBORS], nres[CLR_MAX_NEIGHBORS];
     /* The neighbours' pixels first, each one's Surface and Reservoir prefetched, then

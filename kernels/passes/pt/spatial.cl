@@ -41,13 +41,7 @@ inline void pt_spatial_item(PT_SCENE_PARAMS, __global const Surface* surfaces,
         Rng nrng = rng_init_sub(params->seed, pixel + 1u, params->frame, CLR_PASS_PT_RESAMPLE, 1u);
         NeighborSpiral nn = neighbor_spiral_lookahead(pixel + 1u, w, h, spatial->neighbors, spatial->radius,
                                                       rng_next(&nrng));
-        for (uint i = 0; i < nn.k; ++i) {
-            uint q;
-            if (!neighbor_next(&nn, i, &q))
-                continue;
-            CLR_PREFETCH_LINES(surfaces + q, sizeof(Surface));
-            CLR_PREFETCH_LINES(reservoirs + q, sizeof(PathReservoir));
-        }
+        CLR_PREFETCH_NEIGHBORS(nn, surfaces, reservoirs);
     }
     /* The neighbours' pixels first, each one's Surface and PathReservoir lines
      * prefetched, then the similarity test on them in the same order: the neighbours
