@@ -31,6 +31,14 @@ _TYPES = {
 }
 
 
+def _comment(text: str, where: str) -> str:
+    """A doc string as the body of a C block comment: "/*" inside one makes every
+    driver warn on every build, and "*/" would end it early."""
+    if "/*" in text or "*/" in text:
+        raise ValueError(f"layout doc of {where} contains a C comment delimiter: {text!r}")
+    return text
+
+
 @dataclass(frozen=True)
 class Field:
     name: str
@@ -72,10 +80,10 @@ class Struct:
         return np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": off})
 
     def c_declaration(self) -> str:
-        lines = [f"/* {self.doc} */", "typedef struct {"]
+        lines = [f"/* {_comment(self.doc, self.name)} */", "typedef struct {"]
         for f in self.fields:
             arr = f"[{f.count}]" if f.count > 1 else ""
-            lines.append(f"    {f.ctype} {f.name}{arr}; /* {f.doc} */")
+            lines.append(f"    {f.ctype} {f.name}{arr}; /* {_comment(f.doc, f'{self.name}.{f.name}')} */")
         lines.append(f"}} {self.name};")
         return "\n".join(lines)
 
@@ -277,7 +285,7 @@ PATH_RESERVOIR = _s(
 
 PT_PARAMS = _s(
     "PtParams",
-    "What only the ReSTIR PT passes read (kernel argument `pt_params`; passes/pt/*.cl): the "
+    "What only the ReSTIR PT passes read (kernel argument `pt_params`; the .cl files in passes/pt): the "
     "frame (image, cameras, seed, lights) is in FrameParams (`params`), temporal and spatial "
     "reuse's knobs in TemporalParams and SpatialParams, as for DI.",
     ("max_depth", "uint", "longest path, vertices after the camera (Mitsuba: 1 emitters seen, 2 direct, 3 one "

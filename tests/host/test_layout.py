@@ -45,6 +45,24 @@ def test_layout_rejects_misaligned_struct():
         raise AssertionError("a float4 at offset 4 must be rejected")
 
 
+def test_layout_docs_never_nest_c_comments():
+    """Every struct and field doc becomes a C block comment in clr_layout.h: a "/*" inside
+    one made every build of every program warn ("'/*' within block comment"), and a "*/"
+    would end the comment and break the build."""
+    import pytest
+
+    header = layout.c_header()
+    for line in header.splitlines():  # a second opener on a line is inside a comment
+        assert line.count("/*") <= 1, f"nested comment opener in clr_layout.h: {line!r}"
+    for text in ("see passes/pt/*.cl", "ends early */ here"):  # control: both are refused
+        bad = layout.Struct("Bad", text, (layout.Field("a", "float", ""),))
+        with pytest.raises(ValueError, match="Bad"):
+            bad.c_declaration()
+        bad = layout.Struct("Bad", "", (layout.Field("a", "float", text),))
+        with pytest.raises(ValueError, match="Bad.a"):
+            bad.c_declaration()
+
+
 def test_reservoir_is_at_most_32_bytes():
     assert layout.RESERVOIR.dtype.itemsize <= 32
     assert all(layout.RESERVOIR.dtype.fields[n][0].base == np.float32 or n in ("light", "flags")
