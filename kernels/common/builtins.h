@@ -1,6 +1,7 @@
 /* Inline definitions of the small OpenCL builtins the passes call most (dot,
  * normalize, length, sqrt, rsqrt, fmax, fmin, clamp, fabs, isnan, isinf, floor,
- * rint, vload3, integer min and max), put in place of the builtins by the macros at the end.
+ * rint, vload3, integer min and max), put in place of the builtins by the macros at the end;
+ * and CLR_PREFETCH_LINES, a cache-line prefetch hint (at the very end).
  *
  * Why: the pip wheel's PoCL 3.0 (LLVM 14), which users without root get, calls
  * every builtin as an out-of-line kernel-library function, even dot(); its
@@ -162,5 +163,23 @@ CLR_OVL float3 clr_vload3(size_t i, __global const float* p) { return (float3)(p
 #define max(a, b) clr_max(a, b)
 
 #endif /* __clang__ */
+
+/* CLR_PREFETCH_LINES(P, BYTES): prefetch the cache lines of the BYTES bytes at global
+ * pointer P (a hint: no effect on any value). PoCL's prefetch() builtin is a no-op;
+ * clang's __builtin_prefetch emits prefetcht0. Oclgrind has no llvm.prefetch. */
+#if defined(__has_builtin) && !defined(CLR_OCLGRIND)
+#if __has_builtin(__builtin_prefetch)
+#define CLR_PREFETCH_LINES(P, BYTES)                                                                                   \
+    {                                                                                                                  \
+        __global const char* pf_ = (__global const char*)(P);                                                          \
+        __builtin_prefetch(pf_);                                                                                       \
+        if (((ulong)pf_ & 63u) + (BYTES) > 64u)                                                                        \
+            __builtin_prefetch(pf_ + (BYTES) - 1);                                                                     \
+    }
+#endif
+#endif
+#ifndef CLR_PREFETCH_LINES
+#define CLR_PREFETCH_LINES(P, BYTES) {}
+#endif
 
 #endif

@@ -11,6 +11,7 @@
 #ifndef CLR_RESTIR_NEIGHBORS_H
 #define CLR_RESTIR_NEIGHBORS_H
 
+#include "common/builtins.h"
 #include "common/math.h"
 
 typedef struct {
@@ -81,8 +82,8 @@ inline int neighbor_next(NeighborSpiral* s, uint i, uint* q)
  * SURFACES[q] and its record RECORDS[q] (a Reservoir or PathReservoir array). The DI
  * and PT spatial passes issue them a work item ahead, for the next pixel's spiral:
  * PoCL runs a work-group's items in order on one core, so an item's own prefetches
- * come too late to hide its misses. Hints only: no value changes. Needs
- * CLR_PREFETCH_LINES (restir/di/reservoir.h) where it is used. */
+ * come too late to hide its misses. Hints only: no value changes. CLR_PREFETCH_LINES
+ * is common/builtins.h's. */
 #define CLR_PREFETCH_NEIGHBORS(S, SURFACES, RECORDS)                                                                \
     {                                                                                                              \
         NeighborSpiral pn_ = (S);                                                                                  \

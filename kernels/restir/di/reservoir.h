@@ -9,24 +9,6 @@
 #include "clr_layout.h"
 #include "common/math.h"
 
-/* CLR_PREFETCH_LINES(P, BYTES): prefetch the cache lines of the BYTES bytes at global
- * pointer P (a hint: no effect on any value). PoCL's prefetch() builtin is a no-op;
- * clang's __builtin_prefetch emits prefetcht0. Oclgrind has no llvm.prefetch. */
-#if defined(__has_builtin) && !defined(CLR_OCLGRIND)
-#if __has_builtin(__builtin_prefetch)
-#define CLR_PREFETCH_LINES(P, BYTES)                                                                                   \
-    {                                                                                                                  \
-        __global const char* pf_ = (__global const char*)(P);                                                          \
-        __builtin_prefetch(pf_);                                                                                       \
-        if (((ulong)pf_ & 63u) + (BYTES) > 64u)                                                                        \
-            __builtin_prefetch(pf_ + (BYTES) - 1);                                                                     \
-    }
-#endif
-#endif
-#ifndef CLR_PREFETCH_LINES
-#define CLR_PREFETCH_LINES(P, BYTES) {}
-#endif
-
 /* Passes that run once per reservoir sample: work item = sample * pixels + pixel
  * (the R samples of a pixel are R planes of the reservoir buffers). */
 typedef struct {
