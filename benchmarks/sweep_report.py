@@ -15,7 +15,9 @@ Usage: python benchmarks/sweep_report.py [--resolution 128] [--frames 8] [--seed
                             out/speed-accuracy/<scene>/results.csv of an earlier run
        [--large-scene lamp-hall] [--large-resolution 512] [--large-reference-spp 512]
        [--no-large] [--scenes SCENE ...]   (a subset: printed, the doc is left alone)
-       [--equal-time-only]   only the EQUAL-TIME block (scenes with a target, MANY_GRID)
+       [--equal-time-only]   only the EQUAL-TIME block: the scenes with a target, each
+                             with its scene file's knobs as the defaults and EQ_GRID
+                             varied over them
        [--pt-only] [--pt-depth 3] [--pt-reference-spp 4096] [--pt-frames 8,32]
        [--pt-filters box,centre]
                              only the PT-EQUAL-TIME block: ReSTIR PT (``--integrator pt``, the
@@ -55,6 +57,10 @@ TARGETS = {"city-lights": 1.5}
 # matter there (constant MIS, biased where supports differ, never won a ratio above).
 MANY_GRID = {"initial_light_candidates": [4, 8, 32], "spatial_neighbors": [0, 4], "mutations": [0, 1],
              "mis": ["pairwise"]}
+# --equal-time-only sweeps each scene over its own scene file's knobs (what `clrestir
+# render NAME` renders: light sampler, candidate visibility, spatial rounds, ...), the
+# knobs below varied around them; the defaults row is the scene file's knobs unchanged.
+EQ_GRID = {"initial_light_candidates": [4, 8, 32], "spatial_neighbors": [4, 16], "mutations": [0, 1]}
 SCENE_GRIDS = {"lamp-hall": MANY_GRID, "city-block": MANY_GRID}
 # On the scenes with a target, also the one visibility knob there is: a shadow ray on
 # the initial pick (``visibility_reuse``), which is biased (the reuse weights ignore
@@ -91,7 +97,7 @@ def results_markdown(name: str, rows: list[dict]) -> str:
         if r["pareto"]:
             lines.append(
                 f"| {r['config']} | {r['initial_light_candidates']} | {r['spatial_neighbors']} | {r['mutations']} | "
-                f"{r['mis']} | {r['ms_per_frame']:.1f} | {r['relmse']:.4g} | {r['relmse_denoised']:.4g} | "
+                f"{r.get('mis', 'scene')} | {r['ms_per_frame']:.1f} | {r['relmse']:.4g} | {r['relmse_denoised']:.4g} | "
                 f"{r['flip']:.3f} | {r.get('corr', float('nan')):.3f} | {r['spp_equal']:.1f} | {r['error_ratio']:.2f} |")
     best = max(rows, key=lambda r: r["efficiency"])
     ratios = sorted(r["error_ratio"] for r in rows)
@@ -252,11 +258,24 @@ def light_sampler_diagnostics(renderer, pixels: int = 512, samples: int = 256, s
             "ris_black_8": ris_black(8), "ris_black_32": ris_black(32)}
 
 
+def sweep_base(args) -> RenderSettings | None:
+    """The settings under the grid: the scene file's knobs (None: run_sweep's default)
+    with --equal-time-only, else RenderSettings() (the RESULTS block's sweep)."""
+    return None if args.equal_time_only else RenderSettings()
+
+
+def scene_knobs(name: str) -> dict:
+    """The scene file's [render] knobs, less resolution and frames (sweep arguments)."""
+    scene = sweep.load_sweep_scene(name)
+    return {k: v for k, v in (scene.render_settings or {}).items() if k not in ("resolution", "frames")}
+
+
 def default_row(name: str, args, res: int, reference_spp: int) -> dict:
-    """The default knobs (RenderSettings()) as one sweep configuration, same scoring."""
-    out = Path(args.out) / f"{name}-defaults-{res}"
+    """The default knobs (the scene file's with --equal-time-only, else RenderSettings())
+    as one sweep configuration, same scoring."""
+    out = Path(args.out) / (f"{name}-defaults-{res}" + ("-scene" if args.equal_time_only else ""))
     return sweep.run_sweep(name, {}, frames=args.frames, seeds=args.seeds, resolution=(res, res), out_dir=out,
-                           base=RenderSettings(), reference_spp=reference_spp, workers=args.workers)[0]
+                           base=sweep_base(args), reference_spp=reference_spp, workers=args.workers)[0]
 
 
 def best_config(rows: list[dict]) -> dict:
@@ -287,8 +306,17 @@ def equal_time_markdown(summary: list[dict], large: dict | None, args) -> str:
                      f"{d['ms_per_frame']:.1f} | {d['error_ratio']:.2f} | {b['config']} ({b['label']}) | "
                      f"{b['ms_per_frame']:.1f} | {b['error_ratio']:.2f} | {verdict} |")
     grids = {json.dumps(s["grid"]): s["name"] for s in summary if s.get("grid")}
-    lines += ["", "Defaults: `RenderSettings()` (N_L = 8, 1 BSDF candidate, temporal, 4 spatial neighbours, "
-              "pairwise MIS, 1 mutation). Best: the configuration of the scene's grid with the highest ratio "
+    if args.equal_time_only:
+        defaults = ("Defaults: each scene file's knobs over `RenderSettings()`, what `clrestir render NAME` "
+                    "renders (" + "; ".join(f"{s['name']}: " + (", ".join(f"{k} = {v}" for k, v in
+                                                                    scene_knobs(s["name"]).items()) or "none")
+                                             for s in summary if s["defaults"] is not None) + "); the grid varies "
+                    "the knobs it names over them, the independent estimator and the reference use the scene's "
+                    "light sampler.")
+    else:
+        defaults = ("Defaults: `RenderSettings()` (N_L = 8, 1 BSDF candidate, temporal, 4 spatial neighbours, "
+                    "pairwise MIS, 1 mutation).")
+    lines += ["", defaults + " Best: the configuration of the scene's grid with the highest ratio "
               "(grids: " + "; ".join(f"{', '.join(x['name'] for x in summary if json.dumps(x.get('grid')) == g)}: "
                                     f"{len(list(itertools.product(*json.loads(g).values())))} configurations of "
                                     + ", ".join(f"{k} = {'/'.join(map(str, v))}" for k, v in json.loads(g).items())
@@ -400,7 +428,8 @@ def main(argv=None):
     ap.add_argument("--scenes", nargs="+", choices=SCENES, default=list(SCENES),
                     help="a subset, to try the script: printed only, the doc is not rewritten")
     ap.add_argument("--equal-time-only", action="store_true",
-                    help="only the EQUAL-TIME block: the scenes with a target swept with MANY_GRID, the "
+                    help="only the EQUAL-TIME block: the scenes with a target swept with EQ_GRID over their "
+                         "scene files' knobs, the "
                          "diagnostics of every scene; the RESULTS block is left as it is")
     ap.add_argument("--pt-only", action="store_true",
                     help="only the PT-EQUAL-TIME block: ReSTIR PT on PT_SCENES against the path reference")
@@ -427,11 +456,11 @@ def main(argv=None):
                                 "diagnostics": diag, "visibility": None, "grid": None})
                 print(f"{name}: load {timing['load_s']:.2f} s, BVH {timing['bvh_s']:.2f} s; diagnostics {diag}")
                 continue
-            grid = MANY_GRID
-            out = Path(args.out) / f"{name}-equal-time"
+            grid = EQ_GRID
+            out = Path(args.out) / f"{name}-equal-time-scene"
         if args.only is None or name in args.only:
             rows = sweep.run_sweep(name, grid, frames=args.frames, seeds=args.seeds,
-                                   resolution=(args.resolution, args.resolution), out_dir=out, base=RenderSettings(),
+                                   resolution=(args.resolution, args.resolution), out_dir=out, base=sweep_base(args),
                                    reference_spp=args.reference_spp, workers=args.workers)
             if not args.equal_time_only:
                 for kind in ("pareto", "stages"):
@@ -450,7 +479,10 @@ def main(argv=None):
               f"diagnostics {diag}")
         blocks.append(results_markdown(name, rows))
         vis = None
-        if target is not None:
+        # the biased visibility_reuse grid over RenderSettings(); --equal-time-only's base is
+        # the scene files', which are visibility-aware and unbiased (and one of them would
+        # contradict visibility_reuse's), so it is left out there
+        if target is not None and not args.equal_time_only:
             vis = best_config(sweep.run_sweep(name, VISIBILITY_GRID, frames=args.frames, seeds=args.seeds,
                                               resolution=(args.resolution, args.resolution),
                                               out_dir=Path(args.out) / f"{name}-visibility", base=RenderSettings(),
@@ -467,8 +499,9 @@ def main(argv=None):
         rows = [("defaults", default_row(name, args, res, args.large_reference_spp))]
         rows.append((f"best at {args.resolution}x{args.resolution}: {best['label']}",
                      sweep.run_sweep(name, {k: [v] for k, v in knobs_of(best).items()}, frames=args.frames,
-                                     seeds=args.seeds, resolution=(res, res), out_dir=Path(args.out) / f"{name}-best-{res}",
-                                     base=RenderSettings(), reference_spp=args.large_reference_spp,
+                                     seeds=args.seeds, resolution=(res, res),
+                                     out_dir=Path(args.out) / (f"{name}-best-{res}" + ("-scene" if args.equal_time_only else "")),
+                                     base=sweep_base(args), reference_spp=args.large_reference_spp,
                                      workers=args.workers)[0]))
         large = {"name": name, "res": res, "reference_spp": args.large_reference_spp, "rows": rows}
         for label, r in rows:
