@@ -160,7 +160,7 @@ def scene_timings(name: str, resolution: int) -> dict:
     load_s = time.perf_counter() - t0
     r = Renderer(scene, RenderSettings(resolution=(resolution, resolution), frames=1))
     return {"triangles": scene.triangle_count, "emitters": r.data.light_count, "load_s": load_s,
-            "bvh_s": r.data.bvh_build_s, "upload_s": r.upload_s, "renderer": r}
+            "bvh_s": r.data.bvh_build_s, "upload_s": r.upload_s, "renderer": r, "knobs": scene_knobs(scene)}
 
 
 def light_sampler_diagnostics(renderer, pixels: int = 512, samples: int = 256, seed: int = 1) -> dict:
@@ -264,16 +264,22 @@ def sweep_base(args) -> RenderSettings | None:
     return None if args.equal_time_only else RenderSettings()
 
 
-def scene_knobs(name: str) -> dict:
-    """The scene file's [render] knobs, less resolution and frames (sweep arguments)."""
-    scene = sweep.load_sweep_scene(name)
+def scene_knobs(scene) -> dict:
+    """A loaded scene's [render] knobs from its scene file, less resolution and frames
+    (sweep arguments): what `clrestir render NAME` sets over RenderSettings()."""
     return {k: v for k, v in (scene.render_settings or {}).items() if k not in ("resolution", "frames")}
+
+
+def equal_time_out(args, stem: str) -> Path:
+    """The output folder of a sweep that ``sweep_base`` feeds: --equal-time-only's runs
+    (over the scene files' knobs) never reuse the RenderSettings() runs' folders."""
+    return Path(args.out) / (stem + ("-scene" if args.equal_time_only else ""))
 
 
 def default_row(name: str, args, res: int, reference_spp: int) -> dict:
     """The default knobs (the scene file's with --equal-time-only, else RenderSettings())
     as one sweep configuration, same scoring."""
-    out = Path(args.out) / (f"{name}-defaults-{res}" + ("-scene" if args.equal_time_only else ""))
+    out = equal_time_out(args, f"{name}-defaults-{res}")
     return sweep.run_sweep(name, {}, frames=args.frames, seeds=args.seeds, resolution=(res, res), out_dir=out,
                            base=sweep_base(args), reference_spp=reference_spp, workers=args.workers)[0]
 
@@ -308,8 +314,8 @@ def equal_time_markdown(summary: list[dict], large: dict | None, args) -> str:
     grids = {json.dumps(s["grid"]): s["name"] for s in summary if s.get("grid")}
     if args.equal_time_only:
         defaults = ("Defaults: each scene file's knobs over `RenderSettings()`, what `clrestir render NAME` "
-                    "renders (" + "; ".join(f"{s['name']}: " + (", ".join(f"{k} = {v}" for k, v in
-                                                                    scene_knobs(s["name"]).items()) or "none")
+                    "renders (" + "; ".join(f"{s['name']}: " + (", ".join(f"{k} = {v}" for k, v in s["knobs"].items())
+                                                          or "none")
                                              for s in summary if s["defaults"] is not None) + "); the grid varies "
                     "the knobs it names over them, the independent estimator and the reference use the scene's "
                     "light sampler.")
@@ -389,8 +395,7 @@ def pt_main(args, argv) -> None:
     for name in PT_SCENES:
         # the knobs a user of `clrestir render NAME --integrator pt` gets (the scene file's
         # [render] table, e.g. door-ajar's spatial radius), the depth given here
-        scene = sweep.load_sweep_scene(name)
-        knobs = {k: v for k, v in (scene.render_settings or {}).items() if k not in ("resolution", "frames")}
+        knobs = scene_knobs(sweep.load_sweep_scene(name))
         for filt in args.pt_filters.split(","):
             for frames in (int(f) for f in args.pt_frames.split(",")):
                 out = Path(args.out) / f"{name}-pt-depth{args.pt_depth}-{filt}-{frames}f"
@@ -500,7 +505,7 @@ def main(argv=None):
         rows.append((f"best at {args.resolution}x{args.resolution}: {best['label']}",
                      sweep.run_sweep(name, {k: [v] for k, v in knobs_of(best).items()}, frames=args.frames,
                                      seeds=args.seeds, resolution=(res, res),
-                                     out_dir=Path(args.out) / (f"{name}-best-{res}" + ("-scene" if args.equal_time_only else "")),
+                                     out_dir=equal_time_out(args, f"{name}-best-{res}"),
                                      base=sweep_base(args), reference_spp=args.large_reference_spp,
                                      workers=args.workers)[0]))
         large = {"name": name, "res": res, "reference_spp": args.large_reference_spp, "rows": rows}
