@@ -2,6 +2,7 @@
 
 import numpy as np
 import pyopencl as cl
+import pytest
 
 from clrestir import layout, program
 
@@ -49,8 +50,6 @@ def test_layout_docs_never_nest_c_comments():
     """Every struct and field doc becomes a C block comment in clr_layout.h: a "/*" inside
     one made every build of every program warn ("'/*' within block comment"), and a "*/"
     would end the comment and break the build."""
-    import pytest
-
     header = layout.c_header()
     for line in header.splitlines():  # a second opener on a line is inside a comment
         assert line.count("/*") <= 1, f"nested comment opener in clr_layout.h: {line!r}"
