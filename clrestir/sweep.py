@@ -336,8 +336,8 @@ def get_renderer(scene_arg, resolution, device_spec=None, pixel_filter: str = "b
     integrator estimates (an object with ``reference(spp, seed, frame, batch,
     on_batch)``): the Renderer's own reference estimator for ``di``, the path reference
     (``clrestir.integrators.path.PathReference`` on the Renderer's scene buffers) at the
-    same depth for ``pt``. ``info["ms_per_spp"]`` is its wall time per sample per pixel,
-    measured here after warm-up.
+    same depth for ``pt``. Its wall time per sample is measured by ``run_task``, under
+    each task's settings.
     """
     from .pipeline import Renderer
 
@@ -364,7 +364,7 @@ def get_renderer(scene_arg, resolution, device_spec=None, pixel_filter: str = "b
         r.render(2)
         independent = r
     independent.reference(4, seed=INDEPENDENT_SEED - 1)
-    info = {"ms_per_spp": measure_ms_per_spp(independent), "independent": independent}
+    info = {"independent": independent}
     _RENDERERS[key] = (r, info)
     return r, info
 
@@ -475,8 +475,8 @@ def run_task(scene_arg, resolution, settings_dict: dict, frames: int, device_spe
     steady-state frames (frame 0 has no temporal input and is left out when frames > 1),
     device anomaly counts, and an independent-sampling estimate at the spp that fits
     the same wall time per frame (``get_renderer``'s independent estimator: DI's
-    reference estimator, timed once in this process, or for pt the path reference at
-    the same depth, timed again right after this task's frames).
+    reference estimator, or for pt the path reference at the same depth, timed right
+    after this task's frames under this task's settings, the ones it then renders with).
     """
     integrator, max_depth, indirect_only = path_knobs(settings_dict)
     r, info = get_renderer(scene_arg, resolution, device_spec, settings_dict.get("pixel_filter", "box"), integrator,
@@ -497,13 +497,13 @@ def run_task(scene_arg, resolution, settings_dict: dict, frames: int, device_spe
     # Equal time: spp_equal = wall / ms_per_spp may be fractional; render round(.)>=1
     # samples and let the caller rescale the error by n / spp_equal (an average of n
     # independent samples has variance proportional to 1/n).
-    ms_per_spp = info["ms_per_spp"]
-    if integrator == "pt":
-        # ReSTIR PT's baseline is timed right after this sequence's frames, so that both
-        # sides of the ratio see the same load of a shared machine: timed once per process
-        # (DI's way, kept for its published rows), two runs of door-ajar at 128^2 (same
-        # images, bit for bit) gave one configuration 0.70x and 1.92x (2026-12-17).
-        ms_per_spp = measure_ms_per_spp(info["independent"], spp=8)
+    # The baseline is timed here, not once per renderer: its cost depends on the task's
+    # settings (DI's reference samples with the task's light_sampler; bvh costs 1.5-1.6x
+    # power per spp on city-lights, lamp-hall and city-block at 128^2, 2026-12-18), and
+    # timing it right after the frames lets both sides of the ratio see the same load of
+    # a shared machine (two runs of PT door-ajar at 128^2, same images bit for bit, gave
+    # one configuration 0.70x and 1.92x when its baseline was timed once per process).
+    ms_per_spp = measure_ms_per_spp(info["independent"], spp=8)
     spp_equal = wall / ms_per_spp
     n = max(1, int(round(spp_equal)))
     indep, _ = info["independent"].reference(n, seed=INDEPENDENT_SEED + settings.seed, frame=frames - 1)

@@ -138,6 +138,30 @@ def test_sweep_more_candidates_lower_relmse(tmp_path, oidn):
     assert sweep.pareto_mask(rows) == [r["pareto"] for r in rows]
 
 
+def test_sweep_times_the_baseline_with_the_task_settings(monkeypatch, tmp_path):
+    """The equal-time baseline is timed under the settings it is then rendered with.
+    DI's independent estimator samples with the task's light_sampler, and bvh costs
+    about 1.5x power per spp: a baseline timed once per renderer, under its power
+    warm-up settings, gave bvh tasks too many independent spp (the equal-time ratios of
+    docs/speed-accuracy.md before 2026-12-18). A stand-in timer reports each sampler's
+    own cost, so the spp the sweep grants are exact and machine-independent."""
+    cost = {"power": 1.0, "bvh": 3.0}  # ms per spp
+    seen = []
+
+    def timer(r, spp=16, repeats=3):
+        seen.append(r.settings.light_sampler)
+        return cost[r.settings.light_sampler]
+
+    monkeypatch.setattr(sweep, "measure_ms_per_spp", timer)
+    rows = sweep.run_sweep("cornell-many-lights", {"light_sampler": ["power", "bvh"]}, frames=2, seeds=1,
+                           resolution=(16, 16), base=NO_REUSE, reference_spp=16, cache_dir=tmp_path,
+                           progress=False)
+    assert sorted(set(seen)) == ["bvh", "power"], seen
+    for r in rows:
+        assert r["ms_per_spp"] == cost[r["light_sampler"]], r
+        assert np.isclose(r["spp_equal"], r["ms_per_frame"] / cost[r["light_sampler"]])
+
+
 def test_sweep_reference_cached_and_outputs(monkeypatch, tmp_path, oidn):
     calls = []
     real = sweep._compute_reference
