@@ -295,8 +295,9 @@ def knobs_of(row: dict) -> dict:
 def equal_time_markdown(summary: list[dict], large: dict | None, args) -> str:
     """The equal-time section: timings, ratios against the targets, diagnostics."""
     lines = [f"{args.resolution}x{args.resolution}, {args.frames} frames, {args.seeds} seeds, reference "
-             f"{args.reference_spp} spp; all ratios from this one run (the machine was shared with other "
-             "jobs: compare ratios, not milliseconds, across runs).", "",
+             f"{args.reference_spp} spp; all ratios from this one run, each configuration's independent "
+             "estimator timed right after its frames, under its settings (compare ratios, not "
+             "milliseconds, across runs).", "",
              "| scene | triangles | emitters | load [s] | BVH build [s] | defaults: ms/frame | defaults: x lower error "
              "| best config | best: ms/frame | best: x lower error | target |",
              "|" + "---|" * 11]
