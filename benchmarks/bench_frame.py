@@ -207,6 +207,9 @@ def bench_scene(name: str, path, resolution, frames: int, quality_spp: int = 0) 
         ref, ref_se = r.reference(quality_spp, frame=results[-1].frame)
         quality = {"relmse": metrics.relmse(results[-1].image, ref),
                    **metrics.black_pixel_report(results[-1].image, ref, ref_se)}
+        # and at the frame's own primary hits: what is left is reuse's, not coverage
+        hit_ref, hit_se = r.reference(quality_spp, frame=results[-1].frame, at_frame_hits=True)
+        quality["black_own_hits"] = metrics.black_pixel_fraction(results[-1].image, hit_ref, hit_se)
     return {"scene": name, "wall_ms": wall, "stages": stages, "embree_ms": emb, "rays": counts,
             "acceptance": results[-1].acceptance_rate, "quality": quality}
 
@@ -283,7 +286,9 @@ def main():
             q = b["quality"]
             print(f"  quality: last frame vs a {a.quality_spp}-spp reference: relMSE {q['relmse']:.4f}, "
                   f"black pixels {100 * q['black_fraction']:.2f} % of the lit ones, "
-                  f"{100 * q['blotch_fraction']:.2f} % in blotches (largest {q['largest_blotch']} px)")
+                  f"{100 * q['blotch_fraction']:.2f} % in blotches (largest {q['largest_blotch']} px); "
+                  f"against the reference at the frame's own primary hits {100 * q['black_own_hits']:.2f} % "
+                  "black (the rest is the box filter's coverage)")
 
     if not a.no_di:
         print(f"\nmemory: reservoir {layout.RESERVOIR.dtype.itemsize} bytes per pixel per sample (float32 fields); "

@@ -344,11 +344,15 @@ def render(scene, output, aov, every_frame, exposure, gbuffer_only, **kw):
 @click.option("--rr-depth", type=click.IntRange(min=0), default=0, show_default=True,
               help="path: Russian roulette from the vertex this many segments from the eye on (0: off, as a "
                    "reference should be)")
+@click.option("--at-frame-hits", is_flag=True,
+              help="direct: every sample at the primary hits that frame --frame of `clrestir render` (same "
+                   "scene options and --seed) traces, not over the pixel: what that frame's estimators "
+                   "estimate given its camera rays, to tell their black pixels from the box filter's coverage")
 @knob_option("max_depth")
 @knob_option("indirect_only")
 @knob_option("pixel_filter")
 @scene_options
-def reference(scene, spp, output, seed, frame, exposure, integrator, rr_depth, **kw):
+def reference(scene, spp, output, seed, frame, exposure, integrator, rr_depth, at_frame_hits, **kw):
     """Reference estimator: independent samples, no reuse (mean and stderr per pixel)."""
     from tqdm import tqdm
 
@@ -360,6 +364,8 @@ def reference(scene, spp, output, seed, frame, exposure, integrator, rr_depth, *
                                 ("--rr-depth", rr_depth or None)) if v is not None]
         if given:
             raise ClrestirError(f"{given[0]}: only with --integrator path")
+    elif at_frame_hits:
+        raise ClrestirError("--at-frame-hits: only with --integrator direct")
     path, sc, settings = load_scene_and_settings(scene, kw)
     exr, png = _output_paths(output, path, "-reference")
     if integrator == "path":
@@ -368,8 +374,10 @@ def reference(scene, spp, output, seed, frame, exposure, integrator, rr_depth, *
         r = PathReference(sc, settings)
         run = dict(rr_depth=rr_depth)
     else:
-        r = Renderer(sc, settings.replace(mutations=0))
-        run = {}
+        # --at-frame-hits: the render's --seed rotates its sub-pixel offsets, so the
+        # G-buffer is traced with that seed
+        r = Renderer(sc, settings.replace(mutations=0, **({"seed": seed} if at_frame_hits else {})))
+        run = {"at_frame_hits": at_frame_hits}
     _describe_device(r)
     bar = tqdm(total=spp, desc="spp", file=sys.stderr, disable=None)
     state = {"done": 0}
@@ -388,7 +396,7 @@ def reference(scene, spp, output, seed, frame, exposure, integrator, rr_depth, *
     if errs:
         click.echo(f"warning: device anomaly counters: {errs}", err=True)
     what = (f", path, max depth {settings.max_depth}{', indirect only' if settings.indirect_only else ''}"
-            if integrator == "path" else "")
+            if integrator == "path" else f", at frame {frame}'s primary hits" if at_frame_hits else "")
     click.echo(f"wrote {exr} and {png} ({spp} spp{what})", err=True)
 
 

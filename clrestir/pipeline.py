@@ -435,7 +435,7 @@ class Renderer(PassHost):
         }
 
     def reference(self, spp: int, seed: int = 0, frame: int = 0, batch: int = 64, on_batch=None,
-                  hide_emitters: bool = False):
+                  hide_emitters: bool = False, at_frame_hits: bool = False):
         """Reference estimator (no reuse): per-pixel mean and standard error (H, W, 3)
         of emitted + direct radiance over ``spp`` independent light+BSDF MIS samples,
         filtered by ``settings.pixel_filter``: ``box`` draws each sample's camera ray
@@ -443,8 +443,15 @@ class Renderer(PassHost):
         integral, and the standard error includes the variation over the pixel),
         ``centre`` uses the pixel centre's G-buffer hit for every sample.
         ``hide_emitters`` leaves out the emission seen directly (reflected light only,
-        like Mitsuba's ``hide_emitters``)."""
+        like Mitsuba's ``hide_emitters``). ``at_frame_hits``: every sample at the
+        primary hit that frame ``frame`` of a render with these settings traces (with
+        ``box``, that frame's sub-pixel offset): the mean estimates emitted + direct
+        radiance at that surface point, conditioned on the pixel's one camera ray, which
+        is what the lighting estimators of that frame estimate. Against it, a pixel
+        whose ray landed on the unlit side of an edge is not black; against the box
+        reference it is (coverage, which no reuse can fix). Same as without it for
+        ``centre``."""
         out = self._reference.estimate(spp, seed=seed, frame=frame, batch=batch, on_batch=on_batch,
-                                       hide_emitters=hide_emitters)
+                                       hide_emitters=hide_emitters, at_frame_hits=at_frame_hits)
         self.frame = 0  # the surfaces ring was overwritten: restart the sequence
         return out

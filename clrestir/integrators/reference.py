@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pyopencl as cl
 
-from .. import passes
+from .. import layout, passes
 from ..errors import ClrestirError
 
 MF = cl.mem_flags
@@ -20,7 +20,7 @@ class Reference:
         self.host = host
 
     def estimate(self, spp: int, seed: int = 0, frame: int = 0, batch: int = 64, on_batch=None,
-                 hide_emitters: bool = False):
+                 hide_emitters: bool = False, at_frame_hits: bool = False):
         """(mean, stderr), each (H, W, 3), over ``spp`` samples in launches of ``batch``
         (``Renderer.reference`` says what is estimated)."""
         if spp < 1:
@@ -28,10 +28,18 @@ class Reference:
         h = self.host
         h._write_params(frame)
         h._clear_errors()
-        if h.settings.pixel_filter == "centre":
-            h._gbuffer(h.surfaces[0])  # box: the kernel traces every sample's own primary ray
+        centre = h.settings.pixel_filter == "centre"
+        if centre or at_frame_hits:
+            # the G-buffer of `frame` as the renderer traces it (box: that frame's
+            # sub-pixel offsets); box without at_frame_hits: the kernel traces every
+            # sample's own primary ray instead
+            h._gbuffer(h.surfaces[0])
+        # the kernel reads the G-buffer when it is told the centre filter
+        use_gbuffer = {} if centre or not at_frame_hits else {"params.pixel_filter": layout.CONSTANTS[
+            "CLR_PIXEL_FILTER_CENTRE"]}
         return sample_batches(h, passes.REFERENCE, spp, seed, frame, batch, on_batch,
-                              lambda n: {"reference.spp": n, "reference.hide_emitters": int(hide_emitters)},
+                              lambda n: {"reference.spp": n, "reference.hide_emitters": int(hide_emitters),
+                                         **use_gbuffer},
                               surfaces=h.surfaces[0])
 
 

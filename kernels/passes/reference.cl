@@ -9,7 +9,10 @@
  * draws are the centre filter's), and E[L_j] = \int_pixel (Le + direct)(px, py) dpx dpy,
  * the box-filtered pixel integral of emitted + direct radiance (scene/camera.h): the
  * quantity every ReSTIR estimator here targets with the same filter (without Le when
- * reference->hide_emitters: reflected light only). Accumulates the sum and
+ * reference->hide_emitters: reflected light only). The host also runs the centre
+ * branch on a box-filtered frame's G-buffer (Renderer.reference(at_frame_hits=True)):
+ * then E[L_j] is emitted + direct radiance at that frame's own primary hit, what that
+ * frame's estimators estimate given its one camera ray. Accumulates the sum and
  * the sum of squares of L_j (for standard errors) over `spp` samples per launch;
  * the launch index (params->frame) keeps the streams of launches apart. */
 #include "clr_layout.h"
@@ -21,9 +24,9 @@
 #include "scene/surface.h"
 #include "restir/di/target.h"
 
-/* `surfaces`: the centre filter's G-buffer; with the box filter, each work item's
- * own entry is overwritten with each sample's primary hit (shading_point reads a
- * __global Surface). */
+/* `surfaces`: the G-buffer (centre filter, or a frame's hits); with the box
+ * filter, each work item's own entry is overwritten with each sample's primary hit
+ * (shading_point reads a __global Surface). */
 CLR_PASS_KERNEL void reference(__global const Bvh8Node* nodes, __global const Triangle4* blocks,
                         __global const Triangle* tris, __global const TriangleShading* shading,
                         __global const Material* materials CLR_TEXTURE_ARGS, __global const Light* lights,

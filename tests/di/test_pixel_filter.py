@@ -19,6 +19,7 @@ estimate (and the same test must accept like with like).
 
 import numpy as np
 import pytest
+import pyopencl as cl
 
 import toy_scenes
 from stat_tools import block_means, block_se, block_t_test, seed_block_stats, sidak
@@ -147,3 +148,34 @@ def test_box_jitter_is_uniform_over_the_pixel(device):
         assert uniform_p(np.clip(off, -0.5, 0.4999)) > sidak(ALPHA, 2), frame
     shared = np.tile(np.array(halton_point(5)) - 0.5, (w * h, 1))
     assert uniform_p(shared) < sidak(ALPHA, 2)
+
+
+def test_frame_hits_reference_sits_at_the_frames_primary_hits(device):
+    """``reference(at_frame_hits=True)`` samples at the primary hits the render traced
+    in that frame: its G-buffer is byte for byte the one the render's last frame used
+    (box filter: that frame's sub-pixel offsets). With the centre filter it is the
+    ordinary reference, bit for bit; with the box filter it is not (the box reference
+    traces a ray per sample), which is the negative control of the comparison."""
+    from clrestir import layout
+
+    frames = 3
+    base = RenderSettings(resolution=(RES, RES), mutations=0, spatial_neighbors=2, seed=4)
+    r = Renderer(subpixel_scene(), base, device)
+    r.render(frames)
+    rendered = layout.SURFACE.zeros(r.pixels)
+    cl.enqueue_copy(r.device.queue, rendered, r.surfaces[(frames - 1) % 2])
+    hit_ref, _ = r.reference(64, seed=9, frame=frames - 1, at_frame_hits=True)
+    used = layout.SURFACE.zeros(r.pixels)
+    cl.enqueue_copy(r.device.queue, used, r.surfaces[0])
+    assert rendered.tobytes() == used.tobytes()
+    other = layout.SURFACE.zeros(r.pixels)  # an earlier frame's offsets differ: the check can fail
+    r.reference(1, seed=9, frame=0, at_frame_hits=True)
+    cl.enqueue_copy(r.device.queue, other, r.surfaces[0])
+    assert rendered.tobytes() != other.tobytes()
+    box_ref, _ = r.reference(64, seed=9, frame=frames - 1)
+    assert not np.array_equal(hit_ref, box_ref)
+    r.set_settings(base.replace(pixel_filter="centre"))
+    a, a_se = r.reference(64, seed=9, frame=frames - 1, at_frame_hits=True)
+    b, b_se = r.reference(64, seed=9, frame=frames - 1)
+    assert np.array_equal(a, b) and np.array_equal(a_se, b_se)
+    assert not any(r.error_totals.values()), r.error_totals

@@ -18,6 +18,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from cli_tools import clrestir
@@ -196,6 +197,38 @@ def test_cli_ok_writes_both_files_and_prints_one_line(tmp_path):
     assert any(ln.startswith("device: ") for ln in p.stderr.splitlines()), p.stderr
     if log.is_file():  # the compiler said something: --verbose shows it too
         assert "== " in log.read_text() and "== " in p.stderr
+
+
+def test_cli_reference_at_frame_hits(tmp_path, device):
+    """`clrestir reference --at-frame-hits --frame F --seed S` is the host API's
+    reference at frame F's primary hits of a render with seed S (the seed rotates the
+    sub-pixel offsets); the same call with the render seed 0 is a different image (so
+    the comparison can fail). The path integrator refuses the option in one line."""
+    from clrestir.imageio import read_exr
+    from clrestir.pipeline import Renderer
+    from clrestir.scene import load_scene
+    from clrestir.scene.catalog import shipped_scenes
+    from clrestir.settings import RenderSettings
+
+    out = tmp_path / "hits.exr"
+    p = clrestir("reference", SCENE, "--spp", "16", "--resolution", "16x16", "--frame", "2", "--seed", "3",
+                 "--at-frame-hits", "-o", str(out))
+    assert p.returncode == 0, p.stderr
+    assert "at frame 2's primary hits" in p.stderr
+    ch = read_exr(out)
+    cli_mean = np.stack([ch["R"], ch["G"], ch["B"]], -1).astype(np.float64)
+    path = next(s.path for s in shipped_scenes() if s.name == SCENE)
+    api = {}
+    for render_seed in (3, 0):
+        r = Renderer(load_scene(path), RenderSettings(resolution=(16, 16), mutations=0, seed=render_seed), device)
+        api[render_seed], _ = r.reference(16, seed=3, frame=2, at_frame_hits=True)
+    scale = cli_mean.max()
+    assert np.abs(cli_mean - api[3]).max() <= 1e-4 * scale
+    assert np.abs(cli_mean - api[0]).max() > 1e-2 * scale
+    _one_line_error(clrestir("reference", SCENE, "--integrator", "path", "--at-frame-hits", "--spp", "2",
+                             "--resolution", "8x8", "-o", str(tmp_path / "p.exr")),
+                    "--at-frame-hits", "direct")
+    assert not (tmp_path / "p.exr").exists()
 
 
 def test_cli_ctrl_c_exit_130_no_partial_output(tmp_path):

@@ -117,3 +117,50 @@ def test_visibility_aware_defaults_meet_the_target(shadow_edge_black):
     n = shadow_edge_black["no-visibility"]
     lower = n.mean() - q * n.std(ddof=1) / np.sqrt(n.size)
     assert lower > 0.005, f"no visibility: mean {n.mean():.4f}, lower bound {lower:.4f}"
+
+
+# The same scene with the box filter. Against the box-filtered reference a pixel whose
+# one ray of the last frame landed on the unlit side of the shadow edge is black
+# whatever the reuse does (coverage); against the reference at that frame's own primary
+# hits (Renderer.reference(at_frame_hits=True), the quantity the frame's lighting
+# estimators estimate) it is not, while a sample that reuse lost still is.
+@pytest.fixture(scope="module")
+def shadow_edge_black_box(device):
+    import toy_scenes
+    from clrestir.pipeline import Renderer
+    from clrestir.settings import RenderSettings
+
+    base = RenderSettings(resolution=(48, 48), spatial_radius=8.0, pixel_filter="box")
+    r = Renderer(toy_scenes.shadow_edge_scene(), base, device)
+    box_ref, box_se = r.reference(2048, seed=5)
+    out = {}
+    for name, kn in (("defaults", {}), ("no-visibility", NO_VIS)):
+        own, box = [], []
+        for s in range(BP_SEEDS):
+            r.set_settings(base.replace(seed=s + 1, **kn))
+            img = r.render(8).image.copy()
+            hit_ref, hit_se = r.reference(1024, seed=5, frame=7, at_frame_hits=True)
+            own.append(metrics.black_pixel_fraction(img, hit_ref, hit_se))
+            box.append(metrics.black_pixel_fraction(img, box_ref, box_se))
+        out[name] = {"own hits": np.array(own), "box": np.array(box)}
+    return out
+
+
+def _bounds(v):
+    from scipy import stats
+
+    q = stats.t.isf(BP_ALPHA, v.size - 1) * v.std(ddof=1) / np.sqrt(v.size)
+    return v.mean() - q, v.mean() + q
+
+
+def test_box_filter_black_pixels_against_the_frames_own_hits(shadow_edge_black_box):
+    """One-sided (1 - BP_ALPHA) confidence bounds of the mean over seeds. The defaults
+    meet <= 0.5 % against the reference at the last frame's own hits (measured: 0.32 %,
+    upper bound 0.40 %); against the box
+    reference the same images miss it (coverage: the negative control that shows what
+    the own-hit reference removes), and visibility-free reuse misses it against the
+    own-hit reference too (it counts what reuse loses)."""
+    d, n = shadow_edge_black_box["defaults"], shadow_edge_black_box["no-visibility"]
+    assert _bounds(d["own hits"])[1] <= 0.005, d
+    assert _bounds(d["box"])[0] > 0.005, d
+    assert _bounds(n["own hits"])[0] > 0.005, n
