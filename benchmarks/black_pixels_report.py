@@ -18,6 +18,8 @@ Usage: python benchmarks/black_pixels_report.py [--scenes a,b] [--configs a,b]
        python benchmarks/black_pixels_report.py --filter-check cornell-many-lights
        python benchmarks/black_pixels_report.py --candidate-visibility [SCENES] [--scale 0.5]
            [--reference-spp 256]   (candidate_visibility off vs on, fixed references)
+       python benchmarks/black_pixels_report.py --sampler-and-reuse [SCENES]   (default: large at its
+           own size; light_sampler power/bvh x spatial neighbours and rounds, fixed bvh reference)
 (``--scale 0.5`` halves each side, for a quick look; the doc table is only written at
 scale 1 with the scenes' own frame counts.)
 """
@@ -75,15 +77,17 @@ def scene_and_settings(name: str):
     return sc, settings
 
 
-def reference(r: Renderer, name: str, spp: int, out: Path, frame: int):
+def reference(r: Renderer, name: str, spp: int, out: Path, frame: int, at_frame_hits: bool = False):
     """Per-pixel reference mean and standard error at the camera of ``frame`` (the
-    last frame's: most scenes have a camera path), cached by scene, size, frame, spp."""
+    last frame's: most scenes have a camera path), cached by scene, size, frame, spp;
+    ``at_frame_hits``: at the primary hits frame ``frame`` of ``r``'s render traces
+    (``Renderer.reference``; the render's seed is part of ``name`` for the cache)."""
     w, h = r.settings.resolution
-    f = out / f"{name}-{w}x{h}-frame{frame}-{spp}spp.npz"
+    f = out / f"{name}-{w}x{h}-frame{frame}-{spp}spp{'-frame-hits' if at_frame_hits else ''}.npz"
     if f.exists():
         d = np.load(f)
         return d["mean"], d["se"]
-    mean, se = r.reference(spp, seed=4321, frame=frame)
+    mean, se = r.reference(spp, seed=4321, frame=frame, at_frame_hits=at_frame_hits)
     out.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(f, mean=mean, se=se)
     return mean, se
@@ -145,18 +149,25 @@ def filter_check(names: list[str], spp: int, out: Path) -> str:
     """The default settings with the box and the centre pixel filter, each against the
     reference of its own filter: how many black pixels come from one jittered primary
     ray per frame (a pixel straddling a lit and an unlit surface shows either) rather
-    than from reuse."""
-    lines = ["| scene (resolution, frames) | pixel filter | black % | blotch % | largest blotch [px] |",
-             "|" + "---|" * 5]
+    than from reuse. The box rows are also scored against the reference at the last
+    frame's own primary hits (``Renderer.reference(at_frame_hits=True)``): the black
+    pixels left there are the lighting estimator's, with the image the user gets."""
+    lines = ["| scene (resolution, frames) | pixel filter | black % | black %, against the frame's own hits | "
+             "blotch % | largest blotch [px] |", "|" + "---|" * 6]
     for name in names:
         sc, base = scene_and_settings(name)
         for pf in ("box", "centre"):
             s = base.replace(seed=0, pixel_filter=pf)
             r = Renderer(sc, s)
             ref, se = reference(r, f"{name}-{pf}", spp, out, s.frames - 1)
-            rep = metrics.black_pixel_report(r.render().image, ref, se)
+            img = r.render().image.copy()
+            rep = metrics.black_pixel_report(img, ref, se)
+            own = "same (the centre's hits)"
+            if pf == "box":
+                hit_ref, hit_se = reference(r, f"{name}-{pf}-seed0", spp, out, s.frames - 1, at_frame_hits=True)
+                own = f"{100 * metrics.black_pixel_fraction(img, hit_ref, hit_se):.2f}"
             row = (f"| {name} ({s.resolution[0]}x{s.resolution[1]}, {s.frames}) | {pf} | "
-                   f"{100 * rep['black_fraction']:.2f} | {100 * rep['blotch_fraction']:.2f} | "
+                   f"{100 * rep['black_fraction']:.2f} | {own} | {100 * rep['blotch_fraction']:.2f} | "
                    f"{int(rep['largest_blotch'])} |")
             print(row, flush=True)
             lines.append(row)
@@ -208,6 +219,17 @@ RS_SCENES = "city-lights,lamp-hall,city-block"
 RS_CONFIGS = tuple((f"{sn} neighbours, {k} round{'s' if k > 1 else ''}", dict(spatial_neighbors=sn, spatial_rounds=k))
                    for sn, k in ((4, 1), (16, 1), (16, 2)))
 
+#: the light sampler and spatial reuse together, on the ~1 M-triangle scene: the power
+#: sampler with 4 neighbours (its scene file's knobs before 2026-12-18), the light BVH,
+#: and more neighbours and rounds; reference and independent estimator with the bvh
+#: sampler, so every row is scored against the same images
+SR_BEGIN = "<!-- SAMPLER-REUSE-BLACK-PIXELS:BEGIN (benchmarks/black_pixels_report.py --sampler-and-reuse) -->"
+SR_END = "<!-- SAMPLER-REUSE-BLACK-PIXELS:END -->"
+SR_SCENES = "large"
+SR_CONFIGS = tuple((f"{ls}, {sn} neighbours, {k} round{'s' if k > 1 else ''}",
+                    dict(light_sampler=ls, spatial_neighbors=sn, spatial_rounds=k))
+                   for ls, sn, k in (("power", 4, 1), ("bvh", 4, 1), ("bvh", 16, 1), ("bvh", 16, 2)))
+
 
 def candidate_visibility_check(names: list[str], scale: float, spp: int, out: Path, frames_override=None,
                                seeds: int = 1, configs=CV_CONFIGS, ref_config: str = "off",
@@ -221,7 +243,11 @@ def candidate_visibility_check(names: list[str], scale: float, spp: int, out: Pa
     the same wall ms per frame, relMSE_indep(n) * n / spp_eq divided by ReSTIR's; its
     ms per spp is measured just before and just after every seed's frames (the median
     of those), so that a change of machine load between the two measurements moves
-    the ratio less."""
+    the ratio less. ``own hits``: the black fraction against the reference at the last
+    frame's own primary hits (``Renderer.reference(at_frame_hits=True)``, ``spp``
+    samples, ``ref_config``'s settings; one per seed, since the seed rotates the pixel
+    offsets and every configuration with that seed traces the same hits): the black
+    pixels the lighting estimator leaves, the box filter's coverage taken out."""
     from cli.main import load_scene_and_settings
     from clrestir import sweep
 
@@ -238,7 +264,8 @@ def candidate_visibility_check(names: list[str], scale: float, spp: int, out: Pa
         ref, ref_se = cv_reference(ref_r, name, spp, out, frames - 1)
         ms_spp = []  # the independent estimator's ms per spp, measured around every seed's frames
         labels = [label for label, _ in configs]
-        acc = {c: dict(ms=[], black=[], blotch=[], largest=[], relmse=[], indep=[]) for c in labels}
+        acc = {c: dict(ms=[], black=[], own=[], blotch=[], largest=[], relmse=[], indep=[]) for c in labels}
+        ref_kn = dict(configs)[ref_config]
         for seed in range(seeds):
             times = {c: [] for c in labels}
             last = {}
@@ -253,14 +280,18 @@ def candidate_visibility_check(names: list[str], scale: float, spp: int, out: Pa
                     assert not any(last[c].errors.values()), (name, c, last[c].errors)
                     times[c].append(last[c].wall_ms)
             ms_spp.append(sweep.measure_ms_per_spp(ref_r, repeats=2))
+            images = {c: last[c].image.copy() for c in labels}
+            ref_r.set_settings(base.replace(seed=seed, **ref_kn))
+            hit_ref, hit_se = ref_r.reference(spp, seed=sweep.REFERENCE_SEED, frame=frames - 1, at_frame_hits=True)
             for c in labels:
                 a = acc[c]
-                rep = metrics.black_pixel_report(last[c].image, ref, ref_se)
+                a["own"].append(metrics.black_pixel_fraction(images[c], hit_ref, hit_se))
+                rep = metrics.black_pixel_report(images[c], ref, ref_se)
                 a["ms"] += times[c][1:] if frames > 1 else times[c]
                 a["black"].append(rep["black_fraction"])
                 a["blotch"].append(rep["blotch_fraction"])
                 a["largest"].append(int(rep["largest_blotch"]))
-                a["relmse"].append(metrics.relmse(last[c].image, ref))
+                a["relmse"].append(metrics.relmse(images[c], ref))
         ms_per_spp = float(np.median(ms_spp))
         for c in labels:
             a = acc[c]
@@ -273,23 +304,26 @@ def candidate_visibility_check(names: list[str], scale: float, spp: int, out: Pa
             rel = float(np.mean(a["relmse"]))
             rows.append({"scene": name, "res": res, "frames": frames, "config": c, "ref_spp": spp,
                          "sampler": ref_r.settings.light_sampler, "black": float(np.mean(a["black"])),
+                         "own": float(np.mean(a["own"])),
                          "blotch": float(np.mean(a["blotch"])), "largest": max(a["largest"]), "relmse": rel,
                          "relmse_se": float(np.std(a["relmse"], ddof=1) / np.sqrt(seeds)) if seeds > 1 else None,
                          "ms": ms, "x_indep": float(np.mean(a["indep"])) / rel, "spp_eq": spp_eq,
                          "bias": knobs.bias_status(rs[c].settings)})
             x = rows[-1]
-            print(f"{name:20s} {c:22s} black {100 * x['black']:6.2f} %  blotch {100 * x['blotch']:6.2f} %  "
+            print(f"{name:20s} {c:22s} black {100 * x['black']:6.2f} % (own hits {100 * x['own']:.2f} %)  "
+                  f"blotch {100 * x['blotch']:6.2f} %  "
                   f"relMSE {rel:.4g}  {ms:7.1f} ms  x indep {x['x_indep']:.2f}", flush=True)
         print(f"{name}: {time.perf_counter() - t_scene:.0f} s", flush=True)
-    lines = [f"| scene (resolution, frames) | reference | {column} | black % | blotch % | largest blotch [px] | "
-             f"relMSE (± s.e. over seeds) | ms/frame | frame time / {configs[0][0]} | x vs indep. (equal time) | unbiased? |",
-             "|" + "---|" * 11]
+    lines = [f"| scene (resolution, frames) | reference | {column} | black % | black %, own hits | blotch % | "
+             f"largest blotch [px] | relMSE (± s.e. over seeds) | ms/frame | frame time / {configs[0][0]} | "
+             "x vs indep. (equal time) | unbiased? |", "|" + "---|" * 12]
     t0 = {}
     for x in rows:
         t0.setdefault(x["scene"], x["ms"])
         se = "" if x["relmse_se"] is None else f" ± {x['relmse_se']:.2g}"
         lines.append(f"| {x['scene']} ({x['res'][0]}x{x['res'][1]}, {x['frames']}) | {x['ref_spp']} spp, "
-                     f"{x['sampler']} | {x['config']} | {100 * x['black']:.2f} | {100 * x['blotch']:.2f} | "
+                     f"{x['sampler']} | {x['config']} | {100 * x['black']:.2f} | {100 * x['own']:.2f} | "
+                     f"{100 * x['blotch']:.2f} | "
                      f"{x['largest']} | {x['relmse']:.4g}{se} | "
                      f"{x['ms']:.0f} | {x['ms'] / t0[x['scene']]:.2f} | "
                      f"{x['x_indep']:.2f} | {'yes' if x['bias'] is None else 'no: ' + x['bias']} |")
@@ -323,16 +357,23 @@ def main(argv=None):
                     help="instead: each scene's settings with 4 or 16 spatial neighbours and 1 or 2 rounds, "
                          "at --scale (default here 0.5), against a fixed --reference-spp reference (default "
                          "here 256)")
+    ap.add_argument("--sampler-and-reuse", default=None, metavar="SCENES", const=SR_SCENES, nargs="?",
+                    help="instead: each scene's settings with light_sampler power or bvh and 4 or 16 spatial "
+                         "neighbours in 1 or 2 rounds, at --scale (default here 1), against a fixed "
+                         "--reference-spp bvh reference (default here 256)")
     ap.add_argument("--seeds", type=int, default=1,
-                    help="--candidate-visibility, --light-sampler, --spatial-reuse: seeds per configuration")
+                    help="--candidate-visibility, --light-sampler, --spatial-reuse, --sampler-and-reuse: seeds "
+                         "per configuration")
     args = ap.parse_args(argv)
-    if sum(bool(x) for x in (args.candidate_visibility, args.light_sampler, args.spatial_reuse)) > 1:
-        ap.error("--candidate-visibility, --light-sampler and --spatial-reuse are separate runs: give one")
-    if args.candidate_visibility or args.light_sampler or args.spatial_reuse:
+    modes = (args.candidate_visibility, args.light_sampler, args.spatial_reuse, args.sampler_and_reuse)
+    if sum(bool(x) for x in modes) > 1:
+        ap.error("--candidate-visibility, --light-sampler, --spatial-reuse and --sampler-and-reuse are separate "
+                 "runs: give one")
+    if any(modes):
         import os
         import platform
 
-        scale = args.scale if args.scale != 1.0 else 0.5
+        scale = args.scale if args.scale != 1.0 or args.sampler_and_reuse else 0.5
         spp = args.reference_spp if args.reference_spp != 64 else 256
         t_start = time.perf_counter()
         load0 = os.getloadavg()[0]
@@ -340,6 +381,10 @@ def main(argv=None):
             flag, names, kw = "--light-sampler", args.light_sampler, dict(configs=LS_CONFIGS, ref_config=LS_REFERENCE,
                                                                           column="light_sampler")
             begin, end, ref_text = LS_BEGIN, LS_END, "the bvh light sampler (for every row)"
+        elif args.sampler_and_reuse:
+            flag, names, kw = "--sampler-and-reuse", args.sampler_and_reuse, dict(
+                configs=SR_CONFIGS, ref_config=SR_CONFIGS[1][0], column="light sampler, spatial reuse")
+            begin, end, ref_text = SR_BEGIN, SR_END, "the bvh light sampler (for every row)"
         elif args.spatial_reuse:
             flag, names, kw = "--spatial-reuse", args.spatial_reuse, dict(configs=RS_CONFIGS,
                                                                           ref_config=RS_CONFIGS[0][0],
