@@ -595,8 +595,10 @@ def run_sweep(scene_path_or_scene, grid: dict, frames: int = DEFAULT_FRAMES, see
     list of dict, one per configuration: the grid knobs, ``ms_per_frame`` (median wall
     ms after warm-up), ``ms_<stage>`` (median profiling-event ms), ``mse``, ``relmse``,
     ``flip``, ``relmse_denoised`` (seed means), ``corr`` (seeds > 1), ``efficiency`` =
-    1/(relMSE x s per frame), ``pareto``, ``spp_equal``, ``relmse_independent`` (at
-    equal time) and ``error_ratio`` = relmse_independent / relmse; for pt also
+    1/(relMSE x s per frame), ``pareto``, ``ms_per_spp`` (the independent estimator's,
+    median over seeds), ``spp_equal`` = ms_per_frame / ms_per_spp, ``relmse_independent``
+    (at equal time, each seed's from its own timings) and ``error_ratio`` =
+    relmse_independent / relmse; for pt also
     ``integrator``, ``max_depth`` and ``indirect_only``; and ``images`` (the seeds' last
     frames, not written to the CSV).
     """
@@ -682,7 +684,10 @@ def run_sweep(scene_path_or_scene, grid: dict, frames: int = DEFAULT_FRAMES, see
         indep = [metrics.relmse(o["independent"], ref["mean"]) * o["independent_spp"] / o["spp_equal"]
                  for o in per_seed]
         row["ms_per_spp"] = float(np.median([o["ms_per_spp"] for o in per_seed]))
-        row["spp_equal"] = float(np.median([o["spp_equal"] for o in per_seed]))
+        # the row's equal-time spp from its two medians, so that the table's columns agree
+        # (each seed's baseline above used its own frames' ms and its own ms per spp, timed
+        # side by side; their spp_equal differ from seed to seed with the machine's load)
+        row["spp_equal"] = row["ms_per_frame"] / row["ms_per_spp"]
         row["relmse_independent"] = float(np.mean(indep))
         row["error_ratio"] = row["relmse_independent"] / row["relmse"] if row["relmse"] > 0 else float("inf")
         acc = [o["acceptance_rate"] for o in per_seed if o["acceptance_rate"] is not None]

@@ -133,7 +133,7 @@ def test_sweep_more_candidates_lower_relmse(tmp_path, oidn):
         assert r["ms_per_frame"] > 0 and r["ms_initial"] > 0 and r["ms_temporal"] == 0.0  # temporal off
         assert np.isclose(r["efficiency"], 1.0 / (r["relmse"] * r["ms_per_frame"] * 1e-3))
         assert np.isclose(r["error_ratio"], r["relmse_independent"] / r["relmse"])
-        assert np.isclose(r["spp_equal"], r["ms_per_frame"] / r["ms_per_spp"], rtol=0.3)
+        assert np.isclose(r["spp_equal"], r["ms_per_frame"] / r["ms_per_spp"], rtol=1e-12)
         assert np.isfinite(r["corr"]) and 0 <= r["corr"] < 1
     assert sweep.pareto_mask(rows) == [r["pareto"] for r in rows]
 

@@ -62,7 +62,7 @@ def test_pt_sweep_columns_and_path_reference(tmp_path, oidn):
             assert np.isfinite(r[k]) and r[k] > 0, (k, r[k])
         assert np.isclose(r["error_ratio"], r["relmse_independent"] / r["relmse"])
         # medians over seeds of per-seed quantities (each seed times its own baseline)
-        assert np.isclose(r["spp_equal"], r["ms_per_frame"] / r["ms_per_spp"], rtol=0.5)
+        assert np.isclose(r["spp_equal"], r["ms_per_frame"] / r["ms_per_spp"], rtol=1e-12)
         assert np.isfinite(r["corr"]) and r["anomalies"] == 0
         assert 0.0 <= r["acceptance_rate"] <= 1.0  # the path mutation pass's (default: 1 step)
     assert rows[0]["ms_spatial"] == 0.0 and rows[1]["ms_spatial"] > 0.0
