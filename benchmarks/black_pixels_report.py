@@ -20,6 +20,8 @@ Usage: python benchmarks/black_pixels_report.py [--scenes a,b] [--configs a,b]
            [--reference-spp 256]   (candidate_visibility off vs on, fixed references)
        python benchmarks/black_pixels_report.py --sampler-and-reuse [SCENES]   (default: large at its
            own size; light_sampler power/bvh x spatial neighbours and rounds, fixed bvh reference)
+       python benchmarks/black_pixels_report.py --candidates [SCENES]   (default: city-block at its own
+           size; N_L 4, 8, 16)
 (``--scale 0.5`` halves each side, for a quick look; the doc table is only written at
 scale 1 with the scenes' own frame counts.)
 """
@@ -230,6 +232,14 @@ SR_CONFIGS = tuple((f"{ls}, {sn} neighbours, {k} round{'s' if k > 1 else ''}",
                     dict(light_sampler=ls, spatial_neighbors=sn, spatial_rounds=k))
                    for ls, sn, k in (("power", 4, 1), ("bvh", 4, 1), ("bvh", 16, 1), ("bvh", 16, 2)))
 
+#: more initial light candidates on city-block, its file's other knobs (bvh, candidate
+#: visibility, 16 neighbours in 2 rounds); reference and independent estimator with the
+#: scene's bvh sampler
+NL_BEGIN = "<!-- CANDIDATES-BLACK-PIXELS:BEGIN (benchmarks/black_pixels_report.py --candidates) -->"
+NL_END = "<!-- CANDIDATES-BLACK-PIXELS:END -->"
+NL_SCENES = "city-block"
+NL_CONFIGS = tuple((f"N_L {n}", dict(initial_light_candidates=n)) for n in (4, 8, 16))
+
 
 def candidate_visibility_check(names: list[str], scale: float, spp: int, out: Path, frames_override=None,
                                seeds: int = 1, configs=CV_CONFIGS, ref_config: str = "off",
@@ -361,19 +371,23 @@ def main(argv=None):
                     help="instead: each scene's settings with light_sampler power or bvh and 4 or 16 spatial "
                          "neighbours in 1 or 2 rounds, at --scale (default here 1), against a fixed "
                          "--reference-spp bvh reference (default here 256)")
+    ap.add_argument("--candidates", default=None, metavar="SCENES", const=NL_SCENES, nargs="?",
+                    help="instead: each scene's settings with 4, 8 or 16 initial light candidates, at --scale "
+                         "(default here 1), against a fixed --reference-spp reference (default here 256)")
     ap.add_argument("--seeds", type=int, default=1,
                     help="--candidate-visibility, --light-sampler, --spatial-reuse, --sampler-and-reuse: seeds "
                          "per configuration")
     args = ap.parse_args(argv)
-    modes = (args.candidate_visibility, args.light_sampler, args.spatial_reuse, args.sampler_and_reuse)
+    modes = (args.candidate_visibility, args.light_sampler, args.spatial_reuse, args.sampler_and_reuse,
+             args.candidates)
     if sum(bool(x) for x in modes) > 1:
-        ap.error("--candidate-visibility, --light-sampler, --spatial-reuse and --sampler-and-reuse are separate "
-                 "runs: give one")
+        ap.error("--candidate-visibility, --light-sampler, --spatial-reuse, --sampler-and-reuse and --candidates "
+                 "are separate runs: give one")
     if any(modes):
         import os
         import platform
 
-        scale = args.scale if args.scale != 1.0 or args.sampler_and_reuse else 0.5
+        scale = args.scale if args.scale != 1.0 or args.sampler_and_reuse or args.candidates else 0.5
         spp = args.reference_spp if args.reference_spp != 64 else 256
         t_start = time.perf_counter()
         load0 = os.getloadavg()[0]
@@ -385,6 +399,10 @@ def main(argv=None):
             flag, names, kw = "--sampler-and-reuse", args.sampler_and_reuse, dict(
                 configs=SR_CONFIGS, ref_config=SR_CONFIGS[1][0], column="light sampler, spatial reuse")
             begin, end, ref_text = SR_BEGIN, SR_END, "the bvh light sampler (for every row)"
+        elif args.candidates:
+            flag, names, kw = "--candidates", args.candidates, dict(configs=NL_CONFIGS, ref_config=NL_CONFIGS[0][0],
+                                                                    column="initial light candidates")
+            begin, end, ref_text = NL_BEGIN, NL_END, "the scene's light sampler"
         elif args.spatial_reuse:
             flag, names, kw = "--spatial-reuse", args.spatial_reuse, dict(configs=RS_CONFIGS,
                                                                           ref_config=RS_CONFIGS[0][0],
