@@ -75,14 +75,27 @@ BP_SEEDS = 8
 NO_VIS = dict(temporal_visibility=False, spatial_visibility=False, mutation_visibility=False)
 
 
-@pytest.fixture(scope="module")
-def shadow_edge_black(device):
+def _shadow_edge(device, pixel_filter):
+    """The shadow-edge scene's renderer at 48x48 with ``pixel_filter``, and its settings."""
     import toy_scenes
     from clrestir.pipeline import Renderer
     from clrestir.settings import RenderSettings
 
-    base = RenderSettings(resolution=(48, 48), spatial_radius=8.0, pixel_filter="centre")
-    r = Renderer(toy_scenes.shadow_edge_scene(), base, device)
+    base = RenderSettings(resolution=(48, 48), spatial_radius=8.0, pixel_filter=pixel_filter)
+    return Renderer(toy_scenes.shadow_edge_scene(), base, device), base
+
+
+def _bounds(v):
+    """The lower and upper one-sided (1 - BP_ALPHA) confidence bounds of the mean of v."""
+    from scipy import stats
+
+    q = stats.t.isf(BP_ALPHA, v.size - 1) * v.std(ddof=1) / np.sqrt(v.size)
+    return v.mean() - q, v.mean() + q
+
+
+@pytest.fixture(scope="module")
+def shadow_edge_black(device):
+    r, base = _shadow_edge(device, "centre")
     ref, se = r.reference(2048, seed=5)
     out = {}
     for name, kn in (("defaults", {}), ("no-visibility", NO_VIS)):
@@ -108,14 +121,11 @@ def test_visibility_aware_defaults_meet_the_target(shadow_edge_black):
     """Issue 22's target, <= 0.5 % black pixels, by the upper one-sided (1 - BP_ALPHA)
     confidence bound of the mean over seeds; visibility-free reuse is the negative
     control and must miss it by the lower bound."""
-    from scipy import stats
-
-    q = stats.t.isf(BP_ALPHA, BP_SEEDS - 1)
     v = shadow_edge_black["defaults"]
-    upper = v.mean() + q * v.std(ddof=1) / np.sqrt(v.size)
+    upper = _bounds(v)[1]
     assert upper <= 0.005, f"defaults: mean {v.mean():.4f}, upper bound {upper:.4f}"
     n = shadow_edge_black["no-visibility"]
-    lower = n.mean() - q * n.std(ddof=1) / np.sqrt(n.size)
+    lower = _bounds(n)[0]
     assert lower > 0.005, f"no visibility: mean {n.mean():.4f}, lower bound {lower:.4f}"
 
 
@@ -126,12 +136,7 @@ def test_visibility_aware_defaults_meet_the_target(shadow_edge_black):
 # estimators estimate) it is not, while a sample that reuse lost still is.
 @pytest.fixture(scope="module")
 def shadow_edge_black_box(device):
-    import toy_scenes
-    from clrestir.pipeline import Renderer
-    from clrestir.settings import RenderSettings
-
-    base = RenderSettings(resolution=(48, 48), spatial_radius=8.0, pixel_filter="box")
-    r = Renderer(toy_scenes.shadow_edge_scene(), base, device)
+    r, base = _shadow_edge(device, "box")
     box_ref, box_se = r.reference(2048, seed=5)
     out = {}
     for name, kn in (("defaults", {}), ("no-visibility", NO_VIS)):
@@ -144,13 +149,6 @@ def shadow_edge_black_box(device):
             box.append(metrics.black_pixel_fraction(img, box_ref, box_se))
         out[name] = {"own hits": np.array(own), "box": np.array(box)}
     return out
-
-
-def _bounds(v):
-    from scipy import stats
-
-    q = stats.t.isf(BP_ALPHA, v.size - 1) * v.std(ddof=1) / np.sqrt(v.size)
-    return v.mean() - q, v.mean() + q
 
 
 def test_box_filter_black_pixels_against_the_frames_own_hits(shadow_edge_black_box):
