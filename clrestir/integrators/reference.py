@@ -34,9 +34,8 @@ class Reference:
             # sub-pixel offsets); box without at_frame_hits: the kernel traces every
             # sample's own primary ray instead
             h._gbuffer(h.surfaces[0])
-        # the kernel reads the G-buffer when it is told the centre filter
-        use_gbuffer = {} if centre or not at_frame_hits else {"params.pixel_filter": layout.CONSTANTS[
-            "CLR_PIXEL_FILTER_CENTRE"]}
+        # the kernel reads the G-buffer when it is told the centre filter (a no-op for centre)
+        use_gbuffer = {"params.pixel_filter": layout.CONSTANTS["CLR_PIXEL_FILTER_CENTRE"]} if at_frame_hits else {}
         return sample_batches(h, passes.REFERENCE, spp, seed, frame, batch, on_batch,
                               lambda n: {"reference.spp": n, "reference.hide_emitters": int(hide_emitters),
                                          **use_gbuffer},
