@@ -96,6 +96,18 @@ inline int neighbor_next(NeighborSpiral* s, uint i, uint* q)
         }                                                                                                          \
     }
 
+/* The depth at which the previous frame's camera saw render-space point p (along its
+ * axis, as Surface.depth): what the history's depth must agree with. Comparing the
+ * current frame's depth instead rejects every history the camera moved towards or
+ * away from by more than depth_threshold of its distance: a dolly of 3 m per frame
+ * down a street left 0.3-5 % of city-lights' and city-block's pixels a history
+ * (97 % with this depth). For a static camera it is the current depth, up to
+ * rounding. */
+inline float history_depth(__global const FrameParams* params, float3 p)
+{
+    return dot(p - params->prev_cam_origin.xyz, params->prev_cam_forward.xyz);
+}
+
 /* The previous frame's pixel *prev that holds pixel `pixel`'s history: the one whose
  * square contains the pixel centre moved by the G-buffer's motion vector
  * (Surface.motion); false if the motion is not finite or leads off the image. A

@@ -100,15 +100,27 @@ def test_visibility_reuse_with_balance_is_rejected(setup):
     assert rejected > 0, f"min p {pmin:.2e}"
 
 
-@pytest.mark.parametrize("pixel_filter", ["box", "centre"])
-def test_restir_unbiased_under_camera_motion(device, pixel_filter):
-    """Temporal reuse along a camera orbit (reprojection through motion vectors, which
-    with the box filter also remove the previous frame's jitter): the last frame's
-    estimate over seeds matches the reference at that frame's camera."""
+def _camera_path(kind, cam):
+    """orbit: 2 degrees a frame about the target; dolly-in: towards the target by 15-20 %
+    of the distance a frame (more than depth_threshold: the history test must compare
+    the previous camera's depth of the point, restir/neighbors.h history_depth)."""
     from clrestir.scene.camera_path import CameraPath
 
+    if kind == "orbit":
+        return CameraPath("orbit", cam, degrees_per_frame=2.0, center=(0.2, 0.0, 0.0))
+    o, t = np.asarray(cam.origin, float), np.asarray(cam.target, float)
+    return CameraPath("dolly", cam, to=tuple(o + 0.6 * (t - o)), frames=FRAMES)
+
+
+@pytest.mark.parametrize("path", ["orbit", "dolly-in"])
+@pytest.mark.parametrize("pixel_filter", ["box", "centre"])
+def test_restir_unbiased_under_camera_motion(device, pixel_filter, path):
+    """Temporal reuse along a camera orbit and a dolly towards the scene (reprojection
+    through motion vectors, which with the box filter also remove the previous frame's
+    jitter): the last frame's estimate over seeds matches the reference at that frame's
+    camera, and the history is accepted in most pixels."""
     scene = toy_scenes.shadow_edge_scene()
-    scene.camera_path = CameraPath("orbit", scene.camera, degrees_per_frame=2.0, center=(0.2, 0.0, 0.0))
+    scene.camera_path = _camera_path(path, scene.camera)
     base = RenderSettings(resolution=(RES, RES), mutations=0, spatial_radius=6.0, spatial_neighbors=4,
                           mis="pairwise", pixel_filter=pixel_filter)
     r = Renderer(scene, base, device)

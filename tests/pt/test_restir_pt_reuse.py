@@ -185,13 +185,35 @@ def orbit(device):
     return r, base
 
 
+@pytest.fixture(scope="module")
+def dolly_in(device):
+    """The glossy floor scene, the camera moving towards its target by 15 % of the
+    distance a frame: more than depth_threshold, so the history test must compare the
+    depth at which the previous camera saw the point (restir/neighbors.h history_depth)."""
+    from clrestir.scene.camera_path import CameraPath
+
+    r, base = _renderer(device, 0.3)
+    cam = r.scene.camera
+    o, t = np.asarray(cam.origin, float), np.asarray(cam.target, float)
+    r.scene.camera_path = CameraPath("dolly", cam, to=tuple(o + 0.6 * (t - o)), frames=4)
+    return r, base
+
+
 TEMPORAL_ONLY = dict(spatial_neighbors=0, temporal=True)
 
 
-def test_temporal_reuse_unbiased_under_camera_motion(orbit):
-    r, base = orbit
+@pytest.mark.parametrize("path", ["orbit", "dolly_in"])
+def test_temporal_reuse_unbiased_under_camera_motion(request, path):
+    r, base = request.getfixturevalue(path)
     rejected, pmin = _paired_rejects(r, base, SEEDS, frames=4, indirect_only=True, reuse=TEMPORAL_ONLY)
     assert rejected == 0, f"{rejected} blocks reject (min p {pmin:.2e})"
+    # the history was accepted: without spatial reuse only history raises confidence above 1
+    r.integrator.test_flags = 0
+    r.set_settings(base.replace(seed=1, **TEMPORAL_ONLY))
+    r.render(4)
+    conf = r.reservoirs()["confidence"]
+    valid = r.gbuffer(3)["triangle"] >= 0
+    assert np.median(conf.reshape(valid.shape)[valid]) >= 3.5
 
 
 @pytest.mark.slow

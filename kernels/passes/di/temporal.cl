@@ -35,11 +35,9 @@ inline void temporal_item(__global const Bvh8Node* nodes, __global const Triangl
     }
     ShadingPoint sp = shading_point(&surfaces[pixel], params->cam_origin.xyz);
     uint prev_pixel;
-    if (!sp.valid || !history_pixel(params, pixel, surfaces[pixel].motion, &prev_pixel))
+    if (!temporal_history(params, pixel, sp, surfaces[pixel].motion, prev_surfaces, temporal, &prev_pixel))
         return;
     float3 prev_eye = params->prev_cam_origin.xyz;
-    if (!gris_similar(sp, &prev_surfaces[prev_pixel], temporal->normal_threshold, temporal->depth_threshold))
-        return;
 
     Reservoir cur = reservoir_load(reservoirs, item, params->light_count, errors);
     uint prev_item = sample * pixels + prev_pixel;

@@ -2,7 +2,8 @@
  * the previous frame's final reservoir at the reprojected pixel, by GRIS over the hybrid
  * shift with the generalised balance heuristic of the two inputs (restir/pt/reuse.h,
  * k = 1). The history is found and accepted as in DI (passes/di/temporal.cl: the
- * G-buffer's motion vector, normal and depth agreement); its primary hit is the previous
+ * G-buffer's motion vector, normal and depth agreement, the depth as the previous
+ * camera saw this point: history_depth); its primary hit is the previous
  * G-buffer's, seen from the previous camera, and its confidence is capped at
  * temporal_cap x the current one. In place on `reservoirs` (each item reads and writes
  * only its own pixel there); reads `prev_reservoirs` at another pixel. */
@@ -34,7 +35,8 @@ CLR_PASS_KERNEL void pt_temporal(PT_SCENE_PARAMS, __global const Surface* surfac
     uint prev;
     if (g.triangle < 0 || !history_pixel(params, pixel, g.motion, &prev))
         return;
-    if (!pt_similar(g, prev_surfaces[prev], temporal->normal_threshold, temporal->depth_threshold))
+    if (!pt_similar_at(g, history_depth(params, g.position.xyz), prev_surfaces[prev], temporal->normal_threshold,
+                       temporal->depth_threshold))
         return;
     PathReservoir cur = pt_reservoir_load(reservoirs, pixel, errors);
     PtVertex x1 = pt_vertex(g, params->cam_origin.xyz, pt_params->rc_roughness);

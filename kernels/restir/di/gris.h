@@ -51,6 +51,7 @@
 #include "common/rng.h"
 #include "restir/di/mutation.h"
 #include "restir/mis.h"
+#include "restir/neighbors.h"
 #include "restir/di/reservoir.h"
 #include "restir/di/target.h"
 
@@ -207,16 +208,38 @@ inline Reservoir gris_combine(Reservoir r0, ShadingPoint sp0, __global const Sur
                                 light_count, rng, read_mutation_off(), 0, 0, &unused_p, &unused_a, errors, 0u);
 }
 
-/* Reuse is allowed between surfaces whose normals and depths agree. Reads only the
- * candidate's normal, depth and hit flag: the full shading point of an accepted
- * input is built once, inside gris_combine. */
-inline bool gris_similar(ShadingPoint a, __global const Surface* b, float normal_threshold, float depth_threshold)
+/* Reuse is allowed between surfaces whose normals and depths agree: a's depth as b's
+ * camera sees it is `depth` (a.depth in the same frame, history_depth across frames).
+ * Reads only the candidate's normal, depth and hit flag: the full shading point of an
+ * accepted input is built once, inside gris_combine. */
+inline bool gris_similar_at(ShadingPoint a, float depth, __global const Surface* b, float normal_threshold,
+                            float depth_threshold)
 {
     if (!a.valid || b->triangle < 0)
         return false;
     if (dot(a.ns, b->shading_normal.xyz) < normal_threshold)
         return false;
-    return fabs(a.depth - b->depth) <= depth_threshold * a.depth;
+    return fabs(depth - b->depth) <= depth_threshold * depth;
+}
+
+/* gris_similar_at for two surfaces of one frame (spatial reuse). */
+inline bool gris_similar(ShadingPoint a, __global const Surface* b, float normal_threshold, float depth_threshold)
+{
+    return gris_similar_at(a, a.depth, b, normal_threshold, depth_threshold);
+}
+
+/* Temporal reuse's history test for `pixel` with primary hit sp (its Surface's motion):
+ * the reprojected pixel *prev of the previous frame, accepted when its surface is
+ * similar, sp's depth taken from the previous camera (history_depth). G-buffer data only, so the initial pass may read it too (the disocclusion
+ * boost, passes/di/initial.cl) without making its candidate count depend on samples. */
+inline bool temporal_history(__global const FrameParams* params, uint pixel, ShadingPoint sp, float2 motion,
+                             __global const Surface* prev_surfaces, __global const TemporalParams* temporal,
+                             uint* prev)
+{
+    if (!sp.valid || !history_pixel(params, pixel, motion, prev))
+        return false;
+    return gris_similar_at(sp, history_depth(params, sp.p), &prev_surfaces[*prev], temporal->normal_threshold,
+                           temporal->depth_threshold);
 }
 
 #endif

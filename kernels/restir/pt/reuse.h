@@ -103,18 +103,26 @@
 #define CLR_PT_REUSE_H
 
 #include "restir/mis.h"
+#include "restir/neighbors.h"
 #include "restir/pt/mutation.h"
 #include "restir/pt/shift.h"
 
 /* Reuse allowed between primary hits whose normals and depths agree (G-buffer only, so
- * the choice of inputs does not depend on their samples). */
-inline bool pt_similar(Surface a, Surface b, float normal_threshold, float depth_threshold)
+ * the choice of inputs does not depend on their samples); a's depth as b's camera sees
+ * it is `depth` (a.depth in one frame, history_depth across frames, as DI's
+ * gris_similar_at). */
+inline bool pt_similar_at(Surface a, float depth, Surface b, float normal_threshold, float depth_threshold)
 {
     if (a.triangle < 0 || b.triangle < 0)
         return false;
     if (dot(a.shading_normal.xyz, b.shading_normal.xyz) < normal_threshold)
         return false;
-    return fabs(a.depth - b.depth) <= depth_threshold * a.depth;
+    return fabs(depth - b.depth) <= depth_threshold * depth;
+}
+
+inline bool pt_similar(Surface a, Surface b, float normal_threshold, float depth_threshold)
+{
+    return pt_similar_at(a, a.depth, b, normal_threshold, depth_threshold);
 }
 
 /* On-read mutation state of one receiver (module comment, "On-read mutation"). */
