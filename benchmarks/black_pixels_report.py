@@ -22,6 +22,8 @@ Usage: python benchmarks/black_pixels_report.py [--scenes a,b] [--configs a,b]
            own size; light_sampler power/bvh x spatial neighbours and rounds, fixed bvh reference)
        python benchmarks/black_pixels_report.py --candidates [SCENES]   (default: city-block at its own
            size; N_L 4, 8, 16)
+       python benchmarks/black_pixels_report.py --disocclusion [SCENES]   (default: city-block at its own
+           size; 0, 16, 32 light candidates where the history is missing, and N_L 8)
 (``--scale 0.5`` halves each side, for a quick look; the doc table is only written at
 scale 1 with the scenes' own frame counts.)
 """
@@ -240,6 +242,18 @@ NL_END = "<!-- CANDIDATES-BLACK-PIXELS:END -->"
 NL_SCENES = "city-block"
 NL_CONFIGS = tuple((f"N_L {n}", dict(initial_light_candidates=n)) for n in (4, 8, 16))
 
+#: the disocclusion boost on city-block (kernels/passes/di/initial.cl): its file's knobs
+#: with 0, 16 or 32 light candidates where temporal reuse finds no history, and, for
+#: comparison, 8 candidates everywhere; reference and independent estimator with the
+#: scene's bvh sampler
+DB_BEGIN = "<!-- DISOCCLUSION-BLACK-PIXELS:BEGIN (benchmarks/black_pixels_report.py --disocclusion) -->"
+DB_END = "<!-- DISOCCLUSION-BLACK-PIXELS:END -->"
+DB_SCENES = "city-block"
+DB_CONFIGS = (("N_L 4, no boost", dict(initial_light_candidates=4, disocclusion_light_candidates=0)),
+              ("N_L 4, boost 16", dict(initial_light_candidates=4, disocclusion_light_candidates=16)),
+              ("N_L 4, boost 32", dict(initial_light_candidates=4, disocclusion_light_candidates=32)),
+              ("N_L 8, no boost", dict(initial_light_candidates=8, disocclusion_light_candidates=0)))
+
 
 def candidate_visibility_check(names: list[str], scale: float, spp: int, out: Path, frames_override=None,
                                seeds: int = 1, configs=CV_CONFIGS, ref_config: str = "off",
@@ -374,20 +388,25 @@ def main(argv=None):
     ap.add_argument("--candidates", default=None, metavar="SCENES", const=NL_SCENES, nargs="?",
                     help="instead: each scene's settings with 4, 8 or 16 initial light candidates, at --scale "
                          "(default here 1), against a fixed --reference-spp reference (default here 256)")
+    ap.add_argument("--disocclusion", default=None, metavar="SCENES", const=DB_SCENES, nargs="?",
+                    help="instead: each scene's settings with 0, 16 or 32 light candidates where temporal reuse "
+                         "finds no history, and 8 everywhere, at --scale (default here 1), against a fixed "
+                         "--reference-spp reference (default here 256)")
     ap.add_argument("--seeds", type=int, default=1,
                     help="--candidate-visibility, --light-sampler, --spatial-reuse, --sampler-and-reuse: seeds "
                          "per configuration")
     args = ap.parse_args(argv)
     modes = (args.candidate_visibility, args.light_sampler, args.spatial_reuse, args.sampler_and_reuse,
-             args.candidates)
+             args.candidates, args.disocclusion)
     if sum(bool(x) for x in modes) > 1:
-        ap.error("--candidate-visibility, --light-sampler, --spatial-reuse, --sampler-and-reuse and --candidates "
-                 "are separate runs: give one")
+        ap.error("--candidate-visibility, --light-sampler, --spatial-reuse, --sampler-and-reuse, --candidates and "
+                 "--disocclusion are separate runs: give one")
     if any(modes):
         import os
         import platform
 
-        scale = args.scale if args.scale != 1.0 or args.sampler_and_reuse or args.candidates else 0.5
+        scale = (args.scale if args.scale != 1.0 or args.sampler_and_reuse or args.candidates or args.disocclusion
+                 else 0.5)
         spp = args.reference_spp if args.reference_spp != 64 else 256
         t_start = time.perf_counter()
         load0 = os.getloadavg()[0]
@@ -403,6 +422,11 @@ def main(argv=None):
             flag, names, kw = "--candidates", args.candidates, dict(configs=NL_CONFIGS, ref_config=NL_CONFIGS[0][0],
                                                                     column="initial light candidates")
             begin, end, ref_text = NL_BEGIN, NL_END, "the scene's light sampler"
+        elif args.disocclusion:
+            flag, names, kw = "--disocclusion", args.disocclusion, dict(configs=DB_CONFIGS,
+                                                                        ref_config=DB_CONFIGS[0][0],
+                                                                        column="light candidates")
+            begin, end, ref_text = DB_BEGIN, DB_END, "the scene's light sampler"
         elif args.spatial_reuse:
             flag, names, kw = "--spatial-reuse", args.spatial_reuse, dict(configs=RS_CONFIGS,
                                                                           ref_config=RS_CONFIGS[0][0],

@@ -151,6 +151,11 @@ KNOBS: tuple[Knob, ...] = (
          "variant; BIASED unless temporal, spatial and mutation visibility are on (the default; then their MIS "
          "weights know the dropped samples and the image is the same)",
          param="initial.visibility_reuse"),
+    # Disocclusion boost (kernels/passes/di/initial.cl): more light candidates where the
+    # history test of temporal reuse fails, decided from the G-buffers alone.
+    Knob("disocclusion_light_candidates", 0, "N_L for a pixel whose temporal reuse finds no history (a "
+         "disocclusion, RTXDI's boost), used when larger than initial_light_candidates; 0: off; cost ~ those "
+         "pixels' share x the extra candidates; di only", low=0, param="initial.disocclusion_light_candidates"),
     # Candidate visibility (kernels/passes/di/initial.cl): the initial RIS targets
     # p-hat V, so the pick is visible whenever any candidate is.
     Knob("candidate_visibility", False, "one shadow ray per initial candidate (N_L + N_B rays per pixel and "
@@ -168,7 +173,7 @@ KNOBS: tuple[Knob, ...] = (
          "bias correction): 2 rays per neighbour (pairwise), n + n^2 (balance); unbiased together with "
          "temporal_visibility (or no temporal reuse) and mutation_visibility (or no mutations)",
          param="spatial.visibility"),
-    Knob("temporal", True, "temporal reuse every frame"),
+    Knob("temporal", True, "temporal reuse every frame", param="initial.temporal"),
     Knob("temporal_cap", 20.0, "H: history confidence capped at H x current", low=0.0, high=INF,
          param="temporal.cap"),
     Knob("spatial_neighbors", 4, "n per pixel and sample; cost O(n) (pairwise) or O(n^2) (balance)", low=0,
@@ -295,6 +300,9 @@ def validate(values: dict) -> None:
         raise ClrestirError("initial-light-candidates + initial-bsdf-candidates must be >= 1")
     if values["mutation_independent_prob"] + values["mutation_hop_prob"] > 1.0:
         raise ClrestirError("mutation-independent-prob + mutation-hop-prob must be <= 1")
+    if values["disocclusion_light_candidates"] and values["integrator"] != "di":
+        raise ClrestirError(f"disocclusion-light-candidates is implemented for --integrator di only; use 0 with "
+                            f"{values['integrator']}")
     if values["light_sampler"] != "power" and values["integrator"] != "di":
         raise ClrestirError(f"light-sampler: {values['light_sampler']} is implemented for --integrator di only; "
                             f"use light-sampler power with {values['integrator']}")

@@ -340,6 +340,9 @@ INITIAL_PARAMS = _s(
     ("bsdf_candidates", "uint", "N_B: BSDF-sampled candidates per pixel (0 without triangle emitters)"),
     ("visibility_reuse", "uint", "1: trace a shadow ray to the initial pick and drop it if occluded"),
     ("candidate_visibility", "uint", "1: a shadow ray per candidate, resampled with target p-hat * V"),
+    ("disocclusion_light_candidates", "uint", "N_L of a pixel whose temporal reuse finds no history this frame "
+     "(used when > light_candidates; passes/di/initial.cl)"),
+    ("temporal", "uint", "1: temporal reuse runs (from frame 1 on), so the disocclusion test applies"),
 )
 
 TEMPORAL_PARAMS = _s(
@@ -510,6 +513,7 @@ CONSTANTS = {
     "CLR_TEST_PATH_EXTRA_NEE": 1 << 13,  # path reference: NEE also at the last vertex (paths of max_depth + 1 segments)
     "CLR_TEST_VIS_TARGET_ONLY": 128,
     "CLR_TEST_CANDVIS_SUM_WITHOUT_V": 1 << 14,  # candidate_visibility: occluded candidates' p-hat still in sum(w)
+    "CLR_TEST_BOOST_ON_EMPTY": 1 << 15,  # disocclusion boost decided by the candidates: more only where N_L found none
     "CLR_TEST_BVH_POWER_PDF": 1 << 10,  # light_sampler bvh: light_sampler_pdf reports light_at's power pdf (MIS and Hastings ratios wrong)
     "CLR_LIGHT_SAMPLER_BVH_POWER_PDF": 2,  # the sampler code of that negative control (kernels/scene/light_bvh.h)  # visibility-aware GRIS: V in the receiver's target, not in the MIS weights
     "CLR_RES_VISIBLE": 1,  # Reservoir.flags bit: `target` is p-hat * V at the owner (V = 1 was traced)

@@ -104,7 +104,7 @@ GBUFFER = Pass("gbuffer", "passes/gbuffer.cl", "gbuffer",
                writes=frozenset({"surfaces", "errors"}), optional=frozenset(TEXTURES))
 INITIAL = Pass("initial", "passes/di/initial.cl", "initial_candidates",
                ("nodes", "blocks", "light_nodes", "light_blocks", "light_tri_light", "lights", "alias", "light_tree",
-                "surfaces", "reservoirs", "initial", *COMMON),
+                "surfaces", "prev_surfaces", "reservoirs", "initial", "temporal", *COMMON),
                writes=frozenset({"reservoirs", "errors"}))
 TEMPORAL = Pass("temporal", "passes/di/temporal.cl", "temporal_reuse",
                 ("lights", "alias", "surfaces", "prev_surfaces", "prev_reservoirs", "reservoirs", "temporal", *COMMON),

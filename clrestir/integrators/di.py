@@ -106,7 +106,8 @@ class ReSTIRDI:
         n_items = h.pixels * s.samples_per_pixel
         t0, cur, prev, ev = h._start_frame(f)
         cl.enqueue_fill_buffer(q, self._mut_stats, np.uint32(0), 0, layout.MUTATION_STATS.dtype.itemsize)
-        ev["initial"] = h._run(passes.INITIAL, n_items, surfaces=h.surfaces[cur], reservoirs=self.work)
+        ev["initial"] = h._run(passes.INITIAL, n_items, surfaces=h.surfaces[cur], prev_surfaces=h.surfaces[prev],
+                               reservoirs=self.work)
         if s.mutation_placement == "before-temporal":
             self._mutate(h.surfaces[cur], self.work, ev)
         if s.temporal and f > 0:

@@ -27,6 +27,23 @@
  * p-hat / (M p_mix) to sum(w) but cannot be picked, i.e. W's numerator uses p-hat,
  * not p-hat V: W is too large by the occluded weight (biased bright in penumbrae).
  *
+ * Disocclusion boost (InitialParams.disocclusion_light_candidates, RTXDI's boost of
+ * pixels without history, here on the initial candidates): where temporal reuse will
+ * find no history this frame (temporal_history, restir/di/gris.h: the temporal pass's
+ * own G-buffer test), N_L is the boost instead. RIS is unbiased for any candidate
+ * count fixed before the candidates are drawn; this one is a function of this and the
+ * previous frame's G-buffers, never of a sample, and every candidate's weight uses the
+ * pixel's own M = N_L + N_B in p_mix, so E[f(Y) W] is the direct light whatever N_L a
+ * pixel drew. The confidence stays 1: the MIS weights need confidences fixed before
+ * sampling, not equal to the candidate count. Why: such a pixel has only this frame's
+ * candidates and what spatial reuse brings; on city-block (640x360, 16 frames) the
+ * 1.3 % of lit pixels left with confidence <= 4 held 59 % of the black pixels.
+ * Negative control CLR_TEST_BOOST_ON_EMPTY: the boost decided by the candidates, a
+ * second, boosted draw only where the first N_L found nothing. Its expectation is
+ * I + P(empty) I (the second draw is independent of the first, which contributes 0
+ * when empty): biased bright where all candidates can miss
+ * (tests/di/test_disocclusion_boost.py rejects it).
+ *
  * BSDF candidates are traced against the emitters alone (a BVH over emissive
  * triangles), ignoring other occluders. That makes the BSDF strategy a sampler of
  * emitter points with density p_bsdf(y) = p_omega * |cos theta_y| / d^2 wherever y
@@ -41,6 +58,7 @@
 #include "common/rng.h"
 #include "scene/bvh8.h"
 #include "scene/light_bvh.h"
+#include "restir/di/gris.h"
 #include "restir/di/reservoir.h"
 #include "restir/di/target.h"
 
@@ -186,10 +204,10 @@ CLR_ALWAYS_INLINE inline void initial_stream(Reservoir* r, const uint cv, Shadin
                                              __global const int* light_tri_light, __global const Light* lights,
                                              __global const AliasEntry* alias,
                                              __global const LightBvhNode* light_tree,
-                                             __global const InitialParams* initial, __global uint* errors,
+                                             __global const InitialParams* initial, uint nl, __global uint* errors,
                                              __global const FrameParams* params)
 {
-    uint nl = initial->light_candidates, nb = initial->bsdf_candidates;
+    uint nb = initial->bsdf_candidates;
     float m = (float)(nl + nb);
     uint ls = light_sampler_mode(params);
     int sum_without_v = cv && (params->test_flags & CLR_TEST_CANDVIS_SUM_WITHOUT_V);
@@ -275,13 +293,30 @@ CLR_ALWAYS_INLINE inline void initial_stream(Reservoir* r, const uint cv, Shadin
 #endif
 }
 
+/* initial_stream with candidate visibility cv (a run-time value here), nl light candidates. */
+inline void initial_run(Reservoir* r, uint cv, ShadingPoint sp, Rng* rng, __global const Bvh8Node* nodes,
+                        __global const Triangle4* blocks, __global const Bvh8Node* light_nodes,
+                        __global const Triangle4* light_blocks, __global const int* light_tri_light,
+                        __global const Light* lights, __global const AliasEntry* alias,
+                        __global const LightBvhNode* light_tree, __global const InitialParams* initial, uint nl,
+                        __global uint* errors, __global const FrameParams* params)
+{
+    if (cv)
+        initial_stream(r, 1u, sp, rng, nodes, blocks, light_nodes, light_blocks, light_tri_light, lights, alias,
+                       light_tree, initial, nl, errors, params);
+    else
+        initial_stream(r, 0u, sp, rng, nodes, blocks, light_nodes, light_blocks, light_tri_light, lights, alias,
+                       light_tree, initial, nl, errors, params);
+}
+
 CLR_PASS_KERNEL void initial_candidates(__global const Bvh8Node* nodes, __global const Triangle4* blocks,
                                  __global const Bvh8Node* light_nodes, __global const Triangle4* light_blocks,
                                  __global const int* light_tri_light, __global const Light* lights,
                                  __global const AliasEntry* alias, __global const LightBvhNode* light_tree,
-                                 __global const Surface* surfaces,
+                                 __global const Surface* surfaces, __global const Surface* prev_surfaces,
                                  __global Reservoir* reservoirs, __global const InitialParams* initial,
-                                 __global uint* errors, __global const FrameParams* params)
+                                 __global const TemporalParams* temporal, __global uint* errors,
+                                 __global const FrameParams* params)
 {
     SampleItem it;
     if (!sample_item(params, &it))
@@ -295,13 +330,23 @@ CLR_PASS_KERNEL void initial_candidates(__global const Bvh8Node* nodes, __global
         return;
     }
     Rng rng = rng_init_sub(params->seed, pixel, params->frame, CLR_PASS_INITIAL, sample);
+    uint nl = initial->light_candidates, boost = initial->disocclusion_light_candidates;
+    uint unused_prev;
+    bool disoccluded = boost > nl && initial->temporal && params->frame > 0u &&
+                       !temporal_history(params, pixel, sp, surfaces[pixel].motion, prev_surfaces, temporal,
+                                         &unused_prev);
+    bool on_empty = (params->test_flags & CLR_TEST_BOOST_ON_EMPTY) != 0u; /* negative control only */
     uint cv = initial->candidate_visibility;
-    if (cv)
-        initial_stream(&r, 1u, sp, &rng, nodes, blocks, light_nodes, light_blocks, light_tri_light, lights, alias,
-                       light_tree, initial, errors, params);
-    else
-        initial_stream(&r, 0u, sp, &rng, nodes, blocks, light_nodes, light_blocks, light_tri_light, lights, alias,
-                       light_tree, initial, errors, params);
+    /* the disocclusion boost (module comment): N_L = boost where temporal reuse will find no history */
+    initial_run(&r, cv, sp, &rng, nodes, blocks, light_nodes, light_blocks, light_tri_light, lights, alias,
+                light_tree, initial, disoccluded && !on_empty ? boost : nl, errors, params);
+    if (disoccluded && on_empty && r.light < 0) {
+        /* negative control: a second, boosted draw only where the first found nothing */
+        r = reservoir_empty();
+        r.confidence = 1.0f;
+        initial_run(&r, cv, sp, &rng, nodes, blocks, light_nodes, light_blocks, light_tri_light, lights, alias,
+                    light_tree, initial, boost, errors, params);
+    }
     reservoir_finalize(&r);
     if (cv) {
         /* every streamed candidate had V = 1: `target` is p-hat_V(Y), and the
