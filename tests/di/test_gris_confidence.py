@@ -174,7 +174,7 @@ def _params(lights, stage, **kw):
     s["normal_threshold"], s["depth_threshold"] = 0.5, 0.5
     p["seed"], p["frame"] = 3, 1
     for key, v in kw.items():
-        (p if key in p.dtype.names else s)[key] = f4(v)[None] if key.endswith("origin") else v
+        (p if key in p.dtype.names else s)[key] = f4(v)[None] if key.endswith(("origin", "forward")) else v
     return p, s
 
 
@@ -197,6 +197,12 @@ def _run_pass(device, p, lights, alias, params, returned, **inputs):
 
 
 def _temporal(device, lights, alias, surf, prev_surf, prev_res, cur_res, **kw):
+    """The temporal pass. The history test compares the previous surface's depth with
+    the point's depth along the previous camera's axis (restir/neighbors.h
+    history_depth): a camera looking straight down from the eyes used here sees the
+    floor points (y in [0, 0.3]) at depths 1.0-1.5, which agree with _floor_surfaces'
+    depth of 1 within the threshold of 0.5."""
+    kw.setdefault("prev_cam_forward", (0.0, -1.0, 0.0))
     params = _params(lights, "temporal", **kw)
     return _run_pass(device, passes.TEMPORAL, lights, alias, params, "reservoirs", surfaces=surf,
                      prev_surfaces=prev_surf, prev_reservoirs=prev_res, reservoirs=cur_res)
