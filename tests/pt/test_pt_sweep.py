@@ -209,7 +209,8 @@ def _alternatives(k: knobs.Knob) -> list:
 
 #: Knobs a PT renderer refuses at other values than their defaults (one-line errors).
 PT_REFUSES = {"samples_per_pixel", "mutation_hop_prob", "mutation_step_mode",
-              "light_sampler"}  # light_sampler: bvh is DI-only (clrestir.knobs.validate)
+              "light_sampler",  # light_sampler: bvh is DI-only (clrestir.knobs.validate)
+              "disocclusion_light_candidates"}  # DI's initial pass only (clrestir.knobs.validate)
 
 
 def test_knobs_outside_pt_knobs_leave_a_pt_frame_unchanged(device):
