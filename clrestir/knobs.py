@@ -155,7 +155,8 @@ KNOBS: tuple[Knob, ...] = (
     # history test of temporal reuse fails, decided from the G-buffers alone.
     Knob("disocclusion_light_candidates", 0, "N_L for a pixel whose temporal reuse finds no history (a "
          "disocclusion, RTXDI's boost), used when larger than initial_light_candidates; 0: off; cost ~ those "
-         "pixels' share x the extra candidates; di only", low=0, param="initial.disocclusion_light_candidates"),
+         "pixels' share x the extra candidates; unbiased (the choice reads only the G-buffers); di only", low=0,
+         param="initial.disocclusion_light_candidates"),
     # Candidate visibility (kernels/passes/di/initial.cl): the initial RIS targets
     # p-hat V, so the pick is visible whenever any candidate is.
     Knob("candidate_visibility", False, "one shadow ray per initial candidate (N_L + N_B rays per pixel and "
