@@ -35,6 +35,7 @@ import hashlib
 import json
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -255,6 +256,55 @@ DB_CONFIGS = (("N_L 4, no boost", dict(initial_light_candidates=4, disocclusion_
               ("N_L 8, no boost", dict(initial_light_candidates=8, disocclusion_light_candidates=0)))
 
 
+@dataclass(frozen=True)
+class Mode:
+    """One single-question run of candidate_visibility_check: its flag, the scenes it runs
+    without a list, its configurations (``ref_config`` is the one whose settings make the
+    own-hit reference), the table's column name and doc block, whether the reference and
+    the independent estimator use the bvh sampler for every row (else each scene's own),
+    the default --scale and, for the help, what the configurations vary."""
+
+    flag: str
+    scenes: str
+    configs: tuple
+    ref_config: str
+    column: str
+    begin: str
+    end: str
+    bvh_reference: bool
+    scale: float
+    varies: str
+
+    @property
+    def dest(self) -> str:
+        return self.flag[2:].replace("-", "_")
+
+    @property
+    def help(self) -> str:
+        return (f"instead: each scene's settings with {self.varies}, at --scale (default here {self.scale:g}), "
+                f"against a fixed --reference-spp {'bvh ' if self.bvh_reference else ''}reference (default here 256)")
+
+    @property
+    def ref_text(self) -> str:
+        return "the bvh light sampler (for every row)" if self.bvh_reference else "the scene's light sampler"
+
+
+MODES = (
+    Mode("--candidate-visibility", CV_SCENES, CV_CONFIGS, "off", "candidate_visibility", CV_BEGIN, CV_END, False,
+         0.5, "candidate_visibility off and on"),
+    Mode("--light-sampler", LS_SCENES, LS_CONFIGS, LS_REFERENCE, "light_sampler", LS_BEGIN, LS_END, True, 0.5,
+         "light_sampler power and bvh"),
+    Mode("--spatial-reuse", RS_SCENES, RS_CONFIGS, RS_CONFIGS[0][0], "spatial reuse", RS_BEGIN, RS_END, False, 0.5,
+         "4 or 16 spatial neighbours and 1 or 2 rounds"),
+    Mode("--sampler-and-reuse", SR_SCENES, SR_CONFIGS, SR_CONFIGS[1][0], "light sampler, spatial reuse", SR_BEGIN,
+         SR_END, True, 1.0, "light_sampler power or bvh and 4 or 16 spatial neighbours in 1 or 2 rounds"),
+    Mode("--candidates", NL_SCENES, NL_CONFIGS, NL_CONFIGS[0][0], "initial light candidates", NL_BEGIN, NL_END,
+         False, 1.0, "4, 8 or 16 initial light candidates"),
+    Mode("--disocclusion", DB_SCENES, DB_CONFIGS, DB_CONFIGS[0][0], "light candidates", DB_BEGIN, DB_END, False,
+         1.0, "0, 16 or 32 light candidates where temporal reuse finds no history, and 8 everywhere"),
+)
+
+
 def candidate_visibility_check(names: list[str], scale: float, spp: int, out: Path, frames_override=None,
                                seeds: int = 1, configs=CV_CONFIGS, ref_config: str = "off",
                                column: str = "candidate_visibility"):
@@ -371,70 +421,26 @@ def main(argv=None):
                     help="take a scene's rows measured by an earlier run of the same code from --out")
     ap.add_argument("--filter-check", default=None, metavar="SCENES",
                     help="instead: the defaults with box and centre pixel filters on these scenes")
-    ap.add_argument("--candidate-visibility", default=None, metavar="SCENES", const=CV_SCENES, nargs="?",
-                    help="instead: each scene's settings with candidate_visibility off and on, at --scale "
-                         "(default here 0.5), against a fixed --reference-spp reference (default here 256)")
-    ap.add_argument("--light-sampler", default=None, metavar="SCENES", const=LS_SCENES, nargs="?",
-                    help="instead: each scene's settings with light_sampler power and bvh, at --scale "
-                         "(default here 0.5), against a fixed --reference-spp bvh reference (default here 256)")
-    ap.add_argument("--spatial-reuse", default=None, metavar="SCENES", const=RS_SCENES, nargs="?",
-                    help="instead: each scene's settings with 4 or 16 spatial neighbours and 1 or 2 rounds, "
-                         "at --scale (default here 0.5), against a fixed --reference-spp reference (default "
-                         "here 256)")
-    ap.add_argument("--sampler-and-reuse", default=None, metavar="SCENES", const=SR_SCENES, nargs="?",
-                    help="instead: each scene's settings with light_sampler power or bvh and 4 or 16 spatial "
-                         "neighbours in 1 or 2 rounds, at --scale (default here 1), against a fixed "
-                         "--reference-spp bvh reference (default here 256)")
-    ap.add_argument("--candidates", default=None, metavar="SCENES", const=NL_SCENES, nargs="?",
-                    help="instead: each scene's settings with 4, 8 or 16 initial light candidates, at --scale "
-                         "(default here 1), against a fixed --reference-spp reference (default here 256)")
-    ap.add_argument("--disocclusion", default=None, metavar="SCENES", const=DB_SCENES, nargs="?",
-                    help="instead: each scene's settings with 0, 16 or 32 light candidates where temporal reuse "
-                         "finds no history, and 8 everywhere, at --scale (default here 1), against a fixed "
-                         "--reference-spp reference (default here 256)")
+    for m in MODES:
+        ap.add_argument(m.flag, default=None, metavar="SCENES", const=m.scenes, nargs="?", help=m.help)
     ap.add_argument("--seeds", type=int, default=1,
-                    help="--candidate-visibility, --light-sampler, --spatial-reuse, --sampler-and-reuse: seeds "
-                         "per configuration")
+                    help=", ".join(m.flag for m in MODES) + ": seeds per configuration")
     args = ap.parse_args(argv)
-    modes = (args.candidate_visibility, args.light_sampler, args.spatial_reuse, args.sampler_and_reuse,
-             args.candidates, args.disocclusion)
-    if sum(bool(x) for x in modes) > 1:
-        ap.error("--candidate-visibility, --light-sampler, --spatial-reuse, --sampler-and-reuse, --candidates and "
-                 "--disocclusion are separate runs: give one")
-    if any(modes):
+    chosen = [m for m in MODES if getattr(args, m.dest)]
+    if len(chosen) > 1:
+        ap.error(", ".join(m.flag for m in MODES[:-1]) + f" and {MODES[-1].flag} are separate runs: give one")
+    if chosen:
         import os
         import platform
 
-        scale = (args.scale if args.scale != 1.0 or args.sampler_and_reuse or args.candidates or args.disocclusion
-                 else 0.5)
+        mode = chosen[0]
+        flag, names = mode.flag, getattr(args, mode.dest)
+        begin, end, ref_text = mode.begin, mode.end, mode.ref_text
+        kw = dict(configs=mode.configs, ref_config=mode.ref_config, column=mode.column)
+        scale = args.scale if args.scale != 1.0 else mode.scale
         spp = args.reference_spp if args.reference_spp != 64 else 256
         t_start = time.perf_counter()
         load0 = os.getloadavg()[0]
-        if args.light_sampler:
-            flag, names, kw = "--light-sampler", args.light_sampler, dict(configs=LS_CONFIGS, ref_config=LS_REFERENCE,
-                                                                          column="light_sampler")
-            begin, end, ref_text = LS_BEGIN, LS_END, "the bvh light sampler (for every row)"
-        elif args.sampler_and_reuse:
-            flag, names, kw = "--sampler-and-reuse", args.sampler_and_reuse, dict(
-                configs=SR_CONFIGS, ref_config=SR_CONFIGS[1][0], column="light sampler, spatial reuse")
-            begin, end, ref_text = SR_BEGIN, SR_END, "the bvh light sampler (for every row)"
-        elif args.candidates:
-            flag, names, kw = "--candidates", args.candidates, dict(configs=NL_CONFIGS, ref_config=NL_CONFIGS[0][0],
-                                                                    column="initial light candidates")
-            begin, end, ref_text = NL_BEGIN, NL_END, "the scene's light sampler"
-        elif args.disocclusion:
-            flag, names, kw = "--disocclusion", args.disocclusion, dict(configs=DB_CONFIGS,
-                                                                        ref_config=DB_CONFIGS[0][0],
-                                                                        column="light candidates")
-            begin, end, ref_text = DB_BEGIN, DB_END, "the scene's light sampler"
-        elif args.spatial_reuse:
-            flag, names, kw = "--spatial-reuse", args.spatial_reuse, dict(configs=RS_CONFIGS,
-                                                                          ref_config=RS_CONFIGS[0][0],
-                                                                          column="spatial reuse")
-            begin, end, ref_text = RS_BEGIN, RS_END, "the scene's light sampler"
-        else:
-            flag, names, kw = "--candidate-visibility", args.candidate_visibility, {}
-            begin, end, ref_text = CV_BEGIN, CV_END, "the scene's light sampler"
         md, _ = candidate_visibility_check(names.split(","), scale, spp, Path(args.out), args.frames, args.seeds, **kw)
         load1 = os.getloadavg()[0]
         print(md)
