@@ -99,10 +99,10 @@ inline int neighbor_next(NeighborSpiral* s, uint i, uint* q)
 /* The depth at which the previous frame's camera saw render-space point p (along its
  * axis, as Surface.depth): what the history's depth must agree with. Comparing the
  * current frame's depth instead rejects every history the camera moved towards or
- * away from by more than depth_threshold of its distance: a dolly of 3 m per frame
- * down a street left 0.3-5 % of city-lights' and city-block's pixels a history
- * (97 % with this depth). For a static camera it is the current depth, up to
- * rounding. */
+ * away from by more than depth_threshold of its distance: dollies of 4 and 3 m per
+ * frame down a street left 0.3-3.2 % of city-lights' and 4.0-4.2 % of city-block's
+ * hit pixels a history (95-96 % with this depth; benchmarks/history_share.py). For a
+ * static camera it is the current depth, up to rounding. */
 inline float history_depth(__global const FrameParams* params, float3 p)
 {
     return dot(p - params->prev_cam_origin.xyz, params->prev_cam_forward.xyz);

@@ -230,8 +230,9 @@ inline bool gris_similar(ShadingPoint a, __global const Surface* b, float normal
 
 /* Temporal reuse's history test for `pixel` with primary hit sp (its Surface's motion):
  * the reprojected pixel *prev of the previous frame, accepted when its surface is
- * similar, sp's depth taken from the previous camera (history_depth). G-buffer data only, so the initial pass may read it too (the disocclusion
- * boost, passes/di/initial.cl) without making its candidate count depend on samples. */
+ * similar, sp's depth taken from the previous camera (history_depth). G-buffer data
+ * only, so the initial pass may read it too (the disocclusion boost,
+ * passes/di/initial.cl) without making its candidate count depend on samples. */
 inline bool temporal_history(__global const FrameParams* params, uint pixel, ShadingPoint sp, float2 motion,
                              __global const Surface* prev_surfaces, __global const TemporalParams* temporal,
                              uint* prev)
