@@ -18,6 +18,17 @@
 #define CLR_MIN_DIST2 1e-12f
 #define CLR_MIN_COS 1e-6f
 
+/* sin(2 pi u), and cos(2 pi u) in *c: an angle given in turns (u uniform in [0, 1) for
+ * every sampled azimuth). sinpi / cospi reduce the argument exactly, in turns; sin and
+ * cos of CLR_TWO_PI * u round the product first (up to 4e-7 absolute error near u = 1)
+ * and then run the general argument reduction, which in PoCL's library is a call
+ * (__pocl_argReductionS: 3.5 % of a ReSTIR PT frame's samples under perf, at 512^2). */
+inline float clr_sincos_turn(float u, float* c)
+{
+    *c = cospi(2.0f * u);
+    return sinpi(2.0f * u);
+}
+
 inline float clr_luminance(float3 c) { return 0.2126f * c.x + 0.7152f * c.y + 0.0722f * c.z; }
 
 inline bool clr_finite(float x) { return !(isnan(x) || isinf(x)); }

@@ -41,24 +41,7 @@ inline NeighborSpiral neighbor_spiral_at(uint pixel, uint w, uint h, uint k, flo
 inline NeighborSpiral neighbor_spiral(uint pixel, uint w, uint h, uint k, float radius, float u)
 {
     NeighborSpiral s = neighbor_spiral_at(pixel, w, h, k, radius);
-    s.sn = sincos(CLR_TWO_PI * u, &s.cs);
-    return s;
-}
-
-/* neighbor_spiral with the rotation's cos and sin from Taylor polynomials (errors
- * below 5e-4, 0.01 px at radius 20): for look-ahead prefetch addresses only, where
- * PoCL's sincos (its slow argument reduction) cost as much as the prefetch gained
- * (DI and PT spatial passes). */
-inline NeighborSpiral neighbor_spiral_lookahead(uint pixel, uint w, uint h, uint k, float radius, float u)
-{
-    NeighborSpiral s = neighbor_spiral_at(pixel, w, h, k, radius);
-    float x = CLR_TWO_PI * u - CLR_PI, x2 = x * x; /* sin(x + pi) = -sin x, cos(x + pi) = -cos x */
-    float sn = x * (1.0f + x2 * (-1.0f / 6 + x2 * (1.0f / 120 + x2 * (-1.0f / 5040 + x2 * (1.0f / 362880 +
-               x2 * (-1.0f / 39916800 + x2 * (1.0f / 6227020800.0f)))))));
-    float cs = 1.0f + x2 * (-0.5f + x2 * (1.0f / 24 + x2 * (-1.0f / 720 + x2 * (1.0f / 40320 + x2 * (
-               -1.0f / 3628800 + x2 * (1.0f / 479001600.0f + x2 * (-1.0f / 87178291200.0f)))))));
-    s.sn = -sn;
-    s.cs = -cs;
+    s.sn = clr_sincos_turn(u, &s.cs);
     return s;
 }
 

@@ -200,10 +200,10 @@ inline float3 bsdf_sample(BsdfParams m, float3 n, float3 wo, float3 u, float* pd
          * the visible normals of wo are wo + a uniform point on the cap z > -wo.z of
          * the unit sphere; unstretch the result. */
         float3 ws = normalize((float3)(lo.x * m.alpha, lo.y * m.alpha, lo.z));
-        float phi = CLR_TWO_PI * u.x;
+        float cp, sp = clr_sincos_turn(u.x, &cp); /* azimuth 2 pi u.x */
         float z = (1.0f - u.y) * (1.0f + ws.z) - ws.z;
         float st = sqrt(clamp(1.0f - z * z, 0.0f, 1.0f));
-        float3 hs = (float3)(st * cos(phi), st * sin(phi), z) + ws;
+        float3 hs = (float3)(st * cp, st * sp, z) + ws;
         float3 h = (float3)(hs.x * m.alpha, hs.y * m.alpha, hs.z);
         float hl = length(h);
         if (!(hl > 0.0f))
@@ -213,8 +213,8 @@ inline float3 bsdf_sample(BsdfParams m, float3 n, float3 wo, float3 u, float* pd
     } else
 #endif
     {
-        float r = sqrt(u.x), phi = CLR_TWO_PI * u.y;
-        li = (float3)(r * cos(phi), r * sin(phi), sqrt(fmax(0.0f, 1.0f - u.x)));
+        float r = sqrt(u.x), cp, sp = clr_sincos_turn(u.y, &cp); /* azimuth 2 pi u.y */
+        li = (float3)(r * cp, r * sp, sqrt(fmax(0.0f, 1.0f - u.x)));
     }
     if (!(li.z > 0.0f))
         return (float3)(0.0f);

@@ -45,8 +45,7 @@ inline void spatial_item(__global const Bvh8Node* nodes, __global const Triangle
     if (pixel + 1u < pixels) {
         Rng nrng = rng_init_sub(params->seed, pixel + 1u, params->frame, CLR_PASS_SPATIAL,
                                 sample + spatial->round * params->samples_per_pixel);
-        NeighborSpiral nn = neighbor_spiral_lookahead(pixel + 1u, w, h, spatial->neighbors, spatial->radius,
-                                                   rng_next(&nrng));
+        NeighborSpiral nn = neighbor_spiral(pixel + 1u, w, h, spatial->neighbors, spatial->radius, rng_next(&nrng));
         CLR_PREFETCH_NEIGHBORS(nn, surfaces, reservoirs + sample * pixels);
     }
     uint nsurf[CLR_MAX_NEIGHBORS], nres[CLR_MAX_NEIGHBORS];

@@ -39,8 +39,7 @@ inline void pt_spatial_item(PT_SCENE_PARAMS, __global const Surface* surfaces,
      * first draw of the same stream. Hints only: no value changes. */
     if (pixel + 1u < w * h) {
         Rng nrng = rng_init_sub(params->seed, pixel + 1u, params->frame, CLR_PASS_PT_RESAMPLE, 1u);
-        NeighborSpiral nn = neighbor_spiral_lookahead(pixel + 1u, w, h, spatial->neighbors, spatial->radius,
-                                                      rng_next(&nrng));
+        NeighborSpiral nn = neighbor_spiral(pixel + 1u, w, h, spatial->neighbors, spatial->radius, rng_next(&nrng));
         CLR_PREFETCH_NEIGHBORS(nn, surfaces, reservoirs);
     }
     /* The neighbours' pixels first, each one's Surface and PathReservoir lines

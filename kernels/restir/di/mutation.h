@@ -255,7 +255,7 @@ inline float2 mutation_walk_offset(uint step_kernel, float step, float2 q)
         return d;
     }
     float r = step * sqrt(-2.0f * log(1.0f - q.x)); /* 1 - q.x in (0, 1] */
-    float c, s = sincos(CLR_TWO_PI * q.y, &c);
+    float c, s = clr_sincos_turn(q.y, &c);
     return (float2)(r * c, r * s);
 }
 

@@ -413,7 +413,7 @@ inline void pt_mutation_chain(PT_SCENE_PARAMS, PathReservoir* r, PtVertex x1, __
                     continue;
                 /* isotropic offset in the tangent plane of omega_1: T symmetric on the sphere */
                 float2 d = mutation_walk_offset(cfg.step_kernel, cfg.step * CLR_PT_MUTATION_DIR_SCALE, q);
-                float cr, sr = sincos(CLR_TWO_PI * rng_next(rng), &cr);
+                float cr, sr = clr_sincos_turn(rng_next(rng), &cr);
                 float3 t, b;
                 clr_basis(w1x, &t, &b);
                 float3 wy = normalize(w1x + (d.x * cr - d.y * sr) * t + (d.x * sr + d.y * cr) * b);
