@@ -29,13 +29,13 @@ __kernel void pt_shift_roundtrip(PT_SCENE_PARAMS, __global const Surface* surfac
     float3 eye = params->cam_origin.xyz;
     PtVertex yq = pt_vertex(surfaces[q], eye, pt_params->rc_roughness);
     PtVertex xc = pt_vertex(surfaces[c], eye, pt_params->rc_roughness);
-    PtShift s = pt_shift(PT_SCENE, r, yq, params, pt_params, errors);
+    PtShift s = pt_shift(PT_SCENE, &r, &yq, params, pt_params, errors);
     if (!s.ok)
         return;
     f1[c] = (float4)(s.F, 0.0f);
     PathReservoir moved = s.rec;
     moved.ucw = r.ucw; /* any W > 0: the shift only needs to know the sample is there */
-    PtShift b = pt_shift(PT_SCENE, moved, xc, params, pt_params, errors);
+    PtShift b = pt_shift(PT_SCENE, &moved, &xc, params, pt_params, errors);
     out[c] = (float4)(1.0f, (float)b.ok, s.jacobian, b.jacobian);
     f2[c] = (float4)(b.F, 0.0f);
 }

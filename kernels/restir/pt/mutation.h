@@ -465,7 +465,7 @@ inline void pt_mutation_chain(PT_SCENE_PARAMS, PathReservoir* r, PtVertex x1, __
                      * numbers of the reconnection edge follow from (u_1', x_k), so the move is the
                      * deterministic map u_X -> u_Y whose |du_Y/du_X| is the shift's Jacobian J
                      * (restir/pt/shift.h: the edge's geometry ratio times the pdf ratio). */
-                    PtShift sh = pt_shift(PT_SCENE, src, x1, params, pt_params, errors);
+                    PtShift sh = pt_shift(PT_SCENE, &src, &x1, params, pt_params, errors);
                     if (!sh.ok)
                         continue;
                     y = sh.rec;

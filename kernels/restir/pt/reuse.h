@@ -183,8 +183,8 @@ inline void pt_mutate_on_read(PT_SCENE_PARAMS, PathReservoir* ri, PtVertex yi, P
     pt_mutation_chain(PT_SCENE, ri, yi, params, pt_params, rm.cfg, &rng, proposals, accepts, errors);
     if ((rm.cfg.test_flags & CLR_PT_TEST_READ_MIXED_TARGET) && ri->ucw != x.ucw) {
         /* negative control only: W' = W p-hat_c(T X) / p-hat_c(T Y) (module comment) */
-        PtShift a = pt_shift(PT_SCENE, x, x1c, params, pt_params, errors);
-        PtShift b = pt_shift(PT_SCENE, *ri, x1c, params, pt_params, errors);
+        PtShift a = pt_shift(PT_SCENE, &x, &x1c, params, pt_params, errors);
+        PtShift b = pt_shift(PT_SCENE, ri, &x1c, params, pt_params, errors);
         float w = (a.ok && b.ok) ? x.ucw * (a.rec.target / b.rec.target) : 0.0f;
         if (w > 0.0f && clr_finite(w))
             ri->ucw = w;
@@ -233,7 +233,7 @@ CLR_ALWAYS_INLINE inline PathReservoir pt_combine_mutated(PT_SCENE_PARAMS, PathR
             /* the canonical's term needs p-hat_i(T_(c->i) x_0) J'_i, whatever input i holds */
             float pi_x0 = 0.0f;
             if (has0) {
-                PtShift s = pt_shift(PT_SCENE, r0, yi, params, pt_params, errors);
+                PtShift s = pt_shift(PT_SCENE, &r0, &yi, params, pt_params, errors);
                 pi_x0 = s.ok ? clr_luminance(s.F) * s.jacobian : 0.0f;
             }
             m0_acc += mis_pairwise_canonical_term(c0, p0_x0, ci, pi_x0, kf);
@@ -241,9 +241,15 @@ CLR_ALWAYS_INLINE inline PathReservoir pt_combine_mutated(PT_SCENE_PARAMS, PathR
         if (!pt_has_sample(ri))
             continue;
         /* on-read: c's own chain on its copy of input i, in i's domain; everything below
-         * (the shift, m_i, w_i) then reads the mutated sample Y_i (module comment (b)) */
-        pt_mutate_on_read(PT_SCENE, &ri, yi, x1c, (uint)i, nq[i], rm, params, pt_params, proposals, accepts, errors);
-        PtShift t = pt_shift(PT_SCENE, ri, x1c, params, pt_params, errors);
+         * (the shift, m_i, w_i) then reads the mutated sample Y_i (module comment (b)).
+         * Guarded here although the callee returns at once without it: rm.on is a
+         * constant in the plain passes, and the guard removes the call and its by-value
+         * copies of two PtVertex (about a tenth of the plain spatial kernel's own
+         * instructions under callgrind) */
+        if (rm.on)
+            pt_mutate_on_read(PT_SCENE, &ri, yi, x1c, (uint)i, nq[i], rm, params, pt_params, proposals, accepts,
+                              errors);
+        PtShift t = pt_shift(PT_SCENE, &ri, &x1c, params, pt_params, errors);
         if (!t.ok)
             continue;
         float pc_y = t.rec.target; /* p-hat_c(y_i) */

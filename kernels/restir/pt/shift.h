@@ -81,11 +81,14 @@ inline float pt_edge_jacobian(float pdf_x, float geo_x, float pdf_y, float geo_y
     return (clr_finite(j) && j > 0.0f) ? j : 0.0f;
 }
 
-/* Shift reservoir sample `src` (a path of some pixel) to the pixel whose primary hit is
- * y1 (module comment). */
-inline PtShift pt_shift(PT_SCENE_PARAMS, PathReservoir src, PtVertex y1, __global const FrameParams* params,
-                        __global const PtParams* pt_params, __global uint* errors)
+/* Shift reservoir sample *srcp (a path of some pixel) to the pixel whose primary hit is
+ * *y1p (module comment). By pointer: by value, every call made the caller copy both
+ * structs (96 and 192 bytes) onto the stack first. */
+inline PtShift pt_shift(PT_SCENE_PARAMS, const PathReservoir* srcp, const PtVertex* y1p,
+                        __global const FrameParams* params, __global const PtParams* pt_params, __global uint* errors)
 {
+    const PathReservoir src = *srcp;
+    const PtVertex y1 = *y1p;
     PtShift out = pt_shift_fail(src);
     uint n = pt_length(src.flags), k = pt_rc_index(src.flags);
     int nee = (src.flags & CLR_PT_NEE) != 0u, delta = (src.flags & CLR_PT_DELTA_LIGHT) != 0u;
