@@ -166,14 +166,15 @@ inline Rng pt_read_rng(PtReadMutation rm, uint slot)
 
 /* Mutate receiver c's private copy *ri of input `slot`, the path of pixel q, whose
  * primary hit is yi (the chain runs in i's domain: module comment (a)); x1c is c's
- * primary hit (q and x1c are read by the negative controls only). On return ri->target = p-hat_i(Y), ri->ucw = W'. */
+ * primary hit (q and x1c are read by the negative controls only). On return ri->target = p-hat_i(Y), ri->ucw = W'.
+ * Called only with rm.on (pt_combine_mutated decides). */
 inline void pt_mutate_on_read(PT_SCENE_PARAMS, PathReservoir* ri, PtVertex yi, PtVertex x1c, uint slot, uint q,
                               PtReadMutation rm, __global const FrameParams* params,
                               __global const PtParams* pt_params, uint* proposals, uint* accepts,
                               __global uint* errors)
 {
-    if (!rm.on || !pt_has_sample(*ri) || !(ri->ucw > 0.0f))
-        return;
+    if (!pt_has_sample(*ri))
+        return; /* the chain runs only on a sample with W > 0 (module comment (a)) */
     Rng rng = pt_read_rng(rm, slot);
     if (rm.cfg.test_flags & CLR_PT_TEST_READ_SHARED_CHAIN) { /* negative control only: keyed by the neighbour q */
         rm.pixel = q;
@@ -242,10 +243,9 @@ CLR_ALWAYS_INLINE inline PathReservoir pt_combine_mutated(PT_SCENE_PARAMS, PathR
             continue;
         /* on-read: c's own chain on its copy of input i, in i's domain; everything below
          * (the shift, m_i, w_i) then reads the mutated sample Y_i (module comment (b)).
-         * Guarded here although the callee returns at once without it: rm.on is a
-         * constant in the plain passes, and the guard removes the call and its by-value
-         * copies of two PtVertex (about a tenth of the plain spatial kernel's own
-         * instructions under callgrind) */
+         * rm.on is a constant in the plain passes: the test removes the call and its
+         * by-value copies of two PtVertex there (about a tenth of the plain spatial
+         * kernel's own instructions under callgrind) */
         if (rm.on)
             pt_mutate_on_read(PT_SCENE, &ri, yi, x1c, (uint)i, nq[i], rm, params, pt_params, proposals, accepts,
                               errors);
