@@ -111,9 +111,13 @@ def basic_blocks(counts: Counter, gap: int = 16) -> list[tuple[int, int, int, in
 
 
 def disassembly(obj: str, first: int, last: int) -> str:
+    """The instructions at first .. last (last is where the block's last one starts: x86
+    instructions are at most 15 bytes, so objdump reads to last + 16 and the lines after
+    it are dropped)."""
     out = subprocess.run(["objdump", "-d", "--no-show-raw-insn", f"--start-address={first:#x}",
                           f"--stop-address={last + 16:#x}", obj], capture_output=True, text=True, check=True).stdout
-    return "\n".join(l for l in out.splitlines() if re.match(r"^\s+[0-9a-f]+:", l))
+    lines = [(int(m.group(1), 16), l) for l in out.splitlines() if (m := re.match(r"^\s+([0-9a-f]+):", l))]
+    return "\n".join(l for a, l in lines if a <= last)
 
 
 def main(argv: list[str] | None = None) -> int:
