@@ -201,15 +201,23 @@ inline int pt_rough(Surface g, float rc_roughness)
     return (uint)g.shading_normal.w == CLR_BSDF_LAMBERT || g.emission.w > rc_roughness;
 }
 
-inline PtVertex pt_vertex(Surface g, float3 eye, float rc_roughness)
+/* The vertex at G-buffer or hit entry g, with unit wo towards the previous vertex. */
+inline PtVertex pt_vertex_towards(Surface g, float3 wo, float rc_roughness)
 {
     PtVertex v;
-    v.sp = shading_point_seen_from(g, eye);
+    v.sp = shading_point_towards(g, wo);
     v.le = g.emission.xyz;
     v.triangle = g.triangle;
     v.rough = g.triangle >= 0 && pt_rough(g, rc_roughness);
     v.b1 = v.b2 = 0.0f;
     return v;
+}
+
+/* The same seen from `eye` (shading_point_seen_from's wo). */
+inline PtVertex pt_vertex(Surface g, float3 eye, float rc_roughness)
+{
+    return pt_vertex_towards(g, g.triangle >= 0 ? normalize(eye - g.position.xyz) : (float3)(0.0f, 0.0f, 1.0f),
+                             rc_roughness);
 }
 
 /* The position of the point on triangle `tri` at barycentrics (b1, b2): the same
@@ -226,11 +234,13 @@ inline PtVertex pt_vertex_on(__global const Triangle* tris, __global const Trian
                              __global const Material* materials CLR_TEXTURE_ARGS, int tri, float b1, float b2,
                              float3 eye, float rc_roughness)
 {
+    /* wo once: surface_at needs only the sign of dot(n_g, -wo), which faces n_g to eye,
+     * and pt_vertex would normalise eye - p again (the same p: pt_point_on). The
+     * Surface's hit distance (position.w) is not part of a PtVertex: not computed. */
     float3 p = pt_point_on(tris, tri, b1, b2);
-    float3 d = p - eye;
-    float t = length(d);
-    Surface s = surface_at(tris, shading, materials CLR_TEXTURE_PASS, tri, b1, b2, t, eye, d / fmax(t, 1e-30f));
-    PtVertex v = pt_vertex(s, eye, rc_roughness);
+    float3 wo = normalize(eye - p);
+    Surface s = surface_at(tris, shading, materials CLR_TEXTURE_PASS, tri, b1, b2, 0.0f, eye, -wo);
+    PtVertex v = pt_vertex_towards(s, wo, rc_roughness);
     v.b1 = b1;
     v.b2 = b2;
     return v;
@@ -243,12 +253,14 @@ inline int pt_connectible(PtVertex a, PtVertex b, float min_distance)
     return a.rough && b.rough && dot(d, d) >= min_distance * min_distance;
 }
 
-/* Geometry term at x_k of the edge from x: |cos(n_g(x_k), x - x_k)| / |x - x_k|^2. */
+/* Geometry term at x_k of the edge from x: |cos(n_g(x_k), x - x_k)| / |x - x_k|^2,
+ * as |n_g . d| / |d|^3 with one division (rsqrt(d2) / d2 was a square root and two
+ * divisions in series, most of a shift's own time in perf). */
 inline float pt_geometry(float3 x, PtVertex xk)
 {
     float3 d = x - xk.sp.p;
     float d2 = fmax(dot(d, d), CLR_MIN_DIST2);
-    return fabs(dot(xk.sp.ng, d)) * rsqrt(d2) / d2;
+    return fabs(dot(xk.sp.ng, d)) / (d2 * sqrt(d2));
 }
 
 /* One BSDF bounce from v with the path's numbers of bounce i: the next vertex (false:

@@ -150,7 +150,7 @@ inline PtShift pt_shift(PT_SCENE_PARAMS, const PathReservoir* srcp, const PtVert
     float3 e = xk.sp.p - v.sp.p;
     if (!(rough_ok && xk.rough && dot(e, e) >= rc_dist * rc_dist))
         return out;
-    float3 dir = normalize(e);
+    float3 dir = -xk.sp.wo; /* normalize(e): xk's wo is normalize(-e), from v.sp.p */
     if (!(dot(dir, v.sp.ng) > 0.0f))
         return out;
     float3 f1 = shading_bsdf_cos(v.sp, dir);
