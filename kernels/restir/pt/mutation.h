@@ -251,7 +251,7 @@ inline PtX2Eval pt_mutation_x2_eval(PT_SCENE_PARAMS, PathReservoir src, PtVertex
     uint n = pt_length(src.flags);
     bool nee = (src.flags & (uint)CLR_PT_NEE) != 0u;
     bool no_mis = (pt_params->test_flags & CLR_PT_TEST_NO_NEE_MIS) != 0u; /* as pt_walk: one F for both */
-    float3 w1 = normalize(x2.sp.p - x1.sp.p);
+    float3 w1 = -x2.sp.wo; /* normalize(x2 - x1): x2 was seen from x1 */
     if (!(dot(w1, x1.sp.ng) > 0.0f)) /* the BSDF strategy's support (pt_bounce) */
         return o;
     float3 f1 = shading_bsdf_cos(x1.sp, w1);
@@ -283,7 +283,7 @@ inline PtX2Eval pt_mutation_x2_eval(PT_SCENE_PARAMS, PathReservoir src, PtVertex
          * triangle first), Le towards x_2 (0 from a one-sided back), w_hit(p_2, p_light,w) */
         float rc_rough = pt_params->rc_roughness;
         PtVertex x3 = pt_vertex_on(tris, shading, materials CLR_TEXTURE_PASS, end_tri, end_b1, end_b2, x2.sp.p, rc_rough);
-        wo = normalize(x3.sp.p - x2.sp.p);
+        wo = -x3.sp.wo; /* normalize(x3 - x2): x3 is seen from x2 */
         if (!(dot(wo, x2.sp.ng) > 0.0f) || !(clr_max3(x3.le) > 0.0f))
             return o;
         float3 f2 = shading_bsdf_cos(x2.sp, wo);
@@ -336,7 +336,7 @@ inline bool pt_mutation_x2_state(PT_SCENE_PARAMS, PathReservoir r, PtVertex x1, 
     } else {
         PtVertex x2 = pt_vertex_on(tris, shading, materials CLR_TEXTURE_PASS, r.rc_triangle, r.rc_b1, r.rc_b2,
                                    x1.sp.p, rc_roughness);
-        *w1 = normalize(x2.sp.p - x1.sp.p);
+        *w1 = -x2.sp.wo; /* normalize(x2 - x1): x2 is seen from x1 */
         *dens = shading_bsdf_pdf(x1.sp, *w1);
         float3 wo = pt_load3(r.rc_wi);
         PtVertex x3;
