@@ -14,7 +14,11 @@ was one primary, N_B BSDF and one shadow ray per pixel (it left out the visibili
 reuse's rays, two thirds of the frame's) and the PT anchor an estimate (``pt_rays``:
 11.7 rays per pixel on cornell-box at depth 3 where the kernels counted 13.8 at dd40790, 13.5 on
 door-ajar where they counted 10.7). Machines here are noisy
-(±30 %); only the ratios, measured side by side, mean much. Issue 15's PT targets: at
+(±30 %); only the ratios, measured side by side, mean much: the timed frames run in
+four batches, each followed by one Embree pass over the same rays, and the ratio printed
+is the median of the four batch ratios (``paired_frames``). Until 2026-12-18 Embree ran
+once after all frames, and its time for the same rays moved 165-246 ms between runs on
+cornell-box at depth 3 while the frames did not. Issue 15's PT targets: at
 512x512 and depth 3, at most 1.5 s per frame and at most 2.5x Embree.
 
     python benchmarks/bench_frame.py                      # 512x512, DI: cornell-box + cornell-many-lights,
@@ -100,9 +104,10 @@ def counted_rays(scene, renderer: Renderer, frames: int) -> dict:
             "occluded": med["OCCLUDED"]}
 
 
-def embree_counted_ms(scene, renderer: Renderer, counts: dict, repeats: int = 3) -> float | None:
-    """Median ms for Embree to trace the rays ``counts`` (``counted_rays``, per pixel)
-    gives for one frame of ``renderer``: one primary ray per pixel from the camera; the
+def embree_counted_jobs(scene, renderer: Renderer, counts: dict) -> list | None:
+    """Embree scenes and ray sets, built once, for the rays ``counts`` (``counted_rays``,
+    per pixel) gives for one frame of ``renderer`` (None without Embree; time them with
+    ``embree_jobs_ms``): one primary ray per pixel from the camera; the
     other closest-hit rays as cosine bounces from random primary hits; the emitter rays
     the same against an Embree scene of the emitting triangles only (DI's BSDF
     candidates trace the emitter tree, not the scene); the shadow rays as segments from
@@ -127,7 +132,7 @@ def embree_counted_ms(scene, renderer: Renderer, counts: dict, repeats: int = 3)
     n = np.where(((n * to_eye).sum(1) < 0)[:, None], -n, n)  # facing the eye (two-sided surfaces)
     rng = np.random.default_rng(1)
     if not len(p):
-        return _embree_time_ms(es, jobs, repeats)
+        return [(es, jobs)]
 
     def bounces(count):
         idx = rng.integers(0, len(p), count)
@@ -152,10 +157,51 @@ def embree_counted_ms(scene, renderer: Renderer, counts: dict, repeats: int = 3)
         ok = dist > 1e-3
         jobs.append((o[ok].astype(np.float32), (e[ok] / dist[ok, None]).astype(np.float32),
                      (dist[ok] * 0.999).astype(np.float32), "OCCLUDED"))
-    ms = _embree_time_ms(es, jobs, repeats)
-    if emit_jobs:
-        ms += _embree_time_ms(ees, emit_jobs, repeats)
-    return ms
+    return [(es, jobs)] + ([(ees, emit_jobs)] if emit_jobs else [])
+
+
+def embree_jobs_ms(prepared: list, repeats: int = 1) -> float:
+    """Embree's time for one frame's rays (``embree_counted_jobs``): the median of
+    ``repeats`` passes over every job."""
+    return sum(_embree_time_ms(es, jobs, repeats) for es, jobs in prepared)
+
+
+def embree_counted_ms(scene, renderer: Renderer, counts: dict, repeats: int = 3) -> float | None:
+    """Median ms for Embree to trace the rays ``counts`` gives for one frame of
+    ``renderer`` (``embree_counted_jobs``); None without Embree."""
+    prepared = embree_counted_jobs(scene, renderer, counts)
+    return None if prepared is None else embree_jobs_ms(prepared, repeats)
+
+
+def paired_frames(scene, renderer: Renderer, frames: int, rounds: int = 4, anchor: bool = True):
+    """Two warm-up frames of ``renderer`` (PoCL compiles each kernel at its first
+    launch), then ``frames`` timed frames in ``rounds`` batches, each batch followed by
+    one Embree pass over the rays one frame traces (``counted_rays`` in an untimed run
+    first, the Embree scenes and rays built before any timing: a build's worker threads
+    must not run beside a frame, and its G-buffer read restarts the renderer's frame
+    sequence, which the warm-up then begins as before). The machines
+    here drift by 10-30 % over a minute, so frame and anchor are compared batch by
+    batch: returns (results, counts, embree_ms, ratios), ``ratios`` the per-batch
+    median frame / that batch's Embree time, ``embree_ms`` the median Embree time
+    (counts, embree_ms and ratios None without Embree or ``anchor``)."""
+    counts = prepared = None
+    if anchor and optional.probe_embree().ok:  # probed in a child: a broken Embree cannot crash this run
+        counts = counted_rays(scene, renderer, frames)
+        prepared = embree_counted_jobs(scene, renderer, counts)
+    for _ in range(2):
+        renderer.render_frame()
+    results, emb, ratios = [], [], []
+    rounds = max(1, min(rounds, frames))
+    for i in range(rounds):
+        batch = [renderer.render_frame() for _ in range(frames // rounds + (i < frames % rounds))]
+        results += batch
+        if prepared is not None:
+            e = embree_jobs_ms(prepared)
+            emb.append(e)
+            ratios.append(statistics.median(b.wall_ms for b in batch) / e)
+    if prepared is None:
+        return results, None, None, None
+    return results, counts, statistics.median(emb), ratios
 
 
 def _cosine_dirs(n, rng):
@@ -170,37 +216,32 @@ def _offset(p, n):
     return (p + 1e-3 * n).astype(np.float32)
 
 
-def bench_pt_scene(name: str, path, resolution, frames: int, depth: int, repeats: int = 3, anchor: bool = True,
-                   **knobs) -> dict:
+def bench_pt_scene(name: str, path, resolution, frames: int, depth: int, anchor: bool = True, **knobs) -> dict:
     """ReSTIR PT at the default reuse knobs (changed by ``knobs``) and max depth
     ``depth``: median wall and stage ms of ``frames`` frames after warm-up, and Embree's
-    time for the rays the frame traced (``counted_rays``, ``embree_counted_ms``; None
+    time for the rays the frame traced with the per-batch ratios (``paired_frames``; None
     without Embree or ``anchor``)."""
     scene = load_scene(path)
     r = Renderer(scene, RenderSettings(resolution=resolution, integrator="pt", max_depth=depth, **knobs))
-    for _ in range(2):  # warm-up: PoCL compiles each kernel at its first launch
-        r.render_frame()
-    results = [r.render_frame() for _ in range(frames)]
+    results, counts, emb, ratios = paired_frames(scene, r, frames, anchor=anchor)
     stages = {k: statistics.median(res.stage_ms.get(k, 0.0) for res in results) for k in results[0].stage_ms}
     wall = statistics.median(res.wall_ms for res in results)
-    emb, counts = None, None
-    if anchor and optional.probe_embree().ok:
-        counts = counted_rays(scene, r, frames)
-        emb = embree_counted_ms(scene, r, counts, repeats)
     return {"scene": name, "depth": depth, "wall_ms": wall, "stages": stages, "embree_ms": emb, "rays": counts,
-            "anomalies": sum(sum(res.errors.values()) for res in results)}
+            "ratios": ratios, "anomalies": sum(sum(res.errors.values()) for res in results)}
+
+
+def _ratio_text(ratios) -> str:
+    """The median of the per-batch frame / Embree ratios (``paired_frames``) and their range."""
+    return (f"{statistics.median(ratios):.2f}x (median of {len(ratios)} batches, each against the Embree pass "
+            f"after it; range {min(ratios):.2f}-{max(ratios):.2f})")
 
 
 def bench_scene(name: str, path, resolution, frames: int, quality_spp: int = 0) -> dict:
     scene = load_scene(path)
     r = Renderer(scene, RenderSettings(resolution=resolution))
-    for _ in range(2):  # warm-up: PoCL compiles each kernel at its first launch
-        r.render_frame()
-    results = [r.render_frame() for _ in range(frames)]
+    results, counts, emb, ratios = paired_frames(scene, r, frames)
     stages = {k: statistics.median(res.stage_ms.get(k, 0.0) for res in results) for k in results[0].stage_ms}
     wall = statistics.median(res.wall_ms for res in results)
-    counts = counted_rays(scene, r, frames)
-    emb = embree_counted_ms(scene, r, counts)
     quality = None
     if quality_spp:
         # the last frame against the reference estimator for its camera (not timed)
@@ -210,7 +251,7 @@ def bench_scene(name: str, path, resolution, frames: int, quality_spp: int = 0) 
         # and at the frame's own primary hits: what is left is reuse's, not coverage
         hit_ref, hit_se = r.reference(quality_spp, frame=results[-1].frame, at_frame_hits=True)
         quality["black_own_hits"] = metrics.black_pixel_fraction(results[-1].image, hit_ref, hit_se)
-    return {"scene": name, "wall_ms": wall, "stages": stages, "embree_ms": emb, "rays": counts,
+    return {"scene": name, "wall_ms": wall, "stages": stages, "embree_ms": emb, "rays": counts, "ratios": ratios,
             "acceptance": results[-1].acceptance_rate, "quality": quality}
 
 
@@ -279,7 +320,7 @@ def main():
               f"{sum(c.values()):.2f}")
         if b["embree_ms"] is not None:
             print(f"  anchor: Embree traces the frame's rays in {b['embree_ms']:.1f} ms -> "
-                  f"frame / embree = {b['wall_ms'] / b['embree_ms']:.2f}x")
+                  f"frame / embree = {_ratio_text(b['ratios'])}")
         else:
             print(f"  anchor: {optional.probe_embree().reason} — no ratio")
         if b["quality"] is not None:
@@ -340,11 +381,12 @@ def pt_rows(a, res, paths) -> None:
                 print(f"  anchor: {optional.probe_embree().reason} — no ratio")
                 continue
             c = b["rays"]
-            ratio = b["wall_ms"] / b["embree_ms"]
+            ratio = statistics.median(b["ratios"])
             print(f"  rays per pixel (counted): {c['primary']:.2f} primary + {c['closest']:.2f} other closest-hit "
                   f"(path bounces, replays, direction moves) + {c['occluded']:.2f} shadow/visibility = "
                   f"{sum(c.values()):.2f}")
-            print(f"  anchor: Embree traces them in {b['embree_ms']:.1f} ms -> frame / embree = {ratio:.2f}x")
+            print(f"  anchor: Embree traces them in {b['embree_ms']:.1f} ms -> frame / embree = "
+                  f"{_ratio_text(b['ratios'])}")
             if depth == 3 and res == (512, 512):
                 print(f"  issue 15 targets at 512x512, depth 3: frame {b['wall_ms'] / 1e3:.2f} s (<= 1.5 s: "
                       f"{'met' if b['wall_ms'] <= 1500 else 'not met'}), {ratio:.2f}x Embree (<= 2.5x: "
