@@ -296,7 +296,12 @@ def main():
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--quality-spp", type=int, default=64,
                     help="reference spp for the quality line (relMSE, black pixels) of the last frame; 0: none")
+    ap.add_argument("--no-on-read", action="store_true", help="skip the PT rows' on-read mutation runs")
+    ap.add_argument("--json", metavar="PATH",
+                    help="also write the frame rows (scene, integrator, depth, ms, stages, Embree ms, batch "
+                         "ratios, device) to PATH as JSON (benchmarks/readme_performance.py reads it)")
     a = ap.parse_args()
+    rows = []
     if a.quick:
         a.resolution, a.frames = "256x256", 4
     res = tuple(int(x) for x in a.resolution.split("x"))
@@ -307,6 +312,7 @@ def main():
           f"spatial neighbours, {RenderSettings().mutations} mutation), median of {a.frames} frames after warm-up")
     for name in ([] if a.no_di else a.scenes.split(",")):
         b = bench_scene(name, paths[name], res, a.frames, a.quality_spp)
+        rows.append(_row(b, "di", None))
         st = b["stages"]
         mut = st.get("mutation", 0.0)
         print(f"\n{name}: {b['wall_ms']:.1f} ms/frame (sum of stages {sum(st.values()):.1f} ms); "
@@ -336,7 +342,9 @@ def main():
               f"per-pixel device buffers {frame_bytes(RenderSettings(resolution=res)) / 2**20:.1f} MiB at "
               f"{res[0]}x{res[1]}")
     if not a.no_pt:
-        pt_rows(a, res, paths)
+        rows += pt_rows(a, res, paths)
+    if a.json:
+        _write_json(a.json, res, rows)
     if a.quick or a.no_startup:
         return
     with tempfile.TemporaryDirectory() as cache:
@@ -351,9 +359,29 @@ def main():
           f"peak host memory {big['peak_rss_mib']:.0f} MiB, first frame {big['first_frame_s']:.2f} s")
 
 
-def pt_rows(a, res, paths) -> None:
+def _row(b: dict, integrator: str, depth) -> dict:
+    return {"scene": b["scene"], "integrator": integrator, "depth": depth, "wall_ms": b["wall_ms"],
+            "stages": b["stages"], "embree_ms": b["embree_ms"], "ratios": b["ratios"], "rays": b["rays"]}
+
+
+def _write_json(path, res, rows) -> None:
+    """The rows with the device they ran on; written whole, to a temporary name first."""
+    import json
+    from clrestir.device import get_device
+
+    dev = get_device()
+    doc = {"resolution": list(res), "platform": dev.platform.version, "device": dev.device.name, "rows": rows}
+    tmp = f"{path}.tmp"
+    with open(tmp, "w") as f:
+        json.dump(doc, f, indent=1)
+    os.replace(tmp, path)
+
+
+def pt_rows(a, res, paths) -> list:
     """The ReSTIR PT rows: per scene and depth, frame and stage ms, rays per pixel, the
-    Embree anchor and issue 15's targets (depth 3: <= 1.5 s per frame, <= 2.5x Embree)."""
+    Embree anchor and issue 15's targets (depth 3: <= 1.5 s per frame, <= 2.5x Embree).
+    Returns the rows (``_row``)."""
+    rows = []
     from clrestir.integrators.pt import pt_frame_bytes
 
     s = RenderSettings(integrator="pt")
@@ -362,6 +390,7 @@ def pt_rows(a, res, paths) -> None:
     for name in a.pt_scenes.split(","):
         for depth in (int(d) for d in a.pt_depths.split(",")):
             b = bench_pt_scene(name, paths[name], res, a.frames, depth)
+            rows.append(_row(b, "pt", depth))
             st = b["stages"]
             print(f"\n{name}, max depth {depth}: {b['wall_ms']:.1f} ms/frame (sum of stages {sum(st.values()):.1f} ms)"
                   + (f"; {b['anomalies']} device anomalies" if b["anomalies"] else ""))
@@ -370,13 +399,15 @@ def pt_rows(a, res, paths) -> None:
             mut = st.get("mutation", 0.0)
             print(f"  {s.mutations} mutation ({s.mutation_placement}): {100 * mut / max(b['wall_ms'], 1e-9):.1f} % "
                   "of the frame")
-            # on-read: no mutation pass; the chains run inside spatial reuse, whose extra time is their cost
-            o = bench_pt_scene(name, paths[name], res, a.frames, depth, anchor=False, mutation_placement="on-read")
-            extra = o["stages"]["spatial"] - st["spatial"]
-            print(f"  {s.mutations} mutation on-read: {o['wall_ms']:.1f} ms/frame, spatial "
-                  f"{o['stages']['spatial']:.1f} ms (+{extra:.1f} ms = {100 * extra / max(o['wall_ms'], 1e-9):.1f} % "
-                  "of the frame)"
-                  + (f"; {o['anomalies']} device anomalies" if o["anomalies"] else ""))
+            if not a.no_on_read:
+                # on-read: no mutation pass; the chains run inside spatial reuse, whose extra time is their cost
+                o = bench_pt_scene(name, paths[name], res, a.frames, depth, anchor=False,
+                                   mutation_placement="on-read")
+                extra = o["stages"]["spatial"] - st["spatial"]
+                print(f"  {s.mutations} mutation on-read: {o['wall_ms']:.1f} ms/frame, spatial "
+                      f"{o['stages']['spatial']:.1f} ms (+{extra:.1f} ms = "
+                      f"{100 * extra / max(o['wall_ms'], 1e-9):.1f} % of the frame)"
+                      + (f"; {o['anomalies']} device anomalies" if o["anomalies"] else ""))
             if b["embree_ms"] is None:
                 print(f"  anchor: {optional.probe_embree().reason} — no ratio")
                 continue
@@ -394,6 +425,7 @@ def pt_rows(a, res, paths) -> None:
     print(f"\nmemory: path reservoir {layout.PATH_RESERVOIR.dtype.itemsize} bytes per pixel (target <= 96); "
           f"per-pixel device buffers {pt_frame_bytes(s.replace(resolution=res)) / 2**20:.1f} MiB at "
           f"{res[0]}x{res[1]}")
+    return rows
 
 
 if __name__ == "__main__":
