@@ -2,8 +2,10 @@
 given in turns (every sampled azimuth: BSDF sampling, the spatial neighbours' spiral,
 the mutations' tangent-plane rotations).
 
-It is sinpi / cospi of 2u, which OpenCL 1.2 bounds by 4 ulp of the exact value of
-sin(pi x), cos(pi x) at the float x = 2u (doubling is exact). The reference here is that
+It computes sinpi / cospi of 2u inline (an exact reduction to a quarter turn and two
+polynomials: the builtins are library calls in pip's PoCL 3.0), and is held to the bound
+OpenCL 1.2 gives those builtins: 4 ulp of the exact value of sin(pi x), cos(pi x) at the
+float x = 2u (doubling is exact). The reference here is that
 exact value in float64, with the argument reduced exactly (x - round(x) has no rounding
 error in float64), so the bound holds for every input, including the azimuths where the
 result is near 0 (u near 0, 1/4, 1/2, 3/4, 1), where 4 ulp is a tiny absolute error.
