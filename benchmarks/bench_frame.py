@@ -8,7 +8,7 @@ Anchor: Embree (through ``embreex``, two Python threads) tracing the rays one of
 frames traces: the rays its kernels count in an untimed run of the same settings
 (``counted_rays``: every primary, BSDF-candidate, path, replay, shadow and visibility
 ray of every pass, the mutation's included, exactly), traced by Embree as rays of the
-same kinds (``embree_counted_ms``) — so ``frame / embree`` says how far the whole frame
+same kinds (``embree_counted_jobs``) — so ``frame / embree`` says how far the whole frame
 is from pure traversal on a state-of-the-art CPU tracer. Before 2026-12-17 the DI anchor
 was one primary, N_B BSDF and one shadow ray per pixel (it left out the visibility-aware
 reuse's rays, two thirds of the frame's) and the PT anchor an estimate (``pt_rays``:
@@ -164,13 +164,6 @@ def embree_jobs_ms(prepared: list, repeats: int = 1) -> float:
     """Embree's time for one frame's rays (``embree_counted_jobs``): the median of
     ``repeats`` passes over every job."""
     return sum(_embree_time_ms(es, jobs, repeats) for es, jobs in prepared)
-
-
-def embree_counted_ms(scene, renderer: Renderer, counts: dict, repeats: int = 3) -> float | None:
-    """Median ms for Embree to trace the rays ``counts`` gives for one frame of
-    ``renderer`` (``embree_counted_jobs``); None without Embree."""
-    prepared = embree_counted_jobs(scene, renderer, counts)
-    return None if prepared is None else embree_jobs_ms(prepared, repeats)
 
 
 def paired_frames(scene, renderer: Renderer, frames: int, rounds: int = 4, anchor: bool = True):
