@@ -201,11 +201,11 @@ inline int pt_rough(Surface g, float rc_roughness)
     return (uint)g.shading_normal.w == CLR_BSDF_LAMBERT || g.emission.w > rc_roughness;
 }
 
-/* The vertex at G-buffer or hit entry g, with unit wo towards the previous vertex. */
-inline PtVertex pt_vertex_towards(Surface g, float3 wo, float rc_roughness)
+/* The vertex at G-buffer or hit entry g with its shading point sp (shading_point_*). */
+inline PtVertex pt_vertex_of(Surface g, ShadingPoint sp, float rc_roughness)
 {
     PtVertex v;
-    v.sp = shading_point_towards(g, wo);
+    v.sp = sp;
     v.le = g.emission.xyz;
     v.triangle = g.triangle;
     v.rough = g.triangle >= 0 && pt_rough(g, rc_roughness);
@@ -213,11 +213,10 @@ inline PtVertex pt_vertex_towards(Surface g, float3 wo, float rc_roughness)
     return v;
 }
 
-/* The same seen from `eye` (shading_point_seen_from's wo). */
+/* The vertex at g seen from `eye`. */
 inline PtVertex pt_vertex(Surface g, float3 eye, float rc_roughness)
 {
-    return pt_vertex_towards(g, g.triangle >= 0 ? normalize(eye - g.position.xyz) : (float3)(0.0f, 0.0f, 1.0f),
-                             rc_roughness);
+    return pt_vertex_of(g, shading_point_seen_from(g, eye), rc_roughness);
 }
 
 /* The position of the point on triangle `tri` at barycentrics (b1, b2): the same
@@ -235,12 +234,13 @@ inline PtVertex pt_vertex_on(__global const Triangle* tris, __global const Trian
                              float3 eye, float rc_roughness)
 {
     /* wo once: surface_at needs only the sign of dot(n_g, -wo), which faces n_g to eye,
-     * and pt_vertex would normalise eye - p again (the same p: pt_point_on). The
-     * Surface's hit distance (position.w) is not part of a PtVertex: not computed. */
+     * and shading_point_seen_from would normalise eye - p again (the same p:
+     * pt_point_on). The Surface's hit distance (position.w) is not part of a PtVertex:
+     * not computed. */
     float3 p = pt_point_on(tris, tri, b1, b2);
     float3 wo = normalize(eye - p);
     Surface s = surface_at(tris, shading, materials CLR_TEXTURE_PASS, tri, b1, b2, 0.0f, eye, -wo);
-    PtVertex v = pt_vertex_towards(s, wo, rc_roughness);
+    PtVertex v = pt_vertex_of(s, shading_point_towards(s, wo), rc_roughness);
     v.b1 = b1;
     v.b2 = b2;
     return v;
