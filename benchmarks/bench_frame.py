@@ -220,7 +220,7 @@ def bench_pt_scene(name: str, path, resolution, frames: int, depth: int, anchor:
     stages = {k: statistics.median(res.stage_ms.get(k, 0.0) for res in results) for k in results[0].stage_ms}
     wall = statistics.median(res.wall_ms for res in results)
     return {"scene": name, "depth": depth, "wall_ms": wall, "stages": stages, "embree_ms": emb, "rays": counts,
-            "ratios": ratios, "anomalies": sum(sum(res.errors.values()) for res in results)}
+            "ratios": ratios, "anomalies": sum(sum(res.errors.values()) for res in results), "device": r.device}
 
 
 def _ratio_text(ratios) -> str:
@@ -245,7 +245,7 @@ def bench_scene(name: str, path, resolution, frames: int, quality_spp: int = 0) 
         hit_ref, hit_se = r.reference(quality_spp, frame=results[-1].frame, at_frame_hits=True)
         quality["black_own_hits"] = metrics.black_pixel_fraction(results[-1].image, hit_ref, hit_se)
     return {"scene": name, "wall_ms": wall, "stages": stages, "embree_ms": emb, "rays": counts, "ratios": ratios,
-            "acceptance": results[-1].acceptance_rate, "quality": quality}
+            "acceptance": results[-1].acceptance_rate, "quality": quality, "device": r.device}
 
 
 STARTUP = textwrap.dedent(
@@ -354,16 +354,17 @@ def main():
 
 def _row(b: dict, integrator: str, depth) -> dict:
     return {"scene": b["scene"], "integrator": integrator, "depth": depth, "wall_ms": b["wall_ms"],
-            "stages": b["stages"], "embree_ms": b["embree_ms"], "ratios": b["ratios"], "rays": b["rays"]}
+            "stages": b["stages"], "embree_ms": b["embree_ms"], "ratios": b["ratios"], "rays": b["rays"],
+            "platform": b["device"].platform.version, "device": b["device"].device.name}
 
 
 def _write_json(path, res, rows) -> None:
-    """The rows with the device they ran on; written whole, to a temporary name first."""
+    """The rows with the device they ran on (the renderers'); written whole, to a
+    temporary name first."""
     import json
-    from clrestir.device import get_device
 
-    dev = get_device()
-    doc = {"resolution": list(res), "platform": dev.platform.version, "device": dev.device.name, "rows": rows}
+    doc = {"resolution": list(res), "platform": rows[0]["platform"] if rows else None,
+           "device": rows[0]["device"] if rows else None, "rows": rows}
     tmp = f"{path}.tmp"
     with open(tmp, "w") as f:
         json.dump(doc, f, indent=1)

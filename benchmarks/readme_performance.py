@@ -40,8 +40,9 @@ def pocl_platforms() -> list[tuple[int, str]]:
     """(index, version) of every PoCL platform, in PyOpenCL's order."""
     import pyopencl as cl
 
-    return [(i, p.version) for i, p in enumerate(cl.get_platforms())
-            if "portable computing language" in p.name.lower() or "pocl" in p.version.lower()]
+    from clrestir.device import is_pocl_platform
+
+    return [(i, p.version) for i, p in enumerate(cl.get_platforms()) if is_pocl_platform(p)]
 
 
 def cpu_name() -> str:

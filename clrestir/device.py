@@ -57,6 +57,11 @@ def _version_key(version: str) -> tuple:
     return tuple(int(x) for x in re.findall(r"\d+", text))
 
 
+def is_pocl_platform(platform: cl.Platform) -> bool:
+    """Is this OpenCL platform PoCL (pip's wheel or Debian's ICD)?"""
+    return "portable computing language" in platform.name.lower() or "pocl" in platform.version.lower()
+
+
 @dataclass
 class Device:
     """A chosen OpenCL device with its context and an in-order profiling queue."""
@@ -74,7 +79,7 @@ class Device:
 
     @property
     def is_pocl(self) -> bool:
-        return "portable computing language" in self.platform.name.lower() or "pocl" in self.platform.version.lower()
+        return is_pocl_platform(self.platform)
 
     def describe(self) -> str:
         return f"{self.name} ({self.platform.version.strip()}; {self.device.max_compute_units} compute units)"
